@@ -1,0 +1,10 @@
+"""Model zoo: FDIO, its ablations and the baselines it is compared with.
+
+`build_model(name, seed=..., **overrides)` returns an NNX module mapping (b, 200, 6) IMU windows in
+the heading-agnostic frame to (b, 2) velocities in m/s; `MODEL_NAMES` lists the names.
+"""
+
+from fdio_jax.models.base import VelocityModel
+from fdio_jax.models.registry import MODEL_NAMES, build_model, model_config, model_entry
+
+__all__ = ["MODEL_NAMES", "VelocityModel", "build_model", "model_config", "model_entry"]

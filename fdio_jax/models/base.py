@@ -1,0 +1,30 @@
+"""What every model of the zoo is: a velocity regressor over one IMU window.
+
+Contract (checked by the tests of every registered model):
+- ``model(x)``: x (b, t, 6) float, channels [gyro xyz (rad/s), acc xyz (m/s^2)] in the
+  heading-agnostic world frame (z up, arbitrary yaw), t = 200 samples at 200 Hz by default;
+  returns (b, 2) float32, the mean horizontal velocity over the window in m/s, same frame.
+- ``model.loss(x, target) -> (loss, aux)``: the training objective on a batch, a float32 scalar and a
+  dict of float32 scalars to log. The default is the MSE on velocity (FDIO, RoNIN); methods with
+  their own objective (TLIO's Gaussian NLL) override it, and the training step calls it as is.
+- ``model.train()`` / ``model.eval()`` switch dropout and batch statistics.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from flax import nnx
+
+
+class VelocityModel(nnx.Module):
+  """Base class of the model zoo; subclasses implement ``__call__``."""
+
+  def __call__(self, x: jax.Array) -> jax.Array:
+    raise NotImplementedError
+
+  def loss(self, x: jax.Array, target: jax.Array) -> tuple[jax.Array, dict[str, jax.Array]]:
+    """MSE between predicted and target velocity, averaged over batch and both axes (m^2/s^2)."""
+    pred = self(x).astype(jnp.float32)
+    mse = jnp.mean(jnp.square(pred - target.astype(jnp.float32)))
+    return mse, {"mse": mse}

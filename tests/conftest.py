@@ -1,0 +1,36 @@
+"""Test-wide JAX hardening (as diffrax/equinox do) and shared fixtures.
+
+Four fake CPU devices are made available so that sharded code is really sharded in tests; code that
+does not ask for a mesh runs on the first device as usual.
+"""
+
+import os
+import pathlib
+
+import pytest
+
+# Must happen before JAX initialises its backends.
+os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=4")
+
+import jax  # noqa: E402
+
+jax.config.update("jax_numpy_rank_promotion", "raise")
+
+REPO_ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+def shared_data_root() -> pathlib.Path | None:
+  """Where the real data lives: $FDIO_SHARED_DATA, else ../shared/data beside the repository."""
+  candidates = [os.environ.get("FDIO_SHARED_DATA"), REPO_ROOT.parent / "shared" / "data"]
+  for c in candidates:
+    if c and pathlib.Path(c).is_dir():
+      return pathlib.Path(c).resolve()
+  return None
+
+
+@pytest.fixture(scope="session")
+def oxiod_root() -> pathlib.Path:
+  root = shared_data_root()
+  if root is None or not (root / "oxiod").is_dir():
+    pytest.skip("real OxIOD data not found: set FDIO_SHARED_DATA or place it at ../shared/data")
+  return root / "oxiod"
