@@ -1,0 +1,217 @@
+"""Shared 1D building blocks of the ResNet-family baselines (RoNIN, TLIO, RNIN-VIO, IMUNet).
+
+All modules are channels-last: activations are (b, t, c). Where a source flattens a (b, c, t) PyTorch
+tensor into a fully connected layer, `flatten_channel_major` reproduces PyTorch's element order so
+that the weights of the fully connected layer are a plain transpose of PyTorch's (see
+`fdio_jax.models.torch_interop`).
+
+Initialisers follow the sources: RoNIN, TLIO and RNIN-VIO re-initialise every layer after
+construction (convolutions Kaiming-normal with fan_out and the ReLU gain, batch-norm scale 1 and bias
+0, linear weights N(0, 0.01^2) and bias 0); IMUNet keeps PyTorch's defaults, which
+`torch_default_kernel_init` / `torch_default_bias_init` reproduce.
+
+Batch norm follows PyTorch's BatchNorm1d: epsilon 1e-5, running averages updated as
+``0.9 * running + 0.1 * batch`` (Flax momentum 0.9). One difference is inherent to Flax: the running
+variance is updated with the biased batch variance where PyTorch uses the unbiased one (a factor
+n / (n - 1), n = batch x time elements; irrelevant to training, negligible in eval).
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import jax
+import jax.numpy as jnp
+from flax import nnx
+
+# Kaiming normal, mode fan_out, ReLU gain sqrt(2): std = sqrt(2 / (out_channels * kernel_size)).
+ronin_conv_init = nnx.initializers.variance_scaling(2.0, "fan_out", "normal")
+# N(0, 0.01^2) weights and zero biases for every linear layer of RoNIN / TLIO / RNIN-VIO.
+ronin_linear_init = nnx.initializers.normal(0.01)
+# PyTorch's default for Conv1d / Linear weights: kaiming_uniform(a=sqrt(5)), i.e. U(+-1/sqrt(fan_in)).
+torch_default_kernel_init = nnx.initializers.variance_scaling(1.0 / 3.0, "fan_in", "uniform")
+
+
+def torch_default_bias_init(fan_in: int) -> nnx.initializers.Initializer:
+  """PyTorch's default bias initialiser: U(+-1/sqrt(fan_in)), fan_in of the layer's weight."""
+  bound = 1.0 / float(fan_in) ** 0.5
+
+  def init(key, shape, dtype=jnp.float32):
+    return jax.random.uniform(key, shape, dtype, -bound, bound)
+
+  return init
+
+
+def conv1d(in_channels: int, out_channels: int, kernel_size: int, *, stride: int = 1,
+           groups: int = 1, use_bias: bool = False, kernel_init=ronin_conv_init, bias_init=None,
+           rngs: nnx.Rngs) -> nnx.Conv:
+  """A PyTorch-style Conv1d on (b, t, c): symmetric zero padding (kernel_size - 1) // 2 per side.
+
+  PyTorch's padding=k//2 (k odd) pads both ends equally; JAX's "SAME" pads asymmetrically for
+  stride 2, which would shift every strided output by one sample, hence the explicit padding.
+  An even kernel gets no padding (IMUNet's output conv, k = 2, is unpadded in the source).
+  """
+  pad = (kernel_size - 1) // 2 if kernel_size % 2 == 1 else 0
+  extra = {} if bias_init is None else {"bias_init": bias_init}
+  return nnx.Conv(in_channels, out_channels, kernel_size=(kernel_size,), strides=(stride,),
+                  padding=((pad, pad),), feature_group_count=groups, use_bias=use_bias,
+                  kernel_init=kernel_init, rngs=rngs, **extra)
+
+
+def batch_norm(num_features: int, *, rngs: nnx.Rngs) -> nnx.BatchNorm:
+  """BatchNorm1d with PyTorch's epsilon and momentum (see the module docstring)."""
+  return nnx.BatchNorm(num_features, momentum=0.9, epsilon=1e-5, rngs=rngs)
+
+
+def linear(in_features: int, out_features: int, *, rngs: nnx.Rngs) -> nnx.Linear:
+  """Linear layer with RoNIN's initialisation: weight N(0, 0.01^2), bias 0."""
+  return nnx.Linear(in_features, out_features, kernel_init=ronin_linear_init,
+                    bias_init=nnx.initializers.zeros_init(), rngs=rngs)
+
+
+def max_pool_3_2(x: jax.Array) -> jax.Array:
+  """MaxPool1d(kernel 3, stride 2, padding 1) on (b, t, c); padded positions never win (-inf)."""
+  return nnx.max_pool(x, window_shape=(3,), strides=(2,), padding=((1, 1),))
+
+
+def flatten_channel_major(x: jax.Array) -> jax.Array:
+  """(b, t, c) -> (b, c * t) in PyTorch's ``x.view(b, -1)`` order of a (b, c, t) tensor."""
+  return jnp.swapaxes(x, 1, 2).reshape(x.shape[0], -1)
+
+
+def conv_out_length(length: int, kernel_size: int, stride: int, pad: int) -> int:
+  """Output length of a 1D convolution / pooling window (PyTorch's formula, dilation 1)."""
+  return (length + 2 * pad - kernel_size) // stride + 1
+
+
+class ConvBN(nnx.Module):
+  """Conv1d (no bias) followed by BatchNorm1d: RoNIN's shortcut and transition layers."""
+
+  def __init__(self, in_channels: int, out_channels: int, kernel_size: int = 1, *, stride: int = 1,
+               kernel_init=ronin_conv_init, rngs: nnx.Rngs):
+    self.conv = conv1d(in_channels, out_channels, kernel_size, stride=stride,
+                       kernel_init=kernel_init, rngs=rngs)
+    self.bn = batch_norm(out_channels, rngs=rngs)
+
+  def __call__(self, x: jax.Array) -> jax.Array:
+    return self.bn(self.conv(x))
+
+
+class BasicBlock1D(nnx.Module):
+  """ResNet basic block: conv-BN-ReLU-conv-BN plus the (projected) input, then ReLU.
+
+  The first conv carries the stride; when stride != 1 or the width changes, the shortcut is a strided
+  1x1 conv + BN (RoNIN / TLIO / RNIN-VIO all do this). (b, t, in_planes) -> (b, ceil(t/stride), planes).
+  """
+
+  def __init__(self, in_planes: int, planes: int, *, stride: int = 1, kernel_size: int = 3,
+               rngs: nnx.Rngs):
+    self.conv1 = conv1d(in_planes, planes, kernel_size, stride=stride, rngs=rngs)
+    self.bn1 = batch_norm(planes, rngs=rngs)
+    self.conv2 = conv1d(planes, planes, kernel_size, rngs=rngs)
+    self.bn2 = batch_norm(planes, rngs=rngs)
+    needs_projection = stride != 1 or in_planes != planes
+    self.downsample = ConvBN(in_planes, planes, 1, stride=stride, rngs=rngs) if needs_projection else None
+
+  def __call__(self, x: jax.Array) -> jax.Array:
+    out = nnx.relu(self.bn1(self.conv1(x)))
+    out = self.bn2(self.conv2(out))
+    identity = x if self.downsample is None else self.downsample(x)
+    return nnx.relu(out + identity)
+
+
+class ResNet1DTrunk(nnx.Module):
+  """The ResNet-18-style 1D trunk shared by RoNIN, TLIO and RNIN-VIO.
+
+  Input block: Conv(in -> base, k7, s2, p3, no bias) + BN + ReLU, then MaxPool(k3, s2, p1) when
+  `stem_pool` (RoNIN, TLIO; RNIN-VIO has none). Residual groups of `BasicBlock1D`, widths
+  base * 2^i, strides [1, 2, 2, ...].
+
+  (b, t, in_channels) -> (b, `output_length(t)`, base * 2^(len(group_sizes)-1)).
+  """
+
+  def __init__(self, in_channels: int, *, base_plane: int = 64,
+               group_sizes: Sequence[int] = (2, 2, 2, 2), kernel_size: int = 3,
+               stem_pool: bool = True, rngs: nnx.Rngs):
+    self.stem_pool = stem_pool
+    self.stem_conv = conv1d(in_channels, base_plane, 7, stride=2, rngs=rngs)
+    self.stem_bn = batch_norm(base_plane, rngs=rngs)
+    self.planes = tuple(base_plane * 2 ** i for i in range(len(group_sizes)))
+    self.strides = tuple([1] + [2] * (len(group_sizes) - 1))
+    groups = []
+    in_planes = base_plane
+    for planes, stride, size in zip(self.planes, self.strides, group_sizes):
+      blocks = [BasicBlock1D(in_planes, planes, stride=stride, kernel_size=kernel_size, rngs=rngs)]
+      blocks += [BasicBlock1D(planes, planes, kernel_size=kernel_size, rngs=rngs) for _ in range(size - 1)]
+      groups.append(nnx.List(blocks))
+      in_planes = planes
+    self.groups = nnx.List(groups)
+
+  @property
+  def out_channels(self) -> int:
+    return self.planes[-1]
+
+  def output_length(self, length: int) -> int:
+    """Time length after the trunk: 200 -> 7 with the stem pool (RoNIN's in_dim), 200 -> 13 without."""
+    length = conv_out_length(length, 7, 2, 3)
+    if self.stem_pool:
+      length = conv_out_length(length, 3, 2, 1)
+    for stride in self.strides:
+      length = conv_out_length(length, 3, stride, 1)
+    return length
+
+  def __call__(self, x: jax.Array) -> jax.Array:
+    x = nnx.relu(self.stem_bn(self.stem_conv(x)))
+    if self.stem_pool:
+      x = max_pool_3_2(x)
+    for group in self.groups:
+      for block in group:
+        x = block(x)
+    return x
+
+
+class MLPHead(nnx.Module):
+  """Linear-ReLU-Dropout-Linear-ReLU-Dropout-Linear: the fully connected head of all four sources.
+
+  (b, in_features) -> (b, out_features).
+  """
+
+  def __init__(self, in_features: int, hidden: int, out_features: int, *, dropout: float,
+               rngs: nnx.Rngs):
+    self.fc1 = linear(in_features, hidden, rngs=rngs)
+    self.fc2 = linear(hidden, hidden, rngs=rngs)
+    self.fc3 = linear(hidden, out_features, rngs=rngs)
+    self.dropout = nnx.Dropout(dropout, rngs=rngs)
+
+  def __call__(self, x: jax.Array) -> jax.Array:
+    x = self.dropout(nnx.relu(self.fc1(x)))
+    x = self.dropout(nnx.relu(self.fc2(x)))
+    return self.fc3(x)
+
+
+class TransitionFCHead(nnx.Module):
+  """RoNIN's FCOutputModule / TLIO's FcBlock: 1x1 conv + BN to `trans_planes`, flatten, `MLPHead`.
+
+  (b, length, in_planes) -> (b, out_features).
+  """
+
+  def __init__(self, in_planes: int, out_features: int, *, length: int, trans_planes: int = 128,
+               fc_dim: int = 512, dropout: float = 0.5, rngs: nnx.Rngs):
+    self.transition = ConvBN(in_planes, trans_planes, 1, rngs=rngs)
+    self.mlp = MLPHead(trans_planes * length, fc_dim, out_features, dropout=dropout, rngs=rngs)
+
+  def __call__(self, x: jax.Array) -> jax.Array:
+    return self.mlp(flatten_channel_major(self.transition(x)))
+
+
+def gaussian_nll(mean: jax.Array, log_std: jax.Array, target: jax.Array) -> jax.Array:
+  """Per-element Gaussian negative log-likelihood, constant dropped: (y - mu)^2 / (2 sigma^2) + log sigma.
+
+  TLIO's and RNIN-VIO's `loss_distribution_diag`; all arguments share one shape, in the target's unit.
+  """
+  return jnp.square(mean - target) * 0.5 * jnp.exp(-2.0 * log_std) + log_std
+
+
+def count_params(model: nnx.Module) -> int:
+  """Number of trainable parameters (`nnx.Param` leaves); batch-norm running statistics excluded."""
+  return sum(int(p.size) for p in jax.tree.leaves(nnx.state(model, nnx.Param)))

@@ -1,0 +1,48 @@
+"""Shared helpers of the baseline tests (no tests here; named test_baselines_* to sit with them):
+synthetic learnable data and a few-step Adam training loop."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from flax import nnx
+
+
+def synthetic_batch(batch: int = 16, window: int = 200, seed: int = 0) -> tuple[jax.Array, jax.Array]:
+  """Random windows (b, window, 6) with a per-window offset on every channel; the target (b, 2) is the
+  offset of the acc x / acc y channels, i.e. (up to noise) their mean over the window: learnable."""
+  rng = np.random.default_rng(seed)
+  offset = rng.normal(size=(batch, 1, 6)).astype(np.float32)
+  x = offset + 0.5 * rng.normal(size=(batch, window, 6)).astype(np.float32)
+  return jnp.asarray(x), jnp.asarray(offset[:, 0, 3:5])
+
+
+def train_losses(model: nnx.Module, x: jax.Array, y: jax.Array, steps: int = 8,
+                 lr: float = 1e-3) -> list[float]:
+  """Runs `steps` Adam steps of ``model.loss`` on one fixed batch (train mode); returns the losses."""
+  model.train()
+  optimizer = nnx.Optimizer(model, optax.adam(lr), wrt=nnx.Param)
+
+  @nnx.jit
+  def step(model, optimizer, x, y):
+    (loss, aux), grads = nnx.value_and_grad(lambda m: m.loss(x, y), has_aux=True)(model)
+    optimizer.update(model, grads)
+    return loss, aux
+
+  losses = []
+  for _ in range(steps):
+    loss, aux = step(model, optimizer, x, y)
+    assert all(np.isfinite(float(v)) for v in aux.values()), aux
+    losses.append(float(loss))
+  return losses
+
+
+def grads_finite(model: nnx.Module, x: jax.Array, y: jax.Array) -> bool:
+  """Forward + backward of ``model.loss`` in train mode: loss and every gradient finite, some nonzero."""
+  model.train()
+  (loss, _), grads = nnx.value_and_grad(lambda m: m.loss(x, y), has_aux=True)(model)
+  leaves = jax.tree.leaves(grads)
+  finite = bool(jnp.isfinite(loss)) and all(bool(jnp.all(jnp.isfinite(g))) for g in leaves)
+  return finite and any(bool(jnp.any(g != 0)) for g in leaves)
