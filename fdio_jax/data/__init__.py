@@ -1,0 +1,65 @@
+"""IMU sequences: readers for the peers' datasets, frames, windows, the grain pipeline, the simulator.
+
+Layers, bottom up: `record` (one validated 200 Hz sequence, the resampler) -> `readers` (one module
+per dataset layout) -> `frames` (body -> world rotation, OxIOD's Vicon alignment) -> `windows`
+(features, targets, window indexing) -> `pipeline` (grain datasets for training and evaluation).
+`simulate` writes synthetic dual-device walks in RoNIN's layout; `check` summarises a dataset.
+"""
+
+from __future__ import annotations
+
+import os
+import pathlib
+
+from fdio_jax.data.readers import FORMATS, reader, split_names
+from fdio_jax.data.record import SequenceRecord
+from fdio_jax.data.windows import PreparedSequence, prepare, window_starts, window_targets
+from fdio_jax.errors import DataError
+
+__all__ = ["FORMATS", "PreparedSequence", "SequenceRecord", "ensure_synthetic", "load_sequences",
+           "prepare", "sequence_names", "window_starts", "window_targets"]
+
+
+def ensure_synthetic(root: str | os.PathLike, *, sequences: int = 10, minutes: float = 2.0,
+                     seed: int = 0) -> pathlib.Path:
+  """Generate the synthetic dual-device dataset at root once (see `simulate.ensure_synthetic`)."""
+  from fdio_jax.data import simulate  # imported on demand: only the simulator needs it
+
+  return simulate.ensure_synthetic(root, sequences=sequences, minutes=minutes, seed=seed)
+
+
+def sequence_names(root: str | os.PathLike, fmt: str,
+                   split: str | os.PathLike | None = None) -> list[str]:
+  """Names of the sequences of a split (see `load_sequences`), without reading them."""
+  mod = reader(fmt)
+  root = pathlib.Path(root)
+  if fmt == "synthetic" and not root.exists():
+    ensure_synthetic(root)
+  if not root.is_dir():
+    raise DataError(root, "root", "not a directory")
+  names = split_names(root, fmt, split) if split is not None else mod.discover(root)
+  if not names:
+    raise DataError(root, "sequences", f"no {fmt} sequences found")
+  return names
+
+
+def load_sequences(root: str | os.PathLike, fmt: str,
+                   split: str | os.PathLike | None = None) -> list[SequenceRecord]:
+  """Read the sequences of a dataset, resampled to 200 Hz.
+
+  Args:
+    root: the dataset's root folder.
+    fmt: one of `FORMATS`. ``"synthetic"`` reads RoNIN's layout and first generates root with
+      `ensure_synthetic`'s defaults if it does not exist.
+    split: ``"train"``, ``"val"`` or ``"test"`` (the packaged lists, or for ``synthetic`` the
+      lists written into root), a path to a list file, or None for every sequence under root.
+
+  Returns:
+    One `SequenceRecord` per listed sequence, in list order.
+
+  Raises:
+    DataError: unknown format, missing root or file, or any bad input in a sequence (the first).
+  """
+  mod = reader(fmt)
+  root = pathlib.Path(root)
+  return [mod.read(root, name, fmt=fmt) for name in sequence_names(root, fmt, split)]

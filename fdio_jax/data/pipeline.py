@@ -1,0 +1,200 @@
+"""grain pipelines: shuffled, augmented training batches and ordered evaluation batches.
+
+Shape legend: B = batch (this process's share), T = window (200 samples = 1 s at 200 Hz),
+6 = [gyro_world xyz rad/s, acc_world xyz m/s^2] in the attitude frame (z up); targets (B, 2) m/s.
+
+Training (`train_dataset`): a `grain.MapDataset` over the global (sequence, start) index, shuffled
+per epoch by grain from the seed (``shuffle(seed).repeat(epochs)``: epoch e uses a permutation
+derived from (seed, e)); each epoch's first ``steps * process_count * B`` shuffled windows are cut
+into steps of ``process_count * B``, of which process p takes the p-th block of B (disjoint shards,
+remainder dropped). A step is assembled in one vectorised gather (per-window Python work would cap
+the throughput far below what a model consumes on CPU), with the step's randomness drawn from
+(seed, step, process): every batch is a pure function of its index, so the iterator's state is that
+index and restoring it restores the stream exactly.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Iterator, Sequence
+
+import grain
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from fdio_jax.data.windows import PreparedSequence, window_starts
+
+# TLIO's augmentation ranges in the ratio gyro : acc bias = 0.05 rad/s : 0.2 m/s^2.
+_GYRO_PER_ACC_BIAS = 0.25
+
+
+def _window_index(sequences: Sequence[PreparedSequence], window: int,
+                  stride: int) -> np.ndarray:
+  """(W, 2) int64 rows (sequence index, start) of every window of every sequence, in order."""
+  rows = [np.stack([np.full(len(s), i), s], axis=1)
+          for i, seq in enumerate(sequences)
+          for s in [window_starts(len(seq.t), window=window, stride=stride)]]
+  return np.concatenate(rows).astype(np.int64) if rows else np.zeros((0, 2), np.int64)
+
+
+def steps_per_epoch(sequences: Sequence[PreparedSequence], *, batch_size: int, window: int = 200,
+                    stride: int = 10, process_count: int = 1) -> int:
+  """Training steps per epoch: windows // (batch_size * process_count), remainder dropped."""
+  return len(_window_index(sequences, window, stride)) // (batch_size * process_count)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class _Arrays:
+  """All sequences concatenated: one gather serves a whole batch."""
+
+  features: np.ndarray  # (total, 6) float32
+  position: np.ndarray  # (total, 2) float64 m
+  t: np.ndarray  # (total,) float64 s
+  offset: np.ndarray  # (S,) int64: first row of each sequence
+  length: np.ndarray  # (S,) int64
+
+  @classmethod
+  def of(cls, sequences: Sequence[PreparedSequence]) -> "_Arrays":
+    length = np.array([len(s.t) for s in sequences], np.int64)
+    return cls(features=np.concatenate([s.features for s in sequences]).astype(np.float32),
+               position=np.concatenate([s.position for s in sequences]).astype(np.float64),
+               t=np.concatenate([s.t for s in sequences]).astype(np.float64),
+               offset=np.concatenate([[0], np.cumsum(length)[:-1]]).astype(np.int64),
+               length=length)
+
+  def gather(self, seq: np.ndarray, start: np.ndarray, window: int) -> tuple[np.ndarray, np.ndarray]:
+    """Features (B, window, 6) float32 and targets (B, 2) float32 m/s of windows (seq, start)."""
+    first = self.offset[seq] + start
+    last = first + window
+    features = self.features[first[:, None] + np.arange(window)]
+    dt = self.t[last] - self.t[first]
+    targets = (self.position[last] - self.position[first]) / dt[:, None]
+    return features, targets.astype(np.float32)
+
+
+class _TrainBatch:
+  """Step index -> one augmented batch for this process (picklable for grain's worker processes)."""
+
+  def __init__(self, sequences, index, order, *, batch_size, window, max_shift, rotate, bias_noise,
+               gravity_tilt_noise, process_index, process_count, steps, seed):
+    self.arrays = _Arrays.of(sequences)
+    self.index = index
+    self.order = order
+    self.batch_size = batch_size
+    self.window = window
+    self.max_shift = max_shift
+    self.rotate = rotate
+    self.bias_noise = bias_noise
+    self.gravity_tilt_noise = gravity_tilt_noise
+    self.process_index = process_index
+    self.process_count = process_count
+    self.steps = steps
+    self.seed = seed
+
+  def __call__(self, step: int, _) -> dict[str, np.ndarray]:
+    epoch, j = divmod(int(step), self.steps)
+    b = self.batch_size
+    first = epoch * len(self.index) + (j * self.process_count + self.process_index) * b
+    rows = self.index[[self.order[k] for k in range(first, first + b)]]
+    seq, start = rows[:, 0], rows[:, 1]
+    rng = np.random.default_rng([self.seed, int(step), self.process_index])
+    if self.max_shift:
+      # RoNIN's random shift, kept inside the sequence (s + window must index a sample).
+      shift = rng.integers(-self.max_shift, self.max_shift + 1, size=b)
+      start = np.clip(start + shift, 0, self.arrays.length[seq] - 1 - self.window)
+    features, targets = self.arrays.gather(seq, start, self.window)
+    if self.rotate:
+      # RoNIN's yaw augmentation: one angle per window applied to gyro xy, acc xy and the target.
+      angle = rng.uniform(0.0, 2.0 * np.pi, size=b)
+      c, s = np.cos(angle)[:, None, None], np.sin(angle)[:, None, None]
+      f = features.reshape(b, self.window, 2, 3)
+      x, y = f[..., 0].copy(), f[..., 1].copy()
+      f[..., 0] = c * x - s * y
+      f[..., 1] = s * x + c * y
+      tc, ts = np.cos(angle), np.sin(angle)
+      targets = np.stack([tc * targets[:, 0] - ts * targets[:, 1],
+                          ts * targets[:, 0] + tc * targets[:, 1]], axis=1).astype(np.float32)
+    if self.gravity_tilt_noise:
+      # TLIO's gravity perturbation: the whole window tilted about a random horizontal axis, as an
+      # error of the attitude estimate would; the target stays (it is a horizontal displacement).
+      heading = rng.uniform(0.0, 2.0 * np.pi, size=b)
+      tilt = rng.uniform(0.0, self.gravity_tilt_noise, size=b)
+      axis = np.stack([np.cos(heading), np.sin(heading), np.zeros(b)], axis=1)
+      mats = Rotation.from_rotvec(axis * tilt[:, None]).as_matrix().astype(np.float32)
+      f = features.reshape(b, self.window, 2, 3)
+      features = np.einsum("bij,btkj->btki", mats, f).reshape(b, self.window, 6)
+    if self.bias_noise:
+      # TLIO's bias perturbation: a constant offset per window, acc U(+-bias_noise) m/s^2 and gyro
+      # a quarter of it in rad/s.
+      acc_bias = rng.uniform(-self.bias_noise, self.bias_noise, size=(b, 1, 3))
+      gyro_bias = _GYRO_PER_ACC_BIAS * rng.uniform(-self.bias_noise, self.bias_noise, size=(b, 1, 3))
+      features = features + np.concatenate([gyro_bias, acc_bias], axis=2).astype(np.float32)
+    return {"features": np.ascontiguousarray(features, np.float32), "targets": targets}
+
+
+def train_dataset(sequences: Sequence[PreparedSequence], *, batch_size: int, seed: int,
+                  window: int = 200, stride: int = 10, max_shift: int = 5, rotate: bool = True,
+                  bias_noise: float = 0.0, gravity_tilt_noise: float = 0.0, process_index: int = 0,
+                  process_count: int = 1, num_epochs: int | None = None,
+                  worker_count: int = 0) -> grain.IterDataset:
+  """Shuffled, augmented training batches for this process (see the module docstring).
+
+  Args:
+    sequences: prepared sequences (200 Hz).
+    batch_size: windows per batch on this process (global batch / process_count).
+    seed: shuffling and augmentation seed; the same seed gives the same stream.
+    window, stride: window length and start spacing in samples.
+    max_shift: random shift of each start, uniform in [-max_shift, max_shift] samples.
+    rotate: RoNIN's random rotation about z, U[0, 2 pi), of gyro xy, acc xy and target.
+    bias_noise: TLIO-style constant bias per window: acc U(+-bias_noise) m/s^2, gyro
+      U(+-bias_noise / 4) rad/s; 0 = off.
+    gravity_tilt_noise: TLIO-style tilt of the window about a random horizontal axis by
+      U(0, gravity_tilt_noise) rad; 0 = off.
+    process_index, process_count: this JAX process and how many there are (disjoint shards).
+    num_epochs: epochs before the iterator ends; None = forever.
+    worker_count: grain worker processes (0 = assemble batches in this process).
+
+  Returns:
+    A `grain.IterDataset` of dicts {"features": (B, window, 6) float32, "targets": (B, 2) float32};
+    its iterators have ``get_state``/``set_state`` and save with ``grain.checkpoint``.
+  """
+  if not 0 <= process_index < process_count:
+    raise ValueError(f"process_index {process_index} outside [0, {process_count})")
+  index = _window_index(sequences, window, stride)
+  steps = len(index) // (batch_size * process_count)
+  if steps == 0:
+    raise ValueError(f"{len(index)} windows cannot fill one step of {process_count} x {batch_size}")
+  order = grain.MapDataset.range(len(index)).shuffle(seed=seed).repeat(num_epochs)
+  make = _TrainBatch(sequences, index, order, batch_size=batch_size, window=window,
+                     max_shift=max_shift, rotate=rotate, bias_noise=bias_noise,
+                     gravity_tilt_noise=gravity_tilt_noise, process_index=process_index,
+                     process_count=process_count, steps=steps, seed=seed)
+  step_ids = (grain.MapDataset.range(steps).repeat(None) if num_epochs is None
+              else grain.MapDataset.range(steps * num_epochs))
+  # map_with_index sees the global step number, which is all a batch depends on.
+  it = step_ids.map_with_index(make).to_iter_dataset()
+  if worker_count > 0:
+    it = it.mp_prefetch(grain.MultiprocessingOptions(num_workers=worker_count))
+  return it
+
+
+def eval_batches(sequences: Sequence[PreparedSequence], *, batch_size: int, window: int = 200,
+                 stride: int = 10) -> Iterator[dict[str, np.ndarray]]:
+  """Every window of every sequence in order, no augmentation, fixed shapes.
+
+  Yields dicts {"features": (B, window, 6) float32, "targets": (B, 2) float32 m/s,
+  "mask": (B,) bool, "sequence": (B,) int32 index into sequences, "start": (B,) int32}; the last
+  batch is zero-padded to B with mask False, so a jitted step never retraces.
+  """
+  index = _window_index(sequences, window, stride)
+  arrays = _Arrays.of(sequences)
+  for first in range(0, len(index), batch_size):
+    rows = index[first:first + batch_size]
+    n = len(rows)
+    features = np.zeros((batch_size, window, 6), np.float32)
+    targets = np.zeros((batch_size, 2), np.float32)
+    features[:n], targets[:n] = arrays.gather(rows[:, 0], rows[:, 1], window)
+    pad = np.zeros((batch_size - n, 2), np.int64)
+    rows = np.concatenate([rows, pad])
+    yield {"features": features, "targets": targets, "mask": np.arange(batch_size) < n,
+           "sequence": rows[:, 0].astype(np.int32), "start": rows[:, 1].astype(np.int32)}

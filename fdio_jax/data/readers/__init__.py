@@ -1,0 +1,47 @@
+"""Dataset readers, one module per layout, and the split-list machinery.
+
+Each reader module exposes ``discover(root) -> list[str]`` (sequence names under root) and
+``read(root, name) -> SequenceRecord`` (200 Hz, calibrated as that dataset's peers do).
+"""
+
+from __future__ import annotations
+
+import importlib.resources
+import os
+import pathlib
+
+from fdio_jax.data.readers import imunet, oxiod, ridi, rnin, ronin, tlio
+from fdio_jax.errors import DataError
+
+READERS = {"ronin": ronin, "ridi": ridi, "oxiod": oxiod, "rnin": rnin, "tlio": tlio,
+           "imunet": imunet, "synthetic": ronin}
+FORMATS: tuple[str, ...] = ("ronin", "ridi", "oxiod", "rnin", "tlio", "imunet", "synthetic")
+SPLIT_NAMES = ("train", "val", "test")
+
+
+def reader(fmt: str):
+  """The reader module of a format name; unknown names raise `DataError`."""
+  if fmt not in READERS:
+    raise DataError("--format", "format", f"unknown format {fmt!r}; known: {', '.join(FORMATS)}")
+  return READERS[fmt]
+
+
+def read_list(path: str | os.PathLike) -> list[str]:
+  """Sequence names of a split list: one per line; blank lines and ``#`` comments skipped."""
+  path = pathlib.Path(path)
+  if not path.is_file():
+    raise DataError(path, "file", "missing split list")
+  lines = (line.strip() for line in path.read_text().splitlines())
+  return [line for line in lines if line and not line.startswith("#")]
+
+
+def split_names(root: pathlib.Path, fmt: str, split: str | os.PathLike) -> list[str]:
+  """Names of a split: a path to a list file, or a split name looked up in the packaged lists
+  (``fdio_jax/data/splits/<fmt>/<split>.txt``; for ``synthetic``, ``root/<split>.txt``)."""
+  if isinstance(split, str) and split in SPLIT_NAMES:
+    if fmt == "synthetic":
+      return read_list(root / f"{split}.txt")
+    packaged = importlib.resources.files("fdio_jax.data") / "splits" / fmt / f"{split}.txt"
+    with importlib.resources.as_file(packaged) as p:
+      return read_list(p)
+  return read_list(split)

@@ -1,0 +1,92 @@
+"""OxIOD: the official layout ``<group>/<dataN>/syn/imuK.csv`` + ``viK.csv`` (REFERENCE.md section 4).
+
+Both files have no header and the same number of rows, synchronised row by row at 100 Hz. The time
+column is truncated in circulating copies, so rows are indexed: t = row / 100 s.
+
+- imu columns: time, attitude roll, pitch, yaw (rad), rotation_rate xyz (rad/s), gravity xyz (G),
+  user_acc xyz (G), magnetic_field xyz (uT).
+- vi columns: time, frame counter, Vicon translation xyz (m), Vicon quaternion (x, y, z, w).
+
+Conventions (measured on the data): the attitude is CoreMotion's, the intrinsic rotation
+Z(yaw) X(pitch) Y(roll), body -> a z-up world whose yaw is arbitrary; CoreMotion's acceleration
+sign is opposite to Android's, so specific force = -9.81 * (gravity + user_acc) m/s^2. The Vicon pose
+is that of a marker body in the Vicon frame: `frames.align_vicon` expresses it in the attitude frame.
+Sequence names are ``<group>/<dataN>/<K>``, e.g. ``multi users/user2/4``.
+"""
+
+from __future__ import annotations
+
+import pathlib
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from fdio_jax.data.record import SequenceRecord, as_wxyz, check_quaternions, resample
+from fdio_jax.data.readers._io import read_csv, require_file
+from fdio_jax.errors import DataError
+
+FORMAT = "oxiod"
+SOURCE_RATE_HZ = 100.0
+G = 9.81
+_DATASET_DIR = "Oxford Inertial Tracking Dataset"
+
+
+def _base(root: pathlib.Path) -> pathlib.Path:
+  """The folder holding the groups: root itself, or the dataset's own top folder inside it."""
+  inner = root / _DATASET_DIR
+  return inner if inner.is_dir() else root
+
+
+def discover(root: pathlib.Path) -> list[str]:
+  """Names ``<group>/<dataN>/<K>`` of every syn/imuK.csv under root."""
+  base = _base(root)
+  names = []
+  for p in base.rglob("syn/imu*.csv"):
+    k = p.stem[3:]
+    if k.isdigit():
+      names.append(f"{p.parent.parent.relative_to(base).as_posix()}/{k}")
+  return sorted(names)
+
+
+def paths(root: pathlib.Path, name: str) -> tuple[pathlib.Path, pathlib.Path]:
+  """(imuK.csv, viK.csv) of a sequence name."""
+  folder, _, k = name.rpartition("/")
+  syn = _base(root) / folder / "syn"
+  return syn / f"imu{k}.csv", syn / f"vi{k}.csv"
+
+
+def read(root: pathlib.Path, name: str, *, fmt: str = FORMAT) -> SequenceRecord:
+  """Read one OxIOD sequence -> 200 Hz `SequenceRecord` with the Vicon pose as ground truth."""
+  imu_path, vi_path = paths(root, name)
+  require_file(imu_path)
+  require_file(vi_path)
+  _, imu = read_csv(imu_path, header=False)
+  _, vi = read_csv(vi_path, header=False)
+  if imu.shape[1] != 16:
+    raise DataError(imu_path, "columns", f"expected 16 columns, got {imu.shape[1]}")
+  if vi.shape[1] != 9:
+    raise DataError(vi_path, "columns", f"expected 9 columns, got {vi.shape[1]}")
+  if len(imu) != len(vi):
+    raise DataError(vi_path, "rows", f"{len(vi)} rows but {imu_path.name} has {len(imu)}")
+  t = np.arange(len(imu)) / SOURCE_RATE_HZ
+  for field, cols, data, path in (("attitude", slice(1, 4), imu, imu_path),
+                                  ("rotation_rate", slice(4, 7), imu, imu_path),
+                                  ("gravity+user_acc", slice(7, 13), imu, imu_path),
+                                  ("vicon_translation", slice(2, 5), vi, vi_path),
+                                  ("vicon_rotation", slice(5, 9), vi, vi_path)):
+    bad = ~np.isfinite(data[:, cols]).all(axis=1)
+    if bad.any():
+      raise DataError(path, field, f"{int(bad.sum())} non-finite rows (first at line "
+                      f"{int(np.argmax(bad)) + 1})")
+  roll, pitch, yaw = imu[:, 1], imu[:, 2], imu[:, 3]
+  attitude = as_wxyz(Rotation.from_euler("ZXY", np.stack([yaw, pitch, roll], axis=1)))
+  acc = -G * (imu[:, 7:10] + imu[:, 10:13])
+  vicon_q = check_quaternions(vi_path, "vicon_rotation", vi[:, [8, 5, 6, 7]])  # xyzw -> wxyz
+  t_new, out, info = resample(
+      imu_path, t, {"rotation_rate": imu[:, 4:7], "acc": acc, "vicon_translation": vi[:, 2:5]},
+      {"attitude": attitude, "vicon_rotation": vicon_q})
+  return SequenceRecord(
+      name=name, t=t_new, gyro=out["rotation_rate"], acc=out["acc"], orientation=out["attitude"],
+      gt_position=out["vicon_translation"], gt_orientation=out["vicon_rotation"],
+      meta={"path": str(imu_path), "gt_path": str(vi_path), "format": fmt, "gt_frame": "vicon",
+            "gt_orientation_body": "vicon marker (fixed unknown rotation from the IMU axes)", **info})
