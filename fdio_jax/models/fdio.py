@@ -1,0 +1,188 @@
+"""FDIO: Frequency Decomposed Inertial Odometry (Zhang et al.), and its two ablations.
+
+FDE(X) = Conv(Concat[MSC(X_H), Mamba(X_L)]) with (X_L, X_H) the Laplacian split of X; four stages
+of FDE blocks with channels [64, 128, 256, 512]; the window's mean 2D velocity is regressed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Literal
+
+import jax
+import jax.numpy as jnp
+from flax import nnx
+
+from fdio_jax import ops
+from fdio_jax.models.base import VelocityModel
+from fdio_jax.models.layers import Conv1d, DepthwiseConv1d, Mlp, make_norm
+from fdio_jax.models.mamba import MambaVisionMixer
+
+Branches = Literal["both", "conv_only", "mamba_only"]
+
+
+@dataclasses.dataclass(frozen=True)
+class FDIOConfig:
+  """FDIO's architecture. Fixed by the paper: the LP (averaging kernel k=5, stride 2, nearest
+  upsampling, residual high band), MSC (depthwise k=1,3,7 -> concat -> SE -> pointwise), the
+  MambaVision mixer on the low band, the fusion conv, four stages of widths [64, 128, 256, 512], and
+  the ablations. Everything else the paper leaves open; each choice below says why.
+
+  Attributes:
+    widths: channels of the four stages (the paper's [64, 128, 256, 512]).
+    depths: FDE blocks per stage. 1 each: the paper names no count, and one block per stage keeps
+      FDIO at about the parameter budget of the RoNIN ResNet18 it is compared with (see
+      `fdio models`), so a gain cannot be bought with size.
+    branches: "both" (FDIO), "conv_only" (MSC on the raw features, no LP) or "mamba_only" (mixer
+      on the raw features, no LP), the paper's ablations; the fusion conv then sees one branch.
+    stem_kernel, stem_stride: the "shallow projection stem", a Conv(6 -> widths[0]) + norm + GELU.
+      k=7, stride 2 as RoNIN's stem (without its max-pool): 200 samples -> 100, so that the scan
+      and the LP of stage 1 still see 0.5-1 s structure at 100 Hz.
+    downsample_kernel: stages 2-4 open with a Conv(k, stride 2) + norm, halving time and changing
+      width (100 -> 50 -> 25 -> 13 samples), the usual hierarchical-backbone transition (ResNet,
+      MambaVision).
+    norm: "batch" (as RoNIN ResNet and the conv baselines; pre-norm of each residual branch) or
+      "layer" (as MambaVision).
+    mlp_ratio: each block is ``x += FDE(norm(x)); x += MLP(norm(x))``, MambaVision's block shape (a
+      mixer is always followed by a channel MLP there); hidden = mlp_ratio * width; 0 drops the MLP.
+    msc_kernels, se_reduction: MSC's depthwise kernel sizes (the paper's 1, 3, 7) and the SE
+      bottleneck ratio (16, Hu et al.'s default).
+    lp_kernel, lp_stride: the LP's averaging kernel and stride (the paper's 5 and 2).
+    fusion_kernel: kernel of the fusion conv after the concat; 1 (pointwise), the cheapest reading
+      of the paper's "Conv", since both branches already mix time.
+    d_state, d_conv, expand: MambaVision's defaults (8, 3, 1).
+    dropout: before the linear head (MambaVision's head is norm -> average pool -> linear; RoNIN
+      uses dropout 0.5 in its deeper FC head, a single layer here warrants less).
+    scan_impl, scan_chunk, scan_unroll: the selective-scan form (`fdio_jax.ops.selective_scan`).
+  """
+
+  widths: tuple[int, ...] = (64, 128, 256, 512)
+  depths: tuple[int, ...] = (1, 1, 1, 1)
+  branches: Branches = "both"
+  in_channels: int = 6
+  out_dim: int = 2
+  stem_kernel: int = 7
+  stem_stride: int = 2
+  downsample_kernel: int = 3
+  norm: str = "batch"
+  mlp_ratio: float = 2.0
+  msc_kernels: tuple[int, ...] = (1, 3, 7)
+  se_reduction: int = 16
+  lp_kernel: int = 5
+  lp_stride: int = 2
+  fusion_kernel: int = 1
+  d_state: int = 8
+  d_conv: int = 3
+  expand: int = 1
+  dropout: float = 0.2
+  scan_impl: str = "auto"
+  scan_chunk: int = 32
+  scan_unroll: int | bool = 1
+
+  def __post_init__(self):
+    if len(self.widths) != len(self.depths):
+      raise ValueError(f"widths {self.widths} and depths {self.depths} must have the same length")
+    if self.branches not in ("both", "conv_only", "mamba_only"):
+      raise ValueError(f"branches must be 'both', 'conv_only' or 'mamba_only', got {self.branches!r}")
+
+
+class MultiScaleConv(nnx.Module):
+  """MSC: depthwise convs of several sizes -> concat -> squeeze-excitation -> pointwise.
+
+  (b, t, c) -> (b, t, c).
+  """
+
+  def __init__(self, channels: int, kernels: tuple[int, ...], se_reduction: int, *, rngs: nnx.Rngs):
+    self.convs = nnx.List([DepthwiseConv1d(channels, k, rngs=rngs) for k in kernels])
+    total = channels * len(kernels)
+    hidden = max(total // se_reduction, 1)
+    self.se_reduce = nnx.Linear(total, hidden, rngs=rngs)
+    self.se_expand = nnx.Linear(hidden, total, rngs=rngs)
+    self.pointwise = nnx.Linear(total, channels, rngs=rngs)
+
+  def __call__(self, x: jax.Array) -> jax.Array:
+    y = ops.multiscale_depthwise_conv1d(
+        x, [c.kernel[...] for c in self.convs], [c.bias[...] for c in self.convs])
+    y = ops.squeeze_excitation(y, self.se_reduce.kernel[...], self.se_reduce.bias[...],
+                               self.se_expand.kernel[...], self.se_expand.bias[...])
+    return self.pointwise(y)
+
+
+class FDE(nnx.Module):
+  """Frequency decomposed encoder: Conv(Concat[MSC(X_H), Mamba(X_L)]), (b, t, c) -> (b, t, c).
+
+  With ``branches="conv_only"`` it is Conv(MSC(X)); with ``"mamba_only"`` Conv(Mamba(X)).
+  """
+
+  def __init__(self, channels: int, config: FDIOConfig, *, rngs: nnx.Rngs):
+    self.branches = config.branches
+    self.lp_kernel, self.lp_stride = config.lp_kernel, config.lp_stride
+    self.msc = (MultiScaleConv(channels, config.msc_kernels, config.se_reduction, rngs=rngs)
+                if config.branches != "mamba_only" else None)
+    self.mixer = (MambaVisionMixer(
+        channels, d_state=config.d_state, d_conv=config.d_conv, expand=config.expand,
+        scan_impl=config.scan_impl, scan_chunk=config.scan_chunk, scan_unroll=config.scan_unroll,
+        rngs=rngs) if config.branches != "conv_only" else None)
+    fused_in = channels * (2 if config.branches == "both" else 1)
+    self.fusion = Conv1d(fused_in, channels, config.fusion_kernel, rngs=rngs)
+
+  def __call__(self, x: jax.Array) -> jax.Array:
+    if self.branches == "conv_only":
+      return self.fusion(self.msc(x))
+    if self.branches == "mamba_only":
+      return self.fusion(self.mixer(x))
+    low, high = ops.laplacian_split(x, kernel_size=self.lp_kernel, stride=self.lp_stride)
+    return self.fusion(jnp.concatenate([self.msc(high), self.mixer(low)], axis=-1))
+
+
+class FDEBlock(nnx.Module):
+  """``x += FDE(norm(x)); x += MLP(norm(x))`` (the MLP if mlp_ratio > 0), (b, t, c) -> (b, t, c)."""
+
+  def __init__(self, channels: int, config: FDIOConfig, *, rngs: nnx.Rngs):
+    self.norm1 = make_norm(config.norm, channels, rngs=rngs)
+    self.fde = FDE(channels, config, rngs=rngs)
+    hidden = int(round(config.mlp_ratio * channels))
+    self.norm2 = make_norm(config.norm, channels, rngs=rngs) if hidden else None
+    self.mlp = Mlp(channels, hidden, rngs=rngs) if hidden else None
+
+  def __call__(self, x: jax.Array) -> jax.Array:
+    x = x + self.fde(self.norm1(x))
+    if self.mlp is not None:
+      x = x + self.mlp(self.norm2(x))
+    return x
+
+
+class FDIO(VelocityModel):
+  """FDIO network: (b, t, 6) IMU window -> (b, 2) mean velocity (m/s).
+
+  Input channels [gyro xyz (rad/s), acc xyz (m/s^2)] in the heading-agnostic frame, t = 200 at
+  200 Hz; output in the same frame. See `FDIOConfig` for every architectural choice.
+  """
+
+  def __init__(self, config: FDIOConfig, *, rngs: nnx.Rngs):
+    self.config = config
+    w = config.widths
+    self.stem = Conv1d(config.in_channels, w[0], config.stem_kernel, stride=config.stem_stride,
+                       use_bias=False, rngs=rngs)
+    self.stem_norm = make_norm(config.norm, w[0], rngs=rngs)
+    self.downsamples = nnx.List([
+        nnx.Sequential(Conv1d(w[i - 1], w[i], config.downsample_kernel, stride=2, use_bias=False,
+                              rngs=rngs), make_norm(config.norm, w[i], rngs=rngs))
+        for i in range(1, len(w))])
+    self.stages = nnx.List([
+        nnx.Sequential(*[FDEBlock(w[i], config, rngs=rngs) for _ in range(config.depths[i])])
+        for i in range(len(w))])
+    self.head_norm = make_norm(config.norm, w[-1], rngs=rngs)
+    self.dropout = nnx.Dropout(config.dropout, rngs=rngs)
+    self.head = nnx.Linear(w[-1], config.out_dim, rngs=rngs)
+
+  def __call__(self, x: jax.Array) -> jax.Array:
+    if x.ndim != 3 or x.shape[-1] != self.config.in_channels:
+      raise ValueError(f"FDIO expects (b, t, {self.config.in_channels}) windows, got {x.shape}")
+    h = jax.nn.gelu(self.stem_norm(self.stem(x)))
+    for i, stage in enumerate(self.stages):
+      if i > 0:
+        h = self.downsamples[i - 1](h)
+      h = stage(h)
+    h = jnp.mean(self.head_norm(h), axis=1)  # global average pool over time
+    return self.head(self.dropout(h)).astype(jnp.float32)

@@ -1,0 +1,43 @@
+"""Size and cost of a model: trainable parameters and FLOPs per window from XLA's cost analysis."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+from flax import nnx
+
+from fdio_jax.models.registry import MODEL_NAMES, build_model, model_config
+
+
+def count_params(model: nnx.Module) -> int:
+  """Number of trainable parameters (nnx.Param leaves; batch statistics are not counted)."""
+  return int(sum(p.size for p in jax.tree.leaves(nnx.state(model, nnx.Param))))
+
+
+def mflops_per_window(name: str, *, window: int = 200, channels: int = 6, **overrides) -> float:
+  """MFLOPs of one forward pass on one (1, window, channels) window in eval mode.
+
+  Counted by XLA's cost analysis of the compiled CPU forward. Loops are unrolled for the count
+  (`scan_unroll=True` where the model has it) because the cost analysis counts a while-loop body
+  once, whatever its trip count.
+  """
+  fields = {f.name for f in dataclasses.fields(model_config(name))}
+  if "scan_unroll" in fields:
+    overrides.setdefault("scan_unroll", True)
+  model = build_model(name, **overrides)
+  model.eval()
+  graphdef, state = nnx.split(model)
+  forward = lambda state, x: nnx.merge(graphdef, state)(x)
+  x = jax.ShapeDtypeStruct((1, window, channels), jnp.float32)
+  cost = jax.jit(forward).lower(state, x).compile().cost_analysis()
+  if isinstance(cost, (list, tuple)):  # older jax returned one dict per computation
+    cost = cost[0]
+  return float(cost["flops"]) / 1e6
+
+
+def model_table(names: tuple[str, ...] = MODEL_NAMES) -> list[dict]:
+  """One row per model: name, trainable parameters, MFLOPs per (1, 200, 6) window."""
+  return [{"name": n, "params": count_params(build_model(n)), "mflops": mflops_per_window(n)}
+          for n in names]

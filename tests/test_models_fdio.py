@@ -1,0 +1,116 @@
+"""FDIO and its ablations: shapes, finiteness, jit = eager, no retracing, train/eval modes."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from flax import nnx
+
+from fdio_jax.models import MODEL_NAMES, build_model
+from fdio_jax.models.summary import count_params
+
+FDIO_NAMES = ("fdio", "fdio_conv_only", "fdio_mamba_only")
+SMALL = dict(widths=(8, 8, 16, 16))
+
+
+def windows(b=3, t=200, seed=0):
+  return jnp.asarray(np.random.default_rng(seed).normal(size=(b, t, 6)), jnp.float32)
+
+
+def test_registry_lists_fdio_and_ablations():
+  assert set(FDIO_NAMES) <= set(MODEL_NAMES)
+
+
+@pytest.mark.parametrize("name", FDIO_NAMES)
+def test_full_width_model_runs_jitted(name):
+  model = build_model(name)
+  assert model.config.widths == (64, 128, 256, 512)
+  graphdef, state = nnx.split(model)
+  y = jax.jit(lambda s, x: nnx.merge(graphdef, s)(x))(state, windows(2))
+  assert y.shape == (2, 2) and y.dtype == jnp.float32 and np.all(np.isfinite(y))
+
+
+def test_ablations_drop_the_other_branch():
+  n_full, n_conv, n_mamba = (count_params(build_model(n, **SMALL)) for n in FDIO_NAMES)
+  assert n_conv < n_full and n_mamba < n_full
+  assert build_model("fdio_conv_only", **SMALL).stages[0].layers[0].fde.mixer is None
+  assert build_model("fdio_mamba_only", **SMALL).stages[0].layers[0].fde.msc is None
+
+
+@pytest.mark.parametrize("name", FDIO_NAMES)
+def test_forward_backward_finite_and_jit_matches_eager(name):
+  model = build_model(name, **SMALL)
+  model.eval()
+  x = windows()
+  eager = model(x)
+  graphdef, state = nnx.split(model)
+  jitted = jax.jit(lambda s, x: nnx.merge(graphdef, s)(x))(state, x)
+  np.testing.assert_allclose(jitted, eager, atol=1e-5, rtol=1e-5)
+
+  model.train()
+  target = jnp.ones((3, 2))
+  grads = nnx.grad(lambda m: m.loss(x, target)[0])(model)
+  leaves = jax.tree.leaves(grads)
+  assert leaves and all(np.all(np.isfinite(g)) for g in leaves)
+  assert sum(float(jnp.abs(g).sum()) for g in leaves) > 0
+
+
+def test_no_retracing_for_a_repeated_shape():
+  model = build_model("fdio", **SMALL)
+  model.eval()
+  graphdef, state = nnx.split(model)
+  traces = []
+
+  @jax.jit
+  def forward(state, x):
+    traces.append(x.shape)
+    return nnx.merge(graphdef, state)(x)
+
+  for seed in range(3):
+    forward(state, windows(seed=seed)).block_until_ready()
+  assert len(traces) == 1
+
+
+def test_eval_is_deterministic_and_per_window():
+  model = build_model("fdio", **SMALL)
+  model.eval()
+  x = windows(4)
+  np.testing.assert_array_equal(model(x), model(x))
+  # Eval-mode BatchNorm uses running statistics: a window's output ignores its batch-mates.
+  np.testing.assert_allclose(model(x[:1]), model(x)[:1], atol=1e-5)
+
+
+def test_train_mode_differs_only_through_dropout_and_batch_statistics():
+  # Without dropout and with LayerNorm, nothing depends on the mode.
+  model = build_model("fdio", norm="layer", dropout=0.0, **SMALL)
+  x = windows()
+  model.train()
+  y_train = model(x)
+  model.eval()
+  np.testing.assert_allclose(model(x), y_train, atol=1e-6)
+
+  # With dropout, two training calls differ; eval calls do not.
+  model = build_model("fdio", norm="layer", dropout=0.5, **SMALL)
+  model.train()
+  assert not np.allclose(model(x), model(x))
+  model.eval()
+  np.testing.assert_array_equal(model(x), model(x))
+
+  # With BatchNorm, a training call updates the running statistics; an eval call does not.
+  model = build_model("fdio", dropout=0.0, **SMALL)
+  stats = lambda m: jax.tree.leaves(nnx.state(m, nnx.BatchStat))
+  before = [np.asarray(s) for s in stats(model)]
+  model.eval()
+  model(x)
+  assert all(np.array_equal(a, b) for a, b in zip(before, stats(model)))
+  model.train()
+  model(x)
+  assert not all(np.array_equal(a, b) for a, b in zip(before, stats(model)))
+
+
+def test_unknown_model_and_field_are_clear_errors():
+  from fdio_jax.errors import ConfigError
+  with pytest.raises(ConfigError, match="unknown model"):
+    build_model("fdio_xl")
+  with pytest.raises(ConfigError, match="no config field"):
+    build_model("fdio", width=3)
