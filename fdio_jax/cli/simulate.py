@@ -1,0 +1,24 @@
+"""`fdio simulate --out DIR --sequences N --minutes M --seed S`: synthetic dual-device walks."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def register(subparsers) -> None:
+  parser = subparsers.add_parser(
+      "simulate", help="write synthetic chest-fixed (FD) + freely carried (MD) walks, RoNIN layout")
+  parser.add_argument("--out", required=True, help="output folder (must not exist or be empty)")
+  parser.add_argument("--sequences", type=int, default=10, help="walks (two devices each)")
+  parser.add_argument("--minutes", type=float, default=2.0, help="duration of each walk")
+  parser.add_argument("--seed", type=int, default=0)
+  parser.set_defaults(func=_simulate)
+
+
+def _simulate(args: argparse.Namespace) -> int:
+  from fdio_jax.data.simulate import simulate
+
+  out = simulate(args.out, sequences=args.sequences, minutes=args.minutes, seed=args.seed)
+  print(f"wrote {2 * args.sequences} sequences ({args.sequences} walks x FD/MD) and "
+        f"train/val/test.txt to {out}")
+  return 0
