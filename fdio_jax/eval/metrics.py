@@ -1,0 +1,175 @@
+"""Trajectory metrics ATE, RTE and PDE for one planar trajectory, with masks for padded batches.
+
+Shape legend: N = samples of one trajectory. `est` and `gt` are (N, 2) positions in metres, in the
+same frame, at the same timestamps. `mask` (N,) bool marks the real samples of a padded trajectory:
+the valid samples must come first (padding at the end), as `pad_batch` lays them out. Every function
+here is a kernel for one trajectory; vmap it (`trajectory_metrics_batch`) for a padded batch.
+
+Conventions (REFERENCE.md section 5); every reported number says which one it uses:
+- "ronin" (RoNIN, IMUNet, DeepILS): RMS over all N x 2 coordinates of the error.
+- "norm" (RNIN, evo's APE/RPE translation RMSE): RMS over N of the error's Euclidean norm.
+  For planar errors norm = ronin * sqrt(2) exactly.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+
+CONVENTIONS = ("ronin", "norm")
+ALIGNMENTS = (None, "umeyama", "umeyama_scale")
+
+
+def _check_pair(est: jax.Array, gt: jax.Array, mask: jax.Array | None) -> jax.Array:
+  if est.ndim != 2 or est.shape[1] != 2:
+    raise ValueError(f"est must be (N, 2) positions in m, got shape {est.shape}")
+  if gt.shape != est.shape:
+    raise ValueError(f"gt must have est's shape {est.shape}, got {gt.shape}")
+  if mask is None:
+    return jnp.ones(est.shape[:1], bool)
+  if mask.shape != est.shape[:1]:
+    raise ValueError(f"mask must be (N,) = {est.shape[:1]}, got shape {mask.shape}")
+  return mask.astype(bool)
+
+
+def _rms(err: jax.Array, mask: jax.Array, convention: str) -> jax.Array:
+  """RMS of (N, 2) errors over the masked rows, per `convention`."""
+  if convention not in CONVENTIONS:
+    raise ValueError(f"convention must be one of {CONVENTIONS}, got {convention!r}")
+  sq = jnp.sum(jnp.where(mask[:, None], jnp.square(err), 0.0))
+  count = jnp.sum(mask).astype(err.dtype)
+  # "ronin" averages over coordinates (2 per row), "norm" over rows.
+  return jnp.sqrt(sq / (count * 2 if convention == "ronin" else count))
+
+
+def umeyama_2d(est: jax.Array, gt: jax.Array, *, with_scale: bool = False,
+               mask: jax.Array | None = None) -> tuple[jax.Array, jax.Array, jax.Array]:
+  """Least-squares similarity transform taking est onto gt: gt ~ c R est + t.
+
+  Umeyama, "Least-squares estimation of transformation parameters between two point patterns",
+  IEEE PAMI 1991, specialised to the plane: the optimal proper rotation maximises
+  sum gc . R ec over centred points, whose maximiser is the angle atan2(sum ec x gc, sum ec . gc);
+  the maximum is Umeyama's tr(DS), so the scale is that over sum |ec|^2. This is Umeyama's
+  constrained solution (det R = +1) without an SVD. Rotations are about the vertical only; evo,
+  which aligns in 3D, may instead flip z and mirror the plane when a mirror image fits better.
+
+  Args:
+    est, gt: (N, 2) positions, m. mask: (N,) bool, rows to fit (default all).
+    with_scale: also fit the scale c (else c = 1).
+
+  Returns:
+    (R (2, 2), t (2,) m, c scalar).
+  """
+  mask = _check_pair(est, gt, mask)
+  w = mask.astype(est.dtype)[:, None]
+  count = jnp.sum(w)
+  mu_e = jnp.sum(w * est, axis=0, keepdims=True) / count
+  mu_g = jnp.sum(w * gt, axis=0, keepdims=True) / count
+  ec = (est - mu_e) * w
+  gc = (gt - mu_g) * w
+  dot = jnp.sum(ec * gc)
+  cross = jnp.sum(ec[:, 0] * gc[:, 1] - ec[:, 1] * gc[:, 0])
+  angle = jnp.arctan2(cross, dot)
+  cos, sin = jnp.cos(angle), jnp.sin(angle)
+  rot = jnp.stack([jnp.stack([cos, -sin]), jnp.stack([sin, cos])])
+  scale = jnp.hypot(dot, cross) / jnp.sum(jnp.square(ec)) if with_scale else jnp.ones((), est.dtype)
+  return rot, (mu_g - scale * mu_e @ rot.T)[0], scale
+
+
+def ate(est: jax.Array, gt: jax.Array, *, convention: str = "ronin", align: str | None = None,
+        mask: jax.Array | None = None) -> jax.Array:
+  """Absolute trajectory error, m: RMS of est - gt over the trajectory.
+
+  Args:
+    est, gt: (N, 2) positions, m, same frame and timestamps.
+    convention: "ronin" (RMS over coordinates) or "norm" (RMS of the Euclidean error; evo's APE).
+    align: None (RoNIN's and the paper's: no alignment, the estimate starts at the true start),
+      "umeyama" (rotation about z + translation, as evo's `--align`) or "umeyama_scale" (also
+      scale, as evo's `--align --correct_scale`), fitted on the masked samples.
+    mask: (N,) bool, real samples (default all).
+
+  Returns:
+    Scalar ATE in metres.
+  """
+  if align not in ALIGNMENTS:
+    raise ValueError(f"align must be one of {ALIGNMENTS}, got {align!r}")
+  mask = _check_pair(est, gt, mask)
+  if align is not None:
+    rot, trans, scale = umeyama_2d(est, gt, with_scale=align == "umeyama_scale", mask=mask)
+    est = scale * est @ rot.T + trans[None]
+  return _rms(est - gt, mask, convention)
+
+
+def rte(est: jax.Array, gt: jax.Array, *, delta: int, convention: str = "ronin",
+        mask: jax.Array | None = None) -> jax.Array:
+  """Relative trajectory error over `delta` samples, m (RoNIN's definition).
+
+  RMS over every start i of (est[i + delta] - est[i]) - (gt[i + delta] - gt[i]). RoNIN's rule for
+  a trajectory of n <= delta samples: use delta' = n - 1 instead and scale the result by delta / n,
+  an extrapolation of the drift to delta samples. (RoNIN's code switches at n < delta and returns
+  NaN at n == delta; n == delta here takes the short-trajectory branch, with scale 1.)
+
+  Args:
+    est, gt: (N, 2) positions, m. mask: (N,) bool, real samples, leading (default all).
+    delta: samples between the two ends of each pair (RoNIN: one minute, 12000 at 200 Hz).
+    convention: "ronin" or "norm" (evo's RPE translation RMSE with all pairs at delta frames, for
+      identity orientations: evo's error is in the local frame of the pose at i).
+
+  Returns:
+    Scalar RTE in metres.
+  """
+  if int(delta) < 1:
+    raise ValueError(f"delta must be a positive number of samples, got {delta}")
+  mask = _check_pair(est, gt, mask)
+  n = jnp.sum(mask)
+  short = n <= delta
+  d = jnp.where(short, n - 1, delta)
+  i = jnp.arange(est.shape[0])
+  j = jnp.minimum(i + d, est.shape[0] - 1)
+  err = (est[j] - est) - (gt[j] - gt)
+  value = _rms(err, i + d < n, convention)
+  return value * jnp.where(short, delta / n.astype(value.dtype), 1.0)
+
+
+def pde(est: jax.Array, gt: jax.Array, *, mask: jax.Array | None = None) -> jax.Array:
+  """Position drift error (unitless): ||est[-1] - gt[-1]|| / length of the true trajectory.
+
+  The paper defines it in words only; this is that text: the end-point drift divided by
+  sum_i ||gt[i + 1] - gt[i]||, with [-1] the last real sample.
+
+  Args:
+    est, gt: (N, 2) positions, m. mask: (N,) bool, real samples, leading (default all).
+  """
+  mask = _check_pair(est, gt, mask)
+  last = jnp.sum(mask) - 1
+  steps = jnp.linalg.norm(jnp.diff(gt, axis=0), axis=-1)
+  length = jnp.sum(jnp.where(mask[1:], steps, 0.0))
+  return jnp.linalg.norm(est[last] - gt[last]) / length
+
+
+def trajectory_metrics(est: jax.Array, gt: jax.Array, mask: jax.Array, *, rte_delta: int
+                       ) -> dict[str, jax.Array]:
+  """Every metric the reports show, for one trajectory: a dict of scalars.
+
+  Keys name the convention: ate_ronin, ate_norm, ate_umeyama_norm (rigid Umeyama alignment),
+  rte_ronin, rte_norm (over rte_delta samples, RoNIN's rule), pde; plus length_m (true path length).
+  """
+  steps = jnp.linalg.norm(jnp.diff(gt, axis=0), axis=-1)
+  return {
+      "ate_ronin": ate(est, gt, convention="ronin", mask=mask),
+      "ate_norm": ate(est, gt, convention="norm", mask=mask),
+      "ate_umeyama_norm": ate(est, gt, convention="norm", align="umeyama", mask=mask),
+      "rte_ronin": rte(est, gt, delta=rte_delta, convention="ronin", mask=mask),
+      "rte_norm": rte(est, gt, delta=rte_delta, convention="norm", mask=mask),
+      "pde": pde(est, gt, mask=mask),
+      "length_m": jnp.sum(jnp.where(mask[1:], steps, 0.0)),
+  }
+
+
+@functools.partial(jax.jit, static_argnames=("rte_delta",))
+def trajectory_metrics_batch(est: jax.Array, gt: jax.Array, mask: jax.Array, *, rte_delta: int
+                             ) -> dict[str, jax.Array]:
+  """`trajectory_metrics` over a padded batch: (B, N, 2), (B, N, 2), (B, N) -> dict of (B,)."""
+  return jax.vmap(functools.partial(trajectory_metrics, rte_delta=rte_delta))(est, gt, mask)

@@ -1,0 +1,176 @@
+"""Integrator: analytic cases, convergence order, RoNIN's reconstruction, padded batch vs loop."""
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from jax.test_util import check_grads
+from scipy.interpolate import interp1d
+
+from fdio_jax.eval import (
+    ate, evaluate_batch, integrate_velocities, integrate_velocities_batch, pad_batch,
+    trajectory_metrics)
+
+RATE_HZ = 200.0
+WINDOW = 200
+
+
+def uniform_times(n: int, jitter: float = 0.0, seed: int = 0) -> np.ndarray:
+  """n timestamps at 200 Hz from an arbitrary clock offset, optionally jittered (s)."""
+  rng = np.random.default_rng(seed)
+  return 1234.5 + np.arange(n) / RATE_HZ + rng.uniform(-jitter, jitter, n) / RATE_HZ
+
+
+def starts_for(n: int, stride: int) -> np.ndarray:
+  return np.arange(0, n - WINDOW, stride)
+
+
+@pytest.mark.parametrize("method", ["trapezoid", "euler"])
+@pytest.mark.parametrize("jitter", [0.0, 0.3])
+def test_constant_velocity_is_exact(method, jitter):
+  n, v, origin = 3001, np.array([1.3, -0.4]), np.array([2.0, 5.0])
+  t = uniform_times(n, jitter)
+  starts = starts_for(n, 10)
+  with jax.enable_x64(True):
+    est = integrate_velocities(jnp.tile(jnp.asarray(v), (len(starts), 1)), jnp.asarray(t),
+                               jnp.asarray(starts), jnp.asarray(origin), method=method)
+  np.testing.assert_allclose(np.asarray(est), origin + (t - t[0])[:, None] * v, rtol=0, atol=1e-11)
+
+
+def analytic(t):
+  """A smooth planar walk: velocity (m/s) and its exact integral from 0 (m) at times t (s)."""
+  w1, w2 = 2 * np.pi * 0.4, 2 * np.pi * 0.15
+  vel = np.stack([1.0 + 0.5 * np.cos(w1 * t), 0.8 * np.sin(w2 * t)], axis=-1)
+  pos = np.stack([t + 0.5 * np.sin(w1 * t) / w1, 0.8 * (1 - np.cos(w2 * t)) / w2], axis=-1)
+  return vel, pos
+
+
+@pytest.mark.parametrize("method,order", [("trapezoid", 2.0), ("euler", 1.0)])
+def test_convergence_order_in_window_stride(method, order):
+  # Window velocities are the exact velocity at each window's centre, so the only error is the
+  # integrator's; it is measured between the first and last centres (outside, velocity is held).
+  strides = np.array([80, 40, 20, 10])
+  n = WINDOW + 1 + 80 * 50  # the last window start is the same for every stride
+  t = np.arange(n) / RATE_HZ
+  _, pos = analytic(t)
+  inside = slice(WINDOW // 2, n - WINDOW // 2)
+  errors = []
+  with jax.enable_x64(True):
+    integrate = jax.jit(functools.partial(integrate_velocities, method=method))
+    for stride in strides:
+      starts = starts_for(n, stride)
+      vel, _ = analytic(t[starts + WINDOW // 2])
+      est = np.asarray(integrate(jnp.asarray(vel), jnp.asarray(t), jnp.asarray(starts), jnp.zeros(2)))
+      drift = (est - est[WINDOW // 2]) - (pos - pos[WINDOW // 2])
+      errors.append(np.abs(drift[inside]).max())
+  slope = np.polyfit(np.log(strides / RATE_HZ), np.log(errors), 1)[0]
+  assert abs(slope - order) < 0.15, (slope, errors)
+
+
+def ronin_reconstruction_reference(vel, t, starts, origin):
+  """RoNIN's reconstruction as REFERENCE.md section 4/5 describes it, in float64 NumPy/SciPy."""
+  step = np.mean(t[starts[1:]] - t[starts[:-1]])
+  pos = np.concatenate([origin[None], origin + np.cumsum(vel * step, axis=0)])
+  pos = np.concatenate([pos, pos[-1:]])
+  knots = np.concatenate([[t[0] - 1e-6], t[starts], [t[-1] + 1e-6]])
+  return interp1d(knots, pos, axis=0)(t)
+
+
+def test_ronin_placement_reproduces_ronin_reconstruction():
+  rng = np.random.default_rng(1)
+  n = 4000
+  t = uniform_times(n, 0.3)
+  starts = starts_for(n, 10)
+  vel = rng.normal(0.0, 1.0, size=(len(starts), 2))
+  origin = np.array([0.5, -1.0])
+  with jax.enable_x64(True):
+    est = integrate_velocities(jnp.asarray(vel), jnp.asarray(t), jnp.asarray(starts),
+                               jnp.asarray(origin), placement="ronin")
+  np.testing.assert_allclose(np.asarray(est), ronin_reconstruction_reference(vel, t, starts, origin),
+                             rtol=0, atol=1e-9)
+
+
+def test_ronin_placement_leads_where_centre_placement_does_not():
+  # Exact window means of a 1 m/s walk round a circle every 50 s (window averaging shortens the
+  # velocity by 0.07 %). RoNIN's position at t is the true displacement from 0.5 s to t + 0.55 s
+  # (sums of window velocities that start at their windows' starts, one stride ahead), so its error
+  # is 0.55 u(t) - 0.5 u(0) for heading u: RMS over whole turns sqrt((0.55^2 + 0.5^2) / 2) = 0.526 m
+  # per axis. The centre placement has no such floor.
+  n = 200 * 100 + 1
+  t = np.arange(n) / RATE_HZ
+  heading = 2 * np.pi * t / 50.0
+  pos = np.stack([np.sin(heading), 1 - np.cos(heading)], axis=-1) * 50.0 / (2 * np.pi)
+  starts = starts_for(n, 10)
+  vel = (pos[starts + WINDOW] - pos[starts]) / (t[starts + WINDOW] - t[starts])[:, None]
+  args = (jnp.asarray(vel, jnp.float32), jnp.asarray(t, jnp.float32), jnp.asarray(starts),
+          jnp.asarray(pos[0], jnp.float32))
+  centre = float(ate(integrate_velocities(*args), jnp.asarray(pos, jnp.float32)))
+  ronin = float(ate(integrate_velocities(*args, placement="ronin"), jnp.asarray(pos, jnp.float32)))
+  assert centre < 0.02 and abs(ronin - 0.526) < 0.03, (centre, ronin)
+
+
+def test_gradient_through_integration_and_ate():
+  n = 801
+  t = jnp.asarray(uniform_times(n, 0.3))
+  starts = jnp.asarray(starts_for(n, 10))
+  rng = np.random.default_rng(2)
+  with jax.enable_x64(True):
+    vel = jnp.asarray(rng.normal(size=(len(starts), 2)))
+    gt = jnp.asarray(np.cumsum(rng.normal(0, 0.01, size=(n, 2)), axis=0))
+    for placement in ("centre", "ronin"):
+      loss = jax.jit(lambda v: ate(integrate_velocities(v, t, starts, gt[0], placement=placement), gt))
+      check_grads(loss, (vel,), order=1, modes=("rev",))
+
+
+def random_split(seed: int, lengths=(2000, 1177, 950)):
+  """Sequences of different lengths: timestamps (s), window starts, velocities (m/s), true walks."""
+  rng = np.random.default_rng(seed)
+  seqs = []
+  for i, n in enumerate(lengths):
+    t = uniform_times(n, 0.3, seed=i)
+    starts = starts_for(n, 10)
+    vel = rng.normal(0.0, 1.0, size=(len(starts), 2)).astype(np.float32)
+    gt = np.cumsum(rng.normal(0.0, 0.005, size=(n, 2)), axis=0).astype(np.float32)
+    seqs.append(((t - t[0]).astype(np.float32), starts, vel, gt))
+  return seqs
+
+
+@pytest.mark.parametrize("placement,method", [("centre", "trapezoid"), ("centre", "euler"),
+                                              ("ronin", "trapezoid")])
+def test_padded_batch_equals_per_sequence_loop(placement, method):
+  seqs = random_split(3)
+  t, n_samples = pad_batch([s[0] for s in seqs], multiple=256)
+  starts, n_windows = pad_batch([s[1] for s in seqs])
+  vel, _ = pad_batch([s[2] for s in seqs])
+  gt, _ = pad_batch([s[3] for s in seqs], multiple=256)
+  est_b = integrate_velocities_batch(jnp.asarray(vel), jnp.asarray(t), jnp.asarray(starts),
+                                     jnp.asarray(gt[:, 0]), jnp.asarray(n_windows),
+                                     placement=placement, method=method)
+  est_e, metrics_b = evaluate_batch(jnp.asarray(vel), jnp.asarray(t), jnp.asarray(starts),
+                                    jnp.asarray(n_windows), jnp.asarray(gt), jnp.asarray(n_samples),
+                                    placement=placement, method=method, rte_delta=1000)
+  np.testing.assert_array_equal(np.asarray(est_b), np.asarray(est_e))
+
+  @jax.jit
+  def one_sequence(v, ts, st, g):
+    est = integrate_velocities(v, ts, st, g[0], placement=placement, method=method)
+    return est, trajectory_metrics(est, g, jnp.ones(ts.shape, bool), rte_delta=1000)
+
+  for b, (ts, st, v, g) in enumerate(seqs):
+    est, single = one_sequence(jnp.asarray(v), jnp.asarray(ts), jnp.asarray(st), jnp.asarray(g))
+    np.testing.assert_allclose(np.asarray(est_b[b, :len(ts)]), np.asarray(est), rtol=1e-5, atol=1e-4)
+    for key, value in single.items():
+      np.testing.assert_allclose(float(metrics_b[key][b]), float(value), rtol=1e-4, err_msg=key)
+
+
+def test_bad_options_and_shapes_raise():
+  t, starts, vel, gt = random_split(0, (900,))[0]
+  args = (jnp.asarray(vel), jnp.asarray(t), jnp.asarray(starts), jnp.asarray(gt[0]))
+  with pytest.raises(ValueError, match="placement"):
+    integrate_velocities(*args, placement="start")
+  with pytest.raises(ValueError, match="method"):
+    integrate_velocities(*args, method="simpson")
+  with pytest.raises(ValueError, match=r"\(W, 2\)"):
+    integrate_velocities(jnp.zeros((5, 3)), *args[1:])

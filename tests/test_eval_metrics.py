@@ -1,0 +1,128 @@
+"""ATE / RTE / PDE against evo (float64), RoNIN's rules, and masked batches against the loop."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from fdio_jax.eval import ate, pde, rte, trajectory_metrics, trajectory_metrics_batch
+
+evo_metrics = pytest.importorskip("evo.core.metrics")
+from evo.core.trajectory import PoseTrajectory3D  # noqa: E402
+from evo.main_ape import ape as evo_ape  # noqa: E402
+from evo.main_rpe import rpe as evo_rpe  # noqa: E402
+
+RTOL = 1e-9
+
+
+def random_pair(seed: int, n: int = 400):
+  """A random planar walk (m) and an estimate of it: rotated, shifted, rescaled and noisy.
+
+  The estimate is a proper rigid (+scale) image of the truth plus noise, so the best alignment is a
+  rotation: evo aligns in 3D and could otherwise flip z to mirror the plane (see `umeyama_2d`).
+  """
+  rng = np.random.default_rng(seed)
+  gt = np.cumsum(rng.normal(0.0, 0.1, size=(n, 2)), axis=0)
+  angle, scale = rng.uniform(-np.pi, np.pi), rng.uniform(0.8, 1.2)
+  rot = np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
+  est = scale * gt @ rot.T + rng.normal(0.0, 2.0, size=2) + rng.normal(0.0, 0.3, size=(n, 2))
+  return est, gt
+
+
+def evo_traj(xy: np.ndarray) -> PoseTrajectory3D:
+  """Planar positions as an evo trajectory: z = 0, identity orientations, 200 Hz stamps."""
+  n = len(xy)
+  quat = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
+  return PoseTrajectory3D(positions_xyz=np.c_[xy, np.zeros(n)], orientations_quat_wxyz=quat,
+                          timestamps=np.arange(n) / 200.0)
+
+
+def evo_ape_rmse(est, gt, *, align=False, correct_scale=False):
+  result = evo_ape(evo_traj(gt), evo_traj(est), evo_metrics.PoseRelation.translation_part,
+                   align=align, correct_scale=correct_scale)
+  return result.stats["rmse"]
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("align,evo_kwargs", [
+    (None, {}), ("umeyama", {"align": True}), ("umeyama_scale", {"align": True, "correct_scale": True})])
+def test_ate_matches_evo_ape(seed, align, evo_kwargs):
+  est, gt = random_pair(seed)
+  expected = evo_ape_rmse(est, gt, **evo_kwargs)
+  with jax.enable_x64(True):
+    norm = float(ate(jnp.asarray(est), jnp.asarray(gt), convention="norm", align=align))
+    ronin = float(ate(jnp.asarray(est), jnp.asarray(gt), convention="ronin", align=align))
+  np.testing.assert_allclose(norm, expected, rtol=RTOL)
+  np.testing.assert_allclose(ronin, expected / np.sqrt(2.0), rtol=RTOL)
+
+
+@pytest.mark.parametrize("seed,delta", [(0, 1), (1, 37), (2, 250)])
+def test_rte_matches_evo_rpe_all_pairs(seed, delta):
+  est, gt = random_pair(seed)
+  result = evo_rpe(evo_traj(gt), evo_traj(est), evo_metrics.PoseRelation.translation_part,
+                   delta=delta, delta_unit=evo_metrics.Unit.frames, all_pairs=True)
+  expected = result.stats["rmse"]
+  with jax.enable_x64(True):
+    norm = float(rte(jnp.asarray(est), jnp.asarray(gt), delta=delta, convention="norm"))
+    ronin = float(rte(jnp.asarray(est), jnp.asarray(gt), delta=delta, convention="ronin"))
+  np.testing.assert_allclose(norm, expected, rtol=RTOL)
+  np.testing.assert_allclose(ronin, expected / np.sqrt(2.0), rtol=RTOL)
+
+
+def ronin_rte_reference(est, gt, delta):
+  """RoNIN's compute_ate_rte RTE branch, re-derived in NumPy (scale rule for short sequences)."""
+  n = len(est)
+  d = n - 1 if n <= delta else delta
+  err = est[d:] + gt[:-d] - est[:-d] - gt[d:]
+  return np.sqrt(np.mean(err**2)) * (delta / n if n <= delta else 1.0)
+
+
+@pytest.mark.parametrize("n,delta", [(400, 399), (400, 400), (400, 1000), (400, 12000)])
+def test_rte_short_sequence_rule(n, delta):
+  est, gt = random_pair(3, n)
+  with jax.enable_x64(True):
+    value = float(rte(jnp.asarray(est), jnp.asarray(gt), delta=delta))
+  np.testing.assert_allclose(value, ronin_rte_reference(est, gt, delta), rtol=RTOL)
+
+
+def test_pde_and_unaligned_ate_by_hand():
+  gt = np.array([[0.0, 0.0], [3.0, 0.0], [3.0, 4.0]])
+  est = np.array([[0.0, 0.0], [3.0, 1.0], [6.0, 8.0]])
+  with jax.enable_x64(True):
+    np.testing.assert_allclose(float(pde(jnp.asarray(est), jnp.asarray(gt))), 5.0 / 7.0, rtol=RTOL)
+    np.testing.assert_allclose(float(ate(jnp.asarray(est), jnp.asarray(gt))),
+                               np.sqrt((1.0 + 9.0 + 16.0) / 6.0), rtol=RTOL)
+
+
+def test_alignment_recovers_a_similarity_exactly():
+  _, gt = random_pair(4)
+  angle = 2.5
+  rot = np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
+  est = 1.3 * gt @ rot.T + np.array([5.0, -2.0])
+  with jax.enable_x64(True):
+    assert float(ate(jnp.asarray(est), jnp.asarray(gt), align="umeyama_scale")) < 1e-12
+    assert float(ate(jnp.asarray(est), jnp.asarray(gt), align="umeyama")) > 0.1
+
+
+def test_masked_batch_equals_per_sequence_loop():
+  lengths = [400, 250, 31]
+  pairs = [random_pair(s, n) for s, n in enumerate(lengths)]
+  size = max(lengths)
+  est = np.stack([np.pad(e, ((0, size - len(e)), (0, 0)), constant_values=7.0) for e, _ in pairs])
+  gt = np.stack([np.pad(g, ((0, size - len(g)), (0, 0)), constant_values=-3.0) for _, g in pairs])
+  mask = np.arange(size)[None] < np.array(lengths)[:, None]
+  batch = trajectory_metrics_batch(jnp.asarray(est, jnp.float32), jnp.asarray(gt, jnp.float32),
+                                   jnp.asarray(mask), rte_delta=100)
+  for b, (e, g) in enumerate(pairs):
+    single = trajectory_metrics(jnp.asarray(e, jnp.float32), jnp.asarray(g, jnp.float32),
+                                jnp.ones(len(e), bool), rte_delta=100)
+    for key, value in single.items():
+      np.testing.assert_allclose(float(batch[key][b]), float(value), rtol=2e-5, err_msg=key)
+
+
+def test_shape_errors_name_the_shape():
+  with pytest.raises(ValueError, match=r"\(N, 2\).*\(5, 3\)"):
+    ate(jnp.zeros((5, 3)), jnp.zeros((5, 3)))
+  with pytest.raises(ValueError, match="convention"):
+    ate(jnp.zeros((5, 2)), jnp.zeros((5, 2)), convention="l2")
+
