@@ -64,15 +64,16 @@ class Walk:
         length, v = rng.uniform(4.0, 15.0), rng.uniform(0.5, 1.8)
       seg = (tk >= t) & (tk < t + length)
       speed[seg] = v
-      turn = rng.uniform(-np.pi, np.pi) if rng.uniform() < 0.7 else 0.0
+      turn = rng.uniform(-np.pi, np.pi) if t > 2.0 and rng.uniform() < 0.7 else 0.0
       ramp = np.clip((tk[seg] - t) / rng.uniform(1.5, 3.0), 0.0, 1.0)
       heading[seg] = h + turn * ramp
       h += turn
       t += length
     heading[tk >= t] = h
-    speed[tk < 1.0] = 0.0  # start at rest
     # Gaussian smoothing makes the control signals gait-like; the quintic splines make them smooth.
-    speed = gaussian_filter1d(speed, 0.8 * _KNOT_HZ, mode="nearest")
+    # The walker stands still for the first second (a rest to calibrate against), then sets off.
+    ramp = np.clip((tk - 1.0) / 2.0, 0.0, 1.0)
+    speed = gaussian_filter1d(speed, 0.8 * _KNOT_HZ, mode="nearest") * ramp * ramp * (3 - 2 * ramp)
     heading = gaussian_filter1d(heading, 0.4 * _KNOT_HZ, mode="nearest")
     self._speed = make_interp_spline(tk, speed, k=5)
     self._heading = make_interp_spline(tk, heading, k=5)
