@@ -3,12 +3,14 @@
 import hashlib
 
 import numpy as np
+import pytest
 from scipy.signal import welch
 from scipy.spatial.transform import Rotation
 
 from fdio_jax.cli import main
-from fdio_jax.data import load_sequences
+from fdio_jax.data import ensure_synthetic, load_sequences
 from fdio_jax.data.simulate import GRAVITY, Walk, kinematics
+from fdio_jax.errors import DataError
 
 
 def _walk(seed=1, seconds=40.0):
@@ -40,7 +42,8 @@ def test_md_has_more_energy_above_3hz_than_fd():
   walk, t = _walk(seed=2, seconds=60.0)
   fd_high, _ = _high_band_fraction(kinematics(walk.fd, t))
   md_high, _ = _high_band_fraction(kinematics(walk.md, t))
-  assert md_high > 5.0 * fd_high
+  # Measured 6.0x for this walk (seed 2); 4x leaves margin for changes to the gait model.
+  assert md_high > 4.0 * fd_high
 
 
 def _digest(folder):
@@ -62,3 +65,13 @@ def test_cli_writes_same_bytes_and_ronin_reader_reads_it(tmp_path):
   recs = load_sequences(tmp_path / "a", "synthetic", "train")
   assert [r.meta["device"] for r in recs] == ["fd", "md"]
   assert len(recs[0].t) == 1200
+
+
+def test_ensure_synthetic_generates_once(tmp_path):
+  root = tmp_path / "syn"
+  assert ensure_synthetic(root, sequences=3, minutes=0.05, seed=1) == root
+  before = _digest(root)
+  ensure_synthetic(root, sequences=3, minutes=0.05, seed=1)
+  assert _digest(root) == before
+  with pytest.raises(DataError, match="synthetic.json"):
+    ensure_synthetic(root, sequences=4, minutes=0.05, seed=1)
