@@ -1,0 +1,59 @@
+"""`fdio compare W1 W2 ... [--split NAME] [--out DIR]`: several evaluated runs in one table and plots.
+
+Reads W/eval/<split>/ as `fdio evaluate` wrote it for each workdir.
+"""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+
+from fdio_jax.errors import FdioError
+
+
+def register(subparsers) -> None:
+  parser = subparsers.add_parser("compare", help="compare evaluated workdirs on one split")
+  parser.add_argument("workdirs", nargs="+", help="workdirs already run through `fdio evaluate`")
+  parser.add_argument("--split", default=None,
+                      help="the split folder under W/eval (default: the only one all runs have)")
+  parser.add_argument("--out", default=None, help="output folder (default: ./compare_<split>)")
+  parser.add_argument("--labels", nargs="+", default=None, help="names of the runs (default: folder names)")
+  parser.set_defaults(func=_compare)
+
+
+def _common_split(workdirs: list[pathlib.Path]) -> str:
+  sets = [{p.parent.name for p in (w / "eval").glob("*/results.json")} for w in workdirs]
+  for w, s in zip(workdirs, sets):
+    if not s:
+      raise FdioError(f"{w}: no eval/<split>/results.json; run `fdio evaluate --workdir {w}` first")
+  common = sorted(set.intersection(*sets))
+  if len(common) != 1:
+    raise FdioError(f"the runs share the evaluated splits {common or 'none'}; choose one with --split")
+  return common[0]
+
+
+def _labels(workdirs: list[pathlib.Path], given: list[str] | None) -> list[str]:
+  if given is not None:
+    if len(given) != len(workdirs):
+      raise FdioError(f"--labels names {len(given)} runs, but {len(workdirs)} workdirs were given")
+    return given
+  names = [w.resolve().name for w in workdirs]
+  # Folder names can repeat (runs/a/best, runs/b/best): fall back to the paths as given.
+  return names if len(set(names)) == len(names) else [str(w) for w in workdirs]
+
+
+def _compare(args: argparse.Namespace) -> int:
+  from fdio_jax.eval import compare_runs, load_report
+
+  workdirs = [pathlib.Path(w) for w in args.workdirs]
+  split = args.split if args.split is not None else _common_split(workdirs)
+  runs = {}
+  for label, w in zip(_labels(workdirs, args.labels), workdirs):
+    folder = w / "eval" / split
+    if not (folder / "results.json").exists():
+      raise FdioError(f"{folder}: no results.json; run `fdio evaluate --workdir {w} --split {split}`")
+    runs[label] = load_report(folder)
+  out = pathlib.Path(args.out) if args.out is not None else pathlib.Path(f"compare_{split}")
+  print(compare_runs(runs, out), end="")
+  print(f"tables and figures in {out}")
+  return 0
