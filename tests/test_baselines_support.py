@@ -20,7 +20,7 @@ def synthetic_batch(batch: int = 16, window: int = 200, seed: int = 0) -> tuple[
 
 
 def train_losses(model: nnx.Module, x: jax.Array, y: jax.Array, steps: int = 8,
-                 lr: float = 1e-3) -> list[float]:
+                 lr: float = 1e-2) -> list[float]:
   """Runs `steps` Adam steps of ``model.loss`` on one fixed batch (train mode); returns the losses."""
   model.train()
   optimizer = nnx.Optimizer(model, optax.adam(lr), wrt=nnx.Param)

@@ -1,0 +1,130 @@
+"""TLIO, RNIN-VIO and IMUNet baselines: parameter counts, contract, losses, training on synthetic data."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from flax import nnx
+
+from fdio_jax.models.imunet import IMUNet, IMUNetConfig
+from fdio_jax.models.resnet1d import count_params, gaussian_nll
+from fdio_jax.models.rnin import RNIN, LSTM, RNINConfig
+from fdio_jax.models.tlio import TLIOConfig, TLIOResNet
+from test_baselines_support import grads_finite, synthetic_batch, train_losses
+
+# Narrow variants for the training tests: the loop and the loss, not the full width, are tested.
+SMALL = {
+    "tlio_resnet": lambda **kw: TLIOResNet(TLIOConfig(base_plane=8, trans_planes=8, fc_dim=32, dropout=0.0, **kw),
+                                           rngs=nnx.Rngs(0)),
+    "rnin": lambda **kw: RNIN(RNINConfig(base_plane=8, code_planes=8, lstm_size=16, fc_dim=16, dropout=0.0, **kw),
+                              rngs=nnx.Rngs(0)),
+    "imunet": lambda **kw: IMUNet(IMUNetConfig(stem_width=8, widths=(8, 16, 16, 16, 16), **kw), rngs=nnx.Rngs(0)),
+}
+
+
+@pytest.mark.parametrize("module, config, expected", [
+    # Counted from the sources' layer lists (none of the papers states a count); the 3-output
+    # variants are the sources' own networks (TLIO, RNIN-VIO regress 3D displacement).
+    (TLIOResNet, TLIOConfig(), 5_423_620),
+    (TLIOResNet, TLIOConfig(out_dim=3), 5_424_646),
+    (RNIN, RNINConfig(), 5_357_828),
+    (RNIN, RNINConfig(out_dim=3), 5_358_342),
+    (IMUNet, IMUNetConfig(), 3_661_618),
+])
+def test_parameter_counts_and_full_width_forward(module, config, expected):
+  model = module(config, rngs=nnx.Rngs(0))
+  assert count_params(model) == expected
+  model.eval()
+  y = model(synthetic_batch(batch=2)[0])
+  assert y.shape == (2, config.out_dim) and bool(jnp.all(jnp.isfinite(y)))
+
+
+@pytest.mark.parametrize("name", sorted(SMALL))
+def test_forward_backward_and_training(name):
+  model = SMALL[name]()
+  x, y = synthetic_batch()
+  assert model(x).shape == (16, 2)
+  assert grads_finite(model, x, y)
+  losses = train_losses(SMALL[name](), x, y)
+  assert losses[-1] < losses[0] - 0.1 * abs(losses[0]), losses
+
+
+@pytest.mark.parametrize("name", ["tlio_resnet", "rnin"])
+def test_mse_objective_trains(name):
+  x, y = synthetic_batch()
+  losses = train_losses(SMALL[name](objective="mse"), x, y)
+  assert losses[-1] < 0.9 * losses[0], losses
+
+
+def test_tlio_loss_is_the_gaussian_nll_of_its_two_heads():
+  model = SMALL["tlio_resnet"]()
+  model.eval()
+  x, y = synthetic_batch(batch=4)
+  mean, log_std = model.predict(x)
+  expected = np.mean((mean - y) ** 2 / (2 * np.exp(2 * log_std)) + log_std)
+  loss, aux = model.loss(x, y)
+  np.testing.assert_allclose(loss, expected, rtol=1e-6)
+  np.testing.assert_allclose(aux["mse"], np.mean((mean - y) ** 2), rtol=1e-6)
+  np.testing.assert_allclose(model(x), mean)
+
+
+def test_gaussian_nll_is_minimised_at_the_true_sigma():
+  err = 0.3
+  log_stds = jnp.linspace(-3.0, 1.0, 4001)
+  best = log_stds[jnp.argmin(gaussian_nll(jnp.zeros_like(log_stds), log_stds, jnp.full_like(log_stds, err)))]
+  np.testing.assert_allclose(jnp.exp(best), err, rtol=1e-3)
+
+
+def test_rnin_window_is_the_mean_of_its_consecutive_sub_windows():
+  model = SMALL["rnin"](num_sub_windows=4)
+  model.eval()
+  x, _ = synthetic_batch(batch=3)
+  means, _ = model.predict_sequence(x.reshape(3, 4, 50, 6))
+  np.testing.assert_allclose(model(x), means.mean(axis=1), rtol=1e-6, atol=1e-7)
+  # Causal in time: the first step does not see the later sub-windows.
+  x2 = x.at[:, 50:].set(0.0)
+  np.testing.assert_allclose(model.predict(x2)[0][:, 0], means[:, 0], rtol=1e-6, atol=1e-7)
+
+
+def test_rnin_nll_uses_the_variance_of_the_mean():
+  model = SMALL["rnin"](objective="nll")
+  model.eval()
+  x, y = synthetic_batch(batch=4)
+  means, log_stds = model.predict(x)
+  var = np.sum(np.exp(2 * np.asarray(log_stds)), axis=1) / 2 ** 2
+  err = np.asarray(means).mean(axis=1) - np.asarray(y)
+  np.testing.assert_allclose(model.loss(x, y)[0], np.mean(err ** 2 / (2 * var) + 0.5 * np.log(var)), rtol=1e-5)
+
+
+def test_rnin_rejects_a_non_dividing_split():
+  with pytest.raises(ValueError, match="does not divide"):
+    RNIN(RNINConfig(num_sub_windows=3), rngs=nnx.Rngs(0))
+
+
+def test_lstm_matches_torch():
+  torch = pytest.importorskip("torch")
+  lstm = LSTM(5, 4, rngs=nnx.Rngs(0))
+  twin = torch.nn.LSTM(5, 4, batch_first=True)
+  with torch.no_grad():
+    twin.weight_ih_l0.copy_(torch.from_numpy(np.array(lstm.w_ih[...]).T))
+    twin.weight_hh_l0.copy_(torch.from_numpy(np.array(lstm.w_hh[...]).T))
+    twin.bias_ih_l0.copy_(torch.from_numpy(np.array(jax.random.normal(jax.random.key(1), (16,)))))
+    twin.bias_hh_l0.copy_(torch.from_numpy(np.array(lstm.b_hh[...])))
+  lstm.b_ih[...] = jnp.asarray(twin.bias_ih_l0.detach().numpy())
+  x = np.random.default_rng(0).normal(size=(3, 6, 5)).astype(np.float32)
+  with torch.no_grad():
+    expected = twin(torch.from_numpy(x))[0].numpy()
+  np.testing.assert_allclose(lstm(x), expected, atol=1e-6)
+  assert sum(p.numel() for p in twin.parameters()) == count_params(lstm)
+
+
+def test_rnin_lstm_initialisation():
+  lstm = RNIN(RNINConfig(), rngs=nnx.Rngs(0)).lstm
+  w = np.asarray(lstm.w_hh[...])
+  np.testing.assert_allclose(w @ w.T, np.eye(256), atol=1e-4)  # orthogonal rows, as torch's orthogonal_
+  np.testing.assert_array_equal(np.asarray(lstm.b_hh[...]).reshape(4, 256).mean(axis=1), [0, 1, 0, 0])
+
+
+def test_imunet_input_skip_ties_it_to_200_samples():
+  with pytest.raises(ValueError, match="input skip"):
+    IMUNet(IMUNetConfig(window=100), rngs=nnx.Rngs(0))
