@@ -13,6 +13,12 @@ FDIO_NAMES = ("fdio", "fdio_conv_only", "fdio_mamba_only")
 SMALL = dict(widths=(8, 8, 16, 16))
 
 
+@nnx.jit
+def apply(model, x):
+  """Jitted forward that carries state updates (BatchNorm statistics, dropout RNG) back."""
+  return model(x)
+
+
 def windows(b=3, t=200, seed=0):
   return jnp.asarray(np.random.default_rng(seed).normal(size=(b, t, 6)), jnp.float32)
 
@@ -49,7 +55,7 @@ def test_forward_backward_finite_and_jit_matches_eager(name):
 
   model.train()
   target = jnp.ones((3, 2))
-  grads = nnx.grad(lambda m: m.loss(x, target)[0])(model)
+  grads = nnx.jit(nnx.grad(lambda m: m.loss(x, target)[0]))(model)
   leaves = jax.tree.leaves(grads)
   assert leaves and all(np.all(np.isfinite(g)) for g in leaves)
   assert sum(float(jnp.abs(g).sum()) for g in leaves) > 0
@@ -75,9 +81,9 @@ def test_eval_is_deterministic_and_per_window():
   model = build_model("fdio", **SMALL)
   model.eval()
   x = windows(4)
-  np.testing.assert_array_equal(model(x), model(x))
+  np.testing.assert_array_equal(apply(model, x), apply(model, x))
   # Eval-mode BatchNorm uses running statistics: a window's output ignores its batch-mates.
-  np.testing.assert_allclose(model(x[:1]), model(x)[:1], atol=1e-5)
+  np.testing.assert_allclose(apply(model, x[:1]), apply(model, x)[:1], atol=1e-5)
 
 
 def test_train_mode_differs_only_through_dropout_and_batch_statistics():
@@ -85,26 +91,26 @@ def test_train_mode_differs_only_through_dropout_and_batch_statistics():
   model = build_model("fdio", norm="layer", dropout=0.0, **SMALL)
   x = windows()
   model.train()
-  y_train = model(x)
+  y_train = apply(model, x)
   model.eval()
-  np.testing.assert_allclose(model(x), y_train, atol=1e-6)
+  np.testing.assert_allclose(apply(model, x), y_train, atol=1e-6)
 
   # With dropout, two training calls differ; eval calls do not.
   model = build_model("fdio", norm="layer", dropout=0.5, **SMALL)
   model.train()
-  assert not np.allclose(model(x), model(x))
+  assert not np.allclose(apply(model, x), apply(model, x))
   model.eval()
-  np.testing.assert_array_equal(model(x), model(x))
+  np.testing.assert_array_equal(apply(model, x), apply(model, x))
 
   # With BatchNorm, a training call updates the running statistics; an eval call does not.
   model = build_model("fdio", dropout=0.0, **SMALL)
   stats = lambda m: jax.tree.leaves(nnx.state(m, nnx.BatchStat))
   before = [np.asarray(s) for s in stats(model)]
   model.eval()
-  model(x)
+  apply(model, x)
   assert all(np.array_equal(a, b) for a, b in zip(before, stats(model)))
   model.train()
-  model(x)
+  apply(model, x)
   assert not all(np.array_equal(a, b) for a, b in zip(before, stats(model)))
 
 
