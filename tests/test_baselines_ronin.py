@@ -7,7 +7,7 @@ from flax import nnx
 from fdio_jax.models.resnet1d import count_params
 from fdio_jax.models.ronin_resnet import RoninResNet, RoninResNetConfig
 from fdio_jax.models.torch_interop import load_torch_state_dict
-from test_baselines_support import grads_finite, synthetic_batch, train_losses
+from test_baselines_support import synthetic_batch, train_losses
 
 
 def test_parameter_count_is_ronins():
@@ -110,6 +110,5 @@ def test_small_ronin_trains():
   config = RoninResNetConfig(base_plane=8, trans_planes=8, fc_dim=32, dropout=0.0)
   model = RoninResNet(config, rngs=nnx.Rngs(0))
   x, y = synthetic_batch()
-  assert grads_finite(model, x, y)
   losses = train_losses(model, x, y)
   assert losses[-1] < 0.7 * losses[0], losses

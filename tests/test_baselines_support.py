@@ -21,7 +21,11 @@ def synthetic_batch(batch: int = 16, window: int = 200, seed: int = 0) -> tuple[
 
 def train_losses(model: nnx.Module, x: jax.Array, y: jax.Array, steps: int = 8,
                  lr: float = 1e-2) -> list[float]:
-  """Runs `steps` Adam steps of ``model.loss`` on one fixed batch (train mode); returns the losses."""
+  """Runs `steps` Adam steps of ``model.loss`` on one fixed batch (train mode); returns the losses.
+
+  Every step also checks forward and backward: the loss, its aux values and every gradient are
+  finite, and some gradient is nonzero (one jitted function, compiled once, for test speed).
+  """
   model.train()
   optimizer = nnx.Optimizer(model, optax.adam(lr), wrt=nnx.Param)
 
@@ -29,20 +33,15 @@ def train_losses(model: nnx.Module, x: jax.Array, y: jax.Array, steps: int = 8,
   def step(model, optimizer, x, y):
     (loss, aux), grads = nnx.value_and_grad(lambda m: m.loss(x, y), has_aux=True)(model)
     optimizer.update(model, grads)
-    return loss, aux
+    leaves = jax.tree.leaves(grads)
+    finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(g)) for g in leaves] +
+                               [jnp.isfinite(v) for v in aux.values()]))
+    nonzero = jnp.any(jnp.stack([jnp.any(g != 0) for g in leaves]))
+    return loss, finite, nonzero
 
   losses = []
   for _ in range(steps):
-    loss, aux = step(model, optimizer, x, y)
-    assert all(np.isfinite(float(v)) for v in aux.values()), aux
+    loss, finite, nonzero = step(model, optimizer, x, y)
+    assert bool(finite) and bool(nonzero) and np.isfinite(float(loss))
     losses.append(float(loss))
   return losses
-
-
-def grads_finite(model: nnx.Module, x: jax.Array, y: jax.Array) -> bool:
-  """Forward + backward of ``model.loss`` in train mode: loss and every gradient finite, some nonzero."""
-  model.train()
-  (loss, _), grads = nnx.value_and_grad(lambda m: m.loss(x, y), has_aux=True)(model)
-  leaves = jax.tree.leaves(grads)
-  finite = bool(jnp.isfinite(loss)) and all(bool(jnp.all(jnp.isfinite(g))) for g in leaves)
-  return finite and any(bool(jnp.any(g != 0)) for g in leaves)
