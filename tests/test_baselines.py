@@ -6,55 +6,58 @@ import numpy as np
 import pytest
 from flax import nnx
 
+from fdio_jax.models import build_model
 from fdio_jax.models.imunet import IMUNet, IMUNetConfig
 from fdio_jax.models.resnet1d import count_params, gaussian_nll
-from fdio_jax.models.rnin import RNIN, LSTM, RNINConfig
-from fdio_jax.models.tlio import TLIOConfig, TLIOResNet
+from fdio_jax.models.rnin import LSTM, RNIN, RNINConfig
 from test_baselines_support import synthetic_batch, train_losses
 
-# Narrow variants for the training tests: the loop and the loss, not the full width, are tested.
+# Narrow variants for the training tests, built through the registry with config overrides: the
+# loop and the loss, not the full width, are tested.
 SMALL = {
-    "tlio_resnet": lambda **kw: TLIOResNet(TLIOConfig(base_plane=8, trans_planes=8, fc_dim=32, dropout=0.0, **kw),
-                                           rngs=nnx.Rngs(0)),
-    "rnin": lambda **kw: RNIN(RNINConfig(base_plane=8, code_planes=8, lstm_size=16, fc_dim=16, dropout=0.0, **kw),
-                              rngs=nnx.Rngs(0)),
-    "imunet": lambda **kw: IMUNet(IMUNetConfig(stem_width=8, widths=(8, 16, 16, 16, 16), **kw), rngs=nnx.Rngs(0)),
+    "tlio_resnet": dict(base_plane=8, trans_planes=8, fc_dim=32, dropout=0.0),
+    "rnin": dict(base_plane=8, code_planes=8, lstm_size=16, fc_dim=16, dropout=0.0),
+    "imunet": dict(stem_width=8, widths=(8, 16, 16, 16, 16)),
 }
 
 
-@pytest.mark.parametrize("module, config, expected", [
+def small(name, **overrides):
+  return build_model(name, **{**SMALL[name], **overrides})
+
+
+@pytest.mark.parametrize("name, overrides, expected", [
     # Counted from the sources' layer lists (none of the papers states a count); the 3-output
     # variants are the sources' own networks (TLIO, RNIN-VIO regress 3D displacement).
-    (TLIOResNet, TLIOConfig(), 5_423_620),
-    (TLIOResNet, TLIOConfig(out_dim=3), 5_424_646),
-    (RNIN, RNINConfig(), 5_357_828),
-    (RNIN, RNINConfig(out_dim=3), 5_358_342),
-    (IMUNet, IMUNetConfig(), 3_661_618),
+    ("tlio_resnet", {}, 5_423_620),
+    ("tlio_resnet", {"out_dim": 3}, 5_424_646),
+    ("rnin", {}, 5_357_828),
+    ("rnin", {"out_dim": 3}, 5_358_342),
+    ("imunet", {}, 3_661_618),
 ])
-def test_parameter_counts_and_full_width_forward(module, config, expected):
-  model = module(config, rngs=nnx.Rngs(0))
+def test_parameter_counts_and_full_width_forward(name, overrides, expected):
+  model = build_model(name, **overrides)
   assert count_params(model) == expected
   model.eval()
   y = model(synthetic_batch(batch=2)[0])
-  assert y.shape == (2, config.out_dim) and bool(jnp.all(jnp.isfinite(y)))
+  assert y.shape == (2, overrides.get("out_dim", 2)) and bool(jnp.all(jnp.isfinite(y)))
 
 
 @pytest.mark.parametrize("name", sorted(SMALL))
 def test_forward_backward_and_training(name):
   x, y = synthetic_batch()
-  losses = train_losses(SMALL[name](), x, y)
+  losses = train_losses(small(name), x, y)
   assert losses[-1] < losses[0] - 0.1 * abs(losses[0]), losses
 
 
 @pytest.mark.parametrize("name", ["tlio_resnet", "rnin"])
 def test_mse_objective_trains(name):
   x, y = synthetic_batch()
-  losses = train_losses(SMALL[name](objective="mse"), x, y)
+  losses = train_losses(small(name, objective="mse"), x, y)
   assert losses[-1] < 0.9 * losses[0], losses
 
 
 def test_tlio_loss_is_the_gaussian_nll_of_its_two_heads():
-  model = SMALL["tlio_resnet"]()
+  model = small("tlio_resnet")
   model.eval()
   x, y = synthetic_batch(batch=4)
   mean, log_std = model.predict(x)
@@ -73,7 +76,7 @@ def test_gaussian_nll_is_minimised_at_the_true_sigma():
 
 
 def test_rnin_window_is_the_mean_of_its_consecutive_sub_windows():
-  model = SMALL["rnin"](num_sub_windows=4)
+  model = small("rnin", num_sub_windows=4)
   model.eval()
   x, _ = synthetic_batch(batch=3)
   means, _ = model.predict_sequence(x.reshape(3, 4, 50, 6))
@@ -84,7 +87,7 @@ def test_rnin_window_is_the_mean_of_its_consecutive_sub_windows():
 
 
 def test_rnin_nll_uses_the_variance_of_the_mean():
-  model = SMALL["rnin"](objective="nll")
+  model = small("rnin", objective="nll")
   model.eval()
   x, y = synthetic_batch(batch=4)
   means, log_stds = model.predict(x)

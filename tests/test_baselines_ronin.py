@@ -4,19 +4,17 @@ import numpy as np
 import pytest
 from flax import nnx
 
+from fdio_jax.models import build_model, import_torch_state_dict
 from fdio_jax.models.resnet1d import count_params
 from fdio_jax.models.ronin_resnet import RoninResNet, RoninResNetConfig
-from fdio_jax.models.torch_interop import load_torch_state_dict
+from fdio_jax.models.torch_interop import load_torch_checkpoint, load_torch_state_dict
 from test_baselines_support import synthetic_batch, train_losses
 
 
-def test_parameter_count_is_ronins():
+def test_parameter_count_shape_and_window_check():
+  model = build_model("ronin_resnet18")
   # Stated in REFERENCE.md section 4 (the count of RoNIN's released ResNet1D).
-  assert count_params(RoninResNet(RoninResNetConfig(), rngs=nnx.Rngs(0))) == 4_634_882
-
-
-def test_output_shape_and_rejects_other_windows():
-  model = RoninResNet(RoninResNetConfig(), rngs=nnx.Rngs(0))
+  assert count_params(model) == 4_634_882
   x, _ = synthetic_batch(batch=3)
   assert model(x).shape == (3, 2)
   with pytest.raises(ValueError, match=r"\(b, 200, 6\)"):
@@ -81,17 +79,20 @@ def _torch_twin():
   return torch, twin.eval()
 
 
-def test_torch_twin_parity_after_import():
+def test_torch_twin_parity_after_import(tmp_path):
   torch, twin = _torch_twin()
   assert sum(p.numel() for p in twin.parameters()) == 4_634_882
-  model = load_torch_state_dict("ronin_resnet18", RoninResNet(RoninResNetConfig(), rngs=nnx.Rngs(1)),
-                                twin.state_dict())
   x = np.random.default_rng(0).normal(size=(8, 200, 6)).astype(np.float32)
   with torch.no_grad():
     expected = twin(torch.from_numpy(x).transpose(1, 2)).numpy()
-  got = np.asarray(model(x))
   assert np.abs(expected).max() > 1e-2  # outputs are not trivially small
-  np.testing.assert_allclose(got, expected, atol=1e-5, rtol=1e-5)
+  model = import_torch_state_dict("ronin_resnet18", twin.state_dict(), seed=1)
+  np.testing.assert_allclose(np.asarray(model(x)), expected, atol=1e-5, rtol=1e-5)
+  # RoNIN's checkpoint files wrap the state dict: {"model_state_dict": ..., "epoch": ...}.
+  path = tmp_path / "checkpoint_best.pt"
+  torch.save({"model_state_dict": twin.state_dict(), "epoch": 3}, path)
+  reloaded = load_torch_checkpoint("ronin_resnet18", path)
+  np.testing.assert_allclose(np.asarray(reloaded(x)), expected, atol=1e-5, rtol=1e-5)
 
 
 def test_import_rejects_a_mismatched_state_dict():
@@ -103,12 +104,13 @@ def test_import_rejects_a_mismatched_state_dict():
   del state["output_block.fc.6.bias"]
   with pytest.raises(ValueError, match="output_block.fc.6.bias"):
     load_torch_state_dict("ronin_resnet18", model, state)
+  with pytest.raises(ValueError, match="no PyTorch importer"):
+    import_torch_state_dict("imunet", state)
 
 
 def test_small_ronin_trains():
   # Narrow widths: the training loop, not the full model, is what is tested here.
-  config = RoninResNetConfig(base_plane=8, trans_planes=8, fc_dim=32, dropout=0.0)
-  model = RoninResNet(config, rngs=nnx.Rngs(0))
+  model = build_model("ronin_resnet18", base_plane=8, trans_planes=8, fc_dim=32, dropout=0.0)
   x, y = synthetic_batch()
   losses = train_losses(model, x, y)
   assert losses[-1] < 0.7 * losses[0], losses

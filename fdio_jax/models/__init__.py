@@ -6,5 +6,7 @@ the heading-agnostic frame to (b, 2) velocities in m/s; `MODEL_NAMES` lists the 
 
 from fdio_jax.models.base import VelocityModel
 from fdio_jax.models.registry import MODEL_NAMES, build_model, model_config, model_entry
+from fdio_jax.models.torch_interop import import_torch_state_dict
 
-__all__ = ["MODEL_NAMES", "VelocityModel", "build_model", "model_config", "model_entry"]
+__all__ = ["MODEL_NAMES", "VelocityModel", "build_model", "import_torch_state_dict", "model_config",
+           "model_entry"]

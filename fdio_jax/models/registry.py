@@ -14,6 +14,7 @@ from flax import nnx
 
 from fdio_jax.errors import ConfigError
 from fdio_jax.models import fdio
+from fdio_jax.models import imunet, rnin, ronin_resnet, tlio
 
 
 class ModelEntry(NamedTuple):
@@ -28,6 +29,13 @@ _ENTRIES: types.MappingProxyType[str, ModelEntry] = types.MappingProxyType({
         fdio.FDIO, fdio.FDIOConfig(branches="conv_only"), "FDIO ablation: MSC on raw features, no LP"),
     "fdio_mamba_only": ModelEntry(
         fdio.FDIO, fdio.FDIOConfig(branches="mamba_only"), "FDIO ablation: Mamba on raw features, no LP"),
+    "ronin_resnet18": ModelEntry(
+        ronin_resnet.RoninResNet, ronin_resnet.RoninResNetConfig(), "RoNIN ResNet-18 (1D), MSE on velocity"),
+    "tlio_resnet": ModelEntry(
+        tlio.TLIOResNet, tlio.TLIOConfig(), "TLIO: RoNIN trunk, mean + log-std heads, Gaussian NLL"),
+    "rnin": ModelEntry(
+        rnin.RNIN, rnin.RNINConfig(), "RNIN-VIO: ResNet per sub-window, LSTM over the sub-windows"),
+    "imunet": ModelEntry(imunet.IMUNet, imunet.IMUNetConfig(), "IMUNet: depthwise separable 1D ResNet"),
 })
 
 MODEL_NAMES: tuple[str, ...] = tuple(_ENTRIES)
