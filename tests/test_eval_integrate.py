@@ -35,7 +35,7 @@ def test_constant_velocity_is_exact(method, jitter):
   starts = starts_for(n, 10)
   with jax.enable_x64(True):
     est = integrate_velocities(jnp.tile(jnp.asarray(v), (len(starts), 1)), jnp.asarray(t),
-                               jnp.asarray(starts), jnp.asarray(origin), method=method)
+                               jnp.asarray(origin), method=method)
   np.testing.assert_allclose(np.asarray(est), origin + (t - t[0])[:, None] * v, rtol=0, atol=1e-11)
 
 
@@ -58,11 +58,11 @@ def test_convergence_order_in_window_stride(method, order):
   inside = slice(WINDOW // 2, n - WINDOW // 2)
   errors = []
   with jax.enable_x64(True):
-    integrate = jax.jit(functools.partial(integrate_velocities, method=method))
     for stride in strides:
       starts = starts_for(n, stride)
       vel, _ = analytic(t[starts + WINDOW // 2])
-      est = np.asarray(integrate(jnp.asarray(vel), jnp.asarray(t), jnp.asarray(starts), jnp.zeros(2)))
+      integrate = jax.jit(functools.partial(integrate_velocities, stride=int(stride), method=method))
+      est = np.asarray(integrate(jnp.asarray(vel), jnp.asarray(t), jnp.zeros(2)))
       drift = (est - est[WINDOW // 2]) - (pos - pos[WINDOW // 2])
       errors.append(np.abs(drift[inside]).max())
   slope = np.polyfit(np.log(strides / RATE_HZ), np.log(errors), 1)[0]
@@ -86,8 +86,8 @@ def test_ronin_placement_reproduces_ronin_reconstruction():
   vel = rng.normal(0.0, 1.0, size=(len(starts), 2))
   origin = np.array([0.5, -1.0])
   with jax.enable_x64(True):
-    est = integrate_velocities(jnp.asarray(vel), jnp.asarray(t), jnp.asarray(starts),
-                               jnp.asarray(origin), placement="ronin")
+    est = integrate_velocities(jnp.asarray(vel), jnp.asarray(t), jnp.asarray(origin),
+                               placement="ronin")
   np.testing.assert_allclose(np.asarray(est), ronin_reconstruction_reference(vel, t, starts, origin),
                              rtol=0, atol=1e-9)
 
@@ -104,7 +104,7 @@ def test_ronin_placement_leads_where_centre_placement_does_not():
   pos = np.stack([np.sin(heading), 1 - np.cos(heading)], axis=-1) * 50.0 / (2 * np.pi)
   starts = starts_for(n, 10)
   vel = (pos[starts + WINDOW] - pos[starts]) / (t[starts + WINDOW] - t[starts])[:, None]
-  args = (jnp.asarray(vel, jnp.float32), jnp.asarray(t, jnp.float32), jnp.asarray(starts),
+  args = (jnp.asarray(vel, jnp.float32), jnp.asarray(t, jnp.float32),
           jnp.asarray(pos[0], jnp.float32))
   centre = float(ate(integrate_velocities(*args), jnp.asarray(pos, jnp.float32)))
   ronin = float(ate(integrate_velocities(*args, placement="ronin"), jnp.asarray(pos, jnp.float32)))
@@ -114,26 +114,24 @@ def test_ronin_placement_leads_where_centre_placement_does_not():
 def test_gradient_through_integration_and_ate():
   n = 801
   t = jnp.asarray(uniform_times(n, 0.3))
-  starts = jnp.asarray(starts_for(n, 10))
   rng = np.random.default_rng(2)
   with jax.enable_x64(True):
-    vel = jnp.asarray(rng.normal(size=(len(starts), 2)))
+    vel = jnp.asarray(rng.normal(size=(len(starts_for(n, 10)), 2)))
     gt = jnp.asarray(np.cumsum(rng.normal(0, 0.01, size=(n, 2)), axis=0))
     for placement in ("centre", "ronin"):
-      loss = jax.jit(lambda v: ate(integrate_velocities(v, t, starts, gt[0], placement=placement), gt))
+      loss = jax.jit(lambda v: ate(integrate_velocities(v, t, gt[0], placement=placement), gt))
       check_grads(loss, (vel,), order=1, modes=("rev",))
 
 
 def random_split(seed: int, lengths=(2000, 1177, 950)):
-  """Sequences of different lengths: timestamps (s), window starts, velocities (m/s), true walks."""
+  """Sequences of different lengths: timestamps (s), velocities (m/s), true walks (m)."""
   rng = np.random.default_rng(seed)
   seqs = []
   for i, n in enumerate(lengths):
     t = uniform_times(n, 0.3, seed=i)
-    starts = starts_for(n, 10)
-    vel = rng.normal(0.0, 1.0, size=(len(starts), 2)).astype(np.float32)
+    vel = rng.normal(0.0, 1.0, size=(len(starts_for(n, 10)), 2)).astype(np.float32)
     gt = np.cumsum(rng.normal(0.0, 0.005, size=(n, 2)), axis=0).astype(np.float32)
-    seqs.append(((t - t[0]).astype(np.float32), starts, vel, gt))
+    seqs.append(((t - t[0]).astype(np.float32), vel, gt))
   return seqs
 
 
@@ -142,35 +140,35 @@ def random_split(seed: int, lengths=(2000, 1177, 950)):
 def test_padded_batch_equals_per_sequence_loop(placement, method):
   seqs = random_split(3)
   t, n_samples = pad_batch([s[0] for s in seqs], multiple=256)
-  starts, n_windows = pad_batch([s[1] for s in seqs])
-  vel, _ = pad_batch([s[2] for s in seqs])
-  gt, _ = pad_batch([s[3] for s in seqs], multiple=256)
-  est_b = integrate_velocities_batch(jnp.asarray(vel), jnp.asarray(t), jnp.asarray(starts),
-                                     jnp.asarray(gt[:, 0]), jnp.asarray(n_windows),
-                                     placement=placement, method=method)
-  est_e, metrics_b = evaluate_batch(jnp.asarray(vel), jnp.asarray(t), jnp.asarray(starts),
-                                    jnp.asarray(n_windows), jnp.asarray(gt), jnp.asarray(n_samples),
-                                    placement=placement, method=method, rte_delta=1000)
+  vel, n_windows = pad_batch([s[1] for s in seqs], multiple=64)
+  gt, _ = pad_batch([s[2] for s in seqs], multiple=256)
+  est_b = integrate_velocities_batch(jnp.asarray(vel), jnp.asarray(t), jnp.asarray(gt[:, 0]),
+                                     jnp.asarray(n_windows), placement=placement, method=method)
+  est_e, metrics_b = evaluate_batch(jnp.asarray(vel), jnp.asarray(t), jnp.asarray(n_windows),
+                                    jnp.asarray(gt), jnp.asarray(n_samples), placement=placement,
+                                    method=method, rte_delta=1000)
   np.testing.assert_array_equal(np.asarray(est_b), np.asarray(est_e))
 
   @jax.jit
-  def one_sequence(v, ts, st, g):
-    est = integrate_velocities(v, ts, st, g[0], placement=placement, method=method)
+  def one_sequence(v, ts, g):
+    est = integrate_velocities(v, ts, g[0], placement=placement, method=method)
     return est, trajectory_metrics(est, g, jnp.ones(ts.shape, bool), rte_delta=1000)
 
-  for b, (ts, st, v, g) in enumerate(seqs):
-    est, single = one_sequence(jnp.asarray(v), jnp.asarray(ts), jnp.asarray(st), jnp.asarray(g))
+  for b, (ts, v, g) in enumerate(seqs):
+    est, single = one_sequence(jnp.asarray(v), jnp.asarray(ts), jnp.asarray(g))
     np.testing.assert_allclose(np.asarray(est_b[b, :len(ts)]), np.asarray(est), rtol=1e-5, atol=1e-4)
     for key, value in single.items():
       np.testing.assert_allclose(float(metrics_b[key][b]), float(value), rtol=1e-4, err_msg=key)
 
 
 def test_bad_options_and_shapes_raise():
-  t, starts, vel, gt = random_split(0, (900,))[0]
-  args = (jnp.asarray(vel), jnp.asarray(t), jnp.asarray(starts), jnp.asarray(gt[0]))
+  t, vel, gt = random_split(0, (900,))[0]
+  args = (jnp.asarray(vel), jnp.asarray(t), jnp.asarray(gt[0]))
   with pytest.raises(ValueError, match="placement"):
     integrate_velocities(*args, placement="start")
   with pytest.raises(ValueError, match="method"):
     integrate_velocities(*args, method="simpson")
   with pytest.raises(ValueError, match=r"\(W, 2\)"):
     integrate_velocities(jnp.zeros((5, 3)), *args[1:])
+  with pytest.raises(ValueError, match="need more than"):
+    integrate_velocities(jnp.zeros((100, 2)), *args[1:])

@@ -16,13 +16,12 @@ def replayed(oxiod_root):
   """ATE (RoNIN convention, m) per validation sequence for each placement, from true velocities."""
   seqs = [prepare(r) for r in load_sequences(oxiod_root, "oxiod", "val")]
   starts = [window_starts(len(s.t)) for s in seqs]
-  vel, _ = pad_batch([window_targets(s, st) for s, st in zip(seqs, starts)])
+  vel, num_windows = pad_batch([window_targets(s, st) for s, st in zip(seqs, starts)])
   t, num_samples = pad_batch([s.t - s.t[0] for s in seqs])
   gt, _ = pad_batch([s.position for s in seqs])
-  starts, num_windows = pad_batch(starts)
   out = {}
   for placement in ("centre", "ronin"):
-    _, metrics = evaluate_batch(jnp.asarray(vel), jnp.asarray(t, jnp.float32), jnp.asarray(starts),
+    _, metrics = evaluate_batch(jnp.asarray(vel), jnp.asarray(t, jnp.float32),
                                 jnp.asarray(num_windows), jnp.asarray(gt, jnp.float32),
                                 jnp.asarray(num_samples), placement=placement)
     out[placement] = np.asarray(metrics["ate_ronin"])

@@ -2,7 +2,7 @@
 
 Shape legend: B = sequences, W = windows (padded to the longest), N = samples (padded likewise).
 Padding repeats each array's last row, so padded timestamps stay finite and increasing-or-equal,
-padded window starts stay valid indices, and nothing past a sequence's end can produce a NaN; the
+and nothing past a sequence's end can produce a NaN; the
 counts returned with the padded arrays are the masks, applied in the kernels of `integrate` and
 `metrics` and nowhere else.
 """
@@ -40,15 +40,16 @@ def pad_batch(arrays: Sequence[np.ndarray], multiple: int = 1) -> tuple[np.ndarr
   return out, lengths
 
 
-@functools.partial(jax.jit, static_argnames=("window", "placement", "method", "rte_delta"))
+@functools.partial(jax.jit,
+                   static_argnames=("stride", "window", "placement", "method", "rte_delta"))
 def evaluate_batch(
     vel: jax.Array,
     t: jax.Array,
-    starts: jax.Array,
     num_windows: jax.Array,
     gt: jax.Array,
     num_samples: jax.Array,
     *,
+    stride: int = 10,
     window: int = 200,
     placement: str = "centre",
     method: str = "trapezoid",
@@ -57,16 +58,16 @@ def evaluate_batch(
   """Reconstructs every trajectory of a padded batch and computes its metrics.
 
   Args:
-    vel: (B, W, 2) window velocities, m/s. starts: (B, W) int, first sample of each window.
+    vel: (B, W, 2) window velocities, m/s (window k starts at sample k * stride).
     num_windows: (B,) real windows per sequence.
     t: (B, N) timestamps, s. gt: (B, N, 2) true positions, m. num_samples: (B,) real samples.
-    window, placement, method: as `integrate_velocities`. rte_delta: RTE interval in samples.
+    stride, window, placement, method: as `integrate_velocities`. rte_delta: RTE interval, samples.
 
   Returns:
     est (B, N, 2) positions, m, starting at gt[:, 0]; and `trajectory_metrics`' dict of (B,)
     arrays (convention in each key).
   """
-  est = integrate_velocities_batch(vel, t, starts, gt[:, 0], num_windows, window=window,
+  est = integrate_velocities_batch(vel, t, gt[:, 0], num_windows, stride=stride, window=window,
                                    placement=placement, method=method)
   mask = jnp.arange(t.shape[1])[None, :] < num_samples[:, None]
   return est, trajectory_metrics_batch(est, gt.astype(est.dtype), mask, rte_delta=rte_delta)

@@ -109,12 +109,10 @@ def evaluate_sequences(model: nnx.Module, sequences: Sequence, *, batch_size: in
   t, num_samples = pad_batch([s.t - s.t[0] for s in sequences], multiple=_SAMPLE_MULTIPLE)
   gt, _ = pad_batch([s.position for s in sequences], multiple=_SAMPLE_MULTIPLE)
   vel, num_windows = pad_batch(preds, multiple=_WINDOW_MULTIPLE)
-  starts_padded, _ = pad_batch(starts, multiple=_WINDOW_MULTIPLE)
   rte_delta = int(round(rte_seconds * rate_hz))
   est, metrics = evaluate_batch(
-      jnp.asarray(vel), jnp.asarray(t, jnp.float32), jnp.asarray(starts_padded),
-      jnp.asarray(num_windows), jnp.asarray(gt, jnp.float32), jnp.asarray(num_samples),
-      window=window, placement=placement, method=method, rte_delta=rte_delta)
+      jnp.asarray(vel), jnp.asarray(t, jnp.float32), jnp.asarray(num_windows),
+      jnp.asarray(gt, jnp.float32), jnp.asarray(num_samples), stride=stride, window=window, placement=placement, method=method, rte_delta=rte_delta)
   est, metrics = np.asarray(est), {k: np.asarray(v) for k, v in metrics.items()}
 
   rows, trajectories = [], {}

@@ -34,14 +34,24 @@ def _check_pair(est: jax.Array, gt: jax.Array, mask: jax.Array | None) -> jax.Ar
   return mask.astype(bool)
 
 
-def _rms(err: jax.Array, mask: jax.Array, convention: str) -> jax.Array:
-  """RMS of (N, 2) errors over the masked rows, per `convention`."""
+# Kernels work on the x and y columns separately: reductions over an (N, 2) array's rows, and
+# norms over its axis of 2, vectorise poorly on CPU (measured 5-10x slower than on columns).
+
+
+def _rms(err_x: jax.Array, err_y: jax.Array, mask: jax.Array, convention: str) -> jax.Array:
+  """RMS of the (N,) x and y errors over the masked rows, per `convention`."""
   if convention not in CONVENTIONS:
     raise ValueError(f"convention must be one of {CONVENTIONS}, got {convention!r}")
-  sq = jnp.sum(jnp.where(mask[:, None], jnp.square(err), 0.0))
-  count = jnp.sum(mask).astype(err.dtype)
+  sq = jnp.sum(jnp.where(mask, jnp.square(err_x) + jnp.square(err_y), 0.0))
+  count = jnp.sum(mask).astype(err_x.dtype)
   # "ronin" averages over coordinates (2 per row), "norm" over rows.
   return jnp.sqrt(sq / (count * 2 if convention == "ronin" else count))
+
+
+def _path_length(gt: jax.Array, mask: jax.Array) -> jax.Array:
+  """Length of the masked part of a (N, 2) path, m."""
+  steps = jnp.sqrt(jnp.square(jnp.diff(gt[:, 0])) + jnp.square(jnp.diff(gt[:, 1])))
+  return jnp.sum(jnp.where(mask[1:], steps, 0.0))
 
 
 def umeyama_2d(est: jax.Array, gt: jax.Array, *, with_scale: bool = False,
@@ -63,19 +73,22 @@ def umeyama_2d(est: jax.Array, gt: jax.Array, *, with_scale: bool = False,
     (R (2, 2), t (2,) m, c scalar).
   """
   mask = _check_pair(est, gt, mask)
-  w = mask.astype(est.dtype)[:, None]
+  w = mask.astype(est.dtype)
   count = jnp.sum(w)
-  mu_e = jnp.sum(w * est, axis=0, keepdims=True) / count
-  mu_g = jnp.sum(w * gt, axis=0, keepdims=True) / count
-  ec = (est - mu_e) * w
-  gc = (gt - mu_g) * w
-  dot = jnp.sum(ec * gc)
-  cross = jnp.sum(ec[:, 0] * gc[:, 1] - ec[:, 1] * gc[:, 0])
+  ex, ey, gx, gy = est[:, 0], est[:, 1], gt[:, 0], gt[:, 1]
+  mu_e = jnp.stack([jnp.sum(w * ex), jnp.sum(w * ey)]) / count
+  mu_g = jnp.stack([jnp.sum(w * gx), jnp.sum(w * gy)]) / count
+  # Centred before the products: moment formulas (sum e.g - n mu_e.mu_g) cancel in float32.
+  cx, cy = (ex - mu_e[0]) * w, (ey - mu_e[1]) * w
+  dx, dy = gx - mu_g[0], gy - mu_g[1]
+  dot = jnp.sum(cx * dx + cy * dy)
+  cross = jnp.sum(cx * dy - cy * dx)
   angle = jnp.arctan2(cross, dot)
   cos, sin = jnp.cos(angle), jnp.sin(angle)
   rot = jnp.stack([jnp.stack([cos, -sin]), jnp.stack([sin, cos])])
-  scale = jnp.hypot(dot, cross) / jnp.sum(jnp.square(ec)) if with_scale else jnp.ones((), est.dtype)
-  return rot, (mu_g - scale * mu_e @ rot.T)[0], scale
+  scale = (jnp.hypot(dot, cross) / jnp.sum(jnp.square(cx) + jnp.square(cy)) if with_scale
+           else jnp.ones((), est.dtype))
+  return rot, mu_g - scale * rot @ mu_e, scale
 
 
 def ate(est: jax.Array, gt: jax.Array, *, convention: str = "ronin", align: str | None = None,
@@ -96,10 +109,12 @@ def ate(est: jax.Array, gt: jax.Array, *, convention: str = "ronin", align: str 
   if align not in ALIGNMENTS:
     raise ValueError(f"align must be one of {ALIGNMENTS}, got {align!r}")
   mask = _check_pair(est, gt, mask)
+  ex, ey = est[:, 0], est[:, 1]
   if align is not None:
     rot, trans, scale = umeyama_2d(est, gt, with_scale=align == "umeyama_scale", mask=mask)
-    est = scale * est @ rot.T + trans[None]
-  return _rms(est - gt, mask, convention)
+    ex, ey = (scale * (rot[0, 0] * ex + rot[0, 1] * ey) + trans[0],
+              scale * (rot[1, 0] * ex + rot[1, 1] * ey) + trans[1])
+  return _rms(ex - gt[:, 0], ey - gt[:, 1], mask, convention)
 
 
 def rte(est: jax.Array, gt: jax.Array, *, delta: int, convention: str = "ronin",
@@ -126,10 +141,10 @@ def rte(est: jax.Array, gt: jax.Array, *, delta: int, convention: str = "ronin",
   n = jnp.sum(mask)
   short = n <= delta
   d = jnp.where(short, n - 1, delta)
-  i = jnp.arange(est.shape[0])
-  j = jnp.minimum(i + d, est.shape[0] - 1)
-  err = (est[j] - est) - (gt[j] - gt)
-  value = _rms(err, i + d < n, convention)
+  # Row i of the rolled arrays is row i + d; rows that wrap around fail i + d < n and are masked.
+  diff = est - gt
+  err = jnp.roll(diff, -d, axis=0) - diff
+  value = _rms(err[:, 0], err[:, 1], jnp.arange(est.shape[0]) + d < n, convention)
   return value * jnp.where(short, delta / n.astype(value.dtype), 1.0)
 
 
@@ -144,9 +159,7 @@ def pde(est: jax.Array, gt: jax.Array, *, mask: jax.Array | None = None) -> jax.
   """
   mask = _check_pair(est, gt, mask)
   last = jnp.sum(mask) - 1
-  steps = jnp.linalg.norm(jnp.diff(gt, axis=0), axis=-1)
-  length = jnp.sum(jnp.where(mask[1:], steps, 0.0))
-  return jnp.linalg.norm(est[last] - gt[last]) / length
+  return jnp.linalg.norm(est[last] - gt[last]) / _path_length(gt, mask)
 
 
 def trajectory_metrics(est: jax.Array, gt: jax.Array, mask: jax.Array, *, rte_delta: int
@@ -156,7 +169,6 @@ def trajectory_metrics(est: jax.Array, gt: jax.Array, mask: jax.Array, *, rte_de
   Keys name the convention: ate_ronin, ate_norm, ate_umeyama_norm (rigid Umeyama alignment),
   rte_ronin, rte_norm (over rte_delta samples, RoNIN's rule), pde; plus length_m (true path length).
   """
-  steps = jnp.linalg.norm(jnp.diff(gt, axis=0), axis=-1)
   return {
       "ate_ronin": ate(est, gt, convention="ronin", mask=mask),
       "ate_norm": ate(est, gt, convention="norm", mask=mask),
@@ -164,7 +176,7 @@ def trajectory_metrics(est: jax.Array, gt: jax.Array, mask: jax.Array, *, rte_de
       "rte_ronin": rte(est, gt, delta=rte_delta, convention="ronin", mask=mask),
       "rte_norm": rte(est, gt, delta=rte_delta, convention="norm", mask=mask),
       "pde": pde(est, gt, mask=mask),
-      "length_m": jnp.sum(jnp.where(mask[1:], steps, 0.0)),
+      "length_m": _path_length(gt, mask),
   }
 
 
