@@ -1,0 +1,134 @@
+"""Orbax checkpoints of a workdir: the latest few (for resume) and the best (for evaluation).
+
+Layout: ``WORKDIR/checkpoints/<step>/`` (train state, grain iterator state, loop metadata; the
+last `keep` steps) and ``WORKDIR/best/<step>/`` (train state and metadata of the best validation
+epoch). Saves are asynchronous. The model's RNG streams are not saved: every step reseeds them from
+``fold_in(rng, step)``, and `rng` itself is saved.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import os
+import pathlib
+from typing import Any
+
+import grain
+import jax
+import orbax.checkpoint as ocp
+from flax import nnx
+
+from fdio_jax.errors import FdioError
+from fdio_jax.train.step import TrainState
+
+log = logging.getLogger(__name__)
+
+
+def _saved_tree(state: TrainState, rng: jax.Array) -> dict:
+  return {"params": state.params, "stats": state.stats, "opt_state": state.opt_state,
+          "plateau": state.plateau, "step": state.step, "rng": jax.random.key_data(rng)}
+
+
+def _restored_state(tree: dict, template: TrainState) -> tuple[TrainState, jax.Array]:
+  state = dataclasses.replace(template, params=tree["params"], stats=tree["stats"],
+                              opt_state=tree["opt_state"], plateau=tree["plateau"],
+                              step=tree["step"])
+  return state, jax.random.wrap_key_data(tree["rng"])
+
+
+def _abstract(tree: Any) -> Any:
+  return jax.tree.map(ocp.utils.to_shape_dtype_struct, tree)
+
+
+class Checkpoints:
+  """The two checkpoint managers of a workdir."""
+
+  def __init__(self, workdir: str | os.PathLike, *, keep: int):
+    workdir = pathlib.Path(workdir).resolve()
+    options = ocp.CheckpointManagerOptions(max_to_keep=keep, create=True,
+                                           enable_async_checkpointing=True)
+    self.latest = ocp.CheckpointManager(workdir / "checkpoints", options=options,
+                                        item_names=("state", "data", "meta"))
+    self.best = ocp.CheckpointManager(
+        workdir / "best", item_names=("state", "meta"),
+        options=ocp.CheckpointManagerOptions(max_to_keep=1, create=True,
+                                             enable_async_checkpointing=True))
+
+  def save(self, state: TrainState, rng: jax.Array, data_iter: grain.DatasetIterator,
+           meta: dict) -> None:
+    step = int(state.step)
+    self.latest.save(step, args=ocp.args.Composite(
+        state=ocp.args.StandardSave(_saved_tree(state, rng)),
+        data=grain.checkpoint.CheckpointSave(data_iter),
+        meta=ocp.args.JsonSave(meta)), force=True)
+
+  def save_best(self, state: TrainState, rng: jax.Array, meta: dict) -> None:
+    self.best.save(int(state.step), args=ocp.args.Composite(
+        state=ocp.args.StandardSave(_saved_tree(state, rng)), meta=ocp.args.JsonSave(meta)),
+        force=True)
+
+  def restore_latest(self, template: TrainState, rng: jax.Array,
+                     data_iter: grain.DatasetIterator) -> tuple[TrainState, jax.Array, dict] | None:
+    """The newest readable checkpoint (restoring `data_iter` in place), or None if there is none.
+
+    An incomplete or unreadable checkpoint is reported and the previous one tried.
+    """
+    target = _abstract(_saved_tree(template, rng))
+    for step in sorted(self.latest.all_steps(), reverse=True):
+      try:
+        restored = self.latest.restore(step, args=ocp.args.Composite(
+            state=ocp.args.StandardRestore(target),
+            data=grain.checkpoint.CheckpointRestore(data_iter),
+            meta=ocp.args.JsonRestore()))
+      except Exception as e:  # orbax raises many types for truncated or missing files
+        log.warning("checkpoint at step %d in %s is unreadable (%s: %s); trying the previous one",
+                    step, self.latest.directory, type(e).__name__, str(e).splitlines()[0][:200])
+        continue
+      state, rng = _restored_state(restored["state"], template)
+      return state, rng, dict(restored["meta"])
+    return None
+
+  def wait(self) -> None:
+    self.latest.wait_until_finished()
+    self.best.wait_until_finished()
+
+  def close(self) -> None:
+    self.latest.close()
+    self.best.close()
+
+
+def restore_best(workdir: str | os.PathLike):
+  """The best-validation model of a training workdir, in eval mode, with its resolved config.
+
+  Returns:
+    (model, config): an NNX module on the local default device and the `ExperimentConfig` read
+    from ``WORKDIR/config.json``.
+
+  Raises:
+    FdioError: no config.json or no best checkpoint in `workdir`.
+  """
+  from fdio_jax.train.config import read_config
+  from fdio_jax.train.loop import build_experiment_model
+  from fdio_jax.train.step import init_state
+
+  workdir = pathlib.Path(workdir).resolve()
+  if not (workdir / "config.json").is_file():
+    raise FdioError(f"{workdir}: no config.json; is this a training workdir?")
+  config = read_config(workdir / "config.json")
+  model = build_experiment_model(config)
+  graphdef, template = init_state(model, config.optim)
+  best_dir = workdir / "best"
+  manager = ocp.CheckpointManager(best_dir, item_names=("state", "meta")) if best_dir.is_dir() else None
+  step = manager.latest_step() if manager else None
+  if step is None:
+    raise FdioError(f"{workdir}: no best checkpoint yet (train first, or wait for an epoch to end)")
+  rng = jax.random.key(0)
+  restored = manager.restore(step, args=ocp.args.Composite(
+      state=ocp.args.StandardRestore(_abstract(_saved_tree(template, rng)))))
+  manager.close()
+  state, _ = _restored_state(restored["state"], template)
+  model = nnx.merge(graphdef, state.params, state.rngs, state.stats)
+  model.eval()
+  return model, config
+

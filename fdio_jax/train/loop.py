@@ -1,0 +1,268 @@
+"""`train_and_evaluate(config, workdir)`: the whole training job, resumable from its workdir.
+
+Per epoch: `steps_per_epoch` jitted train steps, a validation pass (velocity MSE over every
+validation window), one reduce-on-plateau update of the learning rate, a checkpoint (and the best
+state kept apart when validation improved). Training stops after `epochs` epochs or when the
+effective learning rate reaches `min_lr`; the best checkpoint is then evaluated on the evaluation
+split (`fdio_jax.eval`: ATE, RTE, PDE, figures) into ``WORKDIR/eval/<split>/``.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import pathlib
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.experimental import multihost_utils
+
+from fdio_jax import data as fdio_data
+from fdio_jax.data import pipeline
+from fdio_jax.errors import ConfigError, FdioError
+from fdio_jax.train import distributed
+from fdio_jax.train.checkpoint import Checkpoints, restore_best
+from fdio_jax.train.config import ExperimentConfig, from_dict, read_config, save_config
+from fdio_jax.train.step import build_steps, effective_lr, init_state, make_mesh
+
+log = logging.getLogger(__name__)
+
+
+class NonFiniteLoss(FdioError):
+  """Training produced a non-finite loss or gradient; the last good checkpoint is intact."""
+
+
+def build_experiment_model(config: ExperimentConfig):
+  from fdio_jax.models import build_model
+
+  return build_model(config.model.name, seed=config.train.seed, **config.model.options)
+
+
+def load_split(config: ExperimentConfig, split: str) -> list[fdio_data.PreparedSequence]:
+  data = config.data
+  return [fdio_data.prepare(r) for r in fdio_data.load_sequences(data.root, data.format, split)]
+
+
+def _prepare_data_root(config: ExperimentConfig) -> None:
+  """Generates the synthetic dataset once (by process 0, the others wait for it)."""
+  data = config.data
+  if data.format == "synthetic":
+    if jax.process_index() == 0:
+      fdio_data.ensure_synthetic(data.root, sequences=data.synthetic_walks,
+                                 minutes=data.synthetic_minutes, seed=data.synthetic_seed)
+    if jax.process_count() > 1:
+      multihost_utils.sync_global_devices("fdio_synthetic_data")
+
+
+def _check_workdir_config(config: ExperimentConfig, workdir: pathlib.Path) -> None:
+  """A workdir belongs to one experiment: resuming with a different config is refused."""
+  path = workdir / "config.json"
+  if path.exists():
+    saved = read_config(path).to_dict()
+    # Round trip the new config through JSON so that tuples and lists compare equal.
+    new = from_dict(json.loads(json.dumps(config.to_dict()))).to_dict()
+    diff = [f"{s}.{k}: {saved[s][k]!r} -> {new[s][k]!r}"
+            for s in new for k in new[s] if saved[s][k] != new[s][k]]
+    if diff:
+      raise ConfigError(f"{workdir} holds a run with another config ({'; '.join(diff)}); "
+                        "use a new --workdir, or the same config to resume")
+
+
+class _Log:
+  """metrics.jsonl and progress output, written by process 0 only."""
+
+  def __init__(self, workdir: pathlib.Path, total_steps: int, initial_step: int):
+    self.active = jax.process_index() == 0
+    self.file = open(workdir / "metrics.jsonl", "a") if self.active else None
+    self.bar = None
+    if self.active and sys.stderr.isatty():
+      from tqdm import tqdm
+
+      self.bar = tqdm(total=total_steps, initial=initial_step, unit="step", dynamic_ncols=True)
+
+  def record(self, row: dict) -> None:
+    if self.active:
+      self.file.write(json.dumps(row) + "\n")
+      self.file.flush()
+
+  def progress(self, steps: int, text: str) -> None:
+    if self.bar is not None:
+      self.bar.update(steps)
+      self.bar.set_postfix_str(text, refresh=False)
+
+  def line(self, text: str) -> None:
+    if not self.active:
+      return
+    if self.bar is not None:
+      self.bar.write(text)
+    else:
+      print(text, flush=True)
+
+  def close(self) -> None:
+    if self.bar is not None:
+      self.bar.close()
+    if self.file is not None:
+      self.file.close()
+
+
+def _validate(fns, state, sequences, config: ExperimentConfig) -> float:
+  """Velocity MSE (m^2/s^2, mean over windows and both axes) over every validation window."""
+  per_process = config.train.eval_batch_size // jax.process_count()
+  lo = jax.process_index() * per_process
+  total_sq, total_n = 0.0, 0.0
+  for batch in pipeline.eval_batches(sequences, batch_size=config.train.eval_batch_size,
+                                     window=config.data.window, stride=config.data.stride):
+    local = {k: batch[k][lo:lo + per_process] for k in ("features", "targets", "mask")}
+    out = fns.eval_step(state, fns.shard_batch(local))
+    total_sq += float(out["sq_error_sum"])
+    total_n += float(out["count"])
+  return total_sq / (2.0 * total_n)
+
+
+def _check_batch_sizes(config: ExperimentConfig) -> None:
+  for name in ("batch_size", "eval_batch_size"):
+    size = getattr(config.train, name)
+    if size % jax.device_count():
+      raise ConfigError(f"train.{name}={size} must be a multiple of the {jax.device_count()} "
+                        "devices (the batch is split evenly over the data axis)")
+
+
+def train_and_evaluate(config: ExperimentConfig, workdir: str | pathlib.Path) -> dict:
+  """Trains `config` in `workdir` (resuming whatever is there), then evaluates the best state.
+
+  Returns:
+    {"epochs": epochs done, "best_val_mse": ..., "best_epoch": ..., "stopped": reason,
+     "eval": mean metrics of the final evaluation (None on processes other than 0)}.
+  """
+  distributed.initialize(config.distributed)
+  workdir = pathlib.Path(workdir)
+  is_main = jax.process_index() == 0
+  if is_main:
+    workdir.mkdir(parents=True, exist_ok=True)
+    _check_workdir_config(config, workdir)
+    save_config(config, workdir / "config.json")
+  _check_batch_sizes(config)
+  _prepare_data_root(config)
+  train_seqs = load_split(config, config.data.train_split)
+  val_seqs = load_split(config, config.data.val_split)
+
+  tc, dc = config.train, config.data
+  num_proc = jax.process_count()
+  steps_per_epoch = pipeline.steps_per_epoch(train_seqs, batch_size=tc.batch_size // num_proc,
+                                             window=dc.window, stride=dc.stride,
+                                             process_count=num_proc)
+  if tc.max_steps_per_epoch is not None:
+    steps_per_epoch = min(steps_per_epoch, tc.max_steps_per_epoch)
+  if steps_per_epoch < 1:
+    raise ConfigError(f"the training split has too few windows for one batch of {tc.batch_size}")
+  dataset = pipeline.train_dataset(
+      train_seqs, batch_size=tc.batch_size // num_proc, seed=tc.seed, window=dc.window,
+      stride=dc.stride, max_shift=dc.max_shift, rotate=dc.rotate, bias_noise=dc.bias_noise,
+      gravity_tilt_noise=dc.gravity_tilt_noise, process_index=jax.process_index(),
+      process_count=num_proc, num_epochs=None, worker_count=dc.worker_count)
+  data_iter = iter(dataset)
+
+  graphdef, state = init_state(build_experiment_model(config), config.optim)
+  fns = build_steps(graphdef, state, config.optim, make_mesh())
+  rng = jax.random.key(tc.seed)
+  ckpt = Checkpoints(workdir, keep=tc.keep_checkpoints)
+  meta = {"epoch": 0, "best_val_mse": math.inf, "best_epoch": -1, "stopped": None}
+  restored = ckpt.restore_latest(state, rng, data_iter)
+  if restored is not None:
+    state, rng, meta = restored
+    if is_main:
+      print(f"resuming {workdir} from step {int(state.step)} (epoch {meta['epoch']})", flush=True)
+  state = jax.device_put(state, fns.replicated)
+
+  out = _Log(workdir, tc.epochs * steps_per_epoch, int(state.step))
+  try:
+    while meta["stopped"] is None:
+      epoch = meta["epoch"]
+      epoch_start = time.perf_counter()
+      window_start, windows = time.perf_counter(), 0
+      for step in range(int(state.step), (epoch + 1) * steps_per_epoch):
+        batch = fns.shard_batch(next(data_iter))
+        state, metrics = fns.train_step(state, batch, rng)
+        if not bool(metrics["finite"]):
+          ckpt.wait()
+          raise NonFiniteLoss(
+              f"non-finite loss or gradient at step {step} (epoch {epoch}): loss "
+              f"{float(metrics['loss'])}, gradient norm {float(metrics['grad_norm'])}; the update "
+              f"was not applied and the last good checkpoint in {workdir / 'checkpoints'} is "
+              "intact. Check the data (`fdio data check`) or lower optim.lr.")
+        windows += tc.batch_size
+        done = step + 1
+        if done % tc.log_every == 0 or done % steps_per_epoch == 0:
+          rate = windows / (time.perf_counter() - window_start)
+          row = {"type": "train", "step": done, "epoch": epoch, "windows_per_s": rate,
+                 **{k: float(v) for k, v in metrics.items() if k != "finite"}}
+          out.record(row)
+          out.progress(done - (out.bar.n if out.bar else 0),
+                       f"loss {row['loss']:.4f} lr {row['lr']:.1e} {rate:,.0f} win/s")
+          if out.bar is None:
+            out.line(f"step {done}/{tc.epochs * steps_per_epoch} epoch {epoch} "
+                     f"loss {row['loss']:.5f} grad_norm {row['grad_norm']:.3f} "
+                     f"lr {row['lr']:.1e} {rate:,.0f} windows/s")
+          window_start, windows = time.perf_counter(), 0
+        if done % tc.checkpoint_every == 0 and done % steps_per_epoch:
+          ckpt.save(state, rng, data_iter, meta)
+
+      val_mse = _validate(fns, state, val_seqs, config)
+      improved = val_mse < meta["best_val_mse"]
+      state = fns.apply_plateau(state, jnp.asarray(val_mse, jnp.float32))
+      lr = float(effective_lr(state))
+      meta = dict(meta, epoch=epoch + 1)
+      if improved:
+        meta.update(best_val_mse=val_mse, best_epoch=epoch)
+      if lr <= config.optim.min_lr * (1 + 1e-3):
+        meta["stopped"] = f"learning rate reached {lr:.1e} <= min_lr {config.optim.min_lr:.1e}"
+      elif epoch + 1 >= tc.epochs:
+        meta["stopped"] = f"{tc.epochs} epochs done"
+      if improved:
+        ckpt.save_best(state, rng, meta)
+      ckpt.save(state, rng, data_iter, meta)
+      row = {"type": "epoch", "epoch": epoch, "step": int(state.step), "val_mse": val_mse,
+             "lr": lr, "best_val_mse": meta["best_val_mse"], "best_epoch": meta["best_epoch"],
+             "epoch_time_s": time.perf_counter() - epoch_start}
+      out.record(row)
+      out.line(f"epoch {epoch}: val MSE {val_mse:.5f} (best {meta['best_val_mse']:.5f} at epoch "
+               f"{meta['best_epoch']}), lr {lr:.1e}, {row['epoch_time_s']:.1f} s")
+    ckpt.wait()
+  finally:
+    out.close()
+    ckpt.close()
+  if is_main:
+    print(f"training stopped: {meta['stopped']}", flush=True)
+
+  summary = {"epochs": meta["epoch"], "best_val_mse": meta["best_val_mse"],
+             "best_epoch": meta["best_epoch"], "stopped": meta["stopped"], "eval": None}
+  summary["eval"] = final_evaluation(config, workdir)
+  return summary
+
+
+def final_evaluation(config: ExperimentConfig, workdir: pathlib.Path) -> dict | None:
+  """Evaluates the best checkpoint on `config.eval.split`; the report is written by process 0."""
+  from fdio_jax.eval import evaluate_sequences, write_report
+
+  split = {"val": config.data.val_split, "test": config.data.test_split,
+           "train": config.data.train_split}.get(config.eval.split, config.eval.split)
+  model, _ = restore_best(workdir)
+  sequences = load_split(config, split)
+  results = evaluate_sequences(model, sequences, batch_size=config.eval.batch_size,
+                               window=config.data.window, stride=config.data.stride,
+                               placement=config.eval.placement, method=config.eval.method)
+  if jax.process_index() != 0:
+    return None
+  outdir = workdir / "eval" / config.eval.split
+  write_report(results, outdir, title=f"{workdir.name}: {config.model.name} on "
+               f"{config.data.format} {config.eval.split}")
+  mean = results["metrics"]["mean"]
+  print(f"evaluation of the best checkpoint on {config.data.format} {config.eval.split} "
+        f"({len(sequences)} sequences): ATE {mean['ate_ronin_m']:.3f} m, RTE "
+        f"{mean['rte_ronin_m']:.3f} m (RoNIN convention), PDE {100 * mean['pde']:.2f} %; report "
+        f"in {outdir}", flush=True)
+  return mean

@@ -1,0 +1,168 @@
+"""The training state and the jitted, data-parallel train and eval steps.
+
+Data parallelism is the global-view form: `jax.jit` over a one-axis ``("data",)`` mesh of every
+device of every process, the batch sharded along its first axis, the state replicated. XLA inserts
+the all-reduces (the gradient mean, and BatchNorm's batch statistics, which are therefore those of
+the global batch: 1 device and N devices compute the same step).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from flax import nnx
+
+from fdio_jax.train.config import OptimConfig
+
+Batch = dict[str, jax.Array]
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass
+class TrainState:
+  """Everything a step reads and writes; a pytree of arrays (the model's structure is static).
+
+  params: the model's nnx.Param state. stats: its other checkpointed state (BatchNorm running
+  statistics). rngs: its RNG streams, reseeded every step from ``fold_in(rng, step)`` and so never
+  checkpointed. opt_state: Adam's state with the injected learning rate. plateau: optax's
+  reduce-on-plateau state, stepped once per epoch on the validation loss. step: int32 scalar.
+  """
+
+  params: nnx.State
+  stats: nnx.State
+  rngs: nnx.State
+  opt_state: Any
+  plateau: Any
+  step: jax.Array
+
+
+@dataclasses.dataclass(frozen=True)
+class StepFns:
+  """The compiled functions of one experiment and the shardings their inputs need."""
+
+  mesh: jax.sharding.Mesh
+  graphdef: nnx.GraphDef
+  eval_graphdef: nnx.GraphDef
+  train_step: Callable[[TrainState, Batch, jax.Array], tuple[TrainState, dict]]
+  eval_step: Callable[[TrainState, Batch], dict]
+  apply_plateau: Callable[[TrainState, jax.Array], TrainState]
+  replicated: jax.sharding.NamedSharding
+  batch_sharding: jax.sharding.NamedSharding
+
+  def shard_batch(self, local: dict[str, np.ndarray]) -> Batch:
+    """This process's rows of a global batch -> global arrays sharded over the data axis."""
+    return {k: jax.make_array_from_process_local_data(self.batch_sharding, v)
+            for k, v in local.items()}
+
+  def model(self, state: TrainState) -> nnx.Module:
+    return nnx.merge(self.graphdef, state.params, state.rngs, state.stats)
+
+
+def make_optimizer(optim: OptimConfig) -> optax.GradientTransformation:
+  """Adam with its learning rate as a hyperparameter in the state, so the plateau rule can set it."""
+
+  def adam(learning_rate):
+    clip = [optax.clip_by_global_norm(optim.grad_clip)] if optim.grad_clip else []
+    return optax.chain(*clip, optax.adam(learning_rate))
+
+  return optax.inject_hyperparams(adam)(learning_rate=optim.lr)
+
+
+def make_plateau(optim: OptimConfig) -> optax.GradientTransformationExtraArgs:
+  # Fed one value per epoch (accumulation_size=1): patience counts epochs, as PyTorch's
+  # ReduceLROnPlateau in RoNIN and FDIO.
+  return optax.contrib.reduce_on_plateau(
+      factor=optim.plateau_factor, patience=optim.plateau_patience, rtol=optim.plateau_rtol,
+      cooldown=optim.plateau_cooldown, accumulation_size=1, min_scale=optim.min_lr / optim.lr / 10)
+
+
+def effective_lr(state: TrainState) -> jax.Array:
+  return state.opt_state.hyperparams["learning_rate"]
+
+
+def init_state(model: nnx.Module, optim: OptimConfig) -> tuple[nnx.GraphDef, TrainState]:
+  graphdef, params, rngs, stats = nnx.split(model, nnx.Param, nnx.RngState, ...)
+  state = TrainState(params=params, stats=stats, rngs=rngs,
+                     opt_state=make_optimizer(optim).init(params),
+                     plateau=make_plateau(optim).init(jnp.zeros(())),
+                     step=jnp.zeros((), jnp.int32))
+  return graphdef, state
+
+
+def make_mesh() -> jax.sharding.Mesh:
+  """A ("data",) mesh over every device of every process."""
+  return jax.make_mesh((jax.device_count(),), ("data",),
+                       axis_types=(jax.sharding.AxisType.Auto,))
+
+
+def build_steps(graphdef: nnx.GraphDef, state: TrainState, optim: OptimConfig,
+                mesh: jax.sharding.Mesh) -> StepFns:
+  """Compiles (lazily, once per shape) the train, eval and plateau steps of an experiment.
+
+  `state` is only read for the model's structure (its eval-mode graphdef).
+  """
+  tx = make_optimizer(optim)
+  plateau = make_plateau(optim)
+  replicated = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec())
+  batch_sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("data"))
+  # Eval mode (running statistics, no dropout) is static structure: its own graphdef.
+  probe = nnx.merge(graphdef, state.params, state.rngs, state.stats, copy=True)
+  probe.eval()
+  eval_graphdef = nnx.graphdef(probe)
+
+  def train_step(state: TrainState, batch: Batch, rng: jax.Array) -> tuple[TrainState, dict]:
+    # This step's dropout randomness: the model's RNG streams reseeded from fold_in(rng, step).
+    seeded = nnx.merge(graphdef, state.params, state.rngs, state.stats)
+    nnx.reseed(seeded, default=jax.random.fold_in(rng, state.step))
+    step_rngs = nnx.state(seeded, nnx.RngState)
+
+    def loss_fn(params):
+      # copy=True: fresh Variables at this trace level, so BatchNorm may update its statistics.
+      model = nnx.merge(graphdef, params, step_rngs, state.stats, copy=True)
+      loss, aux = model.loss(batch["features"], batch["targets"])
+      _, _, rngs, stats = nnx.split(model, nnx.Param, nnx.RngState, ...)
+      return loss, (aux, rngs, stats)
+
+    (loss, (aux, rngs, stats)), grads = jax.value_and_grad(loss_fn, has_aux=True)(state.params)
+    updates, opt_state = tx.update(grads, state.opt_state, state.params)
+    params = optax.apply_updates(state.params, updates)
+    grad_norm = optax.global_norm(grads)
+    finite = jnp.isfinite(loss) & jnp.isfinite(grad_norm)
+    candidate = dataclasses.replace(state, params=params, stats=stats, rngs=rngs,
+                                    opt_state=opt_state, step=state.step + 1)
+    # A non-finite step leaves the state untouched (the host stops the run on `finite`), so no NaN
+    # ever reaches a parameter, a statistic or a checkpoint.
+    new_state = jax.tree.map(lambda new, old: jnp.where(finite, new, old), candidate, state)
+    metrics = {"loss": loss, "grad_norm": grad_norm, "param_norm": optax.global_norm(params),
+               "lr": effective_lr(state), "finite": finite, **aux}
+    return new_state, metrics
+
+  def eval_step(state: TrainState, batch: Batch) -> dict:
+    model = nnx.merge(eval_graphdef, state.params, state.rngs, state.stats)
+    pred = model(batch["features"]).astype(jnp.float32)
+    mask = batch["mask"].astype(jnp.float32)
+    sq = jnp.sum(jnp.square(pred - batch["targets"]), axis=-1)
+    return {"sq_error_sum": jnp.sum(sq * mask), "count": jnp.sum(mask)}
+
+  def apply_plateau(state: TrainState, val_loss: jax.Array) -> TrainState:
+    _, plateau_state = plateau.update(jnp.zeros(()), state.plateau, value=val_loss)
+    opt_state = state.opt_state
+    hyperparams = dict(opt_state.hyperparams, learning_rate=optim.lr * plateau_state.scale)
+    return dataclasses.replace(state, plateau=plateau_state,
+                               opt_state=opt_state._replace(hyperparams=hyperparams))
+
+  return StepFns(
+      mesh=mesh, graphdef=graphdef, eval_graphdef=eval_graphdef,
+      train_step=jax.jit(train_step, in_shardings=(replicated, batch_sharding, replicated),
+                         out_shardings=(replicated, replicated), donate_argnums=(0,)),
+      eval_step=jax.jit(eval_step, in_shardings=(replicated, batch_sharding),
+                        out_shardings=replicated),
+      apply_plateau=jax.jit(apply_plateau, in_shardings=(replicated, replicated),
+                            out_shardings=replicated, donate_argnums=(0,)),
+      replicated=replicated, batch_sharding=batch_sharding)
+
