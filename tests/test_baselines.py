@@ -18,6 +18,7 @@ SMALL = {
     "tlio_resnet": dict(base_plane=8, trans_planes=8, fc_dim=32, dropout=0.0),
     "rnin": dict(base_plane=8, code_planes=8, lstm_size=16, fc_dim=16, dropout=0.0),
     "imunet": dict(stem_width=8, widths=(8, 16, 16, 16, 16)),
+    "deepils": dict(base_plane=16, trans_planes=8, fc_dim=32, dropout=0.0),
 }
 
 
@@ -33,6 +34,7 @@ def small(name, **overrides):
     ("rnin", {}, 5_357_828),
     ("rnin", {"out_dim": 3}, 5_358_342),
     ("imunet", {}, 3_661_618),
+    ("deepils", {}, 2_290_226),
 ])
 def test_parameter_counts_and_full_width_forward(name, overrides, expected):
   model = build_model(name, **overrides)
@@ -128,3 +130,11 @@ def test_rnin_lstm_initialisation():
 def test_imunet_input_skip_ties_it_to_200_samples():
   with pytest.raises(ValueError, match="input skip"):
     IMUNet(IMUNetConfig(window=100), rngs=nnx.Rngs(0))
+
+
+def test_deepils_loss_is_mse_plus_mae():
+  model = small("deepils")
+  model.eval()
+  x, y = synthetic_batch(batch=4)
+  err = np.asarray(model(x)) - np.asarray(y)
+  np.testing.assert_allclose(model.loss(x, y)[0], np.mean(err ** 2) + np.mean(np.abs(err)), rtol=1e-5)

@@ -14,7 +14,7 @@ from flax import nnx
 
 from fdio_jax.errors import ConfigError
 from fdio_jax.models import fdio
-from fdio_jax.models import imunet, rnin, ronin_resnet, tlio
+from fdio_jax.models import deepils, imunet, rnin, ronin_resnet, tlio
 
 
 class ModelEntry(NamedTuple):
@@ -36,6 +36,8 @@ _ENTRIES: types.MappingProxyType[str, ModelEntry] = types.MappingProxyType({
     "rnin": ModelEntry(
         rnin.RNIN, rnin.RNINConfig(), "RNIN-VIO: ResNet per sub-window, LSTM over the sub-windows"),
     "imunet": ModelEntry(imunet.IMUNet, imunet.IMUNetConfig(), "IMUNet: depthwise separable 1D ResNet"),
+    "deepils": ModelEntry(
+        deepils.DeepILS, deepils.DeepILSConfig(), "DeepILS: separable-conv ResNet with CBAM, MSE + MAE"),
 })
 
 MODEL_NAMES: tuple[str, ...] = tuple(_ENTRIES)

@@ -18,7 +18,7 @@ n / (n - 1), n = batch x time elements; irrelevant to training, negligible in ev
 
 from __future__ import annotations
 
-from typing import Sequence
+from typing import Callable, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -43,18 +43,19 @@ def torch_default_bias_init(fan_in: int) -> nnx.initializers.Initializer:
 
 
 def conv1d(in_channels: int, out_channels: int, kernel_size: int, *, stride: int = 1,
-           groups: int = 1, use_bias: bool = False, kernel_init=ronin_conv_init, bias_init=None,
-           rngs: nnx.Rngs) -> nnx.Conv:
-  """A PyTorch-style Conv1d on (b, t, c): symmetric zero padding (kernel_size - 1) // 2 per side.
+           groups: int = 1, use_bias: bool = False, padding: int | None = None,
+           kernel_init=ronin_conv_init, bias_init=None, rngs: nnx.Rngs) -> nnx.Conv:
+  """A PyTorch-style Conv1d on (b, t, c) with `padding` zeros at each end.
 
-  PyTorch's padding=k//2 (k odd) pads both ends equally; JAX's "SAME" pads asymmetrically for
-  stride 2, which would shift every strided output by one sample, hence the explicit padding.
-  An even kernel gets no padding (IMUNet's output conv, k = 2, is unpadded in the source).
+  Default padding: (kernel_size - 1) // 2 for odd kernels (PyTorch's padding=k//2, as the sources
+  use), 0 for even ones (IMUNet's k = 2 output conv is unpadded). JAX's "SAME" pads asymmetrically
+  for stride 2, which would shift every strided output by one sample, hence the explicit padding.
   """
-  pad = (kernel_size - 1) // 2 if kernel_size % 2 == 1 else 0
+  if padding is None:
+    padding = (kernel_size - 1) // 2 if kernel_size % 2 == 1 else 0
   extra = {} if bias_init is None else {"bias_init": bias_init}
   return nnx.Conv(in_channels, out_channels, kernel_size=(kernel_size,), strides=(stride,),
-                  padding=((pad, pad),), feature_group_count=groups, use_bias=use_bias,
+                  padding=((padding, padding),), feature_group_count=groups, use_bias=use_bias,
                   kernel_init=kernel_init, rngs=rngs, **extra)
 
 
@@ -121,28 +122,32 @@ class BasicBlock1D(nnx.Module):
 
 
 class ResNet1DTrunk(nnx.Module):
-  """The ResNet-18-style 1D trunk shared by RoNIN, TLIO and RNIN-VIO.
+  """The ResNet-18-style 1D trunk shared by RoNIN, TLIO, RNIN-VIO and DeepILS.
 
-  Input block: Conv(in -> base, k7, s2, p3, no bias) + BN + ReLU, then MaxPool(k3, s2, p1) when
-  `stem_pool` (RoNIN, TLIO; RNIN-VIO has none). Residual groups of `BasicBlock1D`, widths
-  base * 2^i, strides [1, 2, 2, ...].
+  Input block: Conv(in -> base, k `stem_kernel`, s2, p `stem_padding`, no bias) + BN + ReLU, then
+  MaxPool(k3, s2, p1) when `stem_pool` (RoNIN, TLIO, DeepILS; RNIN-VIO has none). Residual groups
+  of `block` (default `BasicBlock1D`; called as block(in, out, stride=, kernel_size=, rngs=)),
+  widths base * 2^i, strides [1, 2, 2, ...].
 
   (b, t, in_channels) -> (b, `output_length(t)`, base * 2^(len(group_sizes)-1)).
   """
 
   def __init__(self, in_channels: int, *, base_plane: int = 64,
                group_sizes: Sequence[int] = (2, 2, 2, 2), kernel_size: int = 3,
-               stem_pool: bool = True, rngs: nnx.Rngs):
+               stem_pool: bool = True, stem_kernel: int = 7, stem_padding: int = 3,
+               block: Callable[..., nnx.Module] | None = None, rngs: nnx.Rngs):
+    block = BasicBlock1D if block is None else block
     self.stem_pool = stem_pool
-    self.stem_conv = conv1d(in_channels, base_plane, 7, stride=2, rngs=rngs)
+    self.stem_kernel, self.stem_padding = stem_kernel, stem_padding
+    self.stem_conv = conv1d(in_channels, base_plane, stem_kernel, stride=2, padding=stem_padding, rngs=rngs)
     self.stem_bn = batch_norm(base_plane, rngs=rngs)
     self.planes = tuple(base_plane * 2 ** i for i in range(len(group_sizes)))
     self.strides = tuple([1] + [2] * (len(group_sizes) - 1))
     groups = []
     in_planes = base_plane
     for planes, stride, size in zip(self.planes, self.strides, group_sizes):
-      blocks = [BasicBlock1D(in_planes, planes, stride=stride, kernel_size=kernel_size, rngs=rngs)]
-      blocks += [BasicBlock1D(planes, planes, kernel_size=kernel_size, rngs=rngs) for _ in range(size - 1)]
+      blocks = [block(in_planes, planes, stride=stride, kernel_size=kernel_size, rngs=rngs)]
+      blocks += [block(planes, planes, stride=1, kernel_size=kernel_size, rngs=rngs) for _ in range(size - 1)]
       groups.append(nnx.List(blocks))
       in_planes = planes
     self.groups = nnx.List(groups)
@@ -153,7 +158,7 @@ class ResNet1DTrunk(nnx.Module):
 
   def output_length(self, length: int) -> int:
     """Time length after the trunk: 200 -> 7 with the stem pool (RoNIN's in_dim), 200 -> 13 without."""
-    length = conv_out_length(length, 7, 2, 3)
+    length = conv_out_length(length, self.stem_kernel, 2, self.stem_padding)
     if self.stem_pool:
       length = conv_out_length(length, 3, 2, 1)
     for stride in self.strides:
