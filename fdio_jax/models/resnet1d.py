@@ -1,11 +1,11 @@
-"""Shared 1D building blocks of the ResNet-family baselines (RoNIN, TLIO, RNIN-VIO, IMUNet).
+"""Shared 1D building blocks of the ResNet-family baselines (RoNIN, TLIO, RNIN-VIO, IMUNet, DeepILS).
 
 All modules are channels-last: activations are (b, t, c). Where a source flattens a (b, c, t) PyTorch
 tensor into a fully connected layer, `flatten_channel_major` reproduces PyTorch's element order so
 that the weights of the fully connected layer are a plain transpose of PyTorch's (see
 `fdio_jax.models.torch_interop`).
 
-Initialisers follow the sources: RoNIN, TLIO and RNIN-VIO re-initialise every layer after
+Initialisers follow the sources: RoNIN, TLIO, RNIN-VIO and DeepILS re-initialise every layer after
 construction (convolutions Kaiming-normal with fan_out and the ReLU gain, batch-norm scale 1 and bias
 0, linear weights N(0, 0.01^2) and bias 0); IMUNet keeps PyTorch's defaults, which
 `torch_default_kernel_init` / `torch_default_bias_init` reproduce.
