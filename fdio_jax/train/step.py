@@ -78,7 +78,7 @@ def make_plateau(optim: OptimConfig) -> optax.GradientTransformationExtraArgs:
   # ReduceLROnPlateau in RoNIN and FDIO.
   return optax.contrib.reduce_on_plateau(
       factor=optim.plateau_factor, patience=optim.plateau_patience, rtol=optim.plateau_rtol,
-      cooldown=optim.plateau_cooldown, accumulation_size=1, min_scale=optim.min_lr / optim.lr / 10)
+      cooldown=optim.plateau_cooldown, accumulation_size=1, min_scale=optim.min_lr / optim.lr)
 
 
 def effective_lr(state: TrainState) -> jax.Array:
@@ -94,10 +94,11 @@ def init_state(model: nnx.Module, optim: OptimConfig) -> tuple[nnx.GraphDef, Tra
   return graphdef, state
 
 
-def make_mesh() -> jax.sharding.Mesh:
-  """A ("data",) mesh over every device of every process."""
-  return jax.make_mesh((jax.device_count(),), ("data",),
-                       axis_types=(jax.sharding.AxisType.Auto,))
+def make_mesh(devices: list[jax.Device] | None = None) -> jax.sharding.Mesh:
+  """A ("data",) mesh over `devices` (default: every device of every process)."""
+  devices = jax.devices() if devices is None else devices
+  return jax.make_mesh((len(devices),), ("data",), axis_types=(jax.sharding.AxisType.Auto,),
+                       devices=devices)
 
 
 def build_steps(graphdef: nnx.GraphDef, state: TrainState, optim: OptimConfig,
@@ -131,14 +132,14 @@ def build_steps(graphdef: nnx.GraphDef, state: TrainState, optim: OptimConfig,
     (loss, (aux, rngs, stats)), grads = jax.value_and_grad(loss_fn, has_aux=True)(state.params)
     updates, opt_state = tx.update(grads, state.opt_state, state.params)
     params = optax.apply_updates(state.params, updates)
-    grad_norm = optax.global_norm(grads)
+    grad_norm = optax.tree.norm(grads)
     finite = jnp.isfinite(loss) & jnp.isfinite(grad_norm)
     candidate = dataclasses.replace(state, params=params, stats=stats, rngs=rngs,
                                     opt_state=opt_state, step=state.step + 1)
     # A non-finite step leaves the state untouched (the host stops the run on `finite`), so no NaN
     # ever reaches a parameter, a statistic or a checkpoint.
     new_state = jax.tree.map(lambda new, old: jnp.where(finite, new, old), candidate, state)
-    metrics = {"loss": loss, "grad_norm": grad_norm, "param_norm": optax.global_norm(params),
+    metrics = {"loss": loss, "grad_norm": grad_norm, "param_norm": optax.tree.norm(params),
                "lr": effective_lr(state), "finite": finite, **aux}
     return new_state, metrics
 

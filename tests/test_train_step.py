@@ -1,0 +1,91 @@
+"""The jitted data-parallel step: 1 vs 4 devices, the NaN guard, the plateau schedule."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from fdio_jax.data import pipeline, prepare
+from fdio_jax.models import build_model
+from fdio_jax.train.config import OptimConfig
+from fdio_jax.train.step import build_steps, effective_lr, init_state, make_mesh
+
+from train_helpers import TINY_MODEL
+
+
+@pytest.fixture(scope="module")
+def sequences(tmp_path_factory):
+  from fdio_jax.data import ensure_synthetic, load_sequences
+
+  root = ensure_synthetic(tmp_path_factory.mktemp("syn"), sequences=3, minutes=0.5, seed=3)
+  return [prepare(r) for r in load_sequences(root, "synthetic")]
+
+
+def batches(sequences, n, batch_size=16):
+  it = iter(pipeline.train_dataset(sequences, batch_size=batch_size, seed=0))
+  return [next(it) for _ in range(n)]
+
+
+def run_steps(devices, data, optim=OptimConfig(lr=1e-3), **model_options):
+  model = build_model("fdio", seed=0, **{**TINY_MODEL, **model_options})
+  graphdef, state = init_state(model, optim)
+  fns = build_steps(graphdef, state, optim, make_mesh(devices))
+  state = jax.device_put(state, fns.replicated)
+  rng = jax.random.key(0)
+  losses = []
+  for batch in data:
+    state, metrics = fns.train_step(state, fns.shard_batch(batch), rng)
+    losses.append(float(metrics["loss"]))
+  return state, np.array(losses), fns
+
+
+@pytest.mark.parametrize("norm", ["batch", "layer"])
+def test_one_device_and_four_devices_take_the_same_steps(sequences, norm):
+  assert jax.device_count() >= 4, "tests/conftest.py provides 4 fake CPU devices"
+  data = batches(sequences, 10)
+  state1, losses1, _ = run_steps(jax.devices()[:1], data, norm=norm)
+  state4, losses4, fns4 = run_steps(jax.devices()[:4], data, norm=norm)
+  assert len(fns4.mesh.devices.flat) == 4
+  np.testing.assert_allclose(losses4, losses1, rtol=1e-5)
+  assert losses1[-1] < losses1[0]
+  if norm == "batch":
+    # Losses only (BatchNorm statistics are those of the global batch, so they agree): the last
+    # stage's biases shift each channel by a constant that the head's BatchNorm removes, so their
+    # exact gradient is 0 and Adam turns float32 rounding noise, different for a 4-way reduction,
+    # into +-lr steps of parameters (and running means) that the loss does not see.
+    return
+  for a, b in zip(jax.tree.leaves(state4.params), jax.tree.leaves(state1.params)):
+    np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
+
+
+def test_non_finite_batch_leaves_the_state_untouched(sequences):
+  good, bad = batches(sequences, 2)
+  bad = dict(bad, features=np.full_like(bad["features"], np.nan))
+  state, _, fns = run_steps(jax.devices()[:1], [good])
+  before = jax.tree.map(np.asarray, (state.params, state.stats, state.step))
+  state, metrics = fns.train_step(state, fns.shard_batch(bad), jax.random.key(0))
+  assert not bool(metrics["finite"])
+  after = jax.tree.map(np.asarray, (state.params, state.stats, state.step))
+  for a, b in zip(jax.tree.leaves(after), jax.tree.leaves(before)):
+    np.testing.assert_array_equal(a, b)
+
+
+def test_dropout_randomness_is_a_function_of_the_step(sequences):
+  data = batches(sequences, 3)
+  _, losses_a, _ = run_steps(jax.devices()[:1], data)
+  _, losses_b, _ = run_steps(jax.devices()[:1], data)
+  np.testing.assert_array_equal(losses_a, losses_b)
+
+
+def test_plateau_drops_the_lr_by_the_factor_after_patience_epochs():
+  optim = OptimConfig(lr=1e-4, plateau_factor=0.1, plateau_patience=2, min_lr=1e-6)
+  graphdef, state = init_state(build_model("fdio", **TINY_MODEL), optim)
+  fns = build_steps(graphdef, state, optim, make_mesh(jax.devices()[:1]))
+  lrs = []
+  # Improves twice, then stalls: the drop comes after `patience` epochs without improvement.
+  for val in [1.0, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 0.99]:
+    state = fns.apply_plateau(state, jnp.float32(val))
+    lrs.append(float(effective_lr(state)))
+  np.testing.assert_allclose(lrs, [1e-4, 1e-4, 1e-4, 1e-5, 1e-5, 1e-6, 1e-6, 1e-6], rtol=1e-5)

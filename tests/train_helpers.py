@@ -1,0 +1,25 @@
+"""Small experiments for the training tests, all from tests/tiny_preset.py."""
+
+import os
+import pathlib
+import subprocess
+import sys
+
+from fdio_jax.train.config import apply_overrides, load_config
+
+PRESET = pathlib.Path(__file__).with_name("tiny_preset.py")
+TINY_MODEL = {"widths": (8, 8, 8, 8), "dropout": 0.1}
+
+
+def tiny_config(data_root: pathlib.Path, *overrides: str):
+  return apply_overrides(load_config(PRESET), [f"--config.data.root={data_root}", *overrides])
+
+
+def train_command(workdir: pathlib.Path, data_root: pathlib.Path, *overrides: str) -> list[str]:
+  return [sys.executable, "-m", "fdio_jax", "train", "--config", str(PRESET), "--workdir",
+          str(workdir), f"--config.data.root={data_root}", *overrides]
+
+
+def run_train(workdir, data_root, *overrides, env=None, check=True) -> subprocess.CompletedProcess:
+  return subprocess.run(train_command(workdir, data_root, *overrides), capture_output=True,
+                        text=True, env={**os.environ, **(env or {})}, check=check, timeout=600)
