@@ -12,10 +12,12 @@ import dataclasses
 import logging
 import os
 import pathlib
+import shutil
 from typing import Any
 
 import grain
 import jax
+from jax.experimental import multihost_utils
 import orbax.checkpoint as ocp
 from flax import nnx
 
@@ -72,9 +74,19 @@ class Checkpoints:
                      data_iter: grain.DatasetIterator) -> tuple[TrainState, jax.Array, dict] | None:
     """The newest readable checkpoint (restoring `data_iter` in place), or None if there is none.
 
-    An incomplete or unreadable checkpoint is reported and the previous one tried.
+    An incomplete or unreadable checkpoint is reported, moved aside to
+    ``WORKDIR/checkpoints_unreadable/<step>`` (kept for inspection, out of the way of the step
+    that will be saved again), and the previous one tried.
     """
     target = _abstract(_saved_tree(template, rng))
+    unreadable = []
+    try:
+      return self._restore_newest_readable(target, template, data_iter, unreadable)
+    finally:
+      if unreadable:
+        self._move_aside(unreadable)
+
+  def _restore_newest_readable(self, target, template, data_iter, unreadable):
     for step in sorted(self.latest.all_steps(), reverse=True):
       try:
         restored = self.latest.restore(step, args=ocp.args.Composite(
@@ -84,10 +96,26 @@ class Checkpoints:
       except Exception as e:  # orbax raises many types for truncated or missing files
         log.warning("checkpoint at step %d in %s is unreadable (%s: %s); trying the previous one",
                     step, self.latest.directory, type(e).__name__, str(e).splitlines()[0][:200])
+        unreadable.append(step)
         continue
       state, rng = _restored_state(restored["state"], template)
       return state, rng, dict(restored["meta"])
     return None
+
+  def _move_aside(self, steps: list[int]) -> None:
+    folder = pathlib.Path(self.latest.directory)
+    aside = folder.parent / "checkpoints_unreadable"
+    if jax.process_index() == 0:
+      aside.mkdir(exist_ok=True)
+      for step in steps:
+        target = aside / str(step)
+        if target.exists():
+          shutil.rmtree(target)
+        shutil.move(str(folder / str(step)), target)
+        log.warning("moved the unreadable checkpoint of step %d to %s", step, target)
+    if jax.process_count() > 1:
+      multihost_utils.sync_global_devices("fdio_move_unreadable_checkpoints")
+    self.latest.reload()
 
   def wait(self) -> None:
     self.latest.wait_until_finished()

@@ -1,0 +1,176 @@
+"""The training job end to end: resume after SIGKILL, fallback from a corrupt checkpoint, the NaN
+stop, the min-lr stop, and two processes agreeing with one."""
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import time
+
+import jax
+import numpy as np
+import orbax.checkpoint as ocp
+import pytest
+
+from fdio_jax.errors import FdioError
+from fdio_jax.train.loop import NonFiniteLoss, train_and_evaluate
+
+from train_helpers import run_train, tiny_config, train_command
+
+
+@pytest.fixture(scope="module")
+def data_root(tmp_path_factory):
+  from fdio_jax.data import ensure_synthetic
+
+  root = tmp_path_factory.mktemp("data") / "synthetic"
+  config = tiny_config(root)
+  ensure_synthetic(root, sequences=config.data.synthetic_walks,
+                   minutes=config.data.synthetic_minutes, seed=config.data.synthetic_seed)
+  return root
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory, data_root):
+  workdir = tmp_path_factory.mktemp("uninterrupted")
+  run_train(workdir, data_root)
+  return workdir
+
+
+def saved_steps(workdir):
+  folder = workdir / "checkpoints"
+  return sorted(int(p.name) for p in folder.iterdir() if p.name.isdigit()) if folder.is_dir() else []
+
+
+def latest_tree(workdir):
+  """The raw saved train state of the newest checkpoint (NumPy leaves, no target needed)."""
+  with ocp.CheckpointManager(workdir / "checkpoints", item_names=("state", "meta")) as mngr:
+    step = mngr.latest_step()
+    restored = mngr.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(),
+                                                          meta=ocp.args.JsonRestore()))
+  return step, restored["state"], restored["meta"]
+
+
+def metrics_rows(workdir, kind):
+  rows = [json.loads(line) for line in (workdir / "metrics.jsonl").read_text().splitlines()]
+  return [r for r in rows if r["type"] == kind]
+
+
+def test_run_leaves_checkpoints_metrics_config_and_report(uninterrupted):
+  step, _, meta = latest_tree(uninterrupted)
+  assert step == 12 and meta["epoch"] == 3 and meta["stopped"] == "3 epochs done"
+  assert (uninterrupted / "config.json").is_file()
+  assert [r["epoch"] for r in metrics_rows(uninterrupted, "epoch")] == [0, 1, 2]
+  train = metrics_rows(uninterrupted, "train")
+  assert [r["step"] for r in train] == list(range(1, 13))
+  assert all(np.isfinite(r["loss"]) and r["windows_per_s"] > 0 for r in train)
+  results = json.loads((uninterrupted / "eval" / "val" / "results.json").read_text())
+  assert np.isfinite(results["mean"]["ate_ronin_m"])
+
+
+def test_rerun_of_a_finished_workdir_resumes_instead_of_restarting(uninterrupted, data_root):
+  before = len(metrics_rows(uninterrupted, "train"))
+  out = run_train(uninterrupted, data_root)
+  assert "resuming" in out.stdout and len(metrics_rows(uninterrupted, "train")) == before
+
+
+def test_resume_after_sigkill_matches_the_uninterrupted_run(tmp_path, data_root, uninterrupted):
+  workdir = tmp_path / "killed"
+  proc = subprocess.Popen(train_command(workdir, data_root), stdout=subprocess.DEVNULL,
+                          stderr=subprocess.DEVNULL, start_new_session=True)
+  deadline = time.time() + 300
+  while not saved_steps(workdir) and time.time() < deadline and proc.poll() is None:
+    time.sleep(0.05)
+  assert proc.poll() is None, "the run ended before it could be killed"
+  os.killpg(proc.pid, signal.SIGKILL)
+  proc.wait()
+  killed_at = saved_steps(workdir)
+  assert killed_at and max(killed_at) < 12
+
+  out = run_train(workdir, data_root)
+  assert "resuming" in out.stdout
+  step, resumed, _ = latest_tree(workdir)
+  step_ref, reference, _ = latest_tree(uninterrupted)
+  assert step == step_ref
+  for a, b in zip(jax.tree.leaves(resumed), jax.tree.leaves(reference)):
+    np.testing.assert_array_equal(a, b)
+
+
+def test_corrupt_latest_checkpoint_falls_back_to_the_previous(tmp_path, uninterrupted, data_root):
+  import shutil
+
+  workdir = tmp_path / "corrupt"
+  shutil.copytree(uninterrupted, workdir)
+  steps = saved_steps(workdir)
+  assert steps == [8, 10, 12]  # epoch ends (every 4 steps) and mid-epoch saves (every 2)
+  for path in (workdir / "checkpoints" / "12" / "state").rglob("*"):
+    if path.is_file():
+      path.write_bytes(b"\0garbage")
+  # The run resumes from step 10, retrains steps 11-12 and ends where the original ended.
+  out = run_train(workdir, data_root, check=False)
+  assert out.returncode == 0, out.stderr[-3000:]
+  assert "checkpoint at step 12 " in out.stderr and "unreadable" in out.stderr
+  assert "resuming" in out.stdout and "from step 10 " in out.stdout
+  step, tree, _ = latest_tree(workdir)
+  step_ref, reference, _ = latest_tree(uninterrupted)
+  assert step == step_ref == 12
+  for a, b in zip(jax.tree.leaves(tree), jax.tree.leaves(reference)):
+    np.testing.assert_array_equal(a, b)
+
+
+def test_nan_batch_stops_cleanly_and_keeps_the_last_good_checkpoint(tmp_path, data_root,
+                                                                    monkeypatch):
+  from fdio_jax.train import loop
+
+  real = loop.pipeline.train_dataset
+
+  def poisoned(*args, **kwargs):
+    def poison(i, batch):
+      return dict(batch, features=batch["features"] * np.nan) if i == 2 else batch
+
+    return real(*args, **kwargs).map_with_index(poison)
+
+  monkeypatch.setattr(loop.pipeline, "train_dataset", poisoned)
+  workdir = tmp_path / "nan"
+  with pytest.raises(NonFiniteLoss, match="non-finite loss or gradient at step 2") as err:
+    train_and_evaluate(tiny_config(data_root), workdir)
+  assert isinstance(err.value, FdioError)  # printed by `fdio` without a traceback
+  step, tree, _ = latest_tree(workdir)
+  assert step == 2
+  assert all(np.all(np.isfinite(leaf)) for leaf in jax.tree.leaves(tree["params"]))
+
+
+def test_training_stops_when_the_lr_reaches_min_lr(tmp_path, data_root):
+  # rtol=10 makes every epoch a non-improvement for the plateau rule: one drop, 1e-5 -> 1e-6.
+  config = tiny_config(data_root, "--config.optim.lr=1e-5", "--config.optim.plateau_patience=1",
+                       "--config.optim.plateau_rtol=10.0", "--config.train.epochs=40")
+  summary = train_and_evaluate(config, tmp_path / "minlr")
+  assert summary["epochs"] == 1 and summary["stopped"].startswith("learning rate reached 1.0e-06")
+  assert [r["lr"] for r in metrics_rows(tmp_path / "minlr", "epoch")] == pytest.approx([1e-6])
+
+
+def free_port():
+  with socket.socket() as s:
+    s.bind(("localhost", 0))
+    return s.getsockname()[1]
+
+
+def test_two_processes_agree_with_one(tmp_path, data_root):
+  overrides = ("--config.train.epochs=1",)
+  one_device = {"XLA_FLAGS": "--xla_force_host_platform_device_count=1"}
+  port = free_port()
+  procs = [subprocess.Popen(
+      train_command(tmp_path / "two", data_root, *overrides), text=True,
+      stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+      env={**os.environ, **one_device, "FDIO_COORDINATOR_ADDRESS": f"localhost:{port}",
+           "FDIO_NUM_PROCESSES": "2", "FDIO_PROCESS_ID": str(i)}) for i in range(2)]
+  outputs = [p.communicate(timeout=600)[0] for p in procs]
+  assert all(p.returncode == 0 for p in procs), outputs
+  run_train(tmp_path / "one", data_root, *overrides,
+            env={"XLA_FLAGS": "--xla_force_host_platform_device_count=2"})
+  two, one = (metrics_rows(tmp_path / name, "train") for name in ("two", "one"))
+  assert [r["step"] for r in two] == [r["step"] for r in one] == [1, 2, 3, 4]
+  np.testing.assert_allclose([r["loss"] for r in two], [r["loss"] for r in one], rtol=1e-5)
+  for a, b in zip(jax.tree.leaves(latest_tree(tmp_path / "two")[1]["params"]),
+                  jax.tree.leaves(latest_tree(tmp_path / "one")[1]["params"])):
+    np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
