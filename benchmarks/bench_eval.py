@@ -1,14 +1,16 @@
-"""Evaluation of a split: one jitted batched call vs a per-sequence NumPy loop doing the same work.
+"""Evaluation of a split: batched jitted calls vs a per-sequence NumPy loop doing the same work.
 
 Work per sequence, in both: place the window velocities at the windows' middle samples, interpolate them
 linearly to the 200 Hz timestamps, integrate with the trapezoid rule from the true start, then ATE
 (RoNIN convention, vector norm, and after rigid Umeyama alignment), RTE over 1 minute (both
 conventions, RoNIN's rule for short sequences), PDE and the path length. The NumPy loop is the
 natural vectorised-per-sequence code (np.interp, np.cumsum, slicing); its results are checked against
-the batched call before timing. Synthetic walks stand in for a test split (the cost does not depend
-on where the numbers came from). Compilation is timed on its own; then the median of repeats.
+the batched call before timing. The batched side evaluates the split as a few padded batches of
+sequences of similar length (`length_buckets`, as `evaluate_sequences` does). Synthetic walks stand
+in for a test split (the cost does not depend on where the numbers came from). Compilation is timed on its own; then the median of repeats.
 
-  python benchmarks/bench_eval.py [--sequences 100] [--minutes-min 2] [--minutes-max 10] [--repeats 7]
+  python benchmarks/bench_eval.py [--sequences 100] [--minutes-min 2] [--minutes-max 10] \
+      [--repeats 7] [--buckets 4]
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from fdio_jax.eval import evaluate_batch, pad_batch
+from fdio_jax.eval import evaluate_batch, length_buckets, pad_batch
 
 RATE_HZ, WINDOW, STRIDE, RTE_DELTA = 200.0, 200, 10, 12000
 
@@ -94,35 +96,48 @@ def main() -> None:
   parser.add_argument("--minutes-min", type=float, default=2.0)
   parser.add_argument("--minutes-max", type=float, default=10.0)
   parser.add_argument("--repeats", type=int, default=7)
+  parser.add_argument("--buckets", type=int, default=4,
+                      help="batches of sequences of similar length (1: one padded batch)")
   args = parser.parse_args()
   seqs = _split(args.sequences, args.minutes_min, args.minutes_max)
-  t, num_samples = pad_batch([s[0] for s in seqs])
-  vel, num_windows = pad_batch([s[2] for s in seqs])
-  gt, _ = pad_batch([s[3] for s in seqs])
-  device_args = [jax.device_put(a) for a in (vel, t, num_windows, gt, num_samples)]
+  groups = length_buckets([len(s[0]) for s in seqs], args.buckets)
+  batches = []
+  for group in groups:
+    # Padded to a multiple of the stride, as evaluate_sequences does (its multiple is 5120).
+    t, num_samples = pad_batch([seqs[b][0] for b in group], multiple=STRIDE)
+    vel, num_windows = pad_batch([seqs[b][2] for b in group])
+    gt, _ = pad_batch([seqs[b][3] for b in group], multiple=STRIDE)
+    batches.append([jax.device_put(a) for a in (vel, t, num_windows, gt, num_samples)])
 
   def batched():
-    return jax.block_until_ready(evaluate_batch(*device_args, rte_delta=RTE_DELTA))
+    # Dispatch is asynchronous: the buckets' calls queue up, one wait at the end.
+    return jax.block_until_ready([evaluate_batch(*b, rte_delta=RTE_DELTA) for b in batches])
 
   def loop():
     return [numpy_one_sequence(*s) for s in seqs]
 
   start = time.perf_counter()
-  _, metrics = batched()
+  results = batched()
   compile_s = time.perf_counter() - start
   reference = loop()
   for key in reference[0]:
-    np.testing.assert_allclose(np.asarray(metrics[key]), [r[key] for r in reference], rtol=2e-3,
-                               err_msg=key)
+    value = np.zeros(len(seqs))
+    for group, (_, metrics) in zip(groups, results):
+      value[group] = np.asarray(metrics[key])
+    np.testing.assert_allclose(value, [r[key] for r in reference], rtol=2e-3, err_msg=key)
   jax_s = _median_time(batched, args.repeats)
   numpy_s = _median_time(loop, args.repeats)
-  samples = int(num_samples.sum())
+  samples = sum(int(b[4].sum()) for b in batches)
+  padded = sum(b[1].size for b in batches)
+  shapes = ", ".join(f"{b[1].shape[0]} x {b[1].shape[1]:,}" for b in batches)
   print(f"machine: {_cpu_name()}, {os.cpu_count()} CPUs, load average "
         f"{os.getloadavg()[0]:.1f}; jax {jax.__version__} on {jax.devices()[0].platform}, "
         f"numpy {np.__version__}")
   print(f"split: {len(seqs)} sequences, {samples / RATE_HZ / 3600:.1f} h at 200 Hz "
-        f"({samples:,} samples, {int(num_windows.sum()):,} windows), padded to {t.shape}")
-  print(f"batched JAX (integration + metrics, one jitted call): first call {compile_s:.2f} s "
+        f"({samples:,} samples), in {len(batches)} length buckets padded to {shapes} "
+        f"({100 * (1 - samples / padded):.0f} % padding)")
+  print(f"batched JAX (integration + metrics, two jitted calls per bucket): first call "
+        f"{compile_s:.2f} s "
         f"(compilation), median {1e3 * jax_s:.1f} ms")
   print(f"per-sequence NumPy loop, same work: median {1e3 * numpy_s:.1f} ms")
   print(f"speed-up: {numpy_s / jax_s:.1f}x (median of {args.repeats} repeats each)")

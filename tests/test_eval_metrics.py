@@ -126,3 +126,42 @@ def test_shape_errors_name_the_shape():
   with pytest.raises(ValueError, match="convention"):
     ate(jnp.zeros((5, 2)), jnp.zeros((5, 2)), convention="l2")
 
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_one_pass_metrics_equal_the_direct_ones_in_float64(seed):
+  # trajectory_metrics' closed-form sums against the per-metric functions (themselves against evo).
+  est, gt = random_pair(seed)
+  with jax.enable_x64(True):
+    e, g = jnp.asarray(est), jnp.asarray(gt)
+    got = trajectory_metrics(e, g, jnp.ones(len(est), bool), rte_delta=37)
+    expected = {
+        "ate_ronin": ate(e, g), "ate_norm": ate(e, g, convention="norm"),
+        "ate_umeyama_norm": ate(e, g, convention="norm", align="umeyama"),
+        "rte_ronin": rte(e, g, delta=37), "rte_norm": rte(e, g, delta=37, convention="norm"),
+        "pde": pde(e, g)}
+    for key, value in expected.items():
+      np.testing.assert_allclose(float(got[key]), float(value), rtol=1e-9, err_msg=key)
+
+
+def test_one_pass_metrics_keep_float32_accuracy_on_a_long_drifting_walk():
+  # Ten minutes at 200 Hz, 1 km from the start, heading drift of 10 degrees: the moment sums must
+  # not cancel in float32 (float64 direct functions are the reference).
+  n = 120_000
+  rng = np.random.default_rng(5)
+  heading = np.cumsum(rng.normal(0.0, 0.01, n))
+  gt = 1000.0 + np.cumsum(np.stack([np.cos(heading), np.sin(heading)], -1), axis=0) / 200.0
+  drift = np.deg2rad(10.0) * np.arange(n) / n
+  steps = np.diff(gt, axis=0, prepend=gt[:1])
+  est = gt[0] + np.cumsum(np.stack([np.cos(drift) * steps[:, 0] - np.sin(drift) * steps[:, 1],
+                                    np.sin(drift) * steps[:, 0] + np.cos(drift) * steps[:, 1]], -1),
+                          axis=0) + rng.normal(0.0, 0.05, (n, 2))
+  got = trajectory_metrics(jnp.asarray(est, jnp.float32), jnp.asarray(gt, jnp.float32),
+                           jnp.ones(n, bool), rte_delta=12000)
+  with jax.enable_x64(True):
+    e, g = jnp.asarray(est), jnp.asarray(gt)
+    expected = {"ate_norm": ate(e, g, convention="norm"),
+                "ate_umeyama_norm": ate(e, g, convention="norm", align="umeyama"),
+                "rte_norm": rte(e, g, delta=12000, convention="norm"), "pde": pde(e, g)}
+  for key, value in expected.items():
+    np.testing.assert_allclose(float(got[key]), float(value), rtol=1e-4, err_msg=key)

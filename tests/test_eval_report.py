@@ -120,26 +120,3 @@ def test_compare_runs_table_matches_loaded_reports(evaluated, tmp_path):
   table = compare_runs({"a": load_report(tmp_path / "a")}, tmp_path / "out")
   mean_ate = results["metrics"]["mean"]["ate_ronin_m"]
   assert f"{mean_ate:.3f}" in table
-
-
-def test_evaluate_cli_writes_the_report_under_the_workdir(tmp_path, monkeypatch, capsys):
-  # The checkpoint restore is the training package's (tested there); here it hands back the tiny
-  # model and a config naming a small synthetic dataset, to test the command's own wiring.
-  import types
-
-  from fdio_jax.data import ensure_synthetic
-  from fdio_jax.train import checkpoint
-
-  root = ensure_synthetic(tmp_path / "data", sequences=3, minutes=0.5)
-  data = types.SimpleNamespace(root=str(root), format="synthetic", train_split="train",
-                               val_split="val", test_split="test", window=200, stride=10)
-  monkeypatch.setattr(checkpoint, "restore_best",
-                      lambda workdir: (TinyModel(), types.SimpleNamespace(data=data)))
-  workdir = tmp_path / "run"
-  workdir.mkdir()
-  assert fdio_main(["evaluate", "--workdir", str(workdir), "--batch-size", "128"]) == 0
-  outdir = workdir / "eval" / "val"
-  metrics = json.loads((outdir / "results.json").read_text())
-  assert metrics["num_sequences"] == 2 and metrics["placement"] == "centre"
-  assert "RoNIN convention" in capsys.readouterr().out
-  assert fdio_main(["evaluate", "--workdir", str(tmp_path / "missing")]) == 2

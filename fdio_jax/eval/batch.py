@@ -1,6 +1,8 @@
 """A whole split in one jitted call: padding on the host, integration and metrics on the device.
 
 Shape legend: B = sequences, W = windows (padded to the longest), N = samples (padded likewise).
+A split is evaluated as a few such batches of sequences of similar length (`length_buckets`):
+padding costs as much as real samples in the memory-bound pass over the samples.
 Padding repeats each array's last row, so padded timestamps stay finite and increasing-or-equal,
 and nothing past a sequence's end can produce a NaN; the
 counts returned with the padded arrays are the masks, applied in the kernels of `integrate` and
@@ -16,8 +18,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from fdio_jax.eval.integrate import integrate_velocities_batch
-from fdio_jax.eval.metrics import trajectory_metrics_batch
+from fdio_jax.eval.integrate import positions_batch, window_tables_batch
+from fdio_jax.eval.metrics import metrics_from_columns
 
 
 def pad_batch(arrays: Sequence[np.ndarray], multiple: int = 1) -> tuple[np.ndarray, np.ndarray]:
@@ -40,8 +42,32 @@ def pad_batch(arrays: Sequence[np.ndarray], multiple: int = 1) -> tuple[np.ndarr
   return out, lengths
 
 
-@functools.partial(jax.jit,
-                   static_argnames=("stride", "window", "placement", "method", "rte_delta"))
+def length_buckets(lengths: Sequence[int], count: int) -> list[np.ndarray]:
+  """Groups sequences of similar length, so that each group pads to less (one shape per group).
+
+  Args:
+    lengths: (B,) samples per sequence. count: groups wanted (fewer if B < count).
+
+  Returns:
+    Up to `count` int arrays of indices into `lengths`, each sorted by length, together covering
+    every index once; groups have near-equal numbers of sequences, shortest first. For lengths
+    spread evenly between L and 5 L, four groups cut the padding from about 40 % to about 10 %.
+  """
+  if count < 1:
+    raise ValueError(f"count must be positive, got {count}")
+  order = np.argsort(np.asarray(lengths), kind="stable")
+  return [g for g in np.array_split(order, min(count, len(order))) if len(g)]
+
+
+@functools.partial(jax.jit, static_argnames=("offset", "stride", "placement", "rte_delta"))
+def _positions_and_metrics(tables, t, gt, num_samples, *, offset, stride, placement, rte_delta):
+  est = positions_batch(tables, t, offset=offset, stride=stride, placement=placement)
+  gt = gt.astype(est.dtype)
+  metrics = jax.vmap(functools.partial(metrics_from_columns, rte_delta=rte_delta))(
+      est[..., 0], est[..., 1], gt[..., 0], gt[..., 1], num_samples)
+  return est, metrics
+
+
 def evaluate_batch(
     vel: jax.Array,
     t: jax.Array,
@@ -57,6 +83,9 @@ def evaluate_batch(
 ) -> tuple[jax.Array, dict[str, jax.Array]]:
   """Reconstructs every trajectory of a padded batch and computes its metrics.
 
+  Two jitted calls: the per-window tables (`window_tables_batch`), then one fused pass over the
+  samples that writes the positions and takes every metric's sums.
+
   Args:
     vel: (B, W, 2) window velocities, m/s (window k starts at sample k * stride).
     num_windows: (B,) real windows per sequence.
@@ -67,7 +96,7 @@ def evaluate_batch(
     est (B, N, 2) positions, m, starting at gt[:, 0]; and `trajectory_metrics`' dict of (B,)
     arrays (convention in each key).
   """
-  est = integrate_velocities_batch(vel, t, gt[:, 0], num_windows, stride=stride, window=window,
-                                   placement=placement, method=method)
-  mask = jnp.arange(t.shape[1])[None, :] < num_samples[:, None]
-  return est, trajectory_metrics_batch(est, gt.astype(est.dtype), mask, rte_delta=rte_delta)
+  tables, offset = window_tables_batch(vel, t, gt[:, 0], num_windows, stride=stride,
+                                       window=window, placement=placement, method=method)
+  return _positions_and_metrics(tables, t, gt, num_samples, offset=offset, stride=stride,
+                                placement=placement, rte_delta=rte_delta)

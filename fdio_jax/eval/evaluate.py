@@ -1,8 +1,8 @@
 """Run a model over every window of a split, reconstruct the trajectories, compute the metrics.
 
 The forward pass is one jitted function of a fixed batch shape (the last batch is padded by
-repeating its last window), so a split costs one compilation; the reconstruction and the metrics of
-the whole split are a second jitted call (`batch.evaluate_batch`).
+repeating its last window), so a split costs one compilation; the reconstruction and the metrics run
+as `batch.evaluate_batch` on a few batches of sequences of similar length (`batch.length_buckets`).
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import nnx
 
-from fdio_jax.eval.batch import evaluate_batch, pad_batch
+from fdio_jax.eval.batch import evaluate_batch, length_buckets, pad_batch
 
 # Per-sequence metrics as written to results.json: key -> (key in `trajectory_metrics`, meaning).
 METRIC_FIELDS = {
@@ -28,9 +28,12 @@ METRIC_FIELDS = {
     "pde": ("pde", "end-point drift / true path length (unitless)"),
 }
 
-# Padded lengths are rounded up to these, so that splits of similar size share compilations.
-_SAMPLE_MULTIPLE = 4096
+# Padded lengths are rounded up to these, so that splits of similar size share compilations (the
+# sample multiple is one of the stride too: the per-sample pass then has no partial block).
+_SAMPLE_MULTIPLE = 5120
 _WINDOW_MULTIPLE = 512
+# Batches of sequences of similar length per split: less padding, at one compilation each.
+_BUCKETS = 4
 
 
 def _forward_fn(model: nnx.Module):
@@ -105,15 +108,23 @@ def evaluate_sequences(model: nnx.Module, sequences: Sequence, *, batch_size: in
   preds = predict_windows(model, sequences, starts, batch_size=batch_size, window=window)
   targets = [window_targets(s, st, window=window) for s, st in zip(sequences, starts)]
 
-  # Relative time in float64 before the float32 cast: absolute clocks would lose milliseconds.
-  t, num_samples = pad_batch([s.t - s.t[0] for s in sequences], multiple=_SAMPLE_MULTIPLE)
-  gt, _ = pad_batch([s.position for s in sequences], multiple=_SAMPLE_MULTIPLE)
-  vel, num_windows = pad_batch(preds, multiple=_WINDOW_MULTIPLE)
   rte_delta = int(round(rte_seconds * rate_hz))
-  est, metrics = evaluate_batch(
-      jnp.asarray(vel), jnp.asarray(t, jnp.float32), jnp.asarray(num_windows),
-      jnp.asarray(gt, jnp.float32), jnp.asarray(num_samples), stride=stride, window=window, placement=placement, method=method, rte_delta=rte_delta)
-  est, metrics = np.asarray(est), {k: np.asarray(v) for k, v in metrics.items()}
+  est, metrics, num_samples = [None] * len(sequences), {}, np.zeros(len(sequences), np.int64)
+  for group in length_buckets([len(s.t) for s in sequences], _BUCKETS):
+    # Relative time in float64 before the float32 cast: absolute clocks would lose milliseconds.
+    t, n_samples = pad_batch([sequences[b].t - sequences[b].t[0] for b in group],
+                             multiple=_SAMPLE_MULTIPLE)
+    gt, _ = pad_batch([sequences[b].position for b in group], multiple=_SAMPLE_MULTIPLE)
+    vel, num_windows = pad_batch([preds[b] for b in group], multiple=_WINDOW_MULTIPLE)
+    est_g, metrics_g = evaluate_batch(
+        jnp.asarray(vel), jnp.asarray(t, jnp.float32), jnp.asarray(num_windows),
+        jnp.asarray(gt, jnp.float32), jnp.asarray(n_samples), stride=stride, window=window,
+        placement=placement, method=method, rte_delta=rte_delta)
+    est_g = np.asarray(est_g)
+    for j, b in enumerate(group):
+      est[b], num_samples[b] = est_g[j, :n_samples[j]], n_samples[j]
+    for key, value in metrics_g.items():
+      metrics.setdefault(key, np.zeros(len(sequences), value.dtype))[group] = np.asarray(value)
 
   rows, trajectories = [], {}
   for b, seq in enumerate(sequences):
@@ -123,8 +134,8 @@ def evaluate_sequences(model: nnx.Module, sequences: Sequence, *, batch_size: in
     row.update({key: _finite_or_none(metrics[src][b]) for key, (src, _) in METRIC_FIELDS.items()})
     row["vel_rmse_mps"] = float(np.sqrt(np.mean(np.square(preds[b] - targets[b]))))
     rows.append(row)
-    trajectories[seq.name] = {"t": t[b, :n].astype(np.float32), "est": est[b, :n],
-                              "gt": gt[b, :n].astype(np.float32)}
+    trajectories[seq.name] = {"t": (seq.t - seq.t[0]).astype(np.float32), "est": est[b],
+                              "gt": seq.position.astype(np.float32)}
   mean_keys = [*METRIC_FIELDS, "vel_rmse_mps"]
   mean = {k: _finite_or_none(np.mean([r[k] if r[k] is not None else np.nan for r in rows]))
           for k in mean_keys}

@@ -53,18 +53,46 @@ def _check_options(placement: str, method: str) -> None:
     raise ValueError(f"method must be one of {METHODS}, got {method!r}")
 
 
-def _per_sample(x: jax.Array, offset: int, stride: int, num_samples: int) -> jax.Array:
-  """(W, ...) per-window values -> (N, ...): sample i gets x[clip((i - offset) // stride, 0, W - 1)].
+def _edge_slice(x: jax.Array, start: int, size: int) -> jax.Array:
+  """x[clip(start + m, 0, len(x) - 1)] for m in range(size): a window of x, edges repeated."""
+  num = x.shape[0]
+  front, back = max(0, -start), max(0, start + size - num)
+  parts = [jnp.broadcast_to(x[:1], (front,) + x.shape[1:]),
+           x[max(0, start):max(0, min(num, start + size))],
+           jnp.broadcast_to(x[-1:], (back,) + x.shape[1:])]
+  return jnp.concatenate(parts, axis=0)[:size]
 
-  A broadcast and a reshape (plus edge copies), not a gather: the window grid is regular.
+
+def _every(x: jax.Array, start: int, stride: int, num: int) -> jax.Array:
+  """x[min(start + k * stride, len(x) - 1)] for k in range(num): a strided slice, not a gather
+  (XLA's CPU gather is a scalar loop)."""
+  return _edge_slice(jnp.concatenate([x[start::stride], x[-1:]]), 0, num)
+
+
+def _blocks(x: jax.Array, offset: int, stride: int, num_samples: int) -> tuple[jax.Array, ...]:
+  """(W, ...) per-window values -> the (ceil(N / stride), ...) tables `_expand` broadcasts.
+
+  Samples are taken in blocks of `stride`: block m's samples follow window m - q, or m - q - 1 for
+  the first r of them (offset = q * stride + r). One table, or two when r > 0.
   """
-  num, rest = x.shape[0], x.shape[1:]
-  parts = [jnp.broadcast_to(x[:1], (offset,) + rest),
-           jnp.broadcast_to(x[:, None], (num, stride) + rest).reshape((num * stride,) + rest)]
-  tail = num_samples - offset - num * stride
-  if tail > 0:
-    parts.append(jnp.broadcast_to(x[-1:], (tail,) + x.shape[1:]))
-  return jnp.concatenate(parts, axis=0)[:num_samples]
+  blocks = -(-num_samples // stride)
+  q, r = divmod(offset, stride)
+  return (_edge_slice(x, -q, blocks),) + ((_edge_slice(x, -q - 1, blocks),) if r else ())
+
+
+def _expand(tables: tuple[jax.Array, ...], offset: int, stride: int, num_samples: int) -> jax.Array:
+  """`_blocks`' tables -> (N, ...): sample i gets x[clip((i - offset) // stride, 0, W - 1)].
+
+  A broadcast and a reshape, no gather and no per-sample array: XLA fuses it into its consumer.
+  """
+  hi = tables[0][:, None]
+  rest = hi.shape[2:]
+  if len(tables) > 1:
+    lane = (jnp.arange(stride) < offset % stride).reshape((1, stride) + (1,) * len(rest))
+    full = jnp.where(lane, tables[1][:, None], hi)
+  else:
+    full = jnp.broadcast_to(hi, (hi.shape[0], stride) + rest)
+  return full.reshape((-1,) + rest)[:num_samples]
 
 
 def _safe_div(num: jax.Array, den: jax.Array) -> jax.Array:
@@ -103,6 +131,21 @@ def integrate_velocities(
     caller to mask.
   """
   _check_options(placement, method)
+  terms, offset = _window_terms(vel, t, origin, stride=stride, window=window,
+                                num_windows=num_windows, placement=placement, method=method)
+  tables = [_blocks(x, offset, stride, t.shape[0]) for x in terms]
+  return _positions(tables, t, offset=offset, stride=stride, placement=placement)
+
+
+def _window_terms(vel, t, origin, *, stride, window, num_windows, placement, method
+                  ) -> tuple[tuple[jax.Array, ...], int]:
+  """Per-window terms of the reconstruction (args as `integrate_velocities`), and their offset.
+
+  Returns (terms, offset): sample i uses row clip((i - offset) // stride, 0, W - 1) of each
+  (W, ...) term. "centre": knot positions (W, 2) m, velocities (W, 2) m/s, slopes (W, 2) m/s^2,
+  centre times (W,) s, gaps to the next centre (W,) s. "ronin": knot positions, steps to the next
+  knot (W, 2) m, knot times, gaps (W,) s.
+  """
   if vel.ndim != 2 or vel.shape[1] != 2:
     raise ValueError(f"vel must be (W, 2), got shape {vel.shape}")
   if t.ndim != 1:
@@ -113,32 +156,28 @@ def integrate_velocities(
     raise ValueError(f"{vel.shape[0]} windows of {window} at stride {stride} need more than "
                      f"{(vel.shape[0] - 1) * stride + window} samples, t has {t.shape[0]}")
   dtype = jnp.result_type(vel.dtype, t.dtype, jnp.float32)
-  num, n_samples = vel.shape[0], t.shape[0]
+  num = vel.shape[0]
   rel_t = (t - t[0]).astype(dtype)
   origin = origin.astype(dtype)[None]
   n = jnp.asarray(num if num_windows is None else num_windows, jnp.int32)
   k = jnp.arange(num)
   # Padded windows repeat the last real velocity: every formula below then holds it to the end.
   vel = jnp.where((k < n)[:, None], vel.astype(dtype), vel[n - 1].astype(dtype)[None])
-  first = k * stride  # the first sample of each window
 
   if placement == "ronin":
-    knot_t = rel_t[jnp.minimum(first, n_samples - 1)]
+    knot_t = _every(rel_t, 0, stride, num)
     step = (knot_t[n - 1] - knot_t[0]) / (n - 1).astype(dtype)
     knot_p = origin + jnp.cumsum(vel * step, axis=0)
     # Past the last real window the sum is held (RoNIN's `pos[-1] = pos[-2]`).
     knot_p = jnp.where((k < n)[:, None], knot_p, knot_p[n - 1][None])
     next_t = jnp.concatenate([knot_t[1:], knot_t[-1:]])
     next_p = jnp.concatenate([knot_p[1:], knot_p[-1:]])
-    per = lambda x: _per_sample(x, 0, stride, n_samples)
-    frac = jnp.clip(_safe_div(rel_t - per(knot_t), per(next_t - knot_t)), 0.0, 1.0)
-    return per(knot_p) + frac[:, None] * per(next_p - knot_p)
+    return (knot_p, next_p - knot_p, knot_t, next_t - knot_t), 0
 
-  # Centres at the middle sample(s); samples from index first + ceil(window / 2) on are at or
+  # Centres at the middle sample(s); samples from index k * stride + ceil(window / 2) on are at or
   # after centre k, so the centre a sample follows is known from its index.
-  last = n_samples - 1
-  centre_t = 0.5 * (rel_t[jnp.minimum(first + window // 2, last)]
-                    + rel_t[jnp.minimum(first + (window + 1) // 2, last)])
+  centre_t = 0.5 * (_every(rel_t, window // 2, stride, num)
+                    + _every(rel_t, (window + 1) // 2, stride, num))
   gap = jnp.concatenate([jnp.diff(centre_t), jnp.zeros((1,), dtype)])
   next_v = jnp.concatenate([vel[1:], vel[-1:]])
   if method == "trapezoid":
@@ -150,13 +189,59 @@ def integrate_velocities(
   # Position at each centre: the held first velocity up to c_0, then the per-step increments.
   start = origin + vel[:1] * centre_t[0]
   knot_p = start + jnp.concatenate([jnp.zeros_like(vel[:1]), jnp.cumsum(increment[:-1], axis=0)])
-  per = lambda x: _per_sample(x, (window + 1) // 2, stride, n_samples)
-  tau = rel_t - per(centre_t)  # negative before the first centre, where only the hold applies
-  tau_in = jnp.clip(tau, 0.0, per(gap))[:, None]
-  return per(knot_p) + per(vel) * tau[:, None] + 0.5 * per(slope) * jnp.square(tau_in)
+  return (knot_p, vel, slope, centre_t, gap), (window + 1) // 2
 
 
-@functools.partial(jax.jit, static_argnames=("stride", "window", "placement", "method"))
+def _positions(tables, t: jax.Array, *, offset: int, stride: int, placement: str) -> jax.Array:
+  """(N, 2) positions, m, at the timestamps t (N,) s, from `_blocks` of the `_window_terms`."""
+  n_samples = t.shape[0]
+  per = [_expand(x, offset, stride, n_samples) for x in tables]
+  rel_t = (t - t[0]).astype(per[0].dtype)
+  if placement == "ronin":
+    knot_p, dp, knot_t, dt = per
+    frac = jnp.clip(_safe_div(rel_t - knot_t, dt), 0.0, 1.0)
+    return knot_p + frac[:, None] * dp
+  knot_p, vel, slope, centre_t, gap = per
+  tau = rel_t - centre_t  # negative before the first centre, where only the hold applies
+  tau_in = jnp.clip(tau, 0.0, gap)[:, None]
+  return knot_p + vel * tau[:, None] + 0.5 * slope * jnp.square(tau_in)
+
+
+@functools.partial(jax.jit, static_argnames=("stride", "window", "num_samples", "placement",
+                                             "method"))
+def _window_tables_batch(vel, t, origin, num_windows, *, stride, window, num_samples, placement,
+                         method):
+  """Stage 1 of the batched reconstruction: (B, ceil(N / stride), ...) per-block tables."""
+  def one(v, tt, o, n):
+    terms, offset = _window_terms(v, tt, o, stride=stride, window=window, num_windows=n,
+                                  placement=placement, method=method)
+    return [_blocks(x, offset, stride, num_samples) for x in terms]
+  return jax.vmap(one)(vel, t, origin, num_windows)
+
+
+def window_tables_batch(vel, t, origin, num_windows, *, stride=10, window=200,
+                        placement="centre", method="trapezoid"):
+  """The per-window part of `integrate_velocities_batch`, in its own jitted call.
+
+  Its own call because XLA (CPU) would otherwise fuse the tables' concatenations and arithmetic
+  into the per-sample loop and redo them for every sample (measured 2x slower); an optimisation
+  barrier does not stop that on CPU. Returns (tables, offset) for `positions_batch`.
+  """
+  _check_options(placement, method)
+  offset = (window + 1) // 2 if placement == "centre" else 0
+  return _window_tables_batch(vel, t, origin, num_windows, stride=stride, window=window,
+                              num_samples=t.shape[1], placement=placement, method=method), offset
+
+
+def positions_batch(tables, t: jax.Array, *, offset: int, stride: int, placement: str) -> jax.Array:
+  """Stage 2 (traceable, vmapped): `window_tables_batch`' tables and (B, N) t -> (B, N, 2), m."""
+  return jax.vmap(functools.partial(_positions, offset=offset, stride=stride, placement=placement)
+                  )(tables, t)
+
+
+_positions_batch = jax.jit(positions_batch, static_argnames=("offset", "stride", "placement"))
+
+
 def integrate_velocities_batch(
     vel: jax.Array,
     t: jax.Array,
@@ -171,8 +256,9 @@ def integrate_velocities_batch(
   """`integrate_velocities` over a padded batch: (B, W, 2), (B, N), (B, 2), (B,) -> (B, N, 2).
 
   Padding: windows past num_windows[b] are ignored; samples past a sequence's end come out
-  unmasked (mask them with the sample counts, as the metrics do).
+  unmasked (mask them with the sample counts, as the metrics do). Two jitted calls
+  (`window_tables_batch`, then the per-sample positions).
   """
-  kernel = functools.partial(integrate_velocities, stride=stride, window=window,
-                             placement=placement, method=method)
-  return jax.vmap(lambda v, tt, o, n: kernel(v, tt, o, num_windows=n))(vel, t, origin, num_windows)
+  tables, offset = window_tables_batch(vel, t, origin, num_windows, stride=stride, window=window,
+                                       placement=placement, method=method)
+  return _positions_batch(tables, t, offset=offset, stride=stride, placement=placement)

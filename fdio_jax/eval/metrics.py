@@ -162,21 +162,115 @@ def pde(est: jax.Array, gt: jax.Array, *, mask: jax.Array | None = None) -> jax.
   return jnp.linalg.norm(est[last] - gt[last]) / _path_length(gt, mask)
 
 
+def _approx_mean(x: jax.Array, count: jax.Array) -> jax.Array:
+  """Mean of the first `count` entries of (N,) x from a subsample of about 256 of them.
+
+  Only a shift for the moment sums below: any value near the mean keeps them accurate.
+  """
+  step = max(1, x.shape[0] // 256)
+  keep = jnp.arange(0, x.shape[0], step) < count
+  return jnp.sum(jnp.where(keep, x[::step], 0.0)) / jnp.sum(keep).astype(x.dtype)
+
+
+def _masked_sums(*terms: tuple[jax.Array, jax.Array], block: int = 128) -> tuple[jax.Array, ...]:
+  """Sums of several (N,) terms over their (N,) bool masks, in one variadic reduction: one pass
+  over the samples (separate sums cost a pass each, measured 6x slower on CPU).
+
+  Summed in blocks of `block` samples, then over the blocks: a single running float32 sum over
+  10^5 samples drifts by 1e-4 relative (the path length, for one), blocked sums stay near 1e-6, at
+  no measured cost.
+  """
+  zero = jnp.zeros((), terms[0][0].dtype)
+  pad = -terms[0][0].shape[0] % block
+  masked = tuple(jnp.pad(jnp.where(mask, x, zero), (0, pad)).reshape(-1, block)
+                 for x, mask in terms)
+  partial = jax.lax.reduce(masked, (zero,) * len(terms),
+                           lambda a, b: tuple(x + y for x, y in zip(a, b)), (1,))
+  return tuple(jnp.sum(p) for p in partial)
+
+
 def trajectory_metrics(est: jax.Array, gt: jax.Array, mask: jax.Array, *, rte_delta: int
                        ) -> dict[str, jax.Array]:
   """Every metric the reports show, for one trajectory: a dict of scalars.
 
   Keys name the convention: ate_ronin, ate_norm, ate_umeyama_norm (rigid Umeyama alignment),
   rte_ronin, rte_norm (over rte_delta samples, RoNIN's rule), pde; plus length_m (true path length).
+  Same values as `ate`, `rte`, `pde` and the path length (see `metrics_from_columns`).
   """
+  mask = _check_pair(est, gt, mask)
+  return metrics_from_columns(est[:, 0], est[:, 1], gt[:, 0], gt[:, 1], jnp.sum(mask),
+                              rte_delta=rte_delta)
+
+
+def metrics_from_columns(ex: jax.Array, ey: jax.Array, gx: jax.Array, gy: jax.Array,
+                         count: jax.Array, *, rte_delta: int) -> dict[str, jax.Array]:
+  """`trajectory_metrics` from (N,) x and y columns of est and gt (m), the first `count` real.
+
+  Everything comes from one pass of sums over the samples (one variadic reduction) instead of one
+  pass or more per metric: the batched evaluation is memory-bound. The per-sample error is never
+  materialised, so XLA fuses it into that pass.
+
+  The aligned ATE is closed-form: with centred estimate ec, centred error dc = ec - gc and the
+  optimal rotation angle atan2(X, P) (P = sum ec . gc, X = sum ec x gc, as `umeyama_2d`), the
+  residual sum |R ec - gc|^2 = sum |dc|^2 - 2 (h - P) with h = hypot(P, X), where h - P is
+  evaluated as X^2 / (h + P) for P > 0 so that a small rotation costs no precision. Moment sums
+  are taken about approximate means (`_approx_mean`), so centring does not cancel in float32.
+  """
+  if int(rte_delta) < 1:
+    raise ValueError(f"rte_delta must be a positive number of samples, got {rte_delta}")
+  num = ex.shape[0]
+  n = jnp.asarray(count, jnp.int32)
+  count = n.astype(ex.dtype)
+  shift = [_approx_mean(v, n) for v in (ex, ey, gx, gy)]
+  dsx, dsy = shift[0] - shift[2], shift[1] - shift[3]
+  ecx, ecy = ex - shift[0], ey - shift[1]
+  dx, dy = ex - gx, ey - gy
+  dcx, dcy = dx - dsx, dy - dsy
+  index = jnp.arange(num)
+  mask = index < n
+
+  def ahead(x: jax.Array, k: int) -> jax.Array:
+    """x[i + k], zero past the end (those rows are masked out)."""
+    return jnp.concatenate([x[k:], jnp.zeros((min(k, num),), x.dtype)])[:num]
+
+  delta = min(int(rte_delta), num)
+  rel_x, rel_y = ahead(dx, delta) - dx, ahead(dy, delta) - dy
+  step = jnp.sqrt(jnp.square(ahead(gx, 1) - gx) + jnp.square(ahead(gy, 1) - gy))
+  moments = (ecx, ecy, dcx, dcy, jnp.square(ecx) + jnp.square(ecy),
+             jnp.square(dcx) + jnp.square(dcy), ecx * dcx + ecy * dcy, ecx * dcy - ecy * dcx)
+  se_x, se_y, sd_x, sd_y, see, sdd, sde, xed, rte_sq, length = _masked_sums(
+      *((v, mask) for v in moments), (jnp.square(rel_x) + jnp.square(rel_y), index + delta < n),
+      (step, index + 1 < n))
+  # About the exact means: sum |v - mu|^2 = sum |v - s|^2 - n |mu - s|^2 (mu - s is small).
+  me_x, me_y, md_x, md_y = se_x / count, se_y / count, sd_x / count, sd_y / count
+  s_ee = see - count * (me_x * me_x + me_y * me_y)
+  s_dd = sdd - count * (md_x * md_x + md_y * md_y)
+  s_de = sde - count * (me_x * md_x + me_y * md_y)
+  x_ed = xed - count * (me_x * md_y - me_y * md_x)
+  # Unaligned error about zero: d = dc + shift.
+  err_sq = sdd + 2 * (dsx * sd_x + dsy * sd_y) + count * (dsx * dsx + dsy * dsy)
+  p, x = s_ee - s_de, -x_ed
+  h = jnp.hypot(p, x)
+  gain = jnp.where(p > 0, jnp.square(x) / jnp.where(p > 0, h + p, 1.0), h - p)
+  aligned_sq = jnp.maximum(s_dd - 2 * gain, 0.0)
+
+  # Gathered from est and gt, not from the error: that keeps the error fused into the sums.
+  last = n - 1
+  end_x, end_y = ex[last] - gx[last], ey[last] - gy[last]
+  # RoNIN's short-sequence rule (see `rte`): one pair, first to last sample, scaled by delta / n.
+  short = n <= rte_delta
+  short_sq = jnp.square(end_x - ex[0] + gx[0]) + jnp.square(end_y - ey[0] + gy[0])
+  pairs = jnp.where(short, 1.0, jnp.maximum(n - rte_delta, 1).astype(ex.dtype))
+  rte_sq = jnp.where(short, short_sq, rte_sq)
+  rte_scale = jnp.where(short, rte_delta / count, 1.0)
   return {
-      "ate_ronin": ate(est, gt, convention="ronin", mask=mask),
-      "ate_norm": ate(est, gt, convention="norm", mask=mask),
-      "ate_umeyama_norm": ate(est, gt, convention="norm", align="umeyama", mask=mask),
-      "rte_ronin": rte(est, gt, delta=rte_delta, convention="ronin", mask=mask),
-      "rte_norm": rte(est, gt, delta=rte_delta, convention="norm", mask=mask),
-      "pde": pde(est, gt, mask=mask),
-      "length_m": _path_length(gt, mask),
+      "ate_ronin": jnp.sqrt(err_sq / (2 * count)),
+      "ate_norm": jnp.sqrt(err_sq / count),
+      "ate_umeyama_norm": jnp.sqrt(aligned_sq / count),
+      "rte_ronin": jnp.sqrt(rte_sq / (2 * pairs)) * rte_scale,
+      "rte_norm": jnp.sqrt(rte_sq / pairs) * rte_scale,
+      "pde": jnp.hypot(end_x, end_y) / length,
+      "length_m": length,
   }
 
 
