@@ -13,7 +13,7 @@ from fdio_jax.eval.integrate import (
 from fdio_jax.eval.metrics import (
     ALIGNMENTS, CONVENTIONS, ate, pde, rte, trajectory_metrics, trajectory_metrics_batch, umeyama_2d)
 from fdio_jax.eval.report import compare_runs, load_report, write_report
-from fdio_jax.eval.workdir import evaluate_workdir, split_label
+from fdio_jax.eval.workdir import evaluate_model_on_split, evaluate_workdir, split_label
 
 __all__ = [
     "ALIGNMENTS",
@@ -25,6 +25,7 @@ __all__ = [
     "compare_runs",
     "evaluate_batch",
     "evaluate_sequences",
+    "evaluate_model_on_split",
     "evaluate_workdir",
     "integrate_velocities",
     "integrate_velocities_batch",

@@ -48,14 +48,18 @@ class Checkpoints:
 
   def __init__(self, workdir: str | os.PathLike, *, keep: int):
     workdir = pathlib.Path(workdir).resolve()
-    options = ocp.CheckpointManagerOptions(max_to_keep=keep, create=True,
-                                           enable_async_checkpointing=True)
-    self.latest = ocp.CheckpointManager(workdir / "checkpoints", options=options,
+
+    def options(keep: int, name: str) -> ocp.CheckpointManagerOptions:
+      # Distinct barrier prefixes: both managers save the same step at an epoch's end, and
+      # orbax's multi-process barriers are otherwise keyed by the step alone.
+      return ocp.CheckpointManagerOptions(
+          max_to_keep=keep, create=True, enable_async_checkpointing=True,
+          multiprocessing_options=ocp.options.MultiprocessingOptions(barrier_sync_key_prefix=name))
+
+    self.latest = ocp.CheckpointManager(workdir / "checkpoints", options=options(keep, "latest"),
                                         item_names=("state", "data", "meta"))
-    self.best = ocp.CheckpointManager(
-        workdir / "best", item_names=("state", "meta"),
-        options=ocp.CheckpointManagerOptions(max_to_keep=1, create=True,
-                                             enable_async_checkpointing=True))
+    self.best = ocp.CheckpointManager(workdir / "best", options=options(1, "best"),
+                                      item_names=("state", "meta"))
 
   def save(self, state: TrainState, rng: jax.Array, data_iter: grain.DatasetIterator,
            meta: dict) -> None:
@@ -101,6 +105,17 @@ class Checkpoints:
       state, rng = _restored_state(restored["state"], template)
       return state, rng, dict(restored["meta"])
     return None
+
+  def restore_best_state(self, template: TrainState, sharding) -> TrainState:
+    """The best state, restored by every process together as arrays with `sharding`."""
+    step = self.best.latest_step()
+    if step is None:
+      raise FdioError(f"{self.best.directory}: no best checkpoint")
+    target = jax.tree.map(lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=sharding),
+                          _saved_tree(template, jax.random.key(0)))
+    restored = self.best.restore(step, args=ocp.args.Composite(
+        state=ocp.args.StandardRestore(target)))
+    return _restored_state(restored["state"], template)[0]
 
   def _move_aside(self, steps: list[int]) -> None:
     folder = pathlib.Path(self.latest.directory)

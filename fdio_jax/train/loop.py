@@ -25,7 +25,7 @@ from fdio_jax import data as fdio_data
 from fdio_jax.data import pipeline
 from fdio_jax.errors import ConfigError, FdioError
 from fdio_jax.train import distributed
-from fdio_jax.train.checkpoint import Checkpoints, restore_best
+from fdio_jax.train.checkpoint import Checkpoints
 from fdio_jax.train.config import ExperimentConfig, from_dict, read_config, save_config
 from fdio_jax.train.step import build_steps, effective_lr, init_state, make_mesh
 
@@ -176,7 +176,7 @@ def train_and_evaluate(config: ExperimentConfig, workdir: str | pathlib.Path) ->
     state, rng, meta = restored
     if is_main:
       print(f"resuming {workdir} from step {int(state.step)} (epoch {meta['epoch']})", flush=True)
-  state = jax.device_put(state, fns.replicated)
+  state, rng = fns.replicate((state, rng))
 
   out = _Log(workdir, tc.epochs * steps_per_epoch, int(state.step))
   try:
@@ -232,37 +232,33 @@ def train_and_evaluate(config: ExperimentConfig, workdir: str | pathlib.Path) ->
       out.line(f"epoch {epoch}: val MSE {val_mse:.5f} (best {meta['best_val_mse']:.5f} at epoch "
                f"{meta['best_epoch']}), lr {lr:.1e}, {row['epoch_time_s']:.1f} s")
     ckpt.wait()
+    # Every process restores the best state together (orbax coordinates multi-process reads);
+    # each then holds a local copy, and process 0 evaluates it.
+    best = ckpt.restore_best_state(state, fns.replicated)
   finally:
     out.close()
     ckpt.close()
   if is_main:
     print(f"training stopped: {meta['stopped']}", flush=True)
-
   summary = {"epochs": meta["epoch"], "best_val_mse": meta["best_val_mse"],
              "best_epoch": meta["best_epoch"], "stopped": meta["stopped"], "eval": None}
-  summary["eval"] = final_evaluation(config, workdir)
+  if is_main:
+    summary["eval"] = final_evaluation(config, workdir, fns.eval_model(best))
+  if num_proc > 1:
+    multihost_utils.sync_global_devices("fdio_final_evaluation")
   return summary
 
 
-def final_evaluation(config: ExperimentConfig, workdir: pathlib.Path) -> dict | None:
-  """Evaluates the best checkpoint on `config.eval.split`; the report is written by process 0."""
-  from fdio_jax.eval import evaluate_sequences, write_report
+def final_evaluation(config: ExperimentConfig, workdir: pathlib.Path, model) -> dict:
+  """Evaluates `model` (the best state) on `config.eval.split`; returns the mean metrics."""
+  from fdio_jax.eval import evaluate_model_on_split
 
-  split = {"val": config.data.val_split, "test": config.data.test_split,
-           "train": config.data.train_split}.get(config.eval.split, config.eval.split)
-  model, _ = restore_best(workdir)
-  sequences = load_split(config, split)
-  results = evaluate_sequences(model, sequences, batch_size=config.eval.batch_size,
-                               window=config.data.window, stride=config.data.stride,
-                               placement=config.eval.placement, method=config.eval.method)
-  if jax.process_index() != 0:
-    return None
-  outdir = workdir / "eval" / config.eval.split
-  write_report(results, outdir, title=f"{workdir.name}: {config.model.name} on "
-               f"{config.data.format} {config.eval.split}")
+  results, outdir = evaluate_model_on_split(
+      model, config, workdir, split=config.eval.split, batch_size=config.eval.batch_size,
+      placement=config.eval.placement, method=config.eval.method)
   mean = results["metrics"]["mean"]
   print(f"evaluation of the best checkpoint on {config.data.format} {config.eval.split} "
-        f"({len(sequences)} sequences): ATE {mean['ate_ronin_m']:.3f} m, RTE "
-        f"{mean['rte_ronin_m']:.3f} m (RoNIN convention), PDE {100 * mean['pde']:.2f} %; report "
-        f"in {outdir}", flush=True)
+        f"({len(results['metrics']['sequences'])} sequences): ATE {mean['ate_ronin_m']:.3f} m, "
+        f"RTE {mean['rte_ronin_m']:.3f} m (RoNIN convention), PDE {100 * mean['pde']:.2f} %; "
+        f"report in {outdir}", flush=True)
   return mean

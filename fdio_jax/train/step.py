@@ -59,8 +59,33 @@ class StepFns:
     return {k: jax.make_array_from_process_local_data(self.batch_sharding, v)
             for k, v in local.items()}
 
-  def model(self, state: TrainState) -> nnx.Module:
-    return nnx.merge(self.graphdef, state.params, state.rngs, state.stats)
+  def replicate(self, tree: Any) -> Any:
+    """A pytree with the same value on every process -> global arrays replicated on the mesh.
+
+    (`jax.device_put` cannot target another process's devices.) PRNG keys travel as key data.
+    """
+
+    def one(leaf):
+      if jnp.issubdtype(leaf.dtype, jax.dtypes.prng_key):
+        return jax.random.wrap_key_data(one(jax.random.key_data(leaf)),
+                                        impl=jax.random.key_impl(leaf))
+      value = np.asarray(leaf)
+      return jax.make_array_from_callback(value.shape, self.replicated, lambda index: value[index])
+
+    return jax.tree.map(one, tree)
+
+  def eval_model(self, state: TrainState) -> nnx.Module:
+    """A process-local model of `state` in eval mode (arrays copied to this process's host)."""
+
+    def local(leaf):
+      if jnp.issubdtype(leaf.dtype, jax.dtypes.prng_key):
+        return jax.random.wrap_key_data(local(jax.random.key_data(leaf)),
+                                        impl=jax.random.key_impl(leaf))
+      return jnp.asarray(np.asarray(leaf.addressable_data(0)))
+
+    model = nnx.merge(self.graphdef, *jax.tree.map(local, (state.params, state.rngs, state.stats)))
+    model.eval()
+    return model
 
 
 def make_optimizer(optim: OptimConfig) -> optax.GradientTransformation:

@@ -1,0 +1,18 @@
+"""FDIO on TLIO-format data (Liu et al., 2020): imu0_resampled.npy + description json.
+
+Command:   fdio train --config configs/tlio.py --workdir runs/tlio --config.data.root=DIR \
+             --config.data.train_split=LIST --config.data.val_split=LIST --config.data.test_split=LIST
+Hardware:  written for one GPU (the paper's protocol: 40 epochs at most); runs anywhere JAX does.
+Data:      no split lists are packaged for TLIO: pass list files (one sequence folder per line).
+           TLIO's own network is --config.model.name=tlio_resnet (Gaussian NLL loss).
+Expected:  not yet run by this project (the paper does not evaluate on TLIO's data).
+"""
+
+from fdio_jax.train.config import default_config
+
+
+def get_config():
+  config = default_config()
+  config.data.format = "tlio"
+  config.data.root = "data/tlio"
+  return config
