@@ -52,6 +52,16 @@ def test_epochs_are_fresh_permutations_and_shards_disjoint():
   assert not np.array_equal(firsts[0], epoch2)
 
 
+def test_process_shards_together_are_the_single_process_batch():
+  seqs = _seqs()
+  kw = dict(seed=5, max_shift=5, rotate=True, bias_noise=0.1, gravity_tilt_noise=0.05)
+  whole = next(iter(train_dataset(seqs, batch_size=8, **kw)))
+  shards = [next(iter(train_dataset(seqs, batch_size=4, process_index=p, process_count=2, **kw)))
+            for p in range(2)]
+  for key in ("features", "targets"):
+    np.testing.assert_array_equal(np.concatenate([s[key] for s in shards]), whole[key])
+
+
 def test_grain_checkpoint_handler_round_trip(tmp_path):
   ocp = pytest.importorskip("orbax.checkpoint")
   it = iter(train_dataset(_seqs(), batch_size=8, seed=2))

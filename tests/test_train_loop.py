@@ -43,12 +43,17 @@ def saved_steps(workdir):
 
 
 def latest_tree(workdir):
-  """The raw saved train state of the newest checkpoint (NumPy leaves, no target needed)."""
-  with ocp.CheckpointManager(workdir / "checkpoints", item_names=("state", "meta")) as mngr:
-    step = mngr.latest_step()
-    restored = mngr.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(),
-                                                          meta=ocp.args.JsonRestore()))
-  return step, restored["state"], restored["meta"]
+  """The raw saved train state of the newest checkpoint, on this process's first device."""
+  step = max(saved_steps(workdir))
+  folder = workdir / "checkpoints" / str(step)
+  checkpointer = ocp.StandardCheckpointer()
+  # A target on this process's devices: the run that saved it may have had other devices.
+  local = jax.sharding.SingleDeviceSharding(jax.devices()[0])
+  target = jax.tree.map(lambda m: jax.ShapeDtypeStruct(m.shape, m.dtype, sharding=local),
+                        checkpointer.metadata(folder / "state").item_metadata)
+  tree = checkpointer.restore(folder / "state", target)
+  meta = json.loads((folder / "meta" / "metadata").read_text())
+  return step, tree, meta
 
 
 def metrics_rows(workdir, kind):
@@ -141,9 +146,10 @@ def test_nan_batch_stops_cleanly_and_keeps_the_last_good_checkpoint(tmp_path, da
 
 
 def test_training_stops_when_the_lr_reaches_min_lr(tmp_path, data_root):
-  # rtol=10 makes every epoch a non-improvement for the plateau rule: one drop, 1e-5 -> 1e-6.
+  # rtol=1 makes every epoch a non-improvement for the plateau rule (it asks for val < 0): one
+  # drop, 1e-5 -> 1e-6, and the run stops.
   config = tiny_config(data_root, "--config.optim.lr=1e-5", "--config.optim.plateau_patience=1",
-                       "--config.optim.plateau_rtol=10.0", "--config.train.epochs=40")
+                       "--config.optim.plateau_rtol=1.0", "--config.train.epochs=40")
   summary = train_and_evaluate(config, tmp_path / "minlr")
   assert summary["epochs"] == 1 and summary["stopped"].startswith("learning rate reached 1.0e-06")
   assert [r["lr"] for r in metrics_rows(tmp_path / "minlr", "epoch")] == pytest.approx([1e-6])

@@ -9,8 +9,9 @@ derived from (seed, e)); each epoch's first ``steps * process_count * B`` shuffl
 into steps of ``process_count * B``, of which process p takes the p-th block of B (disjoint shards,
 remainder dropped). A step is assembled in one vectorised gather (per-window Python work would cap
 the throughput far below what a model consumes on CPU), with the step's randomness drawn from
-(seed, step, process): every batch is a pure function of its index, so the iterator's state is that
-index and restoring it restores the stream exactly.
+(seed, step) for the whole global batch: every batch is a pure function of its index, so the
+iterator's state is that index and restoring it restores the stream exactly, and the global batch
+is the same whatever the number of processes.
 """
 
 from __future__ import annotations
@@ -97,15 +98,19 @@ class _TrainBatch:
     first = epoch * len(self.index) + (j * self.process_count + self.process_index) * b
     rows = self.index[[self.order[k] for k in range(first, first + b)]]
     seq, start = rows[:, 0], rows[:, 1]
-    rng = np.random.default_rng([self.seed, int(step), self.process_index])
+    # The step's randomness is drawn for the whole global batch (every process's rows) and this
+    # process keeps its rows: the global batch is then the same for any number of processes.
+    rng = np.random.default_rng([self.seed, int(step)])
+    mine = slice(self.process_index * b, (self.process_index + 1) * b)
+    draw = lambda sample, *shape: sample(size=(self.process_count * b,) + shape)[mine]
     if self.max_shift:
       # RoNIN's random shift, kept inside the sequence (s + window must index a sample).
-      shift = rng.integers(-self.max_shift, self.max_shift + 1, size=b)
+      shift = draw(lambda size: rng.integers(-self.max_shift, self.max_shift + 1, size=size))
       start = np.clip(start + shift, 0, self.arrays.length[seq] - 1 - self.window)
     features, targets = self.arrays.gather(seq, start, self.window)
     if self.rotate:
       # RoNIN's yaw augmentation: one angle per window applied to gyro xy, acc xy and the target.
-      angle = rng.uniform(0.0, 2.0 * np.pi, size=b)
+      angle = draw(lambda size: rng.uniform(0.0, 2.0 * np.pi, size=size))
       c, s = np.cos(angle)[:, None, None], np.sin(angle)[:, None, None]
       f = features.reshape(b, self.window, 2, 3)
       x, y = f[..., 0].copy(), f[..., 1].copy()
@@ -117,8 +122,8 @@ class _TrainBatch:
     if self.gravity_tilt_noise:
       # TLIO's gravity perturbation: the whole window tilted about a random horizontal axis, as an
       # error of the attitude estimate would; the target stays (it is a horizontal displacement).
-      heading = rng.uniform(0.0, 2.0 * np.pi, size=b)
-      tilt = rng.uniform(0.0, self.gravity_tilt_noise, size=b)
+      heading = draw(lambda size: rng.uniform(0.0, 2.0 * np.pi, size=size))
+      tilt = draw(lambda size: rng.uniform(0.0, self.gravity_tilt_noise, size=size))
       axis = np.stack([np.cos(heading), np.sin(heading), np.zeros(b)], axis=1)
       mats = Rotation.from_rotvec(axis * tilt[:, None]).as_matrix().astype(np.float32)
       f = features.reshape(b, self.window, 2, 3)
@@ -126,8 +131,9 @@ class _TrainBatch:
     if self.bias_noise:
       # TLIO's bias perturbation: a constant offset per window, acc U(+-bias_noise) m/s^2 and gyro
       # a quarter of it in rad/s.
-      acc_bias = rng.uniform(-self.bias_noise, self.bias_noise, size=(b, 1, 3))
-      gyro_bias = _GYRO_PER_ACC_BIAS * rng.uniform(-self.bias_noise, self.bias_noise, size=(b, 1, 3))
+      acc_bias = draw(lambda size: rng.uniform(-self.bias_noise, self.bias_noise, size=size), 1, 3)
+      gyro_bias = _GYRO_PER_ACC_BIAS * draw(
+          lambda size: rng.uniform(-self.bias_noise, self.bias_noise, size=size), 1, 3)
       features = features + np.concatenate([gyro_bias, acc_bias], axis=2).astype(np.float32)
     return {"features": np.ascontiguousarray(features, np.float32), "targets": targets}
 
