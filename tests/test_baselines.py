@@ -10,7 +10,7 @@ from fdio_jax.models import build_model
 from fdio_jax.models.imunet import IMUNet, IMUNetConfig
 from fdio_jax.models.resnet1d import count_params, gaussian_nll
 from fdio_jax.models.rnin import LSTM, RNIN, RNINConfig
-from test_baselines_support import synthetic_batch, train_losses
+from baselines_helpers import synthetic_batch, train_losses
 
 # Narrow variants for the training tests, built through the registry with config overrides: the
 # loop and the loss, not the full width, are tested.

@@ -8,7 +8,7 @@ from fdio_jax.models import build_model, import_torch_state_dict
 from fdio_jax.models.resnet1d import count_params
 from fdio_jax.models.ronin_resnet import RoninResNet, RoninResNetConfig
 from fdio_jax.models.torch_interop import load_torch_checkpoint, load_torch_state_dict
-from test_baselines_support import synthetic_batch, train_losses
+from baselines_helpers import synthetic_batch, train_losses
 
 
 def test_parameter_count_shape_and_window_check():

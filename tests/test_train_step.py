@@ -32,8 +32,7 @@ def run_steps(devices, data, optim=OptimConfig(lr=1e-3), **model_options):
   model = build_model("fdio", seed=0, **{**TINY_MODEL, **model_options})
   graphdef, state = init_state(model, optim)
   fns = build_steps(graphdef, state, optim, make_mesh(devices))
-  state = jax.device_put(state, fns.replicated)
-  rng = jax.random.key(0)
+  state, rng = fns.replicate((state, jax.random.key(0)))
   losses = []
   for batch in data:
     state, metrics = fns.train_step(state, fns.shard_batch(batch), rng)
@@ -65,7 +64,7 @@ def test_non_finite_batch_leaves_the_state_untouched(sequences):
   bad = dict(bad, features=np.full_like(bad["features"], np.nan))
   state, _, fns = run_steps(jax.devices()[:1], [good])
   before = jax.tree.map(np.asarray, (state.params, state.stats, state.step))
-  state, metrics = fns.train_step(state, fns.shard_batch(bad), jax.random.key(0))
+  state, metrics = fns.train_step(state, fns.shard_batch(bad), fns.replicate(jax.random.key(0)))
   assert not bool(metrics["finite"])
   after = jax.tree.map(np.asarray, (state.params, state.stats, state.step))
   for a, b in zip(jax.tree.leaves(after), jax.tree.leaves(before)):
@@ -89,3 +88,18 @@ def test_plateau_drops_the_lr_by_the_factor_after_patience_epochs():
     state = fns.apply_plateau(state, jnp.float32(val))
     lrs.append(float(effective_lr(state)))
   np.testing.assert_allclose(lrs, [1e-4, 1e-4, 1e-4, 1e-5, 1e-5, 1e-6, 1e-6, 1e-6], rtol=1e-5)
+
+
+def test_the_step_trains_with_the_model_own_loss(sequences):
+  # TLIO's Gaussian NLL reaches the step through model.loss, its aux terms through the metrics.
+  optim = OptimConfig(lr=1e-3)
+  model = build_model("tlio_resnet", base_plane=8, group_sizes=(1, 1, 1, 1), trans_planes=8,
+                      fc_dim=16)
+  graphdef, state = init_state(model, optim)
+  fns = build_steps(graphdef, state, optim, make_mesh(jax.devices()[:2]))
+  state, rng = fns.replicate((state, jax.random.key(0)))
+  for batch in batches(sequences, 3):
+    state, metrics = fns.train_step(state, fns.shard_batch(batch), rng)
+    assert bool(metrics["finite"])
+    np.testing.assert_allclose(metrics["loss"], metrics["nll"], rtol=1e-6)
+  assert {"mse", "nll", "sigma_mean"} <= set(metrics)

@@ -1,5 +1,4 @@
-"""Shared helpers of the baseline tests (no tests here; named test_baselines_* to sit with them):
-synthetic learnable data and a few-step Adam training loop."""
+"""Shared helpers of the baseline tests: synthetic learnable data and a few-step Adam loop."""
 
 from __future__ import annotations
 
