@@ -1,9 +1,9 @@
 """FDIO on IMUNet's dataset (Zeinali et al., 2024): RIDI-like processed/data.csv.
 
-Command:   fdio train --config configs/imunet.py --workdir runs/imunet --config.data.root=DIR \
-             --config.data.train_split=LIST --config.data.val_split=LIST --config.data.test_split=LIST
+Command:   fdio train --config configs/imunet.py --workdir runs/imunet --config.data.root=DIR
 Hardware:  written for one GPU (the paper's protocol: 40 epochs at most); runs anywhere JAX does.
-Data:      no split lists are packaged for IMUNet: pass list files (one sequence folder per line).
+Data:      IMUNet's published train/test lists (packaged; one sequence listed in both
+           is kept in train only), val = 4 sequences held out of the training list by this project.
 Expected:  not yet run by this project (the paper reports ATE 5.303 m / RTE 3.882 m for FDIO).
 """
 
