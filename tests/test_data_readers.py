@@ -1,6 +1,7 @@
 """Round trip per format: a simulated walk written in each peer's exact layout reads back the same."""
 
 import json
+import pathlib
 
 import h5py
 import numpy as np
@@ -145,3 +146,14 @@ def test_oxiod_names_with_spaces(tmp_path):
   write_oxiod(tmp_path, "multi users/user2/4", t, k)
   (rec,) = load_sequences(tmp_path, "oxiod")
   assert rec.name == "multi users/user2/4"
+
+
+@pytest.mark.parametrize("fmt", ["ronin", "ridi", "oxiod", "imunet"])
+def test_packaged_splits_are_disjoint_and_non_empty(fmt):
+  from fdio_jax.data.readers import split_names
+
+  splits = {name: split_names(pathlib.Path("."), fmt, name) for name in ("train", "val", "test")}
+  assert all(splits.values())
+  assert all(len(set(v)) == len(v) for v in splits.values())
+  for a, b in [("train", "val"), ("train", "test"), ("val", "test")]:
+    assert not set(splits[a]) & set(splits[b]), (fmt, a, b)
