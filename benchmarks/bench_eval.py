@@ -17,13 +17,13 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
-import statistics
 import time
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+from timing import cpu_name, median_time
 
 from fdio_jax.eval import evaluate_batch, length_buckets, pad_batch
 
@@ -73,23 +73,6 @@ def numpy_one_sequence(t, starts, vel, gt) -> dict[str, float]:
   }
 
 
-def _cpu_name() -> str:
-  try:
-    with open("/proc/cpuinfo") as f:
-      return next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
-  except (OSError, StopIteration):
-    return platform.processor() or platform.machine()
-
-
-def _median_time(fn, repeats: int) -> float:
-  times = []
-  for _ in range(repeats):
-    start = time.perf_counter()
-    fn()
-    times.append(time.perf_counter() - start)
-  return statistics.median(times)
-
-
 def main() -> None:
   parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
   parser.add_argument("--sequences", type=int, default=100)
@@ -125,12 +108,12 @@ def main() -> None:
     for group, (_, metrics) in zip(groups, results):
       value[group] = np.asarray(metrics[key])
     np.testing.assert_allclose(value, [r[key] for r in reference], rtol=2e-3, err_msg=key)
-  jax_s = _median_time(batched, args.repeats)
-  numpy_s = _median_time(loop, args.repeats)
+  jax_s = median_time(batched, args.repeats)
+  numpy_s = median_time(loop, args.repeats)
   samples = sum(int(b[4].sum()) for b in batches)
   padded = sum(b[1].size for b in batches)
   shapes = ", ".join(f"{b[1].shape[0]} x {b[1].shape[1]:,}" for b in batches)
-  print(f"machine: {_cpu_name()}, {os.cpu_count()} CPUs, load average "
+  print(f"machine: {cpu_name()}, load average "
         f"{os.getloadavg()[0]:.1f}; jax {jax.__version__} on {jax.devices()[0].platform}, "
         f"numpy {np.__version__}")
   print(f"split: {len(seqs)} sequences, {samples / RATE_HZ / 3600:.1f} h at 200 Hz "

@@ -11,10 +11,10 @@ from __future__ import annotations
 import argparse
 import os
 import platform
-import statistics
-import time
 
 import numpy as np
+
+from timing import cpu_name, median_time
 
 from fdio_jax.data import PreparedSequence
 from fdio_jax.data.pipeline import train_dataset
@@ -29,14 +29,6 @@ def _sequences(count: int, minutes: float) -> list[PreparedSequence]:
           for i in range(count)]
 
 
-def _cpu_name() -> str:
-  try:
-    with open("/proc/cpuinfo") as f:
-      return next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
-  except (OSError, StopIteration):
-    return platform.processor() or platform.machine()
-
-
 def main() -> None:
   parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
   parser.add_argument("--batch-size", type=int, default=128)
@@ -48,14 +40,13 @@ def main() -> None:
   it = iter(train_dataset(seqs, batch_size=args.batch_size, seed=0, worker_count=args.workers))
   for _ in range(20):  # warm-up
     next(it)
-  times = []
-  for _ in range(args.repeats):
-    start = time.perf_counter()
+
+  def steps():
     for _ in range(args.steps):
       next(it)
-    times.append(time.perf_counter() - start)
-  rate = args.steps * args.batch_size / statistics.median(times)
-  print(f"machine: {_cpu_name()}, {os.cpu_count()} CPUs, "
+
+  rate = args.steps * args.batch_size / median_time(steps, args.repeats)
+  print(f"machine: {cpu_name()}, "
         f"python {platform.python_version()}")
   print(f"batch {args.batch_size}, workers {args.workers}: {rate:,.0f} windows/s "
         f"(median of {args.repeats} x {args.steps} steps)")

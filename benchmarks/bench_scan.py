@@ -9,13 +9,13 @@ and each form's ratio to the sequential form measured in the same run, with the 
 from __future__ import annotations
 
 import argparse
-import platform
-import statistics
 import time
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+from timing import cpu_name, median_time
 
 from fdio_jax.ops import resolve_impl, selective_scan
 
@@ -28,15 +28,11 @@ def inputs(b, l, d, n, seed=0):
 
 
 def timed(fn, args, repeats):
+  """(first call's time, compilation included; median time of the compiled calls), in s."""
+  run = lambda: jax.block_until_ready(fn(*args))
   start = time.perf_counter()
-  jax.block_until_ready(fn(*args))
-  compile_s = time.perf_counter() - start
-  times = []
-  for _ in range(repeats):
-    start = time.perf_counter()
-    jax.block_until_ready(fn(*args))
-    times.append(time.perf_counter() - start)
-  return compile_s, statistics.median(times)
+  run()
+  return time.perf_counter() - start, median_time(run, repeats)
 
 
 def main():
@@ -54,7 +50,7 @@ def main():
 
   device = jax.devices()[0]
   print(f"device: {device.platform} ({device.device_kind}), {jax.device_count()} device(s); "
-        f"host: {platform.processor() or platform.machine()}, jax {jax.__version__}; "
+        f"host: {cpu_name()}, jax {jax.__version__}; "
         f"'auto' resolves to {resolve_impl('auto')!r} here")
   print(f"shape: b={args.batch} l={args.length} d={args.channels} n={args.state}, float32, "
         f"softplus delta, D and z; medians of {args.repeats}")
