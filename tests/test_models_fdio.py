@@ -120,3 +120,25 @@ def test_unknown_model_and_field_are_clear_errors():
     build_model("fdio_xl")
   with pytest.raises(ConfigError, match="no config field"):
     build_model("fdio", width=3)
+
+
+def test_mambavision_quirks_reproduce_the_public_code():
+  from fdio_jax.models.mamba import MambaVisionMixer
+
+  quirky = MambaVisionMixer(16, mambavision_quirks=True, rngs=nnx.Rngs(0))
+  assert quirky.conv_x.bias is None and quirky.conv_z.bias is None
+  np.testing.assert_array_equal(quirky.dt_proj.bias[...], 0.0)  # the dt initialisation is undone
+  assert float(jnp.std(quirky.dt_proj.kernel[...])) < 0.03  # trunc_normal(0.02)
+  quirky.dt_proj.bias[...] = jnp.full((8,), 0.3)
+  # The intended form with the same weights, zero conv biases and the dt bias doubled.
+  intended = MambaVisionMixer(16, rngs=nnx.Rngs(1))
+  for name in ("in_proj", "x_proj", "out_proj"):
+    getattr(intended, name).kernel[...] = getattr(quirky, name).kernel[...]
+  for name in ("conv_x", "conv_z"):
+    getattr(intended, name).kernel[...] = getattr(quirky, name).kernel[...]
+    getattr(intended, name).bias[...] = jnp.zeros((8,))
+  intended.dt_proj.kernel[...] = quirky.dt_proj.kernel[...]
+  intended.dt_proj.bias[...] = jnp.full((8,), 0.6)
+  x = windows(2, 20)[..., :6].repeat(3, axis=-1)[..., :16]
+  np.testing.assert_allclose(quirky(x), intended(x), atol=1e-5)
+  assert not np.allclose(quirky(x), MambaVisionMixer(16, rngs=nnx.Rngs(0))(x), atol=1e-3)

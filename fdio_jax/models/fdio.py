@@ -54,6 +54,8 @@ class FDIOConfig:
     dropout: before the linear head (MambaVision's head is norm -> average pool -> linear; RoNIN
       uses dropout 0.5 in its deeper FC head, a single layer here warrants less).
     scan_impl, scan_chunk, scan_unroll: the selective-scan form (`fdio_jax.ops.selective_scan`).
+    mambavision_quirks: reproduce the public MambaVision code's flaws in the mixer (dt bias added
+      twice, bias-free convs, dt initialisation overwritten); off: the intended form.
   """
 
   widths: tuple[int, ...] = (64, 128, 256, 512)
@@ -78,6 +80,7 @@ class FDIOConfig:
   scan_impl: str = "auto"
   scan_chunk: int = 32
   scan_unroll: int | bool = 1
+  mambavision_quirks: bool = False
 
   def __post_init__(self):
     if len(self.widths) != len(self.depths):
@@ -122,7 +125,8 @@ class FDE(nnx.Module):
     self.mixer = (MambaVisionMixer(
         channels, d_state=config.d_state, d_conv=config.d_conv, expand=config.expand,
         scan_impl=config.scan_impl, scan_chunk=config.scan_chunk, scan_unroll=config.scan_unroll,
-        rngs=rngs) if config.branches != "conv_only" else None)
+        mambavision_quirks=config.mambavision_quirks, rngs=rngs)
+                  if config.branches != "conv_only" else None)
     fused_in = channels * (2 if config.branches == "both" else 1)
     self.fusion = Conv1d(fused_in, channels, config.fusion_kernel, rngs=rngs)
 
