@@ -23,6 +23,16 @@ class VelocityModel(nnx.Module):
   def __call__(self, x: jax.Array) -> jax.Array:
     raise NotImplementedError
 
+  def check_windows(self, x: jax.Array, window: int | None, channels: int) -> None:
+    """Raises ValueError naming the expected shape unless x is (b, window, channels).
+
+    window None: any length (fully convolutional models).
+    """
+    length_ok = window is None or x.shape[1] == window
+    if x.ndim != 3 or x.shape[-1] != channels or not length_ok:
+      expected = f"(b, {'t' if window is None else window}, {channels})"
+      raise ValueError(f"{type(self).__name__} expects {expected} windows, got {x.shape}")
+
   def loss(self, x: jax.Array, target: jax.Array) -> tuple[jax.Array, dict[str, jax.Array]]:
     """MSE between predicted and target velocity, averaged over batch and both axes (m^2/s^2)."""
     pred = self(x).astype(jnp.float32)

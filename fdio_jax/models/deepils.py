@@ -125,8 +125,7 @@ class DeepILS(VelocityModel):
                                  dropout=config.dropout, rngs=rngs)
 
   def __call__(self, x: jax.Array) -> jax.Array:
-    if x.ndim != 3 or x.shape[1:] != (self.config.window, self.config.in_channels):
-      raise ValueError(f"expected (b, {self.config.window}, {self.config.in_channels}) windows, got {x.shape}")
+    self.check_windows(x, self.config.window, self.config.in_channels)
     return self.head(self.trunk(x))
 
   def loss(self, x: jax.Array, target: jax.Array) -> tuple[jax.Array, dict[str, jax.Array]]:

@@ -181,8 +181,7 @@ class FDIO(VelocityModel):
     self.head = nnx.Linear(w[-1], config.out_dim, rngs=rngs)
 
   def __call__(self, x: jax.Array) -> jax.Array:
-    if x.ndim != 3 or x.shape[-1] != self.config.in_channels:
-      raise ValueError(f"FDIO expects (b, t, {self.config.in_channels}) windows, got {x.shape}")
+    self.check_windows(x, None, self.config.in_channels)
     h = jax.nn.gelu(self.stem_norm(self.stem(x)))
     for i, stage in enumerate(self.stages):
       if i > 0:

@@ -129,8 +129,7 @@ class IMUNet(VelocityModel):
                          bias_init=torch_default_bias_init(features), rngs=rngs)
 
   def __call__(self, x: jax.Array) -> jax.Array:
-    if x.ndim != 3 or x.shape[1:] != (self.config.window, self.config.in_channels):
-      raise ValueError(f"expected (b, {self.config.window}, {self.config.in_channels}) windows, got {x.shape}")
+    self.check_windows(x, self.config.window, self.config.in_channels)
     y = max_pool_3_2(nnx.relu(self.stem_bn(self.stem_conv(x))))
     for block in self.blocks:
       y = block(y)

@@ -151,8 +151,7 @@ class RNIN(VelocityModel):
 
   def predict(self, x: jax.Array) -> tuple[jax.Array, jax.Array]:
     """(b, window, 6) -> per-sub-window (mean velocity (b, S, 2) in m/s, log sigma (b, S, 2))."""
-    if x.ndim != 3 or x.shape[1:] != (self.config.window, self.config.in_channels):
-      raise ValueError(f"expected (b, {self.config.window}, {self.config.in_channels}) windows, got {x.shape}")
+    self.check_windows(x, self.config.window, self.config.in_channels)
     return self.predict_sequence(x.reshape(x.shape[0], self.config.num_sub_windows, self.sub_window, -1))
 
   def __call__(self, x: jax.Array) -> jax.Array:

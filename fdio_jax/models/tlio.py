@@ -77,8 +77,7 @@ class TLIOResNet(VelocityModel):
 
   def predict(self, x: jax.Array) -> tuple[jax.Array, jax.Array]:
     """(b, window, 6) -> (mean (b, 2) in m/s, log sigma (b, 2), sigma in m/s)."""
-    if x.ndim != 3 or x.shape[1:] != (self.config.window, self.config.in_channels):
-      raise ValueError(f"expected (b, {self.config.window}, {self.config.in_channels}) windows, got {x.shape}")
+    self.check_windows(x, self.config.window, self.config.in_channels)
     features = self.trunk(x)
     return self.mean_head(features), self.log_std_head(features)
 
