@@ -23,8 +23,9 @@ import jax.numpy as jnp
 ScanImpl = Literal["auto", "sequential", "associative", "chunked"]
 SCAN_IMPLS: tuple[str, ...] = ("sequential", "associative", "chunked")
 
-# Measured on this project's 2-core CPU (REFERENCE.md section 2; `benchmarks/bench_scan.py`
-# re-measures): the sequential form is ~10x faster forward there. On GPU/TPU the associative form
+# Measured on this project's 2-core CPU by `python benchmarks/bench_scan.py` (b=64, l=100, d=256,
+# n=16): the sequential form is 5.9x faster forward and 2.2x faster forward+backward than the
+# associative one, and faster than every chunked form. On GPU/TPU the associative form
 # is the parallel one; that entry is not measured by this project yet.
 _AUTO_IMPL = {"cpu": "sequential"}
 _AUTO_IMPL_ACCELERATOR = "associative"
