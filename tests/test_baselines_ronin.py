@@ -13,7 +13,7 @@ from baselines_helpers import synthetic_batch, train_losses
 
 def test_parameter_count_shape_and_window_check():
   model = build_model("ronin_resnet18")
-  # Stated in REFERENCE.md section 4 (the count of RoNIN's released ResNet1D).
+  # The parameter count of RoNIN's released ResNet1D.
   assert count_params(model) == 4_634_882
   x, _ = synthetic_batch(batch=3)
   assert model(x).shape == (3, 2)
@@ -22,61 +22,11 @@ def test_parameter_count_shape_and_window_check():
 
 
 def _torch_twin():
-  """RoNIN's ResNet1D rebuilt here in PyTorch from REFERENCE.md section 4, with RoNIN's key names."""
+  """(torch, RoNIN's ResNet1D rebuilt in PyTorch), or a skip where torch is not installed."""
   torch = pytest.importorskip("torch")
-  nn = torch.nn
+  from fdio_jax.models.torch_twins import ronin_resnet1d
 
-  class Block(nn.Module):
-    def __init__(self, cin, cout, stride):
-      super().__init__()
-      self.conv1 = nn.Conv1d(cin, cout, 3, stride, 1, bias=False)
-      self.bn1 = nn.BatchNorm1d(cout)
-      self.conv2 = nn.Conv1d(cout, cout, 3, 1, 1, bias=False)
-      self.bn2 = nn.BatchNorm1d(cout)
-      self.downsample = None
-      if stride != 1 or cin != cout:
-        self.downsample = nn.Sequential(nn.Conv1d(cin, cout, 1, stride, bias=False), nn.BatchNorm1d(cout))
-
-    def forward(self, x):
-      out = self.bn2(self.conv2(torch.relu(self.bn1(self.conv1(x)))))
-      return torch.relu(out + (x if self.downsample is None else self.downsample(x)))
-
-  class Head(nn.Module):
-    def __init__(self):
-      super().__init__()
-      self.transition = nn.Sequential(nn.Conv1d(512, 128, 1, bias=False), nn.BatchNorm1d(128))
-      self.fc = nn.Sequential(nn.Linear(128 * 7, 512), nn.ReLU(), nn.Dropout(0.5), nn.Linear(512, 512),
-                              nn.ReLU(), nn.Dropout(0.5), nn.Linear(512, 2))
-
-    def forward(self, x):
-      return self.fc(self.transition(x).flatten(1))
-
-  class Twin(nn.Module):
-    def __init__(self):
-      super().__init__()
-      self.input_block = nn.Sequential(nn.Conv1d(6, 64, 7, 2, 3, bias=False), nn.BatchNorm1d(64), nn.ReLU(),
-                                       nn.MaxPool1d(3, 2, 1))
-      groups, cin = [], 64
-      for planes, stride in zip((64, 128, 256, 512), (1, 2, 2, 2)):
-        groups.append(nn.Sequential(Block(cin, planes, stride), Block(planes, planes, 1)))
-        cin = planes
-      self.residual_groups = nn.Sequential(*groups)
-      self.output_block = Head()
-
-    def forward(self, x):  # x: (b, 6, t), PyTorch's channels-first
-      return self.output_block(self.residual_groups(self.input_block(x)))
-
-  torch.manual_seed(0)
-  twin = Twin()
-  # Non-trivial batch-norm statistics and affine terms, so that a mix-up of mean/var/scale/bias shows.
-  with torch.no_grad():
-    for m in twin.modules():
-      if isinstance(m, nn.BatchNorm1d):
-        m.running_mean.uniform_(-0.5, 0.5)
-        m.running_var.uniform_(0.5, 2.0)
-        m.weight.uniform_(0.5, 1.5)
-        m.bias.uniform_(-0.2, 0.2)
-  return torch, twin.eval()
+  return torch, ronin_resnet1d(seed=0)
 
 
 def test_torch_twin_parity_after_import(tmp_path):
