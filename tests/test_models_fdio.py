@@ -1,4 +1,5 @@
-"""FDIO and its ablations: shapes, finiteness, jit = eager, no retracing, train/eval modes."""
+"""FDIO and its ablations: shapes, finiteness, jit = eager, no retracing, train/eval modes, and the
+FDE block's band routing checked against its definition."""
 
 import jax
 import jax.numpy as jnp
@@ -6,7 +7,9 @@ import numpy as np
 import pytest
 from flax import nnx
 
+from fdio_jax import ops
 from fdio_jax.models import MODEL_NAMES, build_model
+from fdio_jax.models.fdio import FDE, FDIOConfig
 from fdio_jax.models.summary import count_params
 
 FDIO_NAMES = ("fdio", "fdio_conv_only", "fdio_mamba_only")
@@ -142,3 +145,18 @@ def test_mambavision_quirks_reproduce_the_public_code():
   x = windows(2, 20)[..., :6].repeat(3, axis=-1)[..., :16]
   np.testing.assert_allclose(quirky(x), intended(x), atol=1e-5)
   assert not np.allclose(quirky(x), MambaVisionMixer(16, rngs=nnx.Rngs(0))(x), atol=1e-3)
+
+
+def test_fde_routes_the_high_band_to_msc_and_the_low_band_to_the_mixer():
+  # FDE(X) = Conv(Concat[MSC(X_H), Mamba(X_L)]), rebuilt from the ops and the block's own
+  # sub-modules: a block that swapped the bands (or the concat order) would not match.
+  config = FDIOConfig()
+  fde = FDE(16, config, rngs=nnx.Rngs(0))
+  x = jnp.asarray(np.random.default_rng(0).normal(size=(2, 50, 16)), jnp.float32)
+  low, high = ops.laplacian_split(x, kernel_size=config.lp_kernel, stride=config.lp_stride)
+  kernel, bias = fde.fusion.conv.kernel[...], fde.fusion.conv.bias[...]
+  assert kernel.shape == (1, 32, 16)  # the pointwise fusion conv: one matmul over channels
+  fused = jnp.concatenate([fde.msc(high), fde.mixer(low)], axis=-1)
+  expected = fused @ kernel[0] + bias[None, None]
+  assert float(jnp.abs(expected).max()) > 0.1
+  np.testing.assert_allclose(fde(x), expected, rtol=1e-5, atol=1e-6)
