@@ -80,13 +80,19 @@ def test_unbatched_equals_batched():
   np.testing.assert_allclose(y0, y[0], atol=1e-6)
 
 
-def test_low_precision_input_accumulates_in_float32():
+@pytest.mark.parametrize("impl", SCAN_IMPLS)
+def test_low_precision_input_accumulates_in_float32(impl):
   x = random_inputs(2)
   args = [jnp.asarray(x[k], jnp.bfloat16) for k in ("u", "delta", "A", "B", "C")]
-  y = selective_scan(*args, delta_softplus=True, impl="sequential")
+  y = selective_scan(*args, delta_softplus=True, impl=impl, chunk_size=37)
   assert y.dtype == jnp.bfloat16
+  # The reference sees the same bf16-rounded inputs, so the only errors left are the float32
+  # accumulation's (about 1e-6 of the largest output at l = 200) and the rounding of the result to
+  # bf16, at most 2^-8 of each value (8-bit significand). A scan that accumulated in bf16 rounds
+  # the state at each of the 200 steps: measured, about 60 % of the outputs then exceed this bound.
   y_ref, _ = reference_scan(*[np.asarray(a, np.float64) for a in args], delta_softplus=True)
-  np.testing.assert_allclose(np.asarray(y, np.float64), y_ref, atol=0.05 * np.abs(y_ref).max())
+  np.testing.assert_allclose(np.asarray(y, np.float64), y_ref, rtol=2**-8,
+                             atol=1e-5 * np.abs(y_ref).max())
 
 
 def test_gradients_agree_between_impls():
