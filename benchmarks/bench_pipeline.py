@@ -25,7 +25,7 @@ def _sequences(count: int, minutes: float) -> list[PreparedSequence]:
   n = int(minutes * 60 * 200)
   t = np.arange(n) / 200.0
   return [PreparedSequence(name=f"s{i}", t=t, features=rng.normal(size=(n, 6)).astype(np.float32),
-                           position=np.cumsum(rng.normal(size=(n, 2)) * 0.005, axis=0))
+                           reference_position=np.cumsum(rng.normal(size=(n, 2)) * 0.005, axis=0))
           for i in range(count)]
 
 

@@ -43,6 +43,19 @@ def test_check_cli_json_and_a_corrupted_copy(oxiod_root, tmp_path, capsys):
   assert main(["data", "check", str(copy), "--format", "oxiod", "--json"]) == 0
   out = json.loads(capsys.readouterr().out)
   assert [s["name"] for s in out["sequences"]] == ["trolley/data2/1", "trolley/data2/2"]
+  for s in out["sequences"]:
+    floor = s["floor"]
+    assert set(floor) == {"device", "reference", "unavailable"} and floor["unavailable"] == {}
+    for source in ("device", "reference"):
+      for alignment in ("start", "rigid", "frame"):
+        assert set(floor[source][alignment]) >= {"ate_ronin_m", "rte_ronin_m", "pde",
+                                                 "heading_err_deg"}, (source, alignment)
+    # The attitude's drift is the floor under start; the network-only and Vicon-frame floors are
+    # centimetres.
+    assert floor["device"]["frame"]["ate_ronin_m"] < 0.05
+    assert floor["reference"]["start"]["ate_ronin_m"] < 0.1
+    assert floor["device"]["start"]["ate_ronin_m"] > 5 * floor["device"]["frame"]["ate_ronin_m"]
+    assert floor["device"]["rigid"]["ate_ronin_m"] <= floor["device"]["start"]["ate_ronin_m"]
   bad = copy / group / "imu2.csv"
   lines = bad.read_text().splitlines()
   lines[500] = "1.4955e+11,nan-ish,0,0"

@@ -14,7 +14,7 @@ def _seqs():
   for i, n in enumerate((1500, 2300)):
     t = np.arange(n) / 200.0
     out.append(PreparedSequence(name=f"s{i}", t=t, features=rng.normal(size=(n, 6)).astype(np.float32),
-                                position=np.cumsum(rng.normal(size=(n, 2)) * 0.01, axis=0)))
+                                reference_position=np.cumsum(rng.normal(size=(n, 2)) * 0.01, axis=0)))
   return out
 
 

@@ -86,11 +86,13 @@ VICON_YAW = -1.1
 MARKER = Rotation.from_euler("xyz", [0.3, -0.2, 1.0])
 
 
-def write_oxiod(root, name, t, k):
+def write_oxiod(root, name, t, k, attitude_drift=None):
+  """OxIOD's layout; the attitude is the truth turned by attitude_drift (N,) rad about z, if given."""
   group, _, num = name.rpartition("/")
   syn = root / "Oxford Inertial Tracking Dataset" / group / "syn"
   r = _rot(k["orientation"])
-  yaw, pitch, roll = r.as_euler("ZXY").T
+  attitude = r if attitude_drift is None else Rotation.from_euler("z", attitude_drift[:, None]) * r
+  yaw, pitch, roll = attitude.as_euler("ZXY").T
   gravity = r.inv().apply([0.0, 0.0, -1.0])  # in G, CoreMotion's sign
   user = -k["acc"] / 9.81 - gravity
   n = len(t)

@@ -144,10 +144,12 @@ def test_padded_batch_equals_per_sequence_loop(placement, method):
   gt, _ = pad_batch([s[2] for s in seqs], multiple=256)
   est_b = integrate_velocities_batch(jnp.asarray(vel), jnp.asarray(t), jnp.asarray(gt[:, 0]),
                                      jnp.asarray(n_windows), placement=placement, method=method)
-  est_e, metrics_b = evaluate_batch(jnp.asarray(vel), jnp.asarray(t), jnp.asarray(n_windows),
-                                    jnp.asarray(gt), jnp.asarray(n_samples), placement=placement,
-                                    method=method, rte_delta=1000)
-  np.testing.assert_array_equal(np.asarray(est_b), np.asarray(est_e))
+  est_e, metrics_b, _ = evaluate_batch(jnp.asarray(vel), jnp.asarray(t), jnp.asarray(n_windows),
+                                       jnp.asarray(gt), jnp.asarray(n_samples),
+                                       placement=placement, method=method, rte_delta=1000)
+  # With no start yaw, the "start" alignment is the integration from the true start.
+  np.testing.assert_allclose(np.asarray(est_b), np.asarray(est_e["start"]), atol=1e-6)
+  metrics_b = metrics_b["start"]
 
   @jax.jit
   def one_sequence(v, ts, g):

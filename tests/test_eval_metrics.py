@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from fdio_jax.eval import ate, pde, rte, trajectory_metrics, trajectory_metrics_batch
+from fdio_jax.eval import align_rigid, ate, pde, rte, trajectory_metrics, trajectory_metrics_batch
 
 evo_metrics = pytest.importorskip("evo.core.metrics")
 from evo.core.trajectory import PoseTrajectory3D  # noqa: E402
@@ -137,7 +137,6 @@ def test_one_pass_metrics_equal_the_direct_ones_in_float64(seed):
     got = trajectory_metrics(e, g, jnp.ones(len(est), bool), rte_delta=37)
     expected = {
         "ate_ronin": ate(e, g), "ate_norm": ate(e, g, convention="norm"),
-        "ate_umeyama_norm": ate(e, g, convention="norm", align="umeyama"),
         "rte_ronin": rte(e, g, delta=37), "rte_norm": rte(e, g, delta=37, convention="norm"),
         "pde": pde(e, g)}
     for key, value in expected.items():
@@ -156,12 +155,15 @@ def test_one_pass_metrics_keep_float32_accuracy_on_a_long_drifting_walk():
   est = gt[0] + np.cumsum(np.stack([np.cos(drift) * steps[:, 0] - np.sin(drift) * steps[:, 1],
                                     np.sin(drift) * steps[:, 0] + np.cos(drift) * steps[:, 1]], -1),
                           axis=0) + rng.normal(0.0, 0.05, (n, 2))
-  got = trajectory_metrics(jnp.asarray(est, jnp.float32), jnp.asarray(gt, jnp.float32),
-                           jnp.ones(n, bool), rte_delta=12000)
+  e32, g32 = jnp.asarray(est, jnp.float32), jnp.asarray(gt, jnp.float32)
+  got = trajectory_metrics(e32, g32, jnp.ones(n, bool), rte_delta=12000)
+  # The "rigid" alignment in float32, then the same one-pass metrics.
+  got["ate_rigid_norm"] = trajectory_metrics(align_rigid(e32, g32)[0], g32, jnp.ones(n, bool),
+                                             rte_delta=12000)["ate_norm"]
   with jax.enable_x64(True):
     e, g = jnp.asarray(est), jnp.asarray(gt)
     expected = {"ate_norm": ate(e, g, convention="norm"),
-                "ate_umeyama_norm": ate(e, g, convention="norm", align="umeyama"),
+                "ate_rigid_norm": ate(e, g, convention="norm", align="umeyama"),
                 "rte_norm": rte(e, g, delta=12000, convention="norm"), "pde": pde(e, g)}
   for key, value in expected.items():
     np.testing.assert_allclose(float(got[key]), float(value), rtol=1e-4, err_msg=key)

@@ -7,8 +7,10 @@ import numpy as np
 import pytest
 
 from fdio_jax.cli import main as fdio_main
+from fdio_jax.data import window_starts, window_targets
 from fdio_jax.eval import METRIC_FIELDS, evaluate_workdir, load_report
-from train_helpers import tiny_config
+from fdio_jax.eval.workdir import load_mean_velocity
+from train_helpers import PRESET, tiny_config
 
 
 @pytest.fixture(scope="module")
@@ -21,22 +23,40 @@ def workdir(tmp_path_factory):
   return run
 
 
+def test_training_evaluates_selection_and_test_splits(workdir):
+  for split, role in (("val", "selection"), ("test", "test")):
+    metrics = json.loads((workdir / "eval" / split / "results.json").read_text())
+    assert metrics["split"] == split and metrics["role"] == role and metrics["orientation"] == "device"
+  # The mean-velocity predictor's constant: every training window's target, averaged.
+  from fdio_jax.train.loop import load_split
+  from fdio_jax.train.config import read_config
+
+  config = read_config(workdir / "config.json")
+  train = load_split(config, config.data.train_split)
+  expected = np.concatenate([window_targets(s, window_starts(len(s.t))) for s in train]).mean(0)
+  np.testing.assert_allclose(load_mean_velocity(config, workdir), expected, rtol=1e-5)
+
+
 def test_evaluate_cli_writes_a_consistent_report(workdir, capsys):
   assert fdio_main(["evaluate", "--workdir", str(workdir), "--split", "test"]) == 0
   outdir = workdir / "eval" / "test"
   metrics = json.loads((outdir / "results.json").read_text())
   rows = metrics["sequences"]
   assert metrics["num_sequences"] == len(rows) >= 1 and metrics["placement"] == "centre"
+  assert metrics["role"] == "test" and "null" in metrics["frame_note"]  # synthetic: no frame track
   for row in rows:
-    for key in (*METRIC_FIELDS, "vel_rmse_mps", "length_m"):
-      assert row[key] is not None and math.isfinite(row[key]), (row["name"], key)
-    assert row["ate_norm_m"] == pytest.approx(math.sqrt(2) * row["ate_ronin_m"], rel=1e-5)
-    assert row["ate_umeyama_norm_m"] <= row["ate_norm_m"] * (1 + 1e-5)
+    assert row["frame"] is None
+    for name in ("start", "rigid"):
+      for key in (*METRIC_FIELDS, "heading_err_deg"):
+        assert row[name][key] is not None and math.isfinite(row[name][key]), (row["name"], key)
+      assert row[name]["ate_norm_m"] == pytest.approx(math.sqrt(2) * row[name]["ate_ronin_m"], rel=1e-5)
+    assert row["rigid"]["ate_ronin_m"] <= row["start"]["ate_ronin_m"] * (1 + 1e-5)
   for key in METRIC_FIELDS:
-    assert metrics["mean"][key] == pytest.approx(np.mean([r[key] for r in rows]), rel=1e-6)
+    assert metrics["mean"]["start"][key] == pytest.approx(np.mean([r["start"][key] for r in rows]),
+                                                          rel=1e-6)
   table = (outdir / "results.md").read_text()
-  assert all(r["name"] in table for r in rows)
-  assert f"{metrics['mean']['ate_ronin_m']:.3f}" in table
+  assert all(r["name"] in table for r in rows) and "test (held out" in table
+  assert f"{metrics['mean']['start']['ate_ronin_m']:.3f}" in table
   pngs = sorted(p.name for p in outdir.glob("*.png"))
   assert {"ate_cdf.png", "rte_cdf.png", "pde_box.png"} <= set(pngs)
   assert sum(p.startswith("traj_") for p in pngs) == len(rows)
@@ -45,12 +65,16 @@ def test_evaluate_cli_writes_a_consistent_report(workdir, capsys):
   assert loaded == metrics and sorted(trajectories) == sorted(r["name"] for r in rows)
   for row in rows:
     traj = trajectories[row["name"]]
-    assert traj["est"].shape == traj["gt"].shape == (row["num_samples"], 2)
-    np.testing.assert_allclose(traj["est"][0], traj["gt"][0], atol=1e-4)  # started at the truth
-    err = traj["est"] - traj["gt"]
-    assert math.sqrt(np.mean(err**2)) == pytest.approx(row["ate_ronin_m"], rel=1e-3)
+    assert traj["est_start"].shape == traj["reference"].shape == (row["num_samples"], 2)
+    np.testing.assert_allclose(traj["est_start"][0], traj["reference"][0], atol=1e-4)
+    err = traj["est_start"] - traj["reference"]
+    assert math.sqrt(np.mean(err**2)) == pytest.approx(row["start"]["ate_ronin_m"], rel=1e-3)
   out = capsys.readouterr().out
-  assert "RoNIN convention" in out and f"{metrics['mean']['ate_ronin_m']:.3f}" in out
+  mean = metrics["mean"]
+  for words in ("RoNIN convention", "orientation device", "frame n/a", "model/zero",
+                f"start {mean['start']['ate_ronin_m']:.3f} m", f"rigid {mean['rigid']['ate_ronin_m']:.3f} m",
+                f"heading error start {mean['start']['heading_err_deg']:.1f} deg"):
+    assert words in out, words
   assert fdio_main(["evaluate", "--workdir", str(workdir.parent / "missing")]) == 2
 
 
@@ -59,4 +83,14 @@ def test_evaluate_workdir_defaults_to_the_validation_split(workdir):
   assert outdir == workdir / "eval" / "val"
   saved = json.loads((outdir / "results.json").read_text())
   assert saved["placement"] == "ronin" == results["metrics"]["placement"]
+  assert saved["role"] == "selection" and "selection" in (outdir / "results.md").read_text()
   assert saved["sequences"] == json.loads(json.dumps(results["metrics"]["sequences"]))
+
+
+def test_reference_orientation_is_refused_where_the_truth_is_another_body(tmp_path, capsys):
+  code = fdio_main(["train", "--config", str(PRESET), "--workdir", str(tmp_path / "w"),
+                    f"--config.data.root={tmp_path}", "--config.data.format=ronin",
+                    "--config.data.orientation=reference"])
+  assert code == 2
+  err = capsys.readouterr().err
+  assert "data.orientation='reference'" in err and "Tango" in err and "Traceback" not in err

@@ -70,7 +70,7 @@ def test_run_leaves_checkpoints_metrics_config_and_report(uninterrupted):
   assert [r["step"] for r in train] == list(range(1, 13))
   assert all(np.isfinite(r["loss"]) and r["windows_per_s"] > 0 for r in train)
   results = json.loads((uninterrupted / "eval" / "val" / "results.json").read_text())
-  assert np.isfinite(results["mean"]["ate_ronin_m"])
+  assert np.isfinite(results["mean"]["start"]["ate_ronin_m"]) and results["role"] == "selection"
 
 
 def test_rerun_of_a_finished_workdir_resumes_instead_of_restarting(uninterrupted, data_root):
@@ -146,13 +146,14 @@ def test_nan_batch_stops_cleanly_and_keeps_the_last_good_checkpoint(tmp_path, da
 
 
 def test_training_stops_when_the_lr_reaches_min_lr(tmp_path, data_root):
-  # rtol=1 makes every epoch a non-improvement for the plateau rule (it asks for val < 0): one
-  # drop, 1e-5 -> 1e-6, and the run stops.
+  # rtol=1 makes every epoch a non-improvement for the plateau rule (it asks for val < 0). As in
+  # PyTorch's ReduceLROnPlateau, the cut comes on the (patience + 1)-th bad epoch, the second one
+  # here: one drop, 1e-5 -> 1e-6, after epoch 2, and the run stops.
   config = tiny_config(data_root, "--config.optim.lr=1e-5", "--config.optim.plateau_patience=1",
                        "--config.optim.plateau_rtol=1.0", "--config.train.epochs=40")
   summary = train_and_evaluate(config, tmp_path / "minlr")
-  assert summary["epochs"] == 1 and summary["stopped"].startswith("learning rate reached 1.0e-06")
-  assert [r["lr"] for r in metrics_rows(tmp_path / "minlr", "epoch")] == pytest.approx([1e-6])
+  assert summary["epochs"] == 2 and summary["stopped"].startswith("learning rate reached 1.0e-06")
+  assert [r["lr"] for r in metrics_rows(tmp_path / "minlr", "epoch")] == pytest.approx([1e-5, 1e-6])
 
 
 def free_port():

@@ -10,7 +10,9 @@ import sys
 def register(subparsers) -> None:
   parser = subparsers.add_parser("data", help="inspect datasets")
   sub = parser.add_subparsers(dest="data_command", required=True)
-  check = sub.add_parser("check", help="read every sequence, print a summary, exit 1 if any is bad")
+  check = sub.add_parser("check", help="read every sequence, print a summary and the floor (the "
+                         "true velocities' ATE per orientation source and alignment), exit 1 if "
+                         "any is bad")
   check.add_argument("root", help="dataset root folder")
   check.add_argument("--format", required=True, dest="fmt",
                      help="ronin, ridi, oxiod, rnin, tlio, imunet or synthetic")
@@ -22,8 +24,10 @@ def register(subparsers) -> None:
 
 def _check(args: argparse.Namespace) -> int:
   from fdio_jax.data.check import format_table, summarise
+  from fdio_jax.eval import sequence_floors
 
-  report = summarise(args.root, args.fmt, args.split)
+  report = summarise(args.root, args.fmt, args.split, extra=lambda records: [
+      {"floor": f} for f in sequence_floors(records)])
   if args.json:
     print(json.dumps({"sequences": report.sequences, "errors": report.errors}, indent=1))
   else:

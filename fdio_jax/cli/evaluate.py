@@ -1,7 +1,8 @@
 """`fdio evaluate --workdir W [--data ROOT --format F --split NAME_OR_FILE]`: metrics and figures.
 
-Runs the workdir's best checkpoint over every window of a split, reconstructs each trajectory and
-writes W/eval/<split>/ (results.json, results.md, trajectories.npz and the figures).
+Runs the workdir's best checkpoint over every window of a split, reconstructs each trajectory,
+scores it under the start, rigid and frame alignments beside the zero-velocity and mean-velocity
+predictors, and writes W/eval/<split>/ (results.json, results.md, trajectories.npz and the figures).
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ def register(subparsers) -> None:
 def _evaluate(args: argparse.Namespace) -> int:
   # Heavy imports (JAX, the model zoo, orbax) only when the subcommand runs.
   from fdio_jax.eval import evaluate_workdir
+  from fdio_jax.eval.report import summary_line
 
   workdir = pathlib.Path(args.workdir)
   if not workdir.is_dir():
@@ -40,9 +42,5 @@ def _evaluate(args: argparse.Namespace) -> int:
   results, outdir = evaluate_workdir(workdir, root=args.data, fmt=args.fmt, split=args.split,
                                      batch_size=args.batch_size, placement=args.placement,
                                      method=args.method)
-  metrics = results["metrics"]
-  mean = metrics["mean"]
-  print(f"{metrics['num_sequences']} sequences of {outdir.name}: mean ATE "
-        f"{mean['ate_ronin_m']:.3f} m, mean RTE {mean['rte_ronin_m']:.3f} m (RoNIN convention), mean PDE "
-        f"{100 * mean['pde']:.2f} %; report in {outdir}")
+  print(f"{summary_line(results['metrics'])}; report in {outdir}")
   return 0

@@ -5,11 +5,13 @@ from __future__ import annotations
 import dataclasses
 import os
 import pathlib
+from typing import Callable
 
 import numpy as np
 
 from fdio_jax.data import sequence_names
 from fdio_jax.data.readers import reader
+from fdio_jax.data.record import SequenceRecord
 from fdio_jax.data.windows import prepare
 from fdio_jax.errors import DataError
 
@@ -27,17 +29,36 @@ class Report:
   errors: list[str]
 
 
-def summarise(root: str | os.PathLike, fmt: str, split: str | os.PathLike | None = None) -> Report:
+# Records handed to `summarise`'s per-record callback at a time (bounds the memory held).
+_CHUNK = 16
+
+
+def summarise(root: str | os.PathLike, fmt: str, split: str | os.PathLike | None = None, *,
+              extra: Callable[[list[SequenceRecord]], list[dict]] | None = None) -> Report:
   """Read and prepare every sequence; a bad one is reported, never stops the others.
 
   Each summary: name, duration_s, rate_hz (after resampling), samples, path_length_m (of the
   ground-truth xy), median_speed_mps (over 1 s windows), mean_world_specific_force (xyz m/s^2 in
-  the attitude frame, z up), alignment_residual (deg, OxIOD) or None, warnings (list of str).
+  the attitude frame, z up), alignment_residual (deg, OxIOD) or None, start_yaw_deg (the
+  orientation-to-reference yaw of the first 2 s), warnings (list of str).
+
+  Args:
+    root, fmt, split: the dataset (`fdio_jax.data.load_sequences`).
+    extra: called with the good records, a few at a time, returning one dict per record whose
+      items join its summary (the CLI adds the evaluation's floor this way: the data package does
+      not import the evaluation).
   """
   root = pathlib.Path(root)
   mod = reader(fmt)
   names = sequence_names(root, fmt, split)
-  summaries, errors = [], []
+  summaries, errors, pending = [], [], []
+
+  def flush():
+    if extra is not None and pending:
+      for summary, more in zip((s for s, _ in pending), extra([r for _, r in pending])):
+        summary.update(more)
+    pending.clear()
+
   for name in names:
     try:
       record = mod.read(root, name, fmt=fmt)
@@ -65,21 +86,51 @@ def summarise(root: str | os.PathLike, fmt: str, split: str | os.PathLike | None
         "rate_hz": float(1.0 / np.median(np.diff(seq.t))), "samples": int(len(seq.t)),
         "path_length_m": float(step.sum()), "median_speed_mps": med,
         "mean_world_specific_force": [float(v) for v in force],
-        "alignment_residual": seq.alignment_residual, "warnings": warnings})
+        "alignment_residual": seq.alignment_residual,
+        "start_yaw_deg": float(np.degrees(seq.start_yaw)), "warnings": warnings})
+    pending.append((summaries[-1], record))
+    if len(pending) == _CHUNK:
+      flush()
+  flush()
   return Report(summaries, errors)
 
 
+# The floor's columns in the table: (orientation source, alignment, header).
+_FLOOR_COLUMNS = (("device", "start", "dev/start"), ("device", "rigid", "dev/rigid"),
+                  ("device", "frame", "dev/frame"), ("reference", "start", "ref/start"))
+
+
+def _floor_cell(summary: dict, source: str, alignment: str) -> str:
+  by_source = summary.get("floor", {}).get(source)
+  value = None if by_source is None or by_source[alignment] is None else \
+      by_source[alignment]["ate_ronin_m"]
+  return "-" if value is None else f"{value:.3f}"
+
+
 def format_table(report: Report) -> str:
-  """The report as a fixed-width table, failures listed after it."""
+  """The report as a fixed-width table (with the floor's ATE where summaries carry one), failures
+  listed after it."""
+  with_floor = any("floor" in s for s in report.sequences)
+  floor_head = "".join(f" {h:>9}" for _, _, h in _FLOOR_COLUMNS) if with_floor else ""
   head = (f"{'sequence':<24} {'dur s':>7} {'Hz':>5} {'samples':>8} {'path m':>8} {'v50 m/s':>8} "
-          f"{'f_world xyz m/s^2':>21} {'align deg':>9}  warnings")
+          f"{'f_world xyz m/s^2':>21} {'align deg':>9} {'yaw0 deg':>8}{floor_head}  warnings")
   lines = [head, "-" * len(head)]
   for s in report.sequences:
     fx, fy, fz = s["mean_world_specific_force"]
     res = "-" if s["alignment_residual"] is None else f"{s['alignment_residual']:.2f}"
+    floor = "".join(f" {_floor_cell(s, src, a):>9}" for src, a, _ in _FLOOR_COLUMNS) \
+        if with_floor else ""
     lines.append(f"{s['name']:<24} {s['duration_s']:>7.1f} {s['rate_hz']:>5.0f} {s['samples']:>8d} "
                  f"{s['path_length_m']:>8.1f} {s['median_speed_mps']:>8.2f} "
-                 f"{fx:>6.2f} {fy:>6.2f} {fz:>7.2f} {res:>9}  {'; '.join(s['warnings'])}")
+                 f"{fx:>6.2f} {fy:>6.2f} {fz:>7.2f} {res:>9} {s['start_yaw_deg']:>8.1f}{floor}  "
+                 f"{'; '.join(s['warnings'])}")
   lines.append(f"{len(report.sequences)} sequences read, {len(report.errors)} bad")
+  if with_floor:
+    lines.append("floor: ATE (m, RoNIN convention) of the true window velocities, by orientation "
+                 "source (dev = the device's own estimate, ref = the ground-truth orientation) and "
+                 "alignment (start: rotated once at the start, what a user gets; rigid: one best "
+                 "fit; frame: network only); '-' where that track or source does not exist")
+    unavailable = {m for s in report.sequences for m in s.get("floor", {}).get("unavailable", {}).values()}
+    lines += [f"floor: {m}" for m in sorted(unavailable)]
   lines += [f"BAD {e}" for e in report.errors]
   return "\n".join(lines)

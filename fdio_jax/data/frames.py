@@ -2,7 +2,9 @@
 
 Quaternions are (w, x, y, z), body -> world; a vector rotates as v_world = q (0, v_body) q*, which is
 scipy's ``Rotation.apply``. "Attitude frame" = the world frame of the device's own orientation
-estimate (z up, yaw its own); features and targets are both expressed in it.
+estimate (z up, yaw its own). Features and training targets are both expressed in the frame of the
+chosen orientation source (`fdio_jax.data.windows.prepare`); the ground-truth track stays in its own
+world frame for scoring (docs/evaluation.md).
 """
 
 from __future__ import annotations
@@ -19,8 +21,12 @@ from fdio_jax.data.record import SequenceRecord, rotations
 GRAVITY = 9.81
 # Width (s) of the Gaussian that smooths the Vicon -> attitude yaw: long against gait and turns
 # (so the attitude's high-frequency errors and Vicon glitches average out), short against the
-# drift, which measures at most ~0.5 deg/s on OxIOD.
+# drift (measured on OxIOD's handheld/data1/4: 1.2 deg/s on average, up to 6.5 deg/s over 10 s, so
+# a 2 s Gaussian lags it by well under a degree).
 YAW_SMOOTHING_S = 2.0
+# The evaluation's "start" alignment: the orientation-to-reference yaw averaged over this first
+# interval of a sequence (long against gait sway, short against drift).
+START_YAW_S = 2.0
 # Samples whose instantaneous alignment is further than this from the smoothed one are Vicon
 # glitches (single-sample quaternion flips in the data), excluded from the fit and the residual.
 OUTLIER_DEG = 20.0
@@ -31,10 +37,11 @@ def to_world(orientation: np.ndarray, v_body: np.ndarray) -> np.ndarray:
   return rotations(orientation).apply(v_body)
 
 
-def world_features(record: SequenceRecord) -> np.ndarray:
-  """[gyro_world rad/s, acc_world m/s^2] (N, 6) float32 in the record's attitude frame (z up)."""
-  r = rotations(record.orientation)
-  return np.concatenate([r.apply(record.gyro), r.apply(record.acc)], axis=1).astype(np.float32)
+def world_features(record: SequenceRecord, orientation: Rotation) -> np.ndarray:
+  """[gyro_world rad/s, acc_world m/s^2] (N, 6) float32: the record's IMU rotated by orientation
+  (N rotations, body -> a z-up world)."""
+  return np.concatenate([orientation.apply(record.gyro), orientation.apply(record.acc)],
+                        axis=1).astype(np.float32)
 
 
 def rotate_z(xy: np.ndarray, angle: np.ndarray | float) -> np.ndarray:
@@ -50,7 +57,6 @@ class ViconAlignment:
   Attributes:
     position_xy: (N, 2) float64 m, the Vicon track expressed in the attitude frame.
     yaw: (N,) float64 rad, smoothed yaw of the Vicon -> attitude rotation.
-    marker_to_imu: Rotation, the fixed rotation taking IMU-axis vectors to marker axes.
     residual_deg: RMS angle (deg) between the attitude and the aligned Vicon orientation of the IMU,
       over inlier samples: what the smoothed-yaw model does not explain (attitude tilt and yaw error,
       yaw wander faster than the smoothing, marker calibration error).
@@ -61,7 +67,6 @@ class ViconAlignment:
 
   position_xy: np.ndarray
   yaw: np.ndarray
-  marker_to_imu: Rotation
   residual_deg: float
   yaw_residual_deg: float
   yaw_drift_deg: float
@@ -75,33 +80,19 @@ def _smoothed_yaw(psi: np.ndarray, weights: np.ndarray, sigma: float) -> np.ndar
   return np.unwrap(np.arctan2(s, c))
 
 
-def align_vicon(record: SequenceRecord, *, smoothing_s: float = YAW_SMOOTHING_S) -> ViconAlignment:
-  """Express a Vicon ground truth in the attitude frame of the record's orientation estimate.
+def marker_to_imu(record: SequenceRecord) -> Rotation:
+  """The constant rotation M taking IMU-axis vectors to the axes of the Vicon marker body.
 
-  Method (why: the features' frame is the attitude frame, whose yaw drifts against Vicon's, so a
-  single fixed rotation leaves a growing heading error in the targets):
-  1. The marker-to-IMU rotation M (constant) is solved as a Wahba problem
-     (`Rotation.align_vectors`) from two vector pairs per sample: specific force (IMU: acc;
-     marker: R_vicon^-1 (d2p/dt2 + g z)) and angular rate (IMU: gyro; marker: from consecutive
-     Vicon quaternions), both low-passed alike; each set is weighted by its mean square so neither
-     dominates; a second solve drops the worst 5 % pairs (Vicon glitches).
-  2. D(t) = R_att(t) (R_vicon(t) M)^-1 maps the Vicon world to the attitude world; both are z-up,
-     so D is nearly a yaw. Its yaw psi(t) is smoothed by a Gaussian of `smoothing_s` on the unit
-     circle, with glitch samples (> `OUTLIER_DEG` from the first smoothing) given zero weight.
-  3. Vicon displacements are rotated by the smoothed yaw at their midpoints and re-integrated from
-     the rotated first position, so that a window's target (displacement / duration) is the Vicon
-     velocity seen in the attitude frame at that time.
+  Solved as a Wahba problem (`Rotation.align_vectors`) from two vector pairs per sample: specific
+  force (IMU: acc; marker: R_vicon^-1 (d2p/dt2 + g z)) and angular rate (IMU: gyro; marker: from
+  consecutive Vicon quaternions), both low-passed alike; each set is weighted by its mean square so
+  neither dominates; a second solve drops the worst 5 % pairs (Vicon glitches).
 
   Args:
-    record: a record with gt_position (N, 3) m and gt_orientation (N, 4) (w, x, y, z) in a z-up
-      Vicon frame, 200 Hz.
-    smoothing_s: Gaussian sigma in s for the yaw.
-
-  Returns:
-    `ViconAlignment`.
+    record: a record with gt_position (N, 3) m and gt_orientation (N, 4) (w, x, y, z), marker body
+      -> a z-up Vicon world, 200 Hz.
   """
   rate = 1.0 / float(np.median(np.diff(record.t)))
-  r_att = rotations(record.orientation)
   r_vm = rotations(record.gt_orientation)
   p = record.gt_position
   # Savitzky-Golay of 0.5 s: differentiates positions twice without amplifying Vicon jitter.
@@ -122,9 +113,63 @@ def align_vicon(record: SequenceRecord, *, smoothing_s: float = YAW_SMOOTHING_S)
   err = np.linalg.norm(a - m.apply(b), axis=1) * np.sqrt(weights)
   keep = err <= np.quantile(err, 0.95)
   m, _ = Rotation.align_vectors(a[keep], b[keep], weights=weights[keep])
+  return m
 
-  d = r_att * (r_vm * m).inv()
-  psi = d.as_euler("ZYX")[:, 0]
+
+def yaw_of(r: Rotation) -> np.ndarray:
+  """(N,) rad: the yaw (first angle of the intrinsic Z-Y-X decomposition) of rotations r."""
+  return r.as_euler("ZYX")[..., 0]
+
+
+def start_yaw(orientation: Rotation, reference: Rotation, t: np.ndarray, *,
+              seconds: float = START_YAW_S) -> float:
+  """The yaw (rad) taking the orientation's world frame onto the reference's, fixed at the start.
+
+  The circular mean over t <= t[0] + seconds of the yaw of reference(t) orientation(t)^-1, where
+  both rotate the same IMU body's axes into their world frames (z up): v_ref = Rz(yaw) v_ori.
+  This is what a user can know at the start of a walk; it is never corrected later, so the
+  orientation estimate's later yaw drift stays in a trajectory rotated by it.
+
+  Args:
+    orientation, reference: N rotations each, body -> world. t: (N,) s.
+    seconds: length of the averaging interval, s.
+  """
+  head = t <= t[0] + seconds
+  psi = yaw_of(reference[head] * orientation[head].inv())
+  return float(np.arctan2(np.mean(np.sin(psi)), np.mean(np.cos(psi))))
+
+
+def align_vicon(record: SequenceRecord, marker: Rotation, *,
+                smoothing_s: float = YAW_SMOOTHING_S) -> ViconAlignment:
+  """Express a Vicon ground truth in the attitude frame of the record's orientation estimate.
+
+  Method (why: the features' frame is the attitude frame, whose yaw drifts against Vicon's, so a
+  single fixed rotation leaves a growing heading error in the targets):
+  1. The IMU's Vicon orientation is R_vicon(t) M, with M = `marker_to_imu(record)`.
+  2. D(t) = R_att(t) (R_vicon(t) M)^-1 maps the Vicon world to the attitude world; both are z-up,
+     so D is nearly a yaw. Its yaw psi(t) is smoothed by a Gaussian of `smoothing_s` on the unit
+     circle, with glitch samples (> `OUTLIER_DEG` from the first smoothing) given zero weight.
+  3. Vicon displacements are rotated by the smoothed yaw at their midpoints and re-integrated from
+     the rotated first position, so that a window's target (displacement / duration) is the Vicon
+     velocity seen in the attitude frame at that time.
+
+  The result follows the attitude estimate's yaw drift: it is the right training target for
+  features in the attitude frame, and the "frame" alignment of the evaluation (network error
+  only), never the user's trajectory error.
+
+  Args:
+    record: a record with gt_position (N, 3) m and gt_orientation (N, 4) (w, x, y, z) in a z-up
+      Vicon frame, 200 Hz.
+    marker: M, the marker-to-IMU rotation (`marker_to_imu`).
+    smoothing_s: Gaussian sigma in s for the yaw.
+
+  Returns:
+    `ViconAlignment`.
+  """
+  rate = 1.0 / float(np.median(np.diff(record.t)))
+  d = rotations(record.orientation) * (rotations(record.gt_orientation) * marker).inv()
+  psi = yaw_of(d)
+  n = len(psi)
   sigma = smoothing_s * rate
   yaw = _smoothed_yaw(psi, np.ones(n), sigma)
   inlier = np.abs(np.angle(np.exp(1j * (psi - yaw)))) <= np.radians(OUTLIER_DEG)
@@ -133,11 +178,12 @@ def align_vicon(record: SequenceRecord, *, smoothing_s: float = YAW_SMOOTHING_S)
   rest = Rotation.from_euler("z", yaw[:, None]).inv() * d
   angle = np.degrees(rest.magnitude())
   yaw_err = np.degrees(np.angle(np.exp(1j * (psi - yaw))))
+  p = record.gt_position
   dp = np.diff(p[:, :2], axis=0)
   mid_yaw = 0.5 * (yaw[1:] + yaw[:-1])
   xy = np.concatenate([rotate_z(p[:1, :2], yaw[0]), rotate_z(dp, mid_yaw)]).cumsum(axis=0)
   return ViconAlignment(
-      position_xy=xy, yaw=yaw, marker_to_imu=m,
+      position_xy=xy, yaw=yaw,
       residual_deg=float(np.sqrt(np.mean(angle[inlier] ** 2))),
       yaw_residual_deg=float(np.sqrt(np.mean(yaw_err[inlier] ** 2))),
       yaw_drift_deg=float(np.degrees(yaw.max() - yaw.min())),

@@ -12,51 +12,103 @@ import dataclasses
 import numpy as np
 
 from fdio_jax.data import frames
-from fdio_jax.data.record import WINDOW, SequenceRecord
+from fdio_jax.data.readers import FORMATS, NO_REFERENCE_ORIENTATION, check_orientation_source
+from fdio_jax.data.record import WINDOW, SequenceRecord, rotations
 from fdio_jax.errors import DataError
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class PreparedSequence:
-  """A sequence ready for windowing.
+  """A sequence ready for windowing and scoring.
+
+  Three tracks of the same walk may exist (docs/evaluation.md):
+  - `reference_position`, the dataset's ground truth in its own world frame (Vicon xy for OxIOD,
+    the dataset's pose for the others): what every trajectory is scored against;
+  - `frame_position`, the same walk expressed in the frame of the features' orientation source
+    (OxIOD with the device attitude: the Vicon track rotated by the attitude's drifting yaw), or
+    None where the reader has no such track;
+  - `position`, the training targets' track: `frame_position` where it exists, else the reference
+    (RoNIN-like readers align the orientation to the ground truth at the start, as the peers do).
 
   Attributes:
     name: the record's name.
     t: (N,) float64 s at 200 Hz.
-    features: (N, 6) float32 [gyro_world rad/s, acc_world m/s^2] in the attitude frame (z up).
-    position: (N, 2) float64 m, ground-truth xy expressed in the features' frame.
+    features: (N, 6) float32 [gyro_world rad/s, acc_world m/s^2] in the orientation source's
+      frame (z up).
+    reference_position: (N, 2) float64 m, ground-truth xy in the dataset's world frame.
+    frame_position: (N, 2) float64 m or None, ground-truth xy in the features' frame.
+    start_yaw: rad, the yaw taking the features' frame onto the reference frame at the start
+      (`frames.start_yaw`; 0 where the reader aligned the orientation at the start itself):
+      v_ref = Rz(start_yaw) v_features.
+    orientation_source: "device" or "reference" (`readers.ORIENTATION_SOURCES`).
     alignment_residual: RMS angle (deg) left by the Vicon -> attitude alignment (OxIOD), else None.
   """
 
   name: str
   t: np.ndarray
   features: np.ndarray
-  position: np.ndarray
+  reference_position: np.ndarray
+  frame_position: np.ndarray | None = None
+  start_yaw: float = 0.0
+  orientation_source: str = "device"
   alignment_residual: float | None = None
 
+  @property
+  def position(self) -> np.ndarray:
+    """(N, 2) float64 m: the training targets' track, in the features' frame where it exists."""
+    return self.reference_position if self.frame_position is None else self.frame_position
 
-def prepare(record: SequenceRecord) -> PreparedSequence:
-  """Rotate the IMU into the attitude frame and express the ground truth in that frame.
 
-  Records with ``meta["gt_frame"] == "vicon"`` (OxIOD) go through `frames.align_vicon`; the others
-  already have their ground truth in the orientation's world frame (the readers align it at the
-  start, as the peers do).
+def prepare(record: SequenceRecord, *, orientation: str = "device") -> PreparedSequence:
+  """Rotate the IMU into the orientation source's frame and lay out the ground-truth tracks.
+
+  orientation "device": features in the device's attitude frame. OxIOD (``meta["gt_frame"] ==
+  "vicon"``) gets its frame track from `frames.align_vicon` and its start yaw from the Vicon
+  orientation of the IMU (`frames.marker_to_imu`); readers whose ground truth is already in the
+  orientation's world frame (aligned at the start, as the peers do) have no frame track and, where
+  the ground-truth orientation is the IMU's own (the simulator, TLIO, RNIN), a start yaw from it.
+
+  orientation "reference": features rotated by the ground-truth orientation of the IMU itself
+  (OxIOD: Vicon composed with the solved marker-to-IMU rotation), so features, targets and the
+  reference share one frame: the frame track is the reference and the start yaw is 0.
 
   Raises:
-    DataError: if the record has no ground-truth position (nothing to train or evaluate against).
+    DataError: if the record has no ground-truth position (nothing to train or evaluate against),
+      or no ground-truth orientation where "reference" needs one.
+    ConfigError: if the record's format has no ground-truth orientation of the IMU
+      (`readers.check_orientation_source`).
   """
+  path = record.meta.get("path", record.name)
   if record.gt_position is None:
-    raise DataError(record.meta.get("path", record.name), "gt_position",
-                    "missing: the sequence has no ground truth to make targets from")
-  features = frames.world_features(record)
-  residual = None
-  if record.meta.get("gt_frame") == "vicon":
-    alignment = frames.align_vicon(record)
-    position, residual = alignment.position_xy, alignment.residual_deg
-  else:
-    position = record.gt_position[:, :2].copy()
-  return PreparedSequence(name=record.name, t=record.t, features=features, position=position,
-                          alignment_residual=residual)
+    raise DataError(path, "gt_position", "missing: the sequence has no ground truth to make targets from")
+  fmt = record.meta.get("format", "unknown")
+  check_orientation_source(fmt, orientation)
+  reference_xy = record.gt_position[:, :2].copy()
+  vicon = record.meta.get("gt_frame") == "vicon"
+  marker = frames.marker_to_imu(record) if vicon else None
+  imu_truth = None  # ground-truth rotation of the IMU's own axes, body -> reference world
+  if record.gt_orientation is not None and fmt in FORMATS and fmt not in NO_REFERENCE_ORIENTATION:
+    imu_truth = rotations(record.gt_orientation)
+    if vicon:
+      imu_truth = imu_truth * marker
+  if orientation == "reference":
+    if imu_truth is None:
+      raise DataError(path, "gt_orientation", "missing: data.orientation='reference' needs the "
+                      "ground-truth orientation of the IMU")
+    return PreparedSequence(
+        name=record.name, t=record.t, features=frames.world_features(record, imu_truth),
+        reference_position=reference_xy, frame_position=reference_xy, start_yaw=0.0,
+        orientation_source=orientation)
+  device = rotations(record.orientation)
+  frame_xy, residual = None, None
+  if vicon:
+    alignment = frames.align_vicon(record, marker)
+    frame_xy, residual = alignment.position_xy, alignment.residual_deg
+  yaw0 = 0.0 if imu_truth is None else frames.start_yaw(device, imu_truth, record.t)
+  return PreparedSequence(
+      name=record.name, t=record.t, features=frames.world_features(record, device),
+      reference_position=reference_xy, frame_position=frame_xy, start_yaw=yaw0,
+      orientation_source=orientation, alignment_residual=residual)
 
 
 def window_starts(num_samples: int, *, window: int = WINDOW, stride: int = 10) -> np.ndarray:
@@ -64,12 +116,17 @@ def window_starts(num_samples: int, *, window: int = WINDOW, stride: int = 10) -
   return np.arange(0, max(num_samples - window, 0), stride, dtype=np.int64)
 
 
-def window_targets(seq: PreparedSequence, starts: np.ndarray, *, window: int = WINDOW) -> np.ndarray:
-  """(W, 2) float32 m/s: (pos[s + window] - pos[s]) / (t[s + window] - t[s]) for each start s."""
+def window_targets(seq: PreparedSequence, starts: np.ndarray, *, window: int = WINDOW,
+                   track: np.ndarray | None = None) -> np.ndarray:
+  """(W, 2) float32 m/s: (pos[s + window] - pos[s]) / (t[s + window] - t[s]) for each start s.
+
+  pos is `track` (N, 2) m, by default the training targets' track `seq.position`.
+  """
   starts = np.asarray(starts, np.int64)
+  pos = seq.position if track is None else track
   end = starts + window
   if len(starts) and (starts.min() < 0 or end.max() >= len(seq.t)):
     raise ValueError(f"starts must lie in [0, {len(seq.t) - 1 - window}], got "
                      f"[{starts.min()}, {starts.max()}]")
   dt = seq.t[end] - seq.t[starts]
-  return ((seq.position[end] - seq.position[starts]) / dt[:, None]).astype(np.float32)
+  return ((pos[end] - pos[starts]) / dt[:, None]).astype(np.float32)

@@ -18,6 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from fdio_jax.eval.align import align_frame, align_rigid, align_start
 from fdio_jax.eval.integrate import positions_batch, window_tables_batch
 from fdio_jax.eval.metrics import metrics_from_columns
 
@@ -59,44 +60,71 @@ def length_buckets(lengths: Sequence[int], count: int) -> list[np.ndarray]:
   return [g for g in np.array_split(order, min(count, len(order))) if len(g)]
 
 
+def _aligned(est, reference, frame, start_yaw, num_samples):
+  """One sequence's estimate (N, 2) m under every alignment of `align.ALIGNMENTS`, and the rigid
+  fit's angle (rad)."""
+  mask = jnp.arange(est.shape[0]) < num_samples
+  rigid, rigid_yaw = align_rigid(est, reference, mask)
+  return {"start": align_start(est, reference, start_yaw), "rigid": rigid,
+          "frame": align_frame(est, frame)}, rigid_yaw
+
+
 @functools.partial(jax.jit, static_argnames=("offset", "stride", "placement", "rte_delta"))
-def _positions_and_metrics(tables, t, gt, num_samples, *, offset, stride, placement, rte_delta):
+def _positions_and_metrics(tables, t, reference, frame, start_yaw, num_samples, *, offset, stride,
+                           placement, rte_delta):
   est = positions_batch(tables, t, offset=offset, stride=stride, placement=placement)
-  gt = gt.astype(est.dtype)
-  metrics = jax.vmap(functools.partial(metrics_from_columns, rte_delta=rte_delta))(
-      est[..., 0], est[..., 1], gt[..., 0], gt[..., 1], num_samples)
-  return est, metrics
+  reference, frame = reference.astype(est.dtype), frame.astype(est.dtype)
+  aligned, rigid_yaw = jax.vmap(_aligned)(est, reference, frame, start_yaw.astype(est.dtype),
+                                          num_samples)
+  one = jax.vmap(functools.partial(metrics_from_columns, rte_delta=rte_delta))
+  metrics = {name: one(e[..., 0], e[..., 1], g[..., 0], g[..., 1], num_samples)
+             for name, e, g in (("start", aligned["start"], reference),
+                                ("rigid", aligned["rigid"], reference),
+                                ("frame", aligned["frame"], frame))}
+  return aligned, metrics, rigid_yaw
 
 
 def evaluate_batch(
     vel: jax.Array,
     t: jax.Array,
     num_windows: jax.Array,
-    gt: jax.Array,
+    reference: jax.Array,
     num_samples: jax.Array,
     *,
+    frame: jax.Array | None = None,
+    start_yaw: jax.Array | None = None,
     stride: int = 10,
     window: int = 200,
     placement: str = "centre",
     method: str = "trapezoid",
     rte_delta: int = 12000,
-) -> tuple[jax.Array, dict[str, jax.Array]]:
-  """Reconstructs every trajectory of a padded batch and computes its metrics.
+) -> tuple[dict[str, jax.Array], dict[str, dict[str, jax.Array]], jax.Array]:
+  """Reconstructs every trajectory of a padded batch, aligns it every way and scores it.
 
   Two jitted calls: the per-window tables (`window_tables_batch`), then one fused pass over the
-  samples that writes the positions and takes every metric's sums.
+  samples that writes the positions, applies the alignments (`align`) and takes every metric's
+  sums.
 
   Args:
-    vel: (B, W, 2) window velocities, m/s (window k starts at sample k * stride).
-    num_windows: (B,) real windows per sequence.
-    t: (B, N) timestamps, s. gt: (B, N, 2) true positions, m. num_samples: (B,) real samples.
+    vel: (B, W, 2) window velocities, m/s, in the features' frame (window k starts at sample
+      k * stride).
+    t: (B, N) timestamps, s. num_windows: (B,) real windows per sequence.
+    reference: (B, N, 2) ground-truth positions in the dataset's frame, m.
+    num_samples: (B,) real samples.
+    frame: (B, N, 2) ground truth in the features' frame, m, for the "frame" alignment; default
+      the reference (its "frame" rows are then the caller's to discard).
+    start_yaw: (B,) rad, the "start" alignment's yaw (`PreparedSequence.start_yaw`); default 0.
     stride, window, placement, method: as `integrate_velocities`. rte_delta: RTE interval, samples.
 
   Returns:
-    est (B, N, 2) positions, m, starting at gt[:, 0]; and `trajectory_metrics`' dict of (B,)
-    arrays (convention in each key).
+    (est {alignment: (B, N, 2) m}, {alignment: `trajectory_metrics`' dict of (B,) arrays},
+     rigid_yaw (B,) rad: the "rigid" fit's rotation).
   """
-  tables, offset = window_tables_batch(vel, t, gt[:, 0], num_windows, stride=stride,
+  frame = reference if frame is None else frame
+  start_yaw = jnp.zeros(reference.shape[:1]) if start_yaw is None else start_yaw
+  origin = jnp.zeros(reference.shape[:1] + (2,), reference.dtype)
+  tables, offset = window_tables_batch(vel, t, origin, num_windows, stride=stride,
                                        window=window, placement=placement, method=method)
-  return _positions_and_metrics(tables, t, gt, num_samples, offset=offset, stride=stride,
-                                placement=placement, rte_delta=rte_delta)
+  return _positions_and_metrics(tables, t, reference, frame, start_yaw, num_samples,
+                                offset=offset, stride=stride, placement=placement,
+                                rte_delta=rte_delta)

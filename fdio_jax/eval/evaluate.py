@@ -1,4 +1,5 @@
-"""Run a model over every window of a split, reconstruct the trajectories, compute the metrics.
+"""Run a model over every window of a split, reconstruct the trajectories, score them under every
+alignment (`align`) beside the trivial predictors that a model must beat.
 
 The forward pass is one jitted function of a fixed batch shape (the last batch is padded by
 repeating its last window), so a split costs one compilation; the reconstruction and the metrics run
@@ -15,17 +16,49 @@ import jax.numpy as jnp
 import numpy as np
 from flax import nnx
 
+from fdio_jax.eval.align import ALIGNMENTS
 from fdio_jax.eval.batch import evaluate_batch, length_buckets, pad_batch
 
-# Per-sequence metrics as written to results.json: key -> (key in `trajectory_metrics`, meaning).
+# Per-sequence metrics of each alignment as written to results.json:
+# key -> (key in `trajectory_metrics`, meaning).
 METRIC_FIELDS = {
-    "ate_ronin_m": ("ate_ronin", "ATE, RoNIN convention (RMS over x and y), no alignment, m"),
+    "ate_ronin_m": ("ate_ronin", "ATE, RoNIN convention (RMS over x and y), m"),
     "rte_ronin_m": ("rte_ronin", "RTE over 1 minute, RoNIN convention and short-sequence rule, m"),
-    "ate_norm_m": ("ate_norm", "ATE, vector-norm convention (evo APE RMSE), no alignment, m"),
+    "ate_norm_m": ("ate_norm", "ATE, vector-norm convention (evo APE RMSE), m"),
     "rte_norm_m": ("rte_norm", "RTE over 1 minute, vector-norm convention, m"),
-    "ate_umeyama_norm_m": ("ate_umeyama_norm",
-                           "ATE, vector-norm convention, after rigid Umeyama alignment (yaw + shift), m"),
     "pde": ("pde", "end-point drift / true path length (unitless)"),
+}
+# Where the person moves faster than this (m/s over the 1 s window), the heading and speed errors
+# are taken: standing still scores nothing there.
+MOVING_SPEED_MPS = 0.3
+# Fields beside METRIC_FIELDS: per alignment (heading) and per sequence (the others).
+EXTRA_FIELDS = {
+    "heading_err_deg": "median |heading error| (deg) of the 1 s displacement over windows where the "
+                       f"true speed exceeds {MOVING_SPEED_MPS} m/s, under the alignment's rotation; "
+                       "an estimate that does not move counts 180",
+    "vel_rmse_mps": "RMS over windows and axes of predicted - true window velocity, m/s, in the "
+                    "features' frame (network only)",
+    "speed_err_mps": "median |predicted speed - true speed| (m/s) over windows where the true speed "
+                     f"exceeds {MOVING_SPEED_MPS} m/s",
+}
+ALIGNMENT_MEANINGS = {
+    "start": "estimate started at the reference's start, rotated once by the orientation-to-"
+             "reference yaw of the first 2 s, never corrected: what a user gets",
+    "rigid": "one rotation about z + translation fitted over the whole sequence (Umeyama), the FDIO "
+             "paper's 'after global alignment'",
+    "frame": "network only: against the ground truth expressed in the orientation estimate's own "
+             "frame (its yaw drift removed); not a trajectory error",
+}
+NO_FRAME_NOTE = ("'frame' is null: this dataset's reader has no ground-truth track in the "
+                 "orientation estimate's own frame (it aligns the orientation to the ground truth "
+                 "at the start only)")
+ORIENTATION_MEANINGS = {
+    "device": "the phone's own orientation estimate (its yaw drifts against the ground truth)",
+    "reference": "the ground-truth orientation of the IMU device (no drift)",
+}
+BASELINES = {
+    "zero_velocity": "predicts 0 m/s: holds the start position",
+    "mean_velocity": "predicts the mean training-window velocity (features' frame) everywhere",
 }
 
 # Padded lengths are rounded up to these, so that splits of similar size share compilations (the
@@ -73,16 +106,207 @@ def _finite_or_none(x: float) -> float | None:
   return float(x) if math.isfinite(x) else None
 
 
-def evaluate_sequences(model: nnx.Module, sequences: Sequence, *, batch_size: int = 1024,
-                       window: int = 200, stride: int = 10, placement: str = "centre",
-                       method: str = "trapezoid", rate_hz: float = 200.0,
-                       rte_seconds: float = 60.0) -> dict:
-  """Evaluates a velocity model on prepared sequences.
+def _heading_error_deg(pred: np.ndarray, true: np.ndarray, moving: np.ndarray) -> float | None:
+  """Median |angle| (deg) between (W, 2) predicted and true velocities over the moving windows."""
+  if not moving.any():
+    return None
+  p, q = pred[moving], true[moving]
+  angle = np.degrees(np.abs(np.arctan2(p[:, 0] * q[:, 1] - p[:, 1] * q[:, 0],
+                                       np.sum(p * q, axis=1))))
+  still = np.hypot(p[:, 0], p[:, 1]) < 1e-6
+  return float(np.median(np.where(still, 180.0, angle)))
+
+
+def _rotate(v: np.ndarray, angle: float) -> np.ndarray:
+  c, s = math.cos(angle), math.sin(angle)
+  return np.stack([c * v[:, 0] - s * v[:, 1], s * v[:, 0] + c * v[:, 1]], axis=1)
+
+
+def score_velocities(sequences: Sequence, velocities: Sequence[np.ndarray], *, window: int = 200,
+                     stride: int = 10, placement: str = "centre", method: str = "trapezoid",
+                     rate_hz: float = 200.0, rte_seconds: float = 60.0
+                     ) -> tuple[list[dict], dict[str, dict]]:
+  """Integrates window velocities and scores them against each sequence's tracks, every alignment.
 
   Args:
-    model: NNX module, (b, window, 6) world-frame IMU windows -> (b, 2) velocities, m/s.
-    sequences: `fdio_jax.data.PreparedSequence`s (t (N,) s at rate_hz, features (N, 6),
-      position (N, 2) m in the features' frame).
+    sequences: `fdio_jax.data.PreparedSequence`s.
+    velocities: one (W_i, 2) array per sequence, m/s in the sequence's features' frame, for its
+      windows `window_starts(len(t), window, stride)`.
+    window, stride, placement, method, rate_hz, rte_seconds: as `evaluate_sequences`.
+
+  Returns:
+    (rows, trajectories): per sequence {alignment: {METRIC_FIELDS key: value, "heading_err_deg"}
+    or None (no frame track), "vel_rmse_mps", "speed_err_mps", "length_m", "rigid_yaw_deg"};
+    trajectories {name: {"t" (N,) s from the start, "reference" (N, 2) m, "frame" (N, 2) m or
+    None, "est_<alignment>" (N, 2) m or None}}.
+  """
+  from fdio_jax.data import window_starts, window_targets
+
+  starts = [window_starts(len(s.t), window=window, stride=stride) for s in sequences]
+  rte_delta = int(round(rte_seconds * rate_hz))
+  est = [None] * len(sequences)
+  metrics: dict[str, dict[str, np.ndarray]] = {}
+  num_samples = np.zeros(len(sequences), np.int64)
+  rigid_yaw = np.zeros(len(sequences))
+  for group in length_buckets([len(s.t) for s in sequences], _BUCKETS):
+    seqs = [sequences[b] for b in group]
+    # Relative time in float64 before the float32 cast: absolute clocks would lose milliseconds.
+    t, n_samples = pad_batch([s.t - s.t[0] for s in seqs], multiple=_SAMPLE_MULTIPLE)
+    ref, _ = pad_batch([s.reference_position for s in seqs], multiple=_SAMPLE_MULTIPLE)
+    frame, _ = pad_batch([s.position for s in seqs], multiple=_SAMPLE_MULTIPLE)
+    vel, num_windows = pad_batch([velocities[b] for b in group], multiple=_WINDOW_MULTIPLE)
+    est_g, metrics_g, yaw_g = evaluate_batch(
+        jnp.asarray(vel, jnp.float32), jnp.asarray(t, jnp.float32), jnp.asarray(num_windows),
+        jnp.asarray(ref, jnp.float32), jnp.asarray(n_samples),
+        frame=jnp.asarray(frame, jnp.float32),
+        start_yaw=jnp.asarray([s.start_yaw for s in seqs], jnp.float32), stride=stride,
+        window=window, placement=placement, method=method, rte_delta=rte_delta)
+    est_g = {k: np.asarray(v) for k, v in est_g.items()}
+    rigid_yaw[group] = np.asarray(yaw_g)
+    for j, b in enumerate(group):
+      num_samples[b] = n_samples[j]
+      est[b] = {k: v[j, :n_samples[j]] for k, v in est_g.items()}
+    for name, values in metrics_g.items():
+      for key, value in values.items():
+        metrics.setdefault(name, {}).setdefault(key, np.zeros(len(sequences)))[group] = value
+
+  rows, trajectories = [], {}
+  for b, seq in enumerate(sequences):
+    pred = np.asarray(velocities[b], np.float64)
+    true = {"reference": window_targets(seq, starts[b], window=window,
+                                        track=seq.reference_position).astype(np.float64),
+            "frame": window_targets(seq, starts[b], window=window).astype(np.float64)}
+    has_frame = seq.frame_position is not None
+    row = {"length_m": float(metrics["start"]["length_m"][b]),
+           "rigid_yaw_deg": float(np.degrees(rigid_yaw[b]))}
+    for name, angle in (("start", seq.start_yaw), ("rigid", rigid_yaw[b]), ("frame", 0.0)):
+      if name == "frame" and not has_frame:
+        row[name] = None
+        continue
+      target = true["frame" if name == "frame" else "reference"]
+      moving = np.hypot(target[:, 0], target[:, 1]) > MOVING_SPEED_MPS
+      row[name] = {key: _finite_or_none(metrics[name][src][b])
+                   for key, (src, _) in METRIC_FIELDS.items()}
+      row[name]["heading_err_deg"] = _heading_error_deg(_rotate(pred, angle), target, moving)
+    target = true["frame"]
+    speed = np.hypot(target[:, 0], target[:, 1])
+    moving = speed > MOVING_SPEED_MPS
+    row["vel_rmse_mps"] = float(np.sqrt(np.mean(np.square(pred - target))))
+    row["speed_err_mps"] = (float(np.median(np.abs(np.hypot(pred[:, 0], pred[:, 1]) - speed)[moving]))
+                            if moving.any() else None)
+    rows.append(row)
+    n = int(num_samples[b])
+    trajectories[seq.name] = {
+        "t": (seq.t - seq.t[0]).astype(np.float32),
+        "reference": seq.reference_position.astype(np.float32),
+        "frame": seq.frame_position.astype(np.float32) if has_frame else None,
+        **{f"est_{k}": (v[:n] if k != "frame" or has_frame else None) for k, v in est[b].items()}}
+  return rows, trajectories
+
+
+def _mean(values: list) -> float | None:
+  """Mean of the non-None values; None if any is None or there are none (a partial mean would
+  compare unlike sets of sequences)."""
+  if not values or any(v is None for v in values):
+    return None
+  return _finite_or_none(float(np.mean(values)))
+
+
+def _mean_row(rows: list[dict]) -> dict:
+  """The mean over sequences of the nested per-sequence rows of `score_velocities`."""
+  out = {}
+  for name in ALIGNMENTS:
+    present = [r[name] for r in rows]
+    out[name] = (None if any(p is None for p in present) else
+                 {k: _mean([p[k] for p in present]) for k in present[0]})
+  for key in ("vel_rmse_mps", "speed_err_mps"):
+    out[key] = _mean([r[key] for r in rows])
+  return out
+
+
+def _ratio(model: dict | None, zero: dict | None) -> float | None:
+  if model is None or zero is None or model["ate_ronin_m"] is None or not zero["ate_ronin_m"]:
+    return None
+  return model["ate_ronin_m"] / zero["ate_ronin_m"]
+
+
+def _scored(row: dict) -> dict:
+  return {k: row[k] for k in (*ALIGNMENTS, "vel_rmse_mps", "speed_err_mps")}
+
+
+def evaluate_predictions(sequences: Sequence, predictions: Sequence[np.ndarray], *,
+                         mean_velocity: np.ndarray, window: int = 200, stride: int = 10,
+                         placement: str = "centre", method: str = "trapezoid",
+                         rate_hz: float = 200.0, rte_seconds: float = 60.0) -> dict:
+  """Scores a model's window velocities beside the trivial predictors (`BASELINES`).
+
+  Args:
+    sequences: `fdio_jax.data.PreparedSequence`s, all of one orientation source.
+    predictions: the model's (W_i, 2) velocities, m/s, features' frame, one array per sequence.
+    mean_velocity: (2,) m/s, the mean training-window velocity (the "mean_velocity" predictor).
+    window, stride, placement, method, rate_hz, rte_seconds: as `evaluate_sequences`.
+
+  Returns:
+    As `evaluate_sequences`.
+  """
+  if not sequences:
+    raise ValueError("evaluate_predictions needs at least one sequence")
+  sources = sorted({s.orientation_source for s in sequences})
+  if len(sources) != 1:
+    raise ValueError(f"sequences mix orientation sources {sources}")
+  opts = dict(window=window, stride=stride, placement=placement, method=method, rate_hz=rate_hz,
+              rte_seconds=rte_seconds)
+  mean_velocity = np.asarray(mean_velocity, np.float32).reshape(2)
+  rows, trajectories = score_velocities(sequences, predictions, **opts)
+  baselines = {
+      "zero_velocity": score_velocities(sequences, [np.zeros_like(p) for p in predictions],
+                                        **opts)[0],
+      "mean_velocity": score_velocities(sequences, [np.broadcast_to(mean_velocity, p.shape)
+                                                    for p in predictions], **opts)[0]}
+  out_rows = []
+  for b, (seq, row) in enumerate(zip(sequences, rows)):
+    zero = baselines["zero_velocity"][b]
+    out_rows.append({
+        "name": seq.name, "num_samples": len(seq.t), "num_windows": len(predictions[b]),
+        "duration_s": float(seq.t[-1] - seq.t[0]), "length_m": row["length_m"],
+        "start_yaw_deg": float(np.degrees(seq.start_yaw)), "rigid_yaw_deg": row["rigid_yaw_deg"],
+        **_scored(row),
+        "ate_ratio_to_zero": {k: _ratio(row[k], zero[k]) for k in ALIGNMENTS},
+        "baselines": {name: _scored(r[b]) for name, r in baselines.items()}})
+  mean = _mean_row(out_rows)
+  mean["baselines"] = {name: _mean_row(r) for name, r in baselines.items()}
+  mean["ate_ratio_to_zero"] = {k: _ratio(mean[k], mean["baselines"]["zero_velocity"][k])
+                               for k in ALIGNMENTS}
+  fields = {k: meaning for k, (_, meaning) in METRIC_FIELDS.items()}
+  fields.update(EXTRA_FIELDS)
+  fields["ate_ratio_to_zero"] = ("model ATE (RoNIN convention) / the zero-velocity predictor's, per "
+                                 "alignment; in the mean, the ratio of the mean ATEs")
+  has_frame = all(s.frame_position is not None for s in sequences)
+  return {
+      "metrics": {
+          "orientation": sources[0], "orientation_meaning": ORIENTATION_MEANINGS[sources[0]],
+          "placement": placement, "method": method, "window": window, "stride": stride,
+          "rate_hz": rate_hz, "rte_delta_samples": int(round(rte_seconds * rate_hz)),
+          "num_sequences": len(out_rows), "alignments": dict(ALIGNMENT_MEANINGS),
+          "frame_note": None if has_frame else NO_FRAME_NOTE,
+          "baselines": dict(BASELINES), "mean_velocity_mps": [float(v) for v in mean_velocity],
+          "fields": fields, "mean": mean, "sequences": out_rows,
+      },
+      "trajectories": trajectories,
+  }
+
+
+def evaluate_sequences(model: nnx.Module, sequences: Sequence, *, mean_velocity: np.ndarray,
+                       batch_size: int = 1024, window: int = 200, stride: int = 10,
+                       placement: str = "centre", method: str = "trapezoid",
+                       rate_hz: float = 200.0, rte_seconds: float = 60.0) -> dict:
+  """Evaluates a velocity model on prepared sequences, beside the trivial predictors.
+
+  Args:
+    model: NNX module, (b, window, 6) IMU windows in the features' frame -> (b, 2) velocities, m/s.
+    sequences: `fdio_jax.data.PreparedSequence`s (t (N,) s at rate_hz, features (N, 6), the
+      reference track (N, 2) m, the frame track where the reader has one, the start yaw).
+    mean_velocity: (2,) m/s, mean training-window velocity (the "mean_velocity" predictor).
     batch_size: windows per forward pass (fixed: the last batch is padded).
     window, stride: window length and spacing in samples, as in training.
     placement, method: reconstruction (`integrate_velocities`); "centre" unless numbers must be
@@ -91,12 +315,13 @@ def evaluate_sequences(model: nnx.Module, sequences: Sequence, *, batch_size: in
     rte_seconds: RTE interval (RoNIN: one minute).
 
   Returns:
-    {"metrics": JSON-serialisable dict: settings, "fields" (what each metric key means, with its
-     convention), "sequences" (per-sequence rows) and "mean" (mean over sequences of each metric);
-     "trajectories": {name: {"t" (N,) s from the start, "est" (N, 2) m, "gt" (N, 2) m}} for plots}.
+    {"metrics": JSON-serialisable dict: settings, the orientation source, what each alignment,
+     field and baseline means, "sequences" (per-sequence rows: every metric nested under its
+     alignment, ``row["start"]["ate_ronin_m"]``, with the baselines' under ``row["baselines"]``
+     and ``row["ate_ratio_to_zero"]``) and "mean" (the same shape, means over sequences);
+     "trajectories": {name: {"t", "reference", "frame", "est_start", "est_rigid", "est_frame"}}}.
   """
-  # Window helpers live with the data package, which defines what a window and its target are.
-  from fdio_jax.data import window_starts, window_targets
+  from fdio_jax.data import window_starts
 
   if not sequences:
     raise ValueError("evaluate_sequences needs at least one sequence")
@@ -106,46 +331,6 @@ def evaluate_sequences(model: nnx.Module, sequences: Sequence, *, batch_size: in
       raise ValueError(f"sequence {s.name!r} has {len(s.t)} samples: fewer than 2 windows of "
                        f"{window} at stride {stride}")
   preds = predict_windows(model, sequences, starts, batch_size=batch_size, window=window)
-  targets = [window_targets(s, st, window=window) for s, st in zip(sequences, starts)]
-
-  rte_delta = int(round(rte_seconds * rate_hz))
-  est, metrics, num_samples = [None] * len(sequences), {}, np.zeros(len(sequences), np.int64)
-  for group in length_buckets([len(s.t) for s in sequences], _BUCKETS):
-    # Relative time in float64 before the float32 cast: absolute clocks would lose milliseconds.
-    t, n_samples = pad_batch([sequences[b].t - sequences[b].t[0] for b in group],
-                             multiple=_SAMPLE_MULTIPLE)
-    gt, _ = pad_batch([sequences[b].position for b in group], multiple=_SAMPLE_MULTIPLE)
-    vel, num_windows = pad_batch([preds[b] for b in group], multiple=_WINDOW_MULTIPLE)
-    est_g, metrics_g = evaluate_batch(
-        jnp.asarray(vel), jnp.asarray(t, jnp.float32), jnp.asarray(num_windows),
-        jnp.asarray(gt, jnp.float32), jnp.asarray(n_samples), stride=stride, window=window,
-        placement=placement, method=method, rte_delta=rte_delta)
-    est_g = np.asarray(est_g)
-    for j, b in enumerate(group):
-      est[b], num_samples[b] = est_g[j, :n_samples[j]], n_samples[j]
-    for key, value in metrics_g.items():
-      metrics.setdefault(key, np.zeros(len(sequences), value.dtype))[group] = np.asarray(value)
-
-  rows, trajectories = [], {}
-  for b, seq in enumerate(sequences):
-    n = int(num_samples[b])
-    row = {"name": seq.name, "num_samples": n, "num_windows": len(starts[b]),
-           "duration_s": float(seq.t[-1] - seq.t[0]), "length_m": float(metrics["length_m"][b])}
-    row.update({key: _finite_or_none(metrics[src][b]) for key, (src, _) in METRIC_FIELDS.items()})
-    row["vel_rmse_mps"] = float(np.sqrt(np.mean(np.square(preds[b] - targets[b]))))
-    rows.append(row)
-    trajectories[seq.name] = {"t": (seq.t - seq.t[0]).astype(np.float32), "est": est[b],
-                              "gt": seq.position.astype(np.float32)}
-  mean_keys = [*METRIC_FIELDS, "vel_rmse_mps"]
-  mean = {k: _finite_or_none(np.mean([r[k] if r[k] is not None else np.nan for r in rows]))
-          for k in mean_keys}
-  fields = {k: meaning for k, (_, meaning) in METRIC_FIELDS.items()}
-  fields["vel_rmse_mps"] = "RMS over windows and axes of predicted - true window velocity, m/s"
-  return {
-      "metrics": {
-          "placement": placement, "method": method, "window": window, "stride": stride,
-          "rate_hz": rate_hz, "rte_delta_samples": rte_delta, "num_sequences": len(rows),
-          "fields": fields, "mean": mean, "sequences": rows,
-      },
-      "trajectories": trajectories,
-  }
+  return evaluate_predictions(sequences, preds, mean_velocity=mean_velocity, window=window,
+                              stride=stride, placement=placement, method=method, rate_hz=rate_hz,
+                              rte_seconds=rte_seconds)

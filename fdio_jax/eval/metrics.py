@@ -5,7 +5,7 @@ same frame, at the same timestamps. `mask` (N,) bool marks the real samples of a
 the valid samples must come first (padding at the end), as `pad_batch` lays them out. Every function
 here is a kernel for one trajectory; vmap it (`trajectory_metrics_batch`) for a padded batch.
 
-Conventions (REFERENCE.md section 5); every reported number says which one it uses:
+Conventions (docs/evaluation.md); every reported number says which one it uses:
 - "ronin" (RoNIN, IMUNet, DeepILS): RMS over all N x 2 coordinates of the error.
 - "norm" (RNIN, evo's APE/RPE translation RMSE): RMS over N of the error's Euclidean norm.
   For planar errors norm = ronin * sqrt(2) exactly.
@@ -19,7 +19,8 @@ import jax
 import jax.numpy as jnp
 
 CONVENTIONS = ("ronin", "norm")
-ALIGNMENTS = (None, "umeyama", "umeyama_scale")
+# Fits `ate` can apply before the error (evo's --align / --correct_scale).
+ATE_FITS = (None, "umeyama", "umeyama_scale")
 
 
 def _check_pair(est: jax.Array, gt: jax.Array, mask: jax.Array | None) -> jax.Array:
@@ -106,8 +107,8 @@ def ate(est: jax.Array, gt: jax.Array, *, convention: str = "ronin", align: str 
   Returns:
     Scalar ATE in metres.
   """
-  if align not in ALIGNMENTS:
-    raise ValueError(f"align must be one of {ALIGNMENTS}, got {align!r}")
+  if align not in ATE_FITS:
+    raise ValueError(f"align must be one of {ATE_FITS}, got {align!r}")
   mask = _check_pair(est, gt, mask)
   ex, ey = est[:, 0], est[:, 1]
   if align is not None:
@@ -193,8 +194,9 @@ def trajectory_metrics(est: jax.Array, gt: jax.Array, mask: jax.Array, *, rte_de
                        ) -> dict[str, jax.Array]:
   """Every metric the reports show, for one trajectory: a dict of scalars.
 
-  Keys name the convention: ate_ronin, ate_norm, ate_umeyama_norm (rigid Umeyama alignment),
-  rte_ronin, rte_norm (over rte_delta samples, RoNIN's rule), pde; plus length_m (true path length).
+  Keys name the convention: ate_ronin, ate_norm, rte_ronin, rte_norm (over rte_delta samples,
+  RoNIN's rule), pde; plus length_m (true path length). Alignments are applied to est before
+  (`fdio_jax.eval.align`).
   Same values as `ate`, `rte`, `pde` and the path length (see `metrics_from_columns`).
   """
   mask = _check_pair(est, gt, mask)
@@ -208,23 +210,17 @@ def metrics_from_columns(ex: jax.Array, ey: jax.Array, gx: jax.Array, gy: jax.Ar
 
   Everything comes from one pass of sums over the samples (one variadic reduction) instead of one
   pass or more per metric: the batched evaluation is memory-bound. The per-sample error is never
-  materialised, so XLA fuses it into that pass.
-
-  The aligned ATE is closed-form: with centred estimate ec, centred error dc = ec - gc and the
-  optimal rotation angle atan2(X, P) (P = sum ec . gc, X = sum ec x gc, as `umeyama_2d`), the
-  residual sum |R ec - gc|^2 = sum |dc|^2 - 2 (h - P) with h = hypot(P, X), where h - P is
-  evaluated as X^2 / (h + P) for P > 0 so that a small rotation costs no precision. Moment sums
-  are taken about approximate means (`_approx_mean`), so centring does not cancel in float32.
+  materialised, so XLA fuses it into that pass. The squared error is summed about an approximate
+  mean of the error (`_approx_mean`), so that a large constant offset does not cancel the
+  variation in float32.
   """
   if int(rte_delta) < 1:
     raise ValueError(f"rte_delta must be a positive number of samples, got {rte_delta}")
   num = ex.shape[0]
   n = jnp.asarray(count, jnp.int32)
   count = n.astype(ex.dtype)
-  shift = [_approx_mean(v, n) for v in (ex, ey, gx, gy)]
-  dsx, dsy = shift[0] - shift[2], shift[1] - shift[3]
-  ecx, ecy = ex - shift[0], ey - shift[1]
   dx, dy = ex - gx, ey - gy
+  dsx, dsy = _approx_mean(dx, n), _approx_mean(dy, n)
   dcx, dcy = dx - dsx, dy - dsy
   index = jnp.arange(num)
   mask = index < n
@@ -236,23 +232,11 @@ def metrics_from_columns(ex: jax.Array, ey: jax.Array, gx: jax.Array, gy: jax.Ar
   delta = min(int(rte_delta), num)
   rel_x, rel_y = ahead(dx, delta) - dx, ahead(dy, delta) - dy
   step = jnp.sqrt(jnp.square(ahead(gx, 1) - gx) + jnp.square(ahead(gy, 1) - gy))
-  moments = (ecx, ecy, dcx, dcy, jnp.square(ecx) + jnp.square(ecy),
-             jnp.square(dcx) + jnp.square(dcy), ecx * dcx + ecy * dcy, ecx * dcy - ecy * dcx)
-  se_x, se_y, sd_x, sd_y, see, sdd, sde, xed, rte_sq, length = _masked_sums(
-      *((v, mask) for v in moments), (jnp.square(rel_x) + jnp.square(rel_y), index + delta < n),
-      (step, index + 1 < n))
-  # About the exact means: sum |v - mu|^2 = sum |v - s|^2 - n |mu - s|^2 (mu - s is small).
-  me_x, me_y, md_x, md_y = se_x / count, se_y / count, sd_x / count, sd_y / count
-  s_ee = see - count * (me_x * me_x + me_y * me_y)
-  s_dd = sdd - count * (md_x * md_x + md_y * md_y)
-  s_de = sde - count * (me_x * md_x + me_y * md_y)
-  x_ed = xed - count * (me_x * md_y - me_y * md_x)
+  sd_x, sd_y, sdd, rte_sq, length = _masked_sums(
+      (dcx, mask), (dcy, mask), (jnp.square(dcx) + jnp.square(dcy), mask),
+      (jnp.square(rel_x) + jnp.square(rel_y), index + delta < n), (step, index + 1 < n))
   # Unaligned error about zero: d = dc + shift.
   err_sq = sdd + 2 * (dsx * sd_x + dsy * sd_y) + count * (dsx * dsx + dsy * dsy)
-  p, x = s_ee - s_de, -x_ed
-  h = jnp.hypot(p, x)
-  gain = jnp.where(p > 0, jnp.square(x) / jnp.where(p > 0, h + p, 1.0), h - p)
-  aligned_sq = jnp.maximum(s_dd - 2 * gain, 0.0)
 
   # Gathered from est and gt, not from the error: that keeps the error fused into the sums.
   last = n - 1
@@ -266,7 +250,6 @@ def metrics_from_columns(ex: jax.Array, ey: jax.Array, gx: jax.Array, gy: jax.Ar
   return {
       "ate_ronin": jnp.sqrt(err_sq / (2 * count)),
       "ate_norm": jnp.sqrt(err_sq / count),
-      "ate_umeyama_norm": jnp.sqrt(aligned_sq / count),
       "rte_ronin": jnp.sqrt(rte_sq / (2 * pairs)) * rte_scale,
       "rte_norm": jnp.sqrt(rte_sq / pairs) * rte_scale,
       "pde": jnp.hypot(end_x, end_y) / length,

@@ -3,17 +3,72 @@ training both run."""
 
 from __future__ import annotations
 
+import json
 import os
 import pathlib
+from typing import Sequence
 
+import numpy as np
+
+from fdio_jax.data import load_sequences, prepare, sequence_names, window_starts, window_targets
+from fdio_jax.data.readers import reader
 from fdio_jax.eval.evaluate import evaluate_sequences
 from fdio_jax.eval.report import write_report
+
+# The mean training-window velocity (the "mean_velocity" predictor), cached in the workdir so that
+# `fdio evaluate` need not read the training split again.
+MEAN_VELOCITY_JSON = "mean_train_velocity.json"
+ROLES = ("selection", "test", "other")
 
 
 def split_label(split: str) -> str:
   """Folder name for a split: its name, or a list file's stem."""
   path = pathlib.Path(split)
   return path.stem if path.suffix or len(path.parts) > 1 else split
+
+
+def mean_window_velocity(sequences: Sequence, *, window: int = 200, stride: int = 10) -> np.ndarray:
+  """(2,) float64 m/s: the mean target velocity over every window of `PreparedSequence`s, in their
+  features' frames and without augmentation (the constant that fits them best in MSE)."""
+  targets = [window_targets(s, window_starts(len(s.t), window=window, stride=stride), window=window)
+             for s in sequences]
+  return np.concatenate(targets).astype(np.float64).mean(axis=0)
+
+
+def save_mean_velocity(workdir: str | os.PathLike, velocity: np.ndarray) -> None:
+  (pathlib.Path(workdir) / MEAN_VELOCITY_JSON).write_text(
+      json.dumps({"mean_velocity_mps": [float(v) for v in velocity]}) + "\n")
+
+
+def load_mean_velocity(config, workdir: str | os.PathLike) -> np.ndarray:
+  """The run's mean training-window velocity (2,) m/s: from the workdir, or computed once from the
+  training split (and saved) for a workdir that predates the file."""
+  path = pathlib.Path(workdir) / MEAN_VELOCITY_JSON
+  if path.is_file():
+    return np.asarray(json.loads(path.read_text())["mean_velocity_mps"], np.float64)
+  data = config.data
+  train = [prepare(r, orientation=data.orientation)
+           for r in load_sequences(data.root, data.format, data.train_split)]
+  velocity = mean_window_velocity(train, window=data.window, stride=data.stride)
+  save_mean_velocity(workdir, velocity)
+  return velocity
+
+
+def missing_sequences(root: str | os.PathLike, fmt: str, split: str) -> list[str]:
+  """Names a split lists that are not under root (e.g. OxIOD's test set beside a partial copy)."""
+  present = set(reader(fmt).discover(pathlib.Path(root)))
+  return [n for n in sequence_names(root, fmt, split) if n not in present]
+
+
+def split_role(config, split: str) -> str:
+  """"selection" for the split that picked the checkpoint (validation), "test" for the test
+  split, "other" for anything else (`ROLES`)."""
+  data = config.data
+  resolved = {"train": data.train_split, "val": data.val_split, "test": data.test_split}.get(
+      split, split)
+  if resolved == data.val_split:
+    return "selection"
+  return "test" if resolved == data.test_split else "other"
 
 
 def evaluate_workdir(workdir: str | os.PathLike, *, root: str | None = None,
@@ -43,9 +98,13 @@ def evaluate_model_on_split(model, config, workdir: str | os.PathLike, *, root: 
                             method: str = "trapezoid") -> tuple[dict, pathlib.Path]:
   """Evaluates `model` (trained under `config`, an `ExperimentConfig`) on a split; writes the report.
 
+  The sequences are prepared with the run's orientation source (``config.data.orientation``) and
+  scored beside the zero-velocity and mean-velocity predictors; the report names the split and
+  its role (`split_role`: validation is "selection", since it picked the checkpoint).
+
   Args:
     model: NNX velocity model, (b, window, 6) -> (b, 2) m/s.
-    config: the run's config (data root, format, splits, window and stride).
+    config: the run's config (data root, format, splits, window, stride, orientation).
     workdir: the run's workdir; the report goes to WORKDIR/eval/<split label>.
     root, fmt: dataset root and format; default the config's.
     split: "train", "val" or "test" (the config's split of that role), another split name, or a
@@ -53,21 +112,23 @@ def evaluate_model_on_split(model, config, workdir: str | os.PathLike, *, root: 
     batch_size: windows per forward pass. placement, method: reconstruction (`evaluate_sequences`).
 
   Returns:
-    (`evaluate_sequences`' results, the report folder).
+    (`evaluate_sequences`' results with "split", "split_list" and "role" added, the report folder).
   """
-  from fdio_jax.data import load_sequences, prepare
-
   data = config.data
   root = data.root if root is None else root
   fmt = data.format if fmt is None else fmt
-  split = data.val_split if split is None else split
-  label = split_label(split)
+  split = "val" if split is None else split
+  role = split_role(config, split)
   resolved = {"train": data.train_split, "val": data.val_split, "test": data.test_split}.get(
       split, split)
-  sequences = [prepare(r) for r in load_sequences(root, fmt, resolved)]
-  results = evaluate_sequences(model, sequences, batch_size=batch_size, window=data.window,
-                               stride=data.stride, placement=placement, method=method)
+  label = split_label(resolved)
+  sequences = [prepare(r, orientation=data.orientation)
+               for r in load_sequences(root, fmt, resolved)]
+  results = evaluate_sequences(model, sequences, mean_velocity=load_mean_velocity(config, workdir),
+                               batch_size=batch_size, window=data.window, stride=data.stride,
+                               placement=placement, method=method)
+  results["metrics"].update(split=label, split_list=str(resolved), role=role)
   outdir = pathlib.Path(workdir) / "eval" / label
   write_report(results, outdir, title=f"{pathlib.Path(workdir).name}: {config.model.name} on "
-               f"{fmt} {label}")
+               f"{fmt} {label} ({role})")
   return results, outdir

@@ -32,6 +32,11 @@ class DataConfig:
     root: dataset root folder (relative paths are relative to the working directory).
     train_split, val_split, test_split: split names (packaged lists) or list files.
     window, stride: samples per window (200 = 1 s at 200 Hz) and between windows (10 = 20 Hz).
+    orientation: the frame the IMU is rotated into (`fdio_jax.data.readers.ORIENTATION_SOURCES`):
+      "device", the phone's own attitude estimate (what a user has; its yaw drifts), or
+      "reference", the ground-truth orientation of the IMU device (OxIOD: Vicon composed with the
+      solved marker-to-IMU rotation; the simulator's true pose; TLIO's and RNIN's own), refused for
+      formats whose ground truth belongs to another body (RoNIN, RIDI, IMUNet).
     max_shift, rotate: RoNIN's augmentation (random shift of up to +-max_shift samples, random yaw).
     bias_noise, gravity_tilt_noise: TLIO's augmentation (m/s^2 acc bias range, tilt in rad); off.
     worker_count: grain worker processes for the training pipeline (0: in-process).
@@ -44,6 +49,7 @@ class DataConfig:
   test_split: str = "test"
   window: int = 200
   stride: int = 10
+  orientation: str = "device"
   max_shift: int = 5
   rotate: bool = True
   bias_noise: float = 0.0
@@ -64,10 +70,16 @@ class ModelConfig:
 
 @dataclasses.dataclass
 class OptimConfig:
-  """The paper's schedule: Adam at `lr`; on a validation plateau the lr is multiplied by
-  `plateau_factor` (optax's reduce_on_plateau over per-epoch validation MSE: `plateau_patience`
-  epochs without a relative improvement of `plateau_rtol`); training stops at `min_lr`.
-  `grad_clip` (global norm, None: off) is not in the paper."""
+  """The paper's schedule: Adam at `lr`, decayed by PyTorch's ReduceLROnPlateau rule (mode "min",
+  relative threshold, as RoNIN and FDIO use it) on the per-epoch validation MSE, and training
+  stops when the lr reaches `min_lr`.
+
+  The rule: an epoch improves iff ``val < best * (1 - plateau_rtol)`` (then best = val and the
+  count of bad epochs restarts at 0), otherwise the count grows by one; the lr is multiplied by
+  `plateau_factor`, floored at `min_lr`, when the count exceeds `plateau_patience`, i.e. on the
+  (plateau_patience + 1)-th consecutive bad epoch; the count then restarts, and during the next
+  `plateau_cooldown` epochs bad epochs are not counted. `grad_clip` (global norm, None: off) is not
+  in the paper."""
 
   lr: float = 1e-4
   plateau_factor: float = 0.1
@@ -97,9 +109,10 @@ class TrainConfig:
 
 @dataclasses.dataclass
 class EvalConfig:
-  """The evaluation run on the best checkpoint at the end of training (`fdio_jax.eval`)."""
+  """The evaluation of the best checkpoint at the end of training (`fdio_jax.eval`): on the
+  validation split (marked "selection": it picked the checkpoint) and on the test split when every
+  sequence it lists is present."""
 
-  split: str = "val"
   placement: str = "centre"
   method: str = "trapezoid"
   batch_size: int = 1024

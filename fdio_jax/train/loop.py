@@ -23,11 +23,14 @@ from jax.experimental import multihost_utils
 
 from fdio_jax import data as fdio_data
 from fdio_jax.data import pipeline
+from fdio_jax.data.readers import check_orientation_source
 from fdio_jax.errors import ConfigError, FdioError
 from fdio_jax.train import distributed
 from fdio_jax.train.checkpoint import Checkpoints
 from fdio_jax.train.config import ExperimentConfig, from_dict, read_config, save_config
 from fdio_jax.train.step import build_steps, effective_lr, init_state, make_mesh
+from fdio_jax.eval.report import summary_line
+from fdio_jax.eval.workdir import mean_window_velocity, save_mean_velocity
 
 log = logging.getLogger(__name__)
 
@@ -44,7 +47,8 @@ def build_experiment_model(config: ExperimentConfig):
 
 def load_split(config: ExperimentConfig, split: str) -> list[fdio_data.PreparedSequence]:
   data = config.data
-  return [fdio_data.prepare(r) for r in fdio_data.load_sequences(data.root, data.format, split)]
+  return [fdio_data.prepare(r, orientation=data.orientation)
+          for r in fdio_data.load_sequences(data.root, data.format, split)]
 
 
 def _prepare_data_root(config: ExperimentConfig) -> None:
@@ -146,9 +150,13 @@ def train_and_evaluate(config: ExperimentConfig, workdir: str | pathlib.Path) ->
     _check_workdir_config(config, workdir)
     save_config(config, workdir / "config.json")
   _check_batch_sizes(config)
+  check_orientation_source(config.data.format, config.data.orientation)
   _prepare_data_root(config)
   train_seqs = load_split(config, config.data.train_split)
   val_seqs = load_split(config, config.data.val_split)
+  if is_main:
+    save_mean_velocity(workdir, mean_window_velocity(train_seqs, window=config.data.window,
+                                                     stride=config.data.stride))
 
   tc, dc = config.train, config.data
   num_proc = jax.process_count()
@@ -250,15 +258,27 @@ def train_and_evaluate(config: ExperimentConfig, workdir: str | pathlib.Path) ->
 
 
 def final_evaluation(config: ExperimentConfig, workdir: pathlib.Path, model) -> dict:
-  """Evaluates `model` (the best state) on `config.eval.split`; returns the mean metrics."""
-  from fdio_jax.eval import evaluate_model_on_split
+  """Evaluates `model` (the best state) on the validation split ("selection": it picked the
+  checkpoint) and on the test split when every sequence it lists is present.
 
-  results, outdir = evaluate_model_on_split(
-      model, config, workdir, split=config.eval.split, batch_size=config.eval.batch_size,
-      placement=config.eval.placement, method=config.eval.method)
-  mean = results["metrics"]["mean"]
-  print(f"evaluation of the best checkpoint on {config.data.format} {config.eval.split} "
-        f"({len(results['metrics']['sequences'])} sequences): ATE {mean['ate_ronin_m']:.3f} m, "
-        f"RTE {mean['rte_ronin_m']:.3f} m (RoNIN convention), PDE {100 * mean['pde']:.2f} %; "
-        f"report in {outdir}", flush=True)
-  return mean
+  Returns:
+    {"selection": mean metrics on validation, "test": mean metrics on test or None}.
+  """
+  from fdio_jax.eval import evaluate_model_on_split
+  from fdio_jax.eval.workdir import missing_sequences
+
+  data, ev = config.data, config.eval
+  out = {"selection": None, "test": None}
+  for role, split in (("selection", "val"), ("test", "test")):
+    if role == "test":
+      missing = missing_sequences(data.root, data.format, data.test_split)
+      if missing:
+        print(f"test split {data.test_split!r} not evaluated: {len(missing)} of its sequences are "
+              f"not under {data.root} (first: {', '.join(missing[:3])})", flush=True)
+        continue
+    results, outdir = evaluate_model_on_split(
+        model, config, workdir, split=split, batch_size=ev.batch_size, placement=ev.placement,
+        method=ev.method)
+    print(summary_line(results["metrics"]) + f"; report in {outdir}", flush=True)
+    out[role] = results["metrics"]["mean"]
+  return out

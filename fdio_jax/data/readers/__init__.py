@@ -15,12 +15,29 @@ import os
 import pathlib
 
 from fdio_jax.data.readers import imunet, oxiod, ridi, rnin, ronin, tlio
-from fdio_jax.errors import DataError
+from fdio_jax.errors import ConfigError, DataError
 
 READERS = {"ronin": ronin, "ridi": ridi, "oxiod": oxiod, "rnin": rnin, "tlio": tlio,
            "imunet": imunet, "synthetic": ronin}
 FORMATS: tuple[str, ...] = ("ronin", "ridi", "oxiod", "rnin", "tlio", "imunet", "synthetic")
 SPLIT_NAMES = ("train", "val", "test")
+
+# Orientation sources (`fdio_jax.data.windows.prepare`): "device", the phone's own attitude
+# estimate (CoreMotion for OxIOD, game rotation vector for RoNIN / RIDI / the simulator), and
+# "reference", the ground-truth rotation of the IMU device itself.
+ORIENTATION_SOURCES = ("device", "reference")
+# Formats whose ground-truth orientation is not that of the IMU device, and why: "reference" is
+# refused for them. (OxIOD's Vicon marker sits on the phone at a fixed rotation that `frames`
+# solves; the simulator writes the device's own pose; TLIO's and RNIN's orientation is the one
+# they rotate the IMU with.)
+NO_REFERENCE_ORIENTATION = {
+    "ronin": "RoNIN's ground-truth pose is that of the body-mounted Tango phone, not of the IMU "
+             "phone, which moves freely against it",
+    "ridi": "RIDI's ground-truth orientation is the Tango device's; this reader cannot establish "
+            "that it is the IMU's own body at a known rotation",
+    "imunet": "IMUNet's ground-truth orientation is ARCore's; this reader cannot establish that it "
+              "is the IMU's own body at a known rotation",
+}
 
 
 def reader(fmt: str):
@@ -28,6 +45,15 @@ def reader(fmt: str):
   if fmt not in READERS:
     raise DataError("--format", "format", f"unknown format {fmt!r}; known: {', '.join(FORMATS)}")
   return READERS[fmt]
+
+
+def check_orientation_source(fmt: str, source: str) -> None:
+  """Raise `ConfigError` unless `source` is an orientation source that format `fmt` provides."""
+  if source not in ORIENTATION_SOURCES:
+    raise ConfigError(f"data.orientation={source!r}: expected one of {ORIENTATION_SOURCES}")
+  if source == "reference" and fmt in NO_REFERENCE_ORIENTATION:
+    raise ConfigError(f"data.orientation='reference' is not available for format {fmt!r}: "
+                      f"{NO_REFERENCE_ORIENTATION[fmt]}; use 'device'")
 
 
 def read_list(path: str | os.PathLike) -> list[str]:
