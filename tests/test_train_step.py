@@ -1,6 +1,7 @@
-"""The jitted data-parallel step: 1 vs 4 devices, the NaN guard, the plateau schedule."""
+"""The jitted data-parallel step: 1 vs 4 devices, the NaN guard, the plateau schedule (PyTorch's
+ReduceLROnPlateau rule)."""
 
-import dataclasses
+import math
 
 import jax
 import jax.numpy as jnp
@@ -78,16 +79,45 @@ def test_dropout_randomness_is_a_function_of_the_step(sequences):
   np.testing.assert_array_equal(losses_a, losses_b)
 
 
-def test_plateau_drops_the_lr_by_the_factor_after_patience_epochs():
-  optim = OptimConfig(lr=1e-4, plateau_factor=0.1, plateau_patience=2, min_lr=1e-6)
+def pytorch_plateau_lrs(losses, lr, factor, patience, threshold, cooldown, min_lr):
+  """PyTorch's ReduceLROnPlateau.step (mode "min", threshold_mode "rel") written out: the lr after
+  each epoch's step. (Its eps, which skips a cut of at most 1e-8 in lr, never acts at these lrs.)"""
+  best, num_bad_epochs, cooldown_counter, lrs = math.inf, 0, 0, []
+  for current in losses:
+    if current < best * (1 - threshold):
+      best, num_bad_epochs = current, 0
+    else:
+      num_bad_epochs += 1
+    if cooldown_counter > 0:
+      cooldown_counter -= 1
+      num_bad_epochs = 0  # bad epochs in cooldown are ignored
+    if num_bad_epochs > patience:
+      lr = max(lr * factor, min_lr)
+      cooldown_counter, num_bad_epochs = cooldown, 0
+    lrs.append(lr)
+  return lrs
+
+
+# Improvements, stalls, and two improvements smaller than the 1e-4 relative threshold
+# (0.5 -> 0.49996 and 0.44 -> 0.43999), which count as bad epochs.
+VAL_LOSSES = [1.0, 0.5, 0.49996, 0.6, 0.7, 0.4999, 0.45, 0.46, 0.47, 0.48, 0.44, 0.44, 0.43999,
+              0.5, 0.5, 0.5, 0.3, 0.31, 0.32, 0.33, 0.34, 0.35, 0.36, 0.37]
+
+
+@pytest.mark.parametrize("patience,cooldown,factor,min_lr",
+                         [(2, 0, 0.1, 1e-6), (1, 2, 0.5, 1e-6), (0, 1, 0.1, 3e-6)])
+def test_plateau_follows_pytorch_reduce_lr_on_plateau(patience, cooldown, factor, min_lr):
+  optim = OptimConfig(lr=1e-4, plateau_factor=factor, plateau_patience=patience,
+                      plateau_rtol=1e-4, plateau_cooldown=cooldown, min_lr=min_lr)
   graphdef, state = init_state(build_model("fdio", **TINY_MODEL), optim)
   fns = build_steps(graphdef, state, optim, make_mesh(jax.devices()[:1]))
   lrs = []
-  # Improves twice, then stalls: the drop comes after `patience` epochs without improvement.
-  for val in [1.0, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 0.99]:
+  for val in VAL_LOSSES:
     state = fns.apply_plateau(state, jnp.float32(val))
     lrs.append(float(effective_lr(state)))
-  np.testing.assert_allclose(lrs, [1e-4, 1e-4, 1e-4, 1e-5, 1e-5, 1e-6, 1e-6, 1e-6], rtol=1e-5)
+  expected = pytorch_plateau_lrs(VAL_LOSSES, 1e-4, factor, patience, 1e-4, cooldown, min_lr)
+  assert len(set(expected)) >= 3 and expected[-1] < 1e-4  # the script cuts at least twice
+  np.testing.assert_allclose(lrs, expected, rtol=1e-5)
 
 
 def test_the_step_trains_with_the_model_own_loss(sequences):

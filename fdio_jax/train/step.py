@@ -99,10 +99,21 @@ def make_optimizer(optim: OptimConfig) -> optax.GradientTransformation:
 
 
 def make_plateau(optim: OptimConfig) -> optax.GradientTransformationExtraArgs:
-  # Fed one value per epoch (accumulation_size=1): patience counts epochs, as PyTorch's
-  # ReduceLROnPlateau in RoNIN and FDIO.
+  """PyTorch's ReduceLROnPlateau (mode "min", threshold_mode "rel"), as used by RoNIN and FDIO,
+  built from optax's reduce_on_plateau; it scales the lr and is fed one validation loss per epoch
+  (accumulation_size=1), so counts are in epochs.
+
+  PyTorch cuts when its count of consecutive bad epochs exceeds `patience` (on the
+  (patience + 1)-th); optax cuts when its count reaches its own `patience`, one epoch earlier, so
+  it is given ``plateau_patience + 1``. The rest already agrees: an epoch improves iff
+  ``val < best * (1 - rtol)`` (atol 0), which also updates best, in cooldown or not; each of the
+  `cooldown` epochs after a cut resets the count; a cut multiplies the scale by the factor and
+  floors it at ``min_lr / lr``. One PyTorch detail is not reproduced: it skips a cut that would
+  change the lr by at most 1e-8 (its ``eps``), which only arises for learning rates below about
+  1e-8 or within 1e-8 of `min_lr`.
+  """
   return optax.contrib.reduce_on_plateau(
-      factor=optim.plateau_factor, patience=optim.plateau_patience, rtol=optim.plateau_rtol,
+      factor=optim.plateau_factor, patience=optim.plateau_patience + 1, rtol=optim.plateau_rtol,
       cooldown=optim.plateau_cooldown, accumulation_size=1, min_scale=optim.min_lr / optim.lr)
 
 
