@@ -1,9 +1,11 @@
 """Evaluation of a split: batched jitted calls vs a per-sequence NumPy loop doing the same work.
 
 Work per sequence, in both: place the window velocities at the windows' middle samples, interpolate them
-linearly to the 200 Hz timestamps, integrate with the trapezoid rule from the true start, then ATE
-(RoNIN convention, vector norm, and after rigid Umeyama alignment), RTE over 1 minute (both
-conventions, RoNIN's rule for short sequences), PDE and the path length. The NumPy loop is the
+linearly to the 200 Hz timestamps, integrate with the trapezoid rule, place the trajectory under the
+three alignments (start: rotated once by a start yaw from the reference's start; rigid: Umeyama
+rotation + translation onto the reference; frame: from the start of a second track in the features'
+frame), and for each: ATE (RoNIN convention and vector norm), RTE over 1 minute (both conventions,
+RoNIN's rule for short sequences), PDE and the path length. The NumPy loop is the
 natural vectorised-per-sequence code (np.interp, np.cumsum, slicing); its results are checked against
 the batched call before timing. The batched side evaluates the split as a few padded batches of
 sequences of similar length (`length_buckets`, as `evaluate_sequences` does). Synthetic walks stand
@@ -30,47 +32,62 @@ from fdio_jax.eval import evaluate_batch, length_buckets, pad_batch
 RATE_HZ, WINDOW, STRIDE, RTE_DELTA = 200.0, 200, 10, 12000
 
 
+def _rotate(xy: np.ndarray, angle) -> np.ndarray:
+  c, s = np.cos(angle), np.sin(angle)
+  return np.stack([c * xy[..., 0] - s * xy[..., 1], s * xy[..., 0] + c * xy[..., 1]], -1)
+
+
 def _split(count: int, minutes_min: float, minutes_max: float, seed: int = 0):
-  """Sequences of random length: (t (N,) s, starts (W,), vel (W, 2) m/s, gt (N, 2) m)."""
+  """Sequences of random length: (t (N,) s, starts (W,), vel (W, 2) m/s in the features' frame,
+  reference (N, 2) m, frame (N, 2) m: the walk in the features' frame, start yaw rad)."""
   rng = np.random.default_rng(seed)
   seqs = []
   for n in rng.integers(int(minutes_min * 60 * RATE_HZ), int(minutes_max * 60 * RATE_HZ), count):
     t = np.arange(n) / RATE_HZ + rng.uniform(-0.2, 0.2, n) / RATE_HZ
     t -= t[0]
     heading = np.cumsum(rng.normal(0.0, 0.01, n))
-    gt = np.cumsum(np.stack([np.cos(heading), np.sin(heading)], -1), axis=0) / RATE_HZ
+    ref = np.cumsum(np.stack([np.cos(heading), np.sin(heading)], -1), axis=0) / RATE_HZ
+    yaw0 = rng.uniform(-np.pi, np.pi)
+    # The features' frame: start_yaw away from the reference, drifting at up to 1 deg/s.
+    yaw = yaw0 + np.radians(rng.uniform(-1.0, 1.0)) * t
+    frame = np.concatenate([np.zeros((1, 2)), np.cumsum(_rotate(np.diff(ref, axis=0),
+                                                                -yaw[1:]), axis=0)])
     starts = np.arange(0, n - WINDOW, STRIDE)
-    vel = (gt[starts + WINDOW] - gt[starts]) / (t[starts + WINDOW] - t[starts])[:, None]
+    vel = (frame[starts + WINDOW] - frame[starts]) / (t[starts + WINDOW] - t[starts])[:, None]
     vel += rng.normal(0.0, 0.1, vel.shape)
-    seqs.append((t.astype(np.float32), starts, vel.astype(np.float32), gt.astype(np.float32)))
+    seqs.append((t.astype(np.float32), starts, vel.astype(np.float32), ref.astype(np.float32),
+                 frame.astype(np.float32), np.float32(yaw0)))
   return seqs
 
 
-def numpy_one_sequence(t, starts, vel, gt) -> dict[str, float]:
-  """The same reconstruction and metrics as `evaluate_batch`, for one sequence, in NumPy."""
-  centre = t[starts + WINDOW // 2]  # the middle sample of each (even) window
-  u = np.stack([np.interp(t, centre, vel[:, a]) for a in range(2)], axis=-1)
-  steps = 0.5 * (u[1:] + u[:-1]) * np.diff(t)[:, None]
-  est = gt[0] + np.concatenate([np.zeros((1, 2), u.dtype), np.cumsum(steps, axis=0)])
+def _numpy_metrics(est, gt) -> dict[str, float]:
   err = est - gt
-  n = len(t)
-  # Rigid Umeyama in the plane: rotation angle from the centred cross and dot sums.
-  ec, gc = est - est.mean(0), gt - gt.mean(0)
-  angle = np.arctan2(np.sum(ec[:, 0] * gc[:, 1] - ec[:, 1] * gc[:, 0]), np.sum(ec * gc))
-  rot = np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
-  aligned = ec @ rot.T + gt.mean(0) - gt
+  n = len(gt)
   d, scale = (n - 1, RTE_DELTA / n) if n <= RTE_DELTA else (RTE_DELTA, 1.0)
   rel = (est[d:] - est[:-d]) - (gt[d:] - gt[:-d])
   length = np.sum(np.linalg.norm(np.diff(gt, axis=0), axis=-1))
   return {
       "ate_ronin": np.sqrt(np.mean(err**2)),
       "ate_norm": np.sqrt(np.mean(np.sum(err**2, -1))),
-      "ate_umeyama_norm": np.sqrt(np.mean(np.sum(aligned**2, -1))),
       "rte_ronin": np.sqrt(np.mean(rel**2)) * scale,
       "rte_norm": np.sqrt(np.mean(np.sum(rel**2, -1))) * scale,
       "pde": np.linalg.norm(err[-1]) / length,
       "length_m": length,
   }
+
+
+def numpy_one_sequence(t, starts, vel, ref, frame, yaw0) -> dict[str, dict[str, float]]:
+  """The same reconstruction, alignments and metrics as `evaluate_batch`, for one sequence, in NumPy."""
+  centre = t[starts + WINDOW // 2]  # the middle sample of each window's target interval
+  u = np.stack([np.interp(t, centre, vel[:, a]) for a in range(2)], axis=-1)
+  steps = 0.5 * (u[1:] + u[:-1]) * np.diff(t)[:, None]
+  est = np.concatenate([np.zeros((1, 2), u.dtype), np.cumsum(steps, axis=0)])
+  # Rigid Umeyama in the plane: rotation angle from the centred cross and dot sums.
+  ec, gc = est - est.mean(0), ref - ref.mean(0)
+  angle = np.arctan2(np.sum(ec[:, 0] * gc[:, 1] - ec[:, 1] * gc[:, 0]), np.sum(ec * gc))
+  return {"start": _numpy_metrics(ref[0] + _rotate(est, yaw0), ref),
+          "rigid": _numpy_metrics(_rotate(ec, angle) + ref.mean(0), ref),
+          "frame": _numpy_metrics(frame[0] + est, frame)}
 
 
 def main() -> None:
@@ -89,12 +106,16 @@ def main() -> None:
     # Padded to a multiple of the stride, as evaluate_sequences does (its multiple is 5120).
     t, num_samples = pad_batch([seqs[b][0] for b in group], multiple=STRIDE)
     vel, num_windows = pad_batch([seqs[b][2] for b in group])
-    gt, _ = pad_batch([seqs[b][3] for b in group], multiple=STRIDE)
-    batches.append([jax.device_put(a) for a in (vel, t, num_windows, gt, num_samples)])
+    ref, _ = pad_batch([seqs[b][3] for b in group], multiple=STRIDE)
+    frame, _ = pad_batch([seqs[b][4] for b in group], multiple=STRIDE)
+    yaw0 = np.array([seqs[b][5] for b in group])
+    batches.append([jax.device_put(a) for a in (vel, t, num_windows, ref, num_samples, frame, yaw0)])
 
   def batched():
     # Dispatch is asynchronous: the buckets' calls queue up, one wait at the end.
-    return jax.block_until_ready([evaluate_batch(*b, rte_delta=RTE_DELTA) for b in batches])
+    return jax.block_until_ready([
+        evaluate_batch(vel, t, nw, ref, ns, frame=frame, start_yaw=yaw0, rte_delta=RTE_DELTA)
+        for vel, t, nw, ref, ns, frame, yaw0 in batches])
 
   def loop():
     return [numpy_one_sequence(*s) for s in seqs]
@@ -103,11 +124,13 @@ def main() -> None:
   results = batched()
   compile_s = time.perf_counter() - start
   reference = loop()
-  for key in reference[0]:
-    value = np.zeros(len(seqs))
-    for group, (_, metrics) in zip(groups, results):
-      value[group] = np.asarray(metrics[key])
-    np.testing.assert_allclose(value, [r[key] for r in reference], rtol=2e-3, err_msg=key)
+  for alignment, keys in reference[0].items():
+    for key in keys:
+      value = np.zeros(len(seqs))
+      for group, (_, metrics, _) in zip(groups, results):
+        value[group] = np.asarray(metrics[alignment][key])
+      np.testing.assert_allclose(value, [r[alignment][key] for r in reference], rtol=2e-3,
+                                 err_msg=f"{alignment} {key}")
   jax_s = median_time(batched, args.repeats)
   numpy_s = median_time(loop, args.repeats)
   samples = sum(int(b[4].sum()) for b in batches)
@@ -119,7 +142,7 @@ def main() -> None:
   print(f"split: {len(seqs)} sequences, {samples / RATE_HZ / 3600:.1f} h at 200 Hz "
         f"({samples:,} samples), in {len(batches)} length buckets padded to {shapes} "
         f"({100 * (1 - samples / padded):.0f} % padding)")
-  print(f"batched JAX (integration + metrics, two jitted calls per bucket): first call "
+  print(f"batched JAX (integration, 3 alignments + metrics, two jitted calls per bucket): first call "
         f"{compile_s:.2f} s "
         f"(compilation), median {1e3 * jax_s:.1f} ms")
   print(f"per-sequence NumPy loop, same work: median {1e3 * numpy_s:.1f} ms")

@@ -30,7 +30,11 @@ def shared_data_root() -> pathlib.Path | None:
 
 @pytest.fixture(scope="session")
 def oxiod_root() -> pathlib.Path:
+  """The real OxIOD copy; skipped where absent, failed where FDIO_REQUIRE_SHARED_DATA=1 (CI)."""
   root = shared_data_root()
   if root is None or not (root / "oxiod").is_dir():
-    pytest.skip("real OxIOD data not found: set FDIO_SHARED_DATA or place it at ../shared/data")
+    message = "real OxIOD data not found: set FDIO_SHARED_DATA or place it at ../shared/data"
+    if os.environ.get("FDIO_REQUIRE_SHARED_DATA") == "1":
+      pytest.fail(message + " (FDIO_REQUIRE_SHARED_DATA=1: required here)")
+    pytest.skip(message)
   return root / "oxiod"
