@@ -150,9 +150,14 @@ class FDEBlock(nnx.Module):
     self.mlp = Mlp(channels, hidden, rngs=rngs) if hidden else None
 
   def __call__(self, x: jax.Array) -> jax.Array:
-    x = x + self.fde(self.norm1(x))
+    # "norm" scopes name the normalisation for profiles (benchmarks/profile_train_step.py).
+    with jax.named_scope("norm"):
+      h = self.norm1(x)
+    x = x + self.fde(h)
     if self.mlp is not None:
-      x = x + self.mlp(self.norm2(x))
+      with jax.named_scope("norm"):
+        h = self.norm2(x)
+      x = x + self.mlp(h)
     return x
 
 
@@ -182,10 +187,18 @@ class FDIO(VelocityModel):
 
   def __call__(self, x: jax.Array) -> jax.Array:
     self.check_windows(x, None, self.config.in_channels)
-    h = jax.nn.gelu(self.stem_norm(self.stem(x)))
+    h = self.stem(x)
+    with jax.named_scope("norm"):
+      h = self.stem_norm(h)
+    h = jax.nn.gelu(h)
     for i, stage in enumerate(self.stages):
       if i > 0:
-        h = self.downsamples[i - 1](h)
+        conv, norm = self.downsamples[i - 1].layers
+        h = conv(h)
+        with jax.named_scope("norm"):
+          h = norm(h)
       h = stage(h)
-    h = jnp.mean(self.head_norm(h), axis=1)  # global average pool over time
+    with jax.named_scope("norm"):
+      h = self.head_norm(h)
+    h = jnp.mean(h, axis=1)  # global average pool over time
     return self.head(self.dropout(h)).astype(jnp.float32)

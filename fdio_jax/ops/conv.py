@@ -58,14 +58,15 @@ def depthwise_conv1d(
   if x.ndim != 3:
     raise ValueError(f"x must be (b, t, c) or (t, c), got {x.shape}")
   k, c = kernel.shape
-  out = jax.lax.conv_general_dilated(
-      x,
-      kernel[:, None, :].astype(x.dtype),  # (k, 1, c): WIO layout, one input channel per group
-      window_strides=(stride,),
-      padding=(_resolve_padding(padding, k),),
-      dimension_numbers=("NWC", "WIO", "NWC"),
-      feature_group_count=c,
-  )
+  with jax.named_scope("depthwise_conv"):  # for profiles (benchmarks/profile_train_step.py)
+    out = jax.lax.conv_general_dilated(
+        x,
+        kernel[:, None, :].astype(x.dtype),  # (k, 1, c): WIO layout, one input channel per group
+        window_strides=(stride,),
+        padding=(_resolve_padding(padding, k),),
+        dimension_numbers=("NWC", "WIO", "NWC"),
+        feature_group_count=c,
+    )
   if bias is not None:
     out = out + bias.astype(out.dtype)[None, None]
   return out

@@ -172,8 +172,10 @@ def selective_scan(
   one = functools.partial(_selective_scan_one, delta_softplus=delta_softplus, impl=impl,
                           chunk_size=chunk_size, unroll=unroll)
   batch_axes = (0, 0, None, 0, 0, None, None if z is None else 0, None)
-  y, h_last = jax.vmap(one, in_axes=batch_axes)(
-      f32(u), f32(delta), f32(A), f32(B), f32(C), f32(D), f32(z), f32(delta_bias))
+  # Named so that profiles (benchmarks/profile_train_step.py) can attribute time to the scan.
+  with jax.named_scope("selective_scan"):
+    y, h_last = jax.vmap(one, in_axes=batch_axes)(
+        f32(u), f32(delta), f32(A), f32(B), f32(C), f32(D), f32(z), f32(delta_bias))
   y = y.astype(u.dtype)
   return (y, h_last) if return_last_state else y
 
