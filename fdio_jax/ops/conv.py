@@ -53,22 +53,29 @@ def depthwise_conv1d(
   """
   if kernel.ndim != 2 or kernel.shape[1] != x.shape[-1]:
     raise ValueError(f"kernel must be (k, c={x.shape[-1]}), got {kernel.shape}")
-  if x.ndim == 2:
-    return depthwise_conv1d(x[None], kernel, bias, stride=stride, padding=padding)[0]
-  if x.ndim != 3:
+  if x.ndim not in (2, 3):
     raise ValueError(f"x must be (b, t, c) or (t, c), got {x.shape}")
-  k, c = kernel.shape
+  k = kernel.shape[0]
+  left, right = _resolve_padding(padding, k)
+  t_out = (x.shape[-2] + left + right - k) // stride + 1
+  if t_out < 1:
+    raise ValueError(f"{x.shape[-2]} samples with padding ({left}, {right}) are shorter than the "
+                     f"kernel ({k})")
+  pad = [(0, 0)] * x.ndim
+  pad[-2] = (left, right)
+  xp = jnp.pad(x, pad)
+  # Explicit broadcasting: the tests run with jax_numpy_rank_promotion='raise'.
+  kernel = kernel.astype(x.dtype).reshape((k,) + (1,) * (x.ndim - 1) + (kernel.shape[1],))
+  # k shifted, strided slices times one tap each: XLA's CPU backend runs a grouped convolution
+  # (feature_group_count = c) as a slow generic loop, 20-80x slower forward and backward than these
+  # fused multiply-adds at FDIO's shapes (measured in benchmarks/README.md); on accelerators the
+  # two forms cost about the same.
+  span = stride * (t_out - 1) + 1
   with jax.named_scope("depthwise_conv"):  # for profiles (benchmarks/profile_train_step.py)
-    out = jax.lax.conv_general_dilated(
-        x,
-        kernel[:, None, :].astype(x.dtype),  # (k, 1, c): WIO layout, one input channel per group
-        window_strides=(stride,),
-        padding=(_resolve_padding(padding, k),),
-        dimension_numbers=("NWC", "WIO", "NWC"),
-        feature_group_count=c,
-    )
+    out = sum(jax.lax.slice_in_dim(xp, j, j + span, stride, axis=-2) * kernel[j]
+              for j in range(k))
   if bias is not None:
-    out = out + bias.astype(out.dtype)[None, None]
+    out = out + bias.astype(out.dtype).reshape((1,) * (x.ndim - 1) + bias.shape)
   return out
 
 
