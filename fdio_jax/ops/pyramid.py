@@ -41,9 +41,5 @@ def laplacian_split(
   num_low = -(-t // stride)
   right = (num_low - 1) * stride + kernel_size - half - t
   low_d = depthwise_conv1d(x, kernel, stride=stride, padding=(half, right))
-  # Nearest upsampling as a broadcast and a reshape (jnp.repeat lowers to a gather, which XLA's
-  # CPU backend runs as a scalar loop).
-  shape = low_d.shape[:-2] + (num_low, stride, c)
-  low = jnp.broadcast_to(low_d[..., :, None, :], shape).reshape(
-      low_d.shape[:-2] + (num_low * stride, c))[..., :t, :]
+  low = jnp.repeat(low_d, stride, axis=-2, total_repeat_length=num_low * stride)[..., :t, :]
   return low, x - low
