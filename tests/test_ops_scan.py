@@ -115,6 +115,27 @@ def test_gradients_agree_between_impls():
       np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-4 * scale, err_msg=f"{key} d/d{name}")
 
 
+def test_sequential_backward_matches_autodiff_through_the_last_state():
+  # The sequential form's hand-written backward against autodiff of the associative form, with a
+  # loss on the last state too (its cotangent enters the reverse scan at t = l - 1) and D, z and
+  # delta_bias all present.
+  x = random_inputs(5)
+  names = ("u", "delta", "A", "B", "C", "D", "z", "delta_bias")
+
+  def loss(args, impl):
+    u, delta, A, B, C, D, z, delta_bias = args
+    y, h = selective_scan(u, delta, A, B, C, D, z=z, delta_bias=delta_bias, delta_softplus=True,
+                          return_last_state=True, impl=impl)
+    return jnp.sum(jnp.sin(y)) + jnp.sum(jnp.cos(3.0 * h))
+
+  args = tuple(jnp.asarray(x[k]) for k in names)
+  got = jax.jit(jax.grad(loss), static_argnums=1)(args, "sequential")
+  expected = jax.grad(loss)(args, "associative")
+  for name, a, b in zip(names, got, expected):
+    scale = np.abs(np.asarray(b)).max()
+    np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5 * scale, err_msg=f"d/d{name}")
+
+
 def test_shape_errors_name_the_argument():
   x = random_inputs()
   with pytest.raises(ValueError, match="B must have shape"):

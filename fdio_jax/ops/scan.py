@@ -3,7 +3,8 @@
 Semantics are those of Mamba's ``selective_scan_ref``, channels-last (see `selective_scan`). The
 recurrence is written once per sequence, as recurrentgemma and S5 do, and vmapped over the batch:
 
-- "sequential": `jax.lax.scan` over time, the reference form. O(d n) memory; fastest on CPU.
+- "sequential": `jax.lax.scan` over time, the reference form, with a hand-written reverse-time
+  scan as its gradient; fastest on CPU.
 - "associative": `jax.lax.associative_scan` over (dA, dBu) pairs, O(log l) depth; materialises
   (l, d, n) tensors at every level, so it is the parallel form for GPU/TPU, not for CPU.
 - "chunked": sequential over chunks of `chunk_size` steps, associative within each chunk; the
@@ -54,18 +55,61 @@ def _discretise(u, delta, A, B):
   return dA, dBu
 
 
+@functools.partial(jax.custom_vjp, nondiff_argnums=(5,))
 def _scan_sequential(u, delta, A, B, C, unroll):
-  """Returns y (l, d) without the D term, and the last state (d, n)."""
+  """Returns y (l, d) without the D term, and the last state (d, n).
 
+  One `lax.scan` step per time step, discretising inside the step, so nothing of size (l, d, n)
+  but the states themselves is ever written. The gradient is a hand-written reverse-time scan
+  (`_scan_sequential_bwd`) that keeps only the forward states and recomputes exp(delta A):
+  autodiff of the forward loop instead saves several (l, d, n) intermediates per step and reads
+  them back, which measured about 2x slower forward+backward on CPU (benchmarks/README.md).
+  """
+  return _scan_sequential_fwd(u, delta, A, B, C, unroll)[0]
+
+
+def _scan_sequential_fwd(u, delta, A, B, C, unroll):
   def step(h, inputs):
     u_t, delta_t, B_t, C_t = inputs
-    # Discretising inside the step keeps memory at O(d n) instead of O(l d n).
     h = jnp.exp(delta_t[:, None] * A) * h + (delta_t * u_t)[:, None] * B_t[None, :]
-    return h, h @ C_t
+    return h, (jnp.sum(h * C_t[None, :], axis=1), h)
 
   h0 = jnp.zeros(A.shape, jnp.float32)
-  h_last, y = jax.lax.scan(step, h0, (u, delta, B, C), unroll=unroll)
-  return y, h_last
+  h_last, (y, h) = jax.lax.scan(step, h0, (u, delta, B, C), unroll=unroll)
+  return (y, h_last), (u, delta, A, B, C, h)
+
+
+def _scan_sequential_bwd(unroll, residuals, cotangents):
+  """Reverse mode of h[t] = exp(delta[t] A) h[t-1] + delta[t] u[t] B[t], y[t] = h[t] . C[t].
+
+  Backward in time, the carry is a[t+1] dh[t+1] (a = exp(delta A)), so that
+  dh[t] = dy[t] C[t] + carry, plus the last state's cotangent at t = l - 1; each step's input
+  gradients follow from dh[t], h[t-1] and a[t], and dA accumulates in the carry.
+  """
+  u, delta, A, B, C, h = residuals
+  dy, dh_last = cotangents
+  h_prev = jnp.concatenate([jnp.zeros_like(h[:1]), h[:-1]])
+
+  def step(carry, inputs):
+    through, dA_sum = carry
+    u_t, delta_t, B_t, C_t, dy_t, h_t, h_prev_t = inputs
+    a_t = jnp.exp(delta_t[:, None] * A)
+    dh = dy_t[:, None] * C_t[None, :] + through
+    d_log_a = dh * h_prev_t * a_t  # cotangent of delta_t A through exp
+    dh_b = jnp.sum(dh * B_t[None, :], axis=1)  # cotangent of delta_t * u_t, (d,)
+    du_t = delta_t * dh_b
+    ddelta_t = jnp.sum(d_log_a * A, axis=1) + u_t * dh_b
+    dB_t = jnp.sum((delta_t * u_t)[:, None] * dh, axis=0)
+    dC_t = jnp.sum(dy_t[:, None] * h_t, axis=0)
+    return (dh * a_t, dA_sum + d_log_a * delta_t[:, None]), (du_t, ddelta_t, dB_t, dC_t)
+
+  init = (dh_last, jnp.zeros_like(A))
+  (_, dA), (du, ddelta, dB, dC) = jax.lax.scan(step, init, (u, delta, B, C, dy, h, h_prev),
+                                               reverse=True, unroll=unroll)
+  return du, ddelta, dA, dB, dC
+
+
+_scan_sequential.defvjp(_scan_sequential_fwd, _scan_sequential_bwd)
 
 
 def _scan_associative(u, delta, A, B, C):
