@@ -156,8 +156,10 @@ def selective_scan(
   dBu = (delta * u)[..., None] * B[:, :, None, :]  # (b, l, d, n)
   h = u.new_zeros((b, d, A.shape[1]))
   hs = []
-  for t in range(l):
-    h = torch.addcmul(dBu[:, t], dA[:, t], h)  # dA[t] * h[t-1] + dBu[t]
+  # unbind, not dA[:, t]: autograd's backward of each index would write a whole (b, l, d, n) zero
+  # tensor per step (quadratic in l); unbind's backward stacks the step gradients once.
+  for dA_t, dBu_t in zip(dA.unbind(1), dBu.unbind(1)):
+    h = torch.addcmul(dBu_t, dA_t, h)  # dA[t] * h[t-1] + dBu[t]
     hs.append(h)
   y = torch.einsum("bldn,bln->bld", torch.stack(hs, dim=1), C)
   if D is not None:
