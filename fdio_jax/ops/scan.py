@@ -24,10 +24,11 @@ import jax.numpy as jnp
 ScanImpl = Literal["auto", "sequential", "associative", "chunked"]
 SCAN_IMPLS: tuple[str, ...] = ("sequential", "associative", "chunked")
 
-# Measured on this project's 2-core CPU by `python benchmarks/bench_scan.py` (b=64, l=100, d=256,
-# n=16): the sequential form is 5.9x faster forward and 2.2x faster forward+backward than the
-# associative one, and faster than every chunked form. On GPU/TPU the associative form
-# is the parallel one; that entry is not measured by this project yet.
+# Measured on this project's 2-core CPU by `python benchmarks/bench_scan.py --quick` at FDIO's own
+# shapes (batch 128, its four stages): the sequential form is the fastest forward and
+# forward+backward at every stage (forward+backward summed over the stages: sequential 244 ms,
+# associative 428 ms, chunked(16) 674 ms). On GPU/TPU the associative form is the parallel one;
+# that entry is not measured by this project yet.
 _AUTO_IMPL = {"cpu": "sequential"}
 _AUTO_IMPL_ACCELERATOR = "associative"
 
