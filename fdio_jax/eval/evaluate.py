@@ -117,11 +117,6 @@ def _heading_error_deg(pred: np.ndarray, true: np.ndarray, moving: np.ndarray) -
   return float(np.median(np.where(still, 180.0, angle)))
 
 
-def _rotate(v: np.ndarray, angle: float) -> np.ndarray:
-  c, s = math.cos(angle), math.sin(angle)
-  return np.stack([c * v[:, 0] - s * v[:, 1], s * v[:, 0] + c * v[:, 1]], axis=1)
-
-
 def score_velocities(sequences: Sequence, velocities: Sequence[np.ndarray], *, window: int = 200,
                      stride: int = 10, placement: str = "centre", method: str = "trapezoid",
                      rate_hz: float = 200.0, rte_seconds: float = 60.0
@@ -141,6 +136,7 @@ def score_velocities(sequences: Sequence, velocities: Sequence[np.ndarray], *, w
     None, "est_<alignment>" (N, 2) m or None}}.
   """
   from fdio_jax.data import window_starts, window_targets
+  from fdio_jax.data.frames import rotate_z
 
   starts = [window_starts(len(s.t), window=window, stride=stride) for s in sequences]
   rte_delta = int(round(rte_seconds * rate_hz))
@@ -187,7 +183,7 @@ def score_velocities(sequences: Sequence, velocities: Sequence[np.ndarray], *, w
       moving = np.hypot(target[:, 0], target[:, 1]) > MOVING_SPEED_MPS
       row[name] = {key: _finite_or_none(metrics[name][src][b])
                    for key, (src, _) in METRIC_FIELDS.items()}
-      row[name]["heading_err_deg"] = _heading_error_deg(_rotate(pred, angle), target, moving)
+      row[name]["heading_err_deg"] = _heading_error_deg(rotate_z(pred, angle), target, moving)
     target = true["frame"]
     speed = np.hypot(target[:, 0], target[:, 1])
     moving = speed > MOVING_SPEED_MPS
