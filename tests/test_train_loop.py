@@ -65,6 +65,10 @@ def test_run_leaves_checkpoints_metrics_config_and_report(uninterrupted):
   step, _, meta = latest_tree(uninterrupted)
   assert step == 12 and meta["epoch"] == 3 and meta["stopped"] == "3 epochs done"
   assert (uninterrupted / "config.json").is_file()
+  first = json.loads((uninterrupted / "run.json").read_text())["invocations"][0]
+  assert first["command"].startswith("fdio train --config ") and first["outcome"] == "finished"
+  assert first["wall_s"] > 0 and first["machine"]["cpu_count"] >= 1
+  assert first["commit"] is None or len(first["commit"]) == 40
   assert [r["epoch"] for r in metrics_rows(uninterrupted, "epoch")] == [0, 1, 2]
   train = metrics_rows(uninterrupted, "train")
   assert [r["step"] for r in train] == list(range(1, 13))
@@ -75,8 +79,13 @@ def test_run_leaves_checkpoints_metrics_config_and_report(uninterrupted):
 
 def test_rerun_of_a_finished_workdir_resumes_instead_of_restarting(uninterrupted, data_root):
   before = len(metrics_rows(uninterrupted, "train"))
+  invocations = len(json.loads((uninterrupted / "run.json").read_text())["invocations"])
   out = run_train(uninterrupted, data_root)
   assert "resuming" in out.stdout and len(metrics_rows(uninterrupted, "train")) == before
+  record = json.loads((uninterrupted / "run.json").read_text())
+  assert len(record["invocations"]) == invocations + 1
+  assert record["total_wall_s"] == pytest.approx(sum(e["wall_s"] for e in record["invocations"]),
+                                                 abs=0.2)
 
 
 def test_resume_after_sigkill_matches_the_uninterrupted_run(tmp_path, data_root, uninterrupted):

@@ -38,6 +38,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"fdio {args.command}: unrecognised arguments: {' '.join(extra)}", file=sys.stderr)
     return 2
   args.overrides = extra
+  args.argv = list(sys.argv[1:] if argv is None else argv)
   try:
     return int(args.func(args) or 0)
   except FdioError as e:

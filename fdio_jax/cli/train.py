@@ -12,15 +12,17 @@ def register(subparsers) -> None:
                   "--config.section.field=value (e.g. --config.model.name=ronin_resnet18, "
                   "--config.optim.lr=3e-4, --config.model.options.widths='(8, 8, 16, 16)').")
   p.add_argument("--config", required=True, help="a preset file, e.g. configs/quickstart.py")
-  p.add_argument("--workdir", required=True, help="checkpoints, metrics.jsonl, config.json, eval/")
+  p.add_argument("--workdir", required=True, help="checkpoints, metrics.jsonl, config.json, run.json, eval/")
   p.set_defaults(func=run, accepts_overrides=True)
 
 
 def run(args) -> int:
   from fdio_jax.train.config import apply_overrides, load_config
   from fdio_jax.train.loop import train_and_evaluate
+  from fdio_jax.train.runinfo import recorded_invocation
 
   logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
   config = apply_overrides(load_config(args.config), args.overrides)
-  train_and_evaluate(config, args.workdir)
+  with recorded_invocation(args.workdir, args.argv):
+    train_and_evaluate(config, args.workdir)
   return 0

@@ -1,0 +1,31 @@
+"""Reproduction, CPU protocol, simulated data: the schedule of configs/repro_oxiod.py on one fixed
+dual-device dataset of the built-in simulator.
+
+Command:   fdio train --config configs/repro_synthetic.py \
+               --workdir runs/repro/synthetic/<model>-s<seed> \
+               --config.model.name=<model> --config.train.seed=<seed>
+Data:      generated on first use into runs/data/repro_synthetic (the same as
+           `fdio simulate --out runs/data/repro_synthetic --sequences 10 --minutes 2 --seed 0`):
+           10 walks of 2 minutes, each recorded by a chest-fixed and a freely carried phone
+           (20 sequences, about OxIOD's size), split 8:1:1 by walk so that both phones of one walk
+           stay in one split; scored on the test split (the validation split picks the checkpoint).
+Protocol:  as configs/repro_oxiod.py (Adam 1e-3, plateau patience 2, <= 10 epochs, batch 128).
+"""
+
+from fdio_jax.train.config import default_config
+
+
+def get_config():
+  config = default_config()
+  config.data.format = "synthetic"
+  config.data.root = "runs/data/repro_synthetic"
+  config.data.synthetic_walks = 10
+  config.data.synthetic_minutes = 2.0
+  config.data.synthetic_seed = 0
+  config.optim.lr = 1e-3
+  config.optim.plateau_factor = 0.1
+  config.optim.plateau_patience = 2
+  config.train.epochs = 10
+  config.train.batch_size = 128
+  config.data.stride = 10
+  return config
