@@ -148,15 +148,17 @@ def test_mambavision_quirks_reproduce_the_public_code():
 
 
 def test_fde_routes_the_high_band_to_msc_and_the_low_band_to_the_mixer():
-  # FDE(X) = Conv(Concat[MSC(X_H), Mamba(X_L)]), rebuilt from the ops and the block's own
-  # sub-modules: a block that swapped the bands (or the concat order) would not match.
+  # FDE(X) = Conv(Concat[MSC(X_H), Mamba(LayerNorm(X_L))]), rebuilt from the ops and the block's
+  # own sub-modules: a block that swapped the bands (or the concat order) would not match.
   config = FDIOConfig()
   fde = FDE(16, config, rngs=nnx.Rngs(0))
   x = jnp.asarray(np.random.default_rng(0).normal(size=(2, 50, 16)), jnp.float32)
   low, high = ops.laplacian_split(x, kernel_size=config.lp_kernel, stride=config.lp_stride)
   kernel, bias = fde.fusion.conv.kernel[...], fde.fusion.conv.bias[...]
   assert kernel.shape == (1, 32, 16)  # the pointwise fusion conv: one matmul over channels
-  fused = jnp.concatenate([fde.msc(high), fde.mixer(low)], axis=-1)
+  mean, var = jnp.mean(low, -1, keepdims=True), jnp.var(low, -1, keepdims=True)
+  low_normed = (low - mean) / jnp.sqrt(var + 1e-5)  # the fresh LayerNorm: scale 1, bias 0
+  fused = jnp.concatenate([fde.msc(high), fde.mixer(low_normed)], axis=-1)
   expected = fused @ kernel[0] + bias[None, None]
   assert float(jnp.abs(expected).max()) > 0.1
   np.testing.assert_allclose(fde(x), expected, rtol=1e-5, atol=1e-6)

@@ -8,9 +8,13 @@ Contract (checked by the tests of every registered model):
   dict of float32 scalars to log. The default is the MSE on velocity (FDIO, RoNIN); methods with
   their own objective (TLIO's Gaussian NLL) override it, and the training step calls it as is.
 - ``model.train()`` / ``model.eval()`` switch dropout and batch statistics.
+- ``GRADIENT_GROUPS``: named groups of sub-modules (by attribute name, anywhere in the model) whose
+  gradient norms the training step logs apart, e.g. FDIO's two branches; empty by default.
 """
 
 from __future__ import annotations
+
+from typing import ClassVar, Mapping
 
 import jax
 import jax.numpy as jnp
@@ -19,6 +23,9 @@ from flax import nnx
 
 class VelocityModel(nnx.Module):
   """Base class of the model zoo; subclasses implement ``__call__``."""
+
+  # group name -> attribute names of the sub-modules whose parameters form the group.
+  GRADIENT_GROUPS: ClassVar[Mapping[str, tuple[str, ...]]] = {}
 
   def __call__(self, x: jax.Array) -> jax.Array:
     raise NotImplementedError

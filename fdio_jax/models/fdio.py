@@ -43,6 +43,15 @@ class FDIOConfig:
       MambaVision).
     norm: "batch" (as RoNIN ResNet and the conv baselines; pre-norm of each residual branch) or
       "layer" (as MambaVision).
+    mixer_norm: "layer": a LayerNorm over channels on the Mamba branch's input, after the block's
+      `norm` (and after the LP in FDIO), as every Mamba and MambaVision block has one; "none": the
+      mixer reads the block's `norm` output directly. Why it is needed with BatchNorm: the mixer's
+      output is a product of three linear maps of its input (B, C and x of the scan) scaled by the
+      input-dependent step dt, so it grows with the cube of the input's scale; BatchNorm bounds each
+      channel's variance over the batch but not any one sample's size, and its outliers reach the
+      scan amplified. Measured (docs/fdio.md, "The Mamba branch's input norm"): without it
+      `fdio_mamba_only` does not learn, its BatchNorm running variances reach 1e6 and the eval-mode
+      forward blows up; with it the Mamba-only model learns as FDIO does.
     mlp_ratio: each block is ``x += FDE(norm(x)); x += MLP(norm(x))``, MambaVision's block shape (a
       mixer is always followed by a channel MLP there); hidden = mlp_ratio * width; 0 drops the MLP.
     msc_kernels, se_reduction: MSC's depthwise kernel sizes (the paper's 1, 3, 7) and the SE
@@ -67,6 +76,7 @@ class FDIOConfig:
   stem_stride: int = 2
   downsample_kernel: int = 3
   norm: str = "batch"
+  mixer_norm: str = "layer"
   mlp_ratio: float = 2.0
   msc_kernels: tuple[int, ...] = (1, 3, 7)
   se_reduction: int = 16
@@ -85,6 +95,8 @@ class FDIOConfig:
   def __post_init__(self):
     if len(self.widths) != len(self.depths):
       raise ValueError(f"widths {self.widths} and depths {self.depths} must have the same length")
+    if self.mixer_norm not in ("layer", "none"):
+      raise ValueError(f"mixer_norm must be 'layer' or 'none', got {self.mixer_norm!r}")
     if self.branches not in ("both", "conv_only", "mamba_only"):
       raise ValueError(f"branches must be 'both', 'conv_only' or 'mamba_only', got {self.branches!r}")
 
@@ -114,7 +126,8 @@ class MultiScaleConv(nnx.Module):
 class FDE(nnx.Module):
   """Frequency decomposed encoder: Conv(Concat[MSC(X_H), Mamba(X_L)]), (b, t, c) -> (b, t, c).
 
-  With ``branches="conv_only"`` it is Conv(MSC(X)); with ``"mamba_only"`` Conv(Mamba(X)).
+  With ``branches="conv_only"`` it is Conv(MSC(X)); with ``"mamba_only"`` Conv(Mamba(X)). The
+  Mamba branch reads its input through ``mixer_norm`` (see `FDIOConfig`).
   """
 
   def __init__(self, channels: int, config: FDIOConfig, *, rngs: nnx.Rngs):
@@ -127,16 +140,25 @@ class FDE(nnx.Module):
         scan_impl=config.scan_impl, scan_chunk=config.scan_chunk, scan_unroll=config.scan_unroll,
         mambavision_quirks=config.mambavision_quirks, rngs=rngs)
                   if config.branches != "conv_only" else None)
+    self.mixer_norm = (make_norm("layer", channels, rngs=rngs)
+                       if self.mixer is not None and config.mixer_norm == "layer" else None)
     fused_in = channels * (2 if config.branches == "both" else 1)
     self.fusion = Conv1d(fused_in, channels, config.fusion_kernel, rngs=rngs)
+
+  def mamba(self, x: jax.Array) -> jax.Array:
+    """The Mamba branch, (b, t, c) -> (b, t, c)."""
+    if self.mixer_norm is not None:
+      with jax.named_scope("norm"):
+        x = self.mixer_norm(x)
+    return self.mixer(x)
 
   def __call__(self, x: jax.Array) -> jax.Array:
     if self.branches == "conv_only":
       return self.fusion(self.msc(x))
     if self.branches == "mamba_only":
-      return self.fusion(self.mixer(x))
+      return self.fusion(self.mamba(x))
     low, high = ops.laplacian_split(x, kernel_size=self.lp_kernel, stride=self.lp_stride)
-    return self.fusion(jnp.concatenate([self.msc(high), self.mixer(low)], axis=-1))
+    return self.fusion(jnp.concatenate([self.msc(high), self.mamba(low)], axis=-1))
 
 
 class FDEBlock(nnx.Module):
@@ -167,6 +189,9 @@ class FDIO(VelocityModel):
   Input channels [gyro xyz (rad/s), acc xyz (m/s^2)] in the heading-agnostic frame, t = 200 at
   200 Hz; output in the same frame. See `FDIOConfig` for every architectural choice.
   """
+
+  # Logged apart during training: a branch that stops learning shows as a vanishing norm.
+  GRADIENT_GROUPS = {"conv_branch": ("msc",), "mamba_branch": ("mixer_norm", "mixer")}
 
   def __init__(self, config: FDIOConfig, *, rngs: nnx.Rngs):
     self.config = config

@@ -408,16 +408,21 @@ class _FDE(nn.Module):
                                    expand=config.expand,
                                    mambavision_quirks=config.mambavision_quirks)
                   if config.branches != "conv_only" else None)
+    self.mixer_norm = (_make_norm("layer", channels)
+                       if self.mixer is not None and config.mixer_norm == "layer" else None)
     fused_in = channels * (2 if config.branches == "both" else 1)
     self.fusion = _ConvCL(fused_in, channels, config.fusion_kernel)
+
+  def mamba(self, x: torch.Tensor) -> torch.Tensor:
+    return self.mixer(x if self.mixer_norm is None else self.mixer_norm(x))
 
   def forward(self, x: torch.Tensor) -> torch.Tensor:
     if self.branches == "conv_only":
       return self.fusion(self.msc(x))
     if self.branches == "mamba_only":
-      return self.fusion(self.mixer(x))
+      return self.fusion(self.mamba(x))
     low, high = _laplacian_split(x, self.lp_kernel, self.lp_stride)
-    return self.fusion(torch.cat([self.msc(high), self.mixer(low)], dim=-1))
+    return self.fusion(torch.cat([self.msc(high), self.mamba(low)], dim=-1))
 
 
 class _Mlp(nn.Module):
@@ -488,7 +493,7 @@ def fdio(config: FDIOConfig | None = None) -> nn.Module:
 
   Input (b, t, 6) channels-last, like the JAX model (gyro xyz rad/s, acc xyz m/s^2, heading-
   agnostic frame, t = 200 at 200 Hz); output (b, 2) m/s. Every option of the config that changes
-  the maths is honoured (widths, depths, branches, norm, kernels, strides, mlp_ratio, d_state,
+  the maths is honoured (widths, depths, branches, norm, mixer_norm, kernels, strides, mlp_ratio, d_state,
   d_conv, expand, dropout, mambavision_quirks); the scan options (scan_impl, scan_chunk,
   scan_unroll) only choose how the JAX side computes the same scan, here always the eager loop of
   `selective_scan`. Module names follow the JAX model's attributes (``stem``, ``stages.0.0.fde.
@@ -542,6 +547,8 @@ def copy_fdio_params(source: nnx.Module, twin: nn.Module) -> nn.Module:
           c.linear(getattr(fde.msc, name), f"{path}.fde.msc.{name}")
       if fde.mixer is not None:
         c.mixer(fde.mixer, f"{path}.fde.mixer.")
+      if fde.mixer_norm is not None:
+        c.norm(fde.mixer_norm, f"{path}.fde.mixer_norm")
       c.conv(fde.fusion, f"{path}.fde.fusion.conv")
       if block.mlp is not None:
         c.norm(block.norm2, f"{path}.norm2")

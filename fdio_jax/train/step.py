@@ -137,6 +137,18 @@ def make_mesh(devices: list[jax.Device] | None = None) -> jax.sharding.Mesh:
                        devices=devices)
 
 
+def _group_norms(grads: nnx.State, groups) -> dict[str, jax.Array]:
+  """{"grad_norm_<group>": global norm of the gradients of the group's parameters} for each group
+  (`VelocityModel.GRADIENT_GROUPS`) that has parameters in this model."""
+  flat = nnx.to_flat_state(grads)
+  norms = {}
+  for group, names in groups.items():
+    leaves = [v[...] for path, v in flat if set(map(str, path)) & set(names)]
+    if leaves:
+      norms[f"grad_norm_{group}"] = optax.tree.norm(leaves)
+  return norms
+
+
 def build_steps(graphdef: nnx.GraphDef, state: TrainState, optim: OptimConfig,
                 mesh: jax.sharding.Mesh) -> StepFns:
   """Compiles (lazily, once per shape) the train, eval and plateau steps of an experiment.
@@ -151,6 +163,7 @@ def build_steps(graphdef: nnx.GraphDef, state: TrainState, optim: OptimConfig,
   probe = nnx.merge(graphdef, state.params, state.rngs, state.stats, copy=True)
   probe.eval()
   eval_graphdef = nnx.graphdef(probe)
+  gradient_groups = getattr(probe, "GRADIENT_GROUPS", {})
 
   def train_step(state: TrainState, batch: Batch, rng: jax.Array) -> tuple[TrainState, dict]:
     # This step's dropout randomness: the model's RNG streams reseeded from fold_in(rng, step).
@@ -169,6 +182,7 @@ def build_steps(graphdef: nnx.GraphDef, state: TrainState, optim: OptimConfig,
     updates, opt_state = tx.update(grads, state.opt_state, state.params)
     params = optax.apply_updates(state.params, updates)
     grad_norm = optax.tree.norm(grads)
+    group_norms = _group_norms(grads, gradient_groups)
     finite = jnp.isfinite(loss) & jnp.isfinite(grad_norm)
     candidate = dataclasses.replace(state, params=params, stats=stats, rngs=rngs,
                                     opt_state=opt_state, step=state.step + 1)
@@ -176,7 +190,7 @@ def build_steps(graphdef: nnx.GraphDef, state: TrainState, optim: OptimConfig,
     # ever reaches a parameter, a statistic or a checkpoint.
     new_state = jax.tree.map(lambda new, old: jnp.where(finite, new, old), candidate, state)
     metrics = {"loss": loss, "grad_norm": grad_norm, "param_norm": optax.tree.norm(params),
-               "lr": effective_lr(state), "finite": finite, **aux}
+               "lr": effective_lr(state), "finite": finite, **group_norms, **aux}
     return new_state, metrics
 
   def eval_step(state: TrainState, batch: Batch) -> dict:
