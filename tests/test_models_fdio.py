@@ -9,7 +9,8 @@ from flax import nnx
 
 from fdio_jax import ops
 from fdio_jax.models import MODEL_NAMES, build_model
-from fdio_jax.models.fdio import FDE, FDIOConfig
+from fdio_jax.errors import ConfigError
+from fdio_jax.models.fdio import FDE, FDIOConfig, silence_branch
 from fdio_jax.models.summary import count_params
 
 FDIO_NAMES = ("fdio", "fdio_conv_only", "fdio_mamba_only")
@@ -162,3 +163,29 @@ def test_fde_routes_the_high_band_to_msc_and_the_low_band_to_the_mixer():
   expected = fused @ kernel[0] + bias[None, None]
   assert float(jnp.abs(expected).max()) > 0.1
   np.testing.assert_allclose(fde(x), expected, rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("branch, part", [("conv", "msc"), ("mamba", "mixer")])
+def test_a_silenced_branch_no_longer_reaches_the_output(branch, part):
+  model = build_model("fdio", **SMALL)
+  model.eval()
+  x = windows()
+  full = np.asarray(model(x))
+  quiet = silence_branch(model, branch)
+  silenced = np.asarray(quiet(x))
+  np.testing.assert_array_equal(model(x), full)  # the original is untouched
+  assert np.abs(silenced - full).max() > 1e-4
+  # Whatever the silenced branch computes inside no longer matters: scrambling its first layer
+  # (the MSC depthwise bank, the mixer's in_proj) leaves the output as it was.
+  for stage in quiet.stages:
+    for block in stage.layers:
+      first = block.fde.msc.convs[0] if part == "msc" else block.fde.mixer.in_proj
+      first.kernel[...] = first.kernel[...] * 3.0 + 1.0
+  np.testing.assert_allclose(quiet(x), silenced, rtol=1e-6, atol=1e-7)
+
+
+def test_silencing_a_branch_an_ablation_lacks_is_a_config_error():
+  with pytest.raises(ConfigError, match="no conv branch"):
+    silence_branch(build_model("fdio_mamba_only", **SMALL), "conv")
+  with pytest.raises(ConfigError, match="only FDIO-family"):
+    silence_branch(build_model("ronin_resnet18"), "mamba")

@@ -26,6 +26,10 @@ def register(subparsers) -> None:
   parser.add_argument("--method", default="trapezoid", choices=("trapezoid", "euler"),
                       help="integration between window centres (centre placement)")
   parser.add_argument("--batch-size", type=int, default=1024, help="windows per forward pass")
+  parser.add_argument("--silence-branch", default=None, choices=("conv", "mamba"),
+                      help="FDIO only: zero that branch's output in every block and score what "
+                      "is left (report in eval/<split>-without-<branch>, with the relative change "
+                      "of the window velocities)")
   parser.set_defaults(func=_evaluate)
 
 
@@ -41,6 +45,10 @@ def _evaluate(args: argparse.Namespace) -> int:
     raise FdioError(f"--batch-size must be positive, got {args.batch_size}")
   results, outdir = evaluate_workdir(workdir, root=args.data, fmt=args.fmt, split=args.split,
                                      batch_size=args.batch_size, placement=args.placement,
-                                     method=args.method)
+                                     method=args.method, silence_branch=args.silence_branch)
+  silenced = results["metrics"].get("silenced_branch")
+  if silenced is not None:
+    print(f"without the {silenced['branch']} branch the window velocities change by "
+          f"{100 * silenced['output_change_rel']:.1f} % (RMS, relative to the full model's)")
   print(f"{summary_line(results['metrics'])}; report in {outdir}")
   return 0

@@ -12,7 +12,7 @@ import numpy as np
 
 from fdio_jax.data import load_sequences, prepare, sequence_names, window_starts, window_targets
 from fdio_jax.data.readers import reader
-from fdio_jax.eval.evaluate import evaluate_sequences
+from fdio_jax.eval.evaluate import evaluate_predictions, evaluate_sequences, predict_windows
 from fdio_jax.eval.report import write_report
 
 # The mean training-window velocity (the "mean_velocity" predictor), cached in the workdir so that
@@ -73,13 +73,17 @@ def split_role(config, split: str) -> str:
 
 def evaluate_workdir(workdir: str | os.PathLike, *, root: str | None = None,
                      fmt: str | None = None, split: str | None = None, batch_size: int = 1024,
-                     placement: str = "centre", method: str = "trapezoid"
-                     ) -> tuple[dict, pathlib.Path]:
+                     placement: str = "centre", method: str = "trapezoid",
+                     silence_branch: str | None = None) -> tuple[dict, pathlib.Path]:
   """Evaluates a workdir's best checkpoint on a split and writes the report (single process).
 
   Args:
     workdir: training workdir (config.json and a best checkpoint).
     root, fmt, split, batch_size, placement, method: as `evaluate_model_on_split`.
+    silence_branch: None, or "conv" / "mamba": evaluate the FDIO model with that branch's output
+      zeroed (`fdio_jax.models.fdio.silence_branch`); the report goes to
+      WORKDIR/eval/<split label>-without-<branch> and its metrics gain "silenced_branch": the
+      branch and the RMS change of the window velocities relative to the RMS of the full model's.
 
   Returns:
     (`evaluate_sequences`' results, the report folder WORKDIR/eval/<split label>).
@@ -89,13 +93,15 @@ def evaluate_workdir(workdir: str | os.PathLike, *, root: str | None = None,
 
   model, config = restore_best(workdir)
   return evaluate_model_on_split(model, config, workdir, root=root, fmt=fmt, split=split,
-                                 batch_size=batch_size, placement=placement, method=method)
+                                 batch_size=batch_size, placement=placement, method=method,
+                                 silence_branch=silence_branch)
 
 
 def evaluate_model_on_split(model, config, workdir: str | os.PathLike, *, root: str | None = None,
                             fmt: str | None = None, split: str | None = None,
                             batch_size: int = 1024, placement: str = "centre",
-                            method: str = "trapezoid") -> tuple[dict, pathlib.Path]:
+                            method: str = "trapezoid", silence_branch: str | None = None
+                            ) -> tuple[dict, pathlib.Path]:
   """Evaluates `model` (trained under `config`, an `ExperimentConfig`) on a split; writes the report.
 
   The sequences are prepared with the run's orientation source (``config.data.orientation``) and
@@ -110,6 +116,7 @@ def evaluate_model_on_split(model, config, workdir: str | os.PathLike, *, root: 
     split: "train", "val" or "test" (the config's split of that role), another split name, or a
       list file; default the config's validation split.
     batch_size: windows per forward pass. placement, method: reconstruction (`evaluate_sequences`).
+    silence_branch: as `evaluate_workdir`.
 
   Returns:
     (`evaluate_sequences`' results with "split", "split_list" and "role" added, the report folder).
@@ -124,10 +131,29 @@ def evaluate_model_on_split(model, config, workdir: str | os.PathLike, *, root: 
   label = split_label(resolved)
   sequences = [prepare(r, orientation=data.orientation)
                for r in load_sequences(root, fmt, resolved)]
-  results = evaluate_sequences(model, sequences, mean_velocity=load_mean_velocity(config, workdir),
-                               batch_size=batch_size, window=data.window, stride=data.stride,
-                               placement=placement, method=method)
+  mean_velocity = load_mean_velocity(config, workdir)
+  silenced = None
+  if silence_branch is None:
+    results = evaluate_sequences(model, sequences, mean_velocity=mean_velocity,
+                                 batch_size=batch_size, window=data.window, stride=data.stride,
+                                 placement=placement, method=method)
+  else:
+    from fdio_jax.models.fdio import silence_branch as silenced_copy
+
+    starts = [window_starts(len(s.t), window=data.window, stride=data.stride) for s in sequences]
+    full = predict_windows(model, sequences, starts, batch_size=batch_size, window=data.window)
+    quiet = predict_windows(silenced_copy(model, silence_branch), sequences, starts,
+                            batch_size=batch_size, window=data.window)
+    change = (np.sqrt(np.mean(np.square(np.concatenate(quiet) - np.concatenate(full))))
+              / np.sqrt(np.mean(np.square(np.concatenate(full)))))
+    silenced = {"branch": silence_branch, "output_change_rel": float(change)}
+    results = evaluate_predictions(sequences, quiet, mean_velocity=mean_velocity,
+                                   window=data.window, stride=data.stride, placement=placement,
+                                   method=method)
+    label = f"{label}-without-{silence_branch}"
   results["metrics"].update(split=label, split_list=str(resolved), role=role)
+  if silenced is not None:
+    results["metrics"]["silenced_branch"] = silenced
   outdir = pathlib.Path(workdir) / "eval" / label
   write_report(results, outdir, title=f"{pathlib.Path(workdir).name}: {config.model.name} on "
                f"{fmt} {label} ({role})")

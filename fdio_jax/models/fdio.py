@@ -14,6 +14,7 @@ import jax.numpy as jnp
 from flax import nnx
 
 from fdio_jax import ops
+from fdio_jax.errors import ConfigError
 from fdio_jax.models.base import VelocityModel
 from fdio_jax.models.layers import Conv1d, DepthwiseConv1d, Mlp, make_norm
 from fdio_jax.models.mamba import MambaVisionMixer
@@ -49,9 +50,9 @@ class FDIOConfig:
       output is a product of three linear maps of its input (B, C and x of the scan) scaled by the
       input-dependent step dt, so it grows with the cube of the input's scale; BatchNorm bounds each
       channel's variance over the batch but not any one sample's size, and its outliers reach the
-      scan amplified. Measured (docs/fdio.md, "The Mamba branch's input norm"): without it
-      `fdio_mamba_only` does not learn, its BatchNorm running variances reach 1e6 and the eval-mode
-      forward blows up; with it the Mamba-only model learns as FDIO does.
+      scan amplified. Without it `fdio_mamba_only` does not learn and its eval-mode forward blows
+      up; with it the Mamba-only model learns as FDIO does (docs/fdio.md, "The Mamba branch's
+      input norm", with the commands).
     mlp_ratio: each block is ``x += FDE(norm(x)); x += MLP(norm(x))``, MambaVision's block shape (a
       mixer is always followed by a channel MLP there); hidden = mlp_ratio * width; 0 drops the MLP.
     msc_kernels, se_reduction: MSC's depthwise kernel sizes (the paper's 1, 3, 7) and the SE
@@ -227,3 +228,38 @@ class FDIO(VelocityModel):
       h = self.head_norm(h)
     h = jnp.mean(h, axis=1)  # global average pool over time
     return self.head(self.dropout(h)).astype(jnp.float32)
+
+
+BRANCH_NAMES = ("conv", "mamba")
+
+
+def silence_branch(model: FDIO, branch: str) -> FDIO:
+  """A copy of a (trained) FDIO-family model whose `branch` outputs zeros in every FDE block.
+
+  "conv": MSC's pointwise conv (kernel and bias) is zeroed, so MSC(X_H) = 0; "mamba": the mixer's
+  out_proj (no bias) is zeroed, so Mamba(X_L) = 0. The fusion conv then sees only the other branch,
+  as if the silenced one had learned nothing. `model` is left unchanged. Used to measure how much
+  each branch of a trained FDIO contributes (``fdio evaluate --silence-branch``).
+
+  Raises:
+    ConfigError: `branch` is not in `BRANCH_NAMES`, the model is not of the FDIO family, or it has
+      no such branch (an ablation).
+  """
+  if branch not in BRANCH_NAMES:
+    raise ConfigError(f"branch must be one of {BRANCH_NAMES}, got {branch!r}")
+  if not isinstance(model, FDIO):
+    raise ConfigError(f"only FDIO-family models have branches to silence, got {type(model).__name__}")
+  quiet = nnx.clone(model)
+  layers = []
+  for stage in quiet.stages:
+    for block in stage.layers:
+      part = block.fde.msc if branch == "conv" else block.fde.mixer
+      if part is not None:
+        layers.append(part.pointwise if branch == "conv" else part.out_proj)
+  if not layers:
+    raise ConfigError(f"this model ({quiet.config.branches}) has no {branch} branch")
+  for layer in layers:
+    layer.kernel[...] = jnp.zeros_like(layer.kernel[...])
+    if layer.bias is not None:
+      layer.bias[...] = jnp.zeros_like(layer.bias[...])
+  return quiet
