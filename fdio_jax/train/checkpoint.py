@@ -70,7 +70,13 @@ class Checkpoints:
         meta=ocp.args.JsonSave(meta)), force=True)
 
   def save_best(self, state: TrainState, rng: jax.Array, meta: dict) -> None:
-    self.best.save(int(state.step), args=ocp.args.Composite(
+    step = int(state.step)
+    if step in self.best.all_steps():
+      # A run that fell back past an unreadable checkpoint retrains steps it had already taken;
+      # the best state it saved at this step then belongs to the abandoned attempt: replaced.
+      self.best.wait_until_finished()
+      self.best.delete(step)
+    self.best.save(step, args=ocp.args.Composite(
         state=ocp.args.StandardSave(_saved_tree(state, rng)), meta=ocp.args.JsonSave(meta)),
         force=True)
 

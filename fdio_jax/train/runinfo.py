@@ -67,11 +67,10 @@ def recorded_invocation(workdir: str | os.PathLike, argv: list[str]) -> Iterator
   """Appends this invocation to `workdir`/run.json when the body ends, however it ends.
 
   Only process 0 writes. `argv` is the command line after the program name (``sys.argv[1:]``);
-  it is recorded as ``fdio <argv>``.
+  it is recorded as ``fdio <argv>``. JAX is only asked about processes and devices when the body
+  has ended, since a multi-process body must call `jax.distributed.initialize` before anything
+  touches the backend.
   """
-  if jax.process_index() != 0:
-    yield
-    return
   entry = {"command": shlex.join(["fdio", *argv]), **source_commit(), "started": _now(),
            "python": sys.version.split()[0]}
   start = time.perf_counter()
@@ -83,11 +82,15 @@ def recorded_invocation(workdir: str | os.PathLike, argv: list[str]) -> Iterator
     outcome = f"failed: {type(e).__name__}: {e}"
     raise
   finally:
-    entry.update(finished=_now(), wall_s=round(time.perf_counter() - start, 1), outcome=outcome,
-                 machine=machine())
-    path = pathlib.Path(workdir) / RUN_FILE
-    path.parent.mkdir(parents=True, exist_ok=True)
-    record = json.loads(path.read_text()) if path.exists() else {"invocations": []}
-    record["invocations"].append(entry)
-    record["total_wall_s"] = round(sum(e["wall_s"] for e in record["invocations"]), 1)
-    path.write_text(json.dumps(record, indent=2) + "\n")
+    if jax.process_index() == 0:
+      _append(workdir, {**entry, "finished": _now(), "outcome": outcome, "machine": machine(),
+                        "wall_s": round(time.perf_counter() - start, 1)})
+
+
+def _append(workdir: str | os.PathLike, entry: dict) -> None:
+  path = pathlib.Path(workdir) / RUN_FILE
+  path.parent.mkdir(parents=True, exist_ok=True)
+  record = json.loads(path.read_text()) if path.exists() else {"invocations": []}
+  record["invocations"].append(entry)
+  record["total_wall_s"] = round(sum(e["wall_s"] for e in record["invocations"]), 1)
+  path.write_text(json.dumps(record, indent=2) + "\n")
