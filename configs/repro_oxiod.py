@@ -1,8 +1,10 @@
-"""Reproduction, CPU protocol, OxIOD: the same schedule for every model (issue "Reproduction").
+"""Reproduction, CPU protocol, OxIOD: the same schedule for every model.
 
 Command:   fdio train --config configs/repro_oxiod.py --workdir runs/repro/oxiod/<model>-s<seed> \
                --config.model.name=<model> --config.train.seed=<seed>
            models: fdio, fdio_conv_only, fdio_mamba_only, ronin_resnet18 (paper widths, defaults).
+Hardware:  the project's 2-core CPU: ronin_resnet18 took 27.5 min, an FDIO epoch 8.5-10 min, both
+           with other jobs on the machine (each run's run.json under results/oxiod/).
 Protocol:  Adam at 1e-3 (the paper's 1e-4 needs up to 40 epochs, about 6 h per FDIO run on the
            project's 2-core CPU), PyTorch's ReduceLROnPlateau on validation MSE (factor 0.1,
            patience 2), at most 10 epochs, batch 128, stride 10, RoNIN's augmentations (random yaw,

@@ -9,23 +9,22 @@ Data:      generated on first use into runs/data/repro_synthetic (the same as
            10 walks of 2 minutes, each recorded by a chest-fixed and a freely carried phone
            (20 sequences, about OxIOD's size), split 8:1:1 by walk so that both phones of one walk
            stay in one split; scored on the test split (the validation split picks the checkpoint).
-Protocol:  as configs/repro_oxiod.py (Adam 1e-3, plateau patience 2, <= 10 epochs, batch 128).
+Hardware:  the project's 2-core CPU; every run fits in one working session.
+Protocol:  configs/repro_oxiod.py's, loaded from it (Adam 1e-3, plateau patience 2, <= 10 epochs,
+           batch 128, stride 10, device orientation).
 """
 
-from fdio_jax.train.config import default_config
+import pathlib
+
+from fdio_jax.train.config import load_config
 
 
 def get_config():
-  config = default_config()
+  # The protocol is configs/repro_oxiod.py's, kept in one place; only the data differ.
+  config = load_config(pathlib.Path(__file__).with_name("repro_oxiod.py"))
   config.data.format = "synthetic"
   config.data.root = "runs/data/repro_synthetic"
   config.data.synthetic_walks = 10
   config.data.synthetic_minutes = 2.0
   config.data.synthetic_seed = 0
-  config.optim.lr = 1e-3
-  config.optim.plateau_factor = 0.1
-  config.optim.plateau_patience = 2
-  config.train.epochs = 10
-  config.train.batch_size = 128
-  config.data.stride = 10
   return config

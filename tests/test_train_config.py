@@ -21,6 +21,24 @@ def test_preset_loads_and_documents_its_command(name):
   assert f"fdio train --config configs/{name}.py" in source and "Hardware:" in source
 
 
+@pytest.mark.parametrize("name, fmt", [("repro_oxiod", "oxiod"), ("repro_synthetic", "synthetic"),
+                                       ("paper_oxiod", "oxiod")])
+def test_reproduction_preset_loads_and_documents_its_command(name, fmt):
+  path = CONFIGS / f"{name}.py"
+  assert load_config(path).data.format == fmt
+  source = path.read_text()
+  assert f"fdio train --config configs/{name}.py" in source and "Hardware:" in source
+
+
+def test_the_cpu_protocol_is_the_same_on_both_datasets():
+  oxiod, synthetic = (load_config(CONFIGS / f"repro_{d}.py") for d in ("oxiod", "synthetic"))
+  assert oxiod.optim == synthetic.optim and oxiod.train == synthetic.train
+  assert (oxiod.optim.lr, oxiod.optim.plateau_factor, oxiod.optim.plateau_patience) == (1e-3, 0.1, 2)
+  assert (oxiod.train.epochs, oxiod.train.batch_size, oxiod.data.stride) == (10, 128, 10)
+  paper = load_config(CONFIGS / "paper_oxiod.py")
+  assert (paper.optim.lr, paper.optim.min_lr, paper.train.epochs) == (1e-4, 1e-6, 40)
+
+
 def test_overrides_parse_literals_and_reach_every_section():
   config = apply_overrides(default_config(), [
       "--config.optim.lr=3e-4", "--config.train.epochs=2", "--config.data.rotate=False",
