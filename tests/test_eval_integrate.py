@@ -70,7 +70,7 @@ def test_convergence_order_in_window_stride(method, order):
 
 
 def ronin_reconstruction_reference(vel, t, starts, origin):
-  """RoNIN's reconstruction as REFERENCE.md section 4/5 describes it, in float64 NumPy/SciPy."""
+  """RoNIN's reconstruction (Sachini/ronin source/ronin_resnet.py), in float64 NumPy/SciPy."""
   step = np.mean(t[starts[1:]] - t[starts[:-1]])
   pos = np.concatenate([origin[None], origin + np.cumsum(vel * step, axis=0)])
   pos = np.concatenate([pos, pos[-1:]])

@@ -248,7 +248,8 @@ def silence_branch(model: FDIO, branch: str) -> FDIO:
   if branch not in BRANCH_NAMES:
     raise ConfigError(f"branch must be one of {BRANCH_NAMES}, got {branch!r}")
   if not isinstance(model, FDIO):
-    raise ConfigError(f"only FDIO-family models have branches to silence, got {type(model).__name__}")
+    raise ConfigError(
+        f"only FDIO-family models have branches to silence, got {type(model).__name__}")
   quiet = nnx.clone(model)
   layers = []
   for stage in quiet.stages:

@@ -1,6 +1,7 @@
 """The MambaVision mixer (Hatamizadeh & Kautz, 2024), the Mamba module of FDIO.
 
-Intended form of the public MambaVision mixer (REFERENCE.md section 3): the dt bias is added once
+Intended form of the public MambaVision mixer (docs/fdio.md, "The MambaVision mixer"; public code
+NVlabs/MambaVision): the dt bias is added once
 (inside dt_proj, none passed to the scan), the depthwise convs have their biases, and the dt
 initialisation is kept. The quirks of the public code (dt bias twice, bias-free convs, dt init
 overwritten by a model-wide init) are reproduced only with ``mambavision_quirks=True``, for

@@ -6,7 +6,7 @@ Benchmark, Evaluations, & New Methods", ICRA 2020; public code Sachini/ronin
 ``ResNet1D(6, 2, BasicBlock1D, [2, 2, 2, 2], base_plane=64, output_block=FCOutputModule,
 kernel_size=3, fc_dim=512, in_dim=7, dropout=0.5, trans_planes=128)``).
 
-Architecture (REFERENCE.md section 4), on (b, 200, 6):
+Architecture (from the two source files above), on (b, 200, 6):
   Conv(6->64, k7, s2, p3, no bias) + BN + ReLU + MaxPool(k3, s2, p1)         -> (b, 50, 64)
   BasicBlock x2 per group, planes 64/128/256/512, strides 1/2/2/2            -> (b, 7, 512)
   Conv 1x1 512->128 (no bias) + BN, flatten (128 x 7, PyTorch's channel-major order)

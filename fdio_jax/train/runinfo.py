@@ -1,4 +1,5 @@
-"""`run.json`: how a workdir's run was produced, so that a result copied out of it names its command.
+"""`run.json`: how a workdir's run was produced, so that a result copied out of it names its
+command.
 
 One entry per invocation of `fdio train` on the workdir (a resumed run has several): the command
 line, the source commit of the fdio_jax that ran (and whether its tree had uncommitted changes),

@@ -1,4 +1,4 @@
-"""OxIOD: the official layout ``<group>/<dataN>/syn/imuK.csv`` + ``viK.csv`` (REFERENCE.md section 4).
+"""OxIOD: the official layout ``<group>/<dataN>/syn/imuK.csv`` + ``viK.csv`` (Chen et al., 2018).
 
 Both files have no header and the same number of rows, synchronised row by row at 100 Hz. The time
 column is truncated in circulating copies, so rows are indexed: t = row / 100 s.

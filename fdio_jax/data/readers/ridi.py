@@ -1,4 +1,4 @@
-"""RIDI: one folder per sequence with ``processed/data.csv`` at 200 Hz (REFERENCE.md section 4).
+"""RIDI: one folder per sequence with ``processed/data.csv`` at 200 Hz (Yan et al., ECCV 2018).
 
 Headed CSV; columns used: time (ns), gyro_x..z (rad/s), acce_x..z (m/s^2, gravity included),
 pos_x..z (m), ori_w..z (Tango orientation), rv_w..z (rotation vector). Other columns (a leading

@@ -1,4 +1,4 @@
-"""RNIN-VIO: one folder per sequence with ``SenseINS.csv`` (REFERENCE.md section 4).
+"""RNIN-VIO: one folder per sequence with ``SenseINS.csv`` (public code zju3dv/rnin-vio).
 
 Headed CSV; columns used: ``time`` or ``times`` (s), gyro_x..z (rad/s), acce_x..z (m/s^2, gravity
 included), gt_q_w..z (body -> world), gt_p_x..z (m). RNIN rotates the IMU into the world frame with

@@ -1,4 +1,4 @@
-"""RoNIN: one folder per sequence holding ``data.hdf5`` and ``info.json`` (REFERENCE.md section 4).
+"""RoNIN: one folder per sequence holding ``data.hdf5`` and ``info.json`` (Herath et al., 2020).
 
 Preprocessing as RoNIN's own loader: gyro = synced/gyro_uncalib - imu_init_gyro_bias;
 acc = imu_acce_scale * (synced/acce - imu_acce_bias); orientation = game_rv aligned to the Tango frame
