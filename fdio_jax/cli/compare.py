@@ -1,4 +1,6 @@
-"""`fdio compare W1 W2 ... [--split NAME] [--out DIR]`: several evaluated runs in one table and plots.
+"""`fdio compare W1 W2 ... [--split NAME] [--out DIR]`: several evaluated runs in one table and
+plots; `fdio compare --results DIR [--split NAME] [--out DIR]`: the reproduction table of the run
+folders under DIR, grouped by model over seeds (`fdio_jax.eval.reproduction`).
 
 Reads W/eval/<split>/ as `fdio evaluate` wrote it for each workdir.
 """
@@ -13,7 +15,10 @@ from fdio_jax.errors import FdioError
 
 def register(subparsers) -> None:
   parser = subparsers.add_parser("compare", help="compare evaluated workdirs on one split")
-  parser.add_argument("workdirs", nargs="+", help="workdirs already run through `fdio evaluate`")
+  parser.add_argument("workdirs", nargs="*", help="workdirs already run through `fdio evaluate`")
+  parser.add_argument("--results", default=None,
+                      help="instead of workdirs: a folder of run folders (e.g. results/oxiod) for "
+                      "the reproduction table, models over seeds")
   parser.add_argument("--split", default=None,
                       help="the split folder under W/eval (default: the only one all runs have)")
   parser.add_argument("--out", default=None, help="output folder (default: ./compare_<split>)")
@@ -42,8 +47,26 @@ def _labels(workdirs: list[pathlib.Path], given: list[str] | None) -> list[str]:
   return names if len(set(names)) == len(names) else [str(w) for w in workdirs]
 
 
+def _reproduction(args: argparse.Namespace) -> int:
+  from fdio_jax.eval.reproduction import load_runs, reproduction_table
+
+  table = reproduction_table(load_runs(args.results, args.split or "val"))
+  print(table, end="")
+  if args.out is not None:
+    out = pathlib.Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "reproduction.md").write_text(table)
+    print(f"table in {out / 'reproduction.md'}")
+  return 0
+
+
 def _compare(args: argparse.Namespace) -> int:
   from fdio_jax.eval import compare_runs, load_report
+
+  if (args.results is None) == (not args.workdirs):
+    raise FdioError("give either workdirs or --results DIR")
+  if args.results is not None:
+    return _reproduction(args)
 
   workdirs = [pathlib.Path(w) for w in args.workdirs]
   split = args.split if args.split is not None else _common_split(workdirs)

@@ -1,0 +1,145 @@
+"""The reproduction table: committed runs grouped by model, mean and spread over seeds, beside the
+zero-velocity predictor, FDIO's improvement over RoNIN ResNet and the paper's numbers.
+
+A results folder holds one folder per run, as `fdio train` left its workdir (config.json, run.json,
+eval/<split>/results.json; results/README.md). The model and seed are read from each run's
+config.json, the command and commit from its run.json (first invocation), the scores from
+eval/<split>/results.json (RoNIN convention; docs/evaluation.md defines the alignments).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import pathlib
+from typing import Mapping
+
+import numpy as np
+
+from fdio_jax.errors import FdioError
+
+# (ATE, RTE) in metres on OxIOD from the FDIO paper's table (Zhang et al.): scored after a global
+# alignment of each trajectory, the nearest of our alignments being `rigid`.
+PAPER_OXIOD = {"fdio": (1.568, 0.980), "ronin_resnet18": (3.498, 1.305),
+               "fdio_conv_only": (1.844, 1.020), "fdio_mamba_only": (2.723, 1.167)}
+PAPER = {"oxiod": PAPER_OXIOD}
+# (header, alignment, field, decimals) of the score columns.
+_COLUMNS = (("ATE start (m)", "start", "ate_ronin_m", 3),
+            ("ATE rigid (m)", "rigid", "ate_ronin_m", 3),
+            ("ATE frame (m)", "frame", "ate_ronin_m", 3),
+            ("RTE start (m)", "start", "rte_ronin_m", 3),
+            ("RTE rigid (m)", "rigid", "rte_ronin_m", 3),
+            ("PDE start (%)", "start", "pde", 2),
+            ("heading err start (deg)", "start", "heading_err_deg", 1))
+_BASE, _CHALLENGER = "ronin_resnet18", "fdio"
+
+
+def load_runs(results_dir: str | os.PathLike, split: str = "val") -> list[dict]:
+  """Every run folder under `results_dir` with eval/<split>/results.json, sorted by model and seed.
+
+  Returns:
+    [{"folder", "model", "seed", "dataset", "command", "commit", "metrics"}], metrics being the
+    results.json of the split.
+
+  Raises:
+    FdioError: no run folder has that split evaluated, or a run lacks its config.json.
+  """
+  root = pathlib.Path(results_dir)
+  runs = []
+  for results in sorted(root.glob(f"*/eval/{split}/results.json")):
+    folder = results.parents[2]
+    config_path = folder / "config.json"
+    if not config_path.is_file():
+      raise FdioError(f"{folder}: no config.json beside eval/{split}/results.json")
+    config = json.loads(config_path.read_text())
+    run_path = folder / "run.json"
+    first = json.loads(run_path.read_text())["invocations"][0] if run_path.is_file() else {}
+    runs.append({"folder": folder.name, "model": config["model"]["name"],
+                 "seed": int(config["train"]["seed"]), "dataset": config["data"]["format"],
+                 "command": first.get("command"), "commit": first.get("commit"),
+                 "metrics": json.loads(results.read_text())})
+  if not runs:
+    raise FdioError(f"{root}: no <run>/eval/{split}/results.json")
+  return sorted(runs, key=lambda r: (r["model"], r["seed"]))
+
+
+def _value(mean: Mapping, alignment: str, field: str) -> float:
+  """The score, NaN where absent; PDE (a fraction in results.json) in %."""
+  value = (mean.get(alignment) or {}).get(field)
+  if value is None:
+    return np.nan
+  return 100 * float(value) if field == "pde" else float(value)
+
+
+def _nanmean(values: list[float]) -> float:
+  """Mean of the present values; NaN (without numpy's empty-slice warning) where none is."""
+  values = np.asarray(values, float)
+  return float(np.mean(values[~np.isnan(values)])) if np.any(~np.isnan(values)) else np.nan
+
+
+def _mean_spread(values: list[float], decimals: int) -> str:
+  values = np.asarray(values, float)
+  if np.all(np.isnan(values)):
+    return "n/a"
+  text = f"{np.nanmean(values):.{decimals}f}"
+  if np.sum(~np.isnan(values)) > 1:
+    # Half the range: with two seeds, the distance of either from their mean.
+    text += f" ± {(np.nanmax(values) - np.nanmin(values)) / 2:.{decimals}f}"
+  return text
+
+
+def model_means(runs: list[dict]) -> dict[str, dict[tuple[str, str], float]]:
+  """{model: {(alignment, field): mean over its seeds}} for the score columns."""
+  out: dict[str, dict[tuple[str, str], float]] = {}
+  for model in dict.fromkeys(r["model"] for r in runs):
+    mine = [r["metrics"]["mean"] for r in runs if r["model"] == model]
+    out[model] = {(a, f): _nanmean([_value(m, a, f) for m in mine]) for _, a, f, _ in _COLUMNS}
+  return out
+
+
+def reproduction_table(runs: list[dict]) -> str:
+  """The markdown table of `load_runs`' runs: a row per model (mean ± half-range over seeds), the
+  zero-velocity predictor, FDIO's improvement over RoNIN ResNet, the paper's numbers where the
+  dataset has them, and each run's command and commit."""
+  datasets = sorted({r["dataset"] for r in runs})
+  if len(datasets) != 1:
+    raise FdioError(f"runs of several datasets in one table: {datasets}")
+  dataset = datasets[0]
+  first = runs[0]["metrics"]
+  header = ["model", "seeds", *[c[0] for c in _COLUMNS], "ATE start / zero"]
+  lines = [f"Dataset {dataset}, split {first.get('split', '?')} ({first.get('role', 'other')}), "
+           f"orientation {first['orientation']}, {first['num_sequences']} sequences; mean ± half "
+           "the range over seeds; RoNIN convention.", "",
+           "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+  for model in dict.fromkeys(r["model"] for r in runs):
+    mine = [r for r in runs if r["model"] == model]
+    means = [r["metrics"]["mean"] for r in mine]
+    ratios = [m.get("ate_ratio_to_zero", {}).get("start") for m in means]
+    lines.append("| " + " | ".join([
+        model, ", ".join(str(r["seed"]) for r in mine),
+        *[_mean_spread([_value(m, a, f) for m in means], d) for _, a, f, d in _COLUMNS],
+        _mean_spread([np.nan if v is None else v for v in ratios], 2)]) + " |")
+  zero = first["mean"]["baselines"]["zero_velocity"]
+  lines.append("| zero velocity (stands still) | | " + " | ".join(
+      _mean_spread([_value(zero, a, f)], d) for _, a, f, d in _COLUMNS) + " | 1.00 |")
+  means = model_means(runs)
+  if _BASE in means and _CHALLENGER in means:
+    gains = [100 * (means[_BASE][(a, f)] - means[_CHALLENGER][(a, f)]) / means[_BASE][(a, f)]
+             for _, a, f, _ in _COLUMNS]
+    lines.append("| FDIO vs RoNIN ResNet (% lower) | | " + " | ".join(
+        "n/a" if np.isnan(g) else f"{g:+.0f} %" for g in gains) + " | |")
+  paper = PAPER.get(dataset)
+  if paper:
+    lines += ["", f"The paper's {dataset} numbers (after a global alignment; nearest here: rigid):",
+              "", "| model | paper ATE (m) | paper RTE (m) | ours ATE rigid (m) | ours RTE rigid "
+              "(m) |", "|---|---|---|---|---|"]
+    for model, (ate, rte) in paper.items():
+      ours = means.get(model)
+      cells = (["n/a", "n/a"] if ours is None else
+               [f"{ours[('rigid', 'ate_ronin_m')]:.3f}", f"{ours[('rigid', 'rte_ronin_m')]:.3f}"])
+      lines.append(f"| {model} | {ate:.3f} | {rte:.3f} | {cells[0]} | {cells[1]} |")
+  lines += ["", "Runs:", ""]
+  for r in runs:
+    commit = (r["commit"] or "unknown")[:7]
+    lines.append(f"- `{r['folder']}` (commit {commit}): `{r['command'] or 'not recorded'}`")
+  return "\n".join(lines) + "\n"

@@ -1,0 +1,71 @@
+"""The reproduction table (`fdio compare --results DIR`): runs grouped by model over seeds."""
+
+import json
+
+import numpy as np
+import pytest
+
+from fdio_jax.cli import main as fdio_main
+from fdio_jax.data import window_starts, window_targets
+from fdio_jax.eval import evaluate_predictions, write_report
+from fdio_jax.eval.reproduction import load_runs, reproduction_table
+from fdio_jax.train.config import default_config, save_config
+from test_eval_report import MEAN_VELOCITY, synthetic_sequences
+
+# Each run predicts the true window velocities (features' frame) scaled by this gain: the runs
+# differ, seeds of one model differ a little, and every score is a real one of the evaluator.
+RUNS = {("fdio", 0): 0.9, ("fdio", 1): 0.8, ("ronin_resnet18", 0): 0.5}
+
+
+@pytest.fixture(scope="module")
+def results_dir(tmp_path_factory):
+  root = tmp_path_factory.mktemp("results")
+  seqs = synthetic_sequences()
+  truth = [window_targets(s, window_starts(len(s.t)), track=s.frame_position) for s in seqs]
+  for (model, seed), gain in RUNS.items():
+    folder = root / f"{model}-s{seed}"
+    config = default_config()
+    config.model.name, config.train.seed, config.data.format = model, seed, "oxiod"
+    folder.mkdir()
+    save_config(config, folder / "config.json")
+    (folder / "run.json").write_text(json.dumps({"invocations": [
+        {"command": f"fdio train --config.model.name={model} --config.train.seed={seed}",
+         "commit": "0123456789abcdef0123456789abcdef01234567"}]}))
+    results = evaluate_predictions(seqs, [gain * v for v in truth], mean_velocity=MEAN_VELOCITY)
+    results["metrics"].update(split="val", role="selection")
+    write_report(results, folder / "eval" / "val", title=folder.name)
+  return root
+
+
+def row(table: str, label: str) -> list[str]:
+  line = next(l for l in table.splitlines() if l.startswith(f"| {label} |"))
+  return [c.strip() for c in line.strip("|").split("|")]
+
+
+def test_models_are_averaged_over_their_seeds(results_dir):
+  runs = load_runs(results_dir)
+  assert [(r["model"], r["seed"]) for r in runs] == sorted(RUNS)
+  table = reproduction_table(runs)
+  ate = {(r["model"], r["seed"]): r["metrics"]["mean"]["start"]["ate_ronin_m"] for r in runs}
+  a, b = ate[("fdio", 0)], ate[("fdio", 1)]
+  assert a != b
+  cells = row(table, "fdio")
+  assert cells[1] == "0, 1"
+  assert cells[2] == f"{(a + b) / 2:.3f} ± {abs(a - b) / 2:.3f}"
+  assert row(table, "ronin_resnet18")[2] == f"{ate[('ronin_resnet18', 0)]:.3f}"  # one seed: no spread
+  gain = 100 * (ate[("ronin_resnet18", 0)] - (a + b) / 2) / ate[("ronin_resnet18", 0)]
+  assert row(table, "FDIO vs RoNIN ResNet (% lower)")[2] == f"{gain:+.0f} %"
+  zero = runs[0]["metrics"]["mean"]["baselines"]["zero_velocity"]["start"]["ate_ronin_m"]
+  assert row(table, "zero velocity (stands still)")[2] == f"{zero:.3f}"
+  # The paper's OxIOD numbers beside ours, and every run's command and commit.
+  assert "| ronin_resnet18 | 3.498 | 1.305 |" in table
+  assert "`fdio-s1` (commit 0123456): `fdio train --config.model.name=fdio" in table
+
+
+def test_compare_cli_writes_the_table_and_refuses_mixed_arguments(results_dir, tmp_path, capsys):
+  assert fdio_main(["compare", "--results", str(results_dir), "--out", str(tmp_path)]) == 0
+  assert (tmp_path / "reproduction.md").read_text() in capsys.readouterr().out
+  assert fdio_main(["compare"]) == 2
+  assert "either workdirs or --results" in capsys.readouterr().err
+  assert fdio_main(["compare", "--results", str(tmp_path / "none")]) == 2
+  assert "no <run>/eval/val/results.json" in capsys.readouterr().err
