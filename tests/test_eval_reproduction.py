@@ -28,6 +28,9 @@ def results_dir(tmp_path_factory):
     config.model.name, config.train.seed, config.data.format = model, seed, "oxiod"
     folder.mkdir()
     save_config(config, folder / "config.json")
+    (folder / "metrics.jsonl").write_text("".join(
+        json.dumps({"type": "epoch", "epoch": e, "val_mse": gain / (e + 1)}) + "\n"
+        for e in range(3)))
     (folder / "run.json").write_text(json.dumps({"invocations": [
         {"command": f"fdio train --config.model.name={model} --config.train.seed={seed}",
          "commit": "0123456789abcdef0123456789abcdef01234567"}]}))
@@ -45,6 +48,7 @@ def row(table: str, label: str) -> list[str]:
 def test_models_are_averaged_over_their_seeds(results_dir):
   runs = load_runs(results_dir)
   assert [(r["model"], r["seed"]) for r in runs] == sorted(RUNS)
+  assert runs[0]["val_mse"] == [(0, 0.9), (1, 0.45), (2, 0.3)]
   table = reproduction_table(runs)
   ate = {(r["model"], r["seed"]): r["metrics"]["mean"]["start"]["ate_ronin_m"] for r in runs}
   a, b = ate[("fdio", 0)], ate[("fdio", 1)]
@@ -65,6 +69,7 @@ def test_models_are_averaged_over_their_seeds(results_dir):
 def test_compare_cli_writes_the_table_and_refuses_mixed_arguments(results_dir, tmp_path, capsys):
   assert fdio_main(["compare", "--results", str(results_dir), "--out", str(tmp_path)]) == 0
   assert (tmp_path / "reproduction.md").read_text() in capsys.readouterr().out
+  assert (tmp_path / "val_mse.png").stat().st_size > 1000
   assert fdio_main(["compare"]) == 2
   assert "either workdirs or --results" in capsys.readouterr().err
   assert fdio_main(["compare", "--results", str(tmp_path / "none")]) == 2

@@ -48,15 +48,17 @@ def _labels(workdirs: list[pathlib.Path], given: list[str] | None) -> list[str]:
 
 
 def _reproduction(args: argparse.Namespace) -> int:
-  from fdio_jax.eval.reproduction import load_runs, reproduction_table
+  from fdio_jax.eval.reproduction import load_runs, plot_validation_curves, reproduction_table
 
-  table = reproduction_table(load_runs(args.results, args.split or "val"))
+  runs = load_runs(args.results, args.split or "val")
+  table = reproduction_table(runs)
   print(table, end="")
   if args.out is not None:
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "reproduction.md").write_text(table)
-    print(f"table in {out / 'reproduction.md'}")
+    plot_validation_curves(out / "val_mse.png", runs)
+    print(f"table and validation curves in {out}")
   return 0
 
 

@@ -136,7 +136,7 @@ def markdown_table(metrics: Mapping, title: str) -> str:
   return "\n".join(lines) + "\n"
 
 
-def _save(fig: Figure, path: pathlib.Path) -> None:
+def save_figure(fig: Figure, path: pathlib.Path) -> None:
   fig.savefig(path, dpi=120, bbox_inches="tight")
 
 
@@ -153,7 +153,7 @@ def plot_trajectory(path: pathlib.Path, name: str, gt: np.ndarray,
   ax.set_aspect("equal", adjustable="datalim")
   ax.grid(alpha=0.3)
   ax.legend(loc="best", fontsize="small")
-  _save(fig, path)
+  save_figure(fig, path)
 
 
 def plot_cdf(path: pathlib.Path, values: Mapping[str, np.ndarray], xlabel: str, title: str) -> None:
@@ -168,7 +168,7 @@ def plot_cdf(path: pathlib.Path, values: Mapping[str, np.ndarray], xlabel: str, 
   ax.set_xlim(left=0)
   ax.grid(alpha=0.3)
   ax.legend(loc="lower right", fontsize="small")
-  _save(fig, path)
+  save_figure(fig, path)
 
 
 def plot_box(path: pathlib.Path, values: Mapping[str, np.ndarray], ylabel: str, title: str) -> None:
@@ -179,7 +179,7 @@ def plot_box(path: pathlib.Path, values: Mapping[str, np.ndarray], ylabel: str, 
   ax.boxplot(data, tick_labels=list(values))
   ax.set(ylabel=ylabel, title=title)
   ax.grid(alpha=0.3, axis="y")
-  _save(fig, path)
+  save_figure(fig, path)
 
 
 def _summary_figures(outdir: pathlib.Path, runs: Mapping[str, Mapping]) -> None:

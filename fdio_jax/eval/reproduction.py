@@ -17,6 +17,7 @@ from typing import Mapping
 import numpy as np
 
 from fdio_jax.errors import FdioError
+from fdio_jax.eval.report import save_figure
 
 # (ATE, RTE) in metres on OxIOD from the FDIO paper's table (Zhang et al.): scored after a global
 # alignment of each trajectory, the nearest of our alignments being `rigid`.
@@ -38,8 +39,9 @@ def load_runs(results_dir: str | os.PathLike, split: str = "val") -> list[dict]:
   """Every run folder under `results_dir` with eval/<split>/results.json, sorted by model and seed.
 
   Returns:
-    [{"folder", "model", "seed", "dataset", "command", "commit", "metrics"}], metrics being the
-    results.json of the split.
+    [{"folder", "model", "seed", "dataset", "command", "commit", "metrics", "val_mse"}], metrics
+    being the results.json of the split and val_mse the [(epoch, validation MSE (m/s)^2)] of
+    metrics.jsonl (empty without one).
 
   Raises:
     FdioError: no run folder has that split evaluated, or a run lacks its config.json.
@@ -54,10 +56,14 @@ def load_runs(results_dir: str | os.PathLike, split: str = "val") -> list[dict]:
     config = json.loads(config_path.read_text())
     run_path = folder / "run.json"
     first = json.loads(run_path.read_text())["invocations"][0] if run_path.is_file() else {}
+    log = folder / "metrics.jsonl"
+    epochs = ([row for row in map(json.loads, log.read_text().splitlines())
+               if row.get("type") == "epoch"] if log.is_file() else [])
     runs.append({"folder": folder.name, "model": config["model"]["name"],
                  "seed": int(config["train"]["seed"]), "dataset": config["data"]["format"],
                  "command": first.get("command"), "commit": first.get("commit"),
-                 "metrics": json.loads(results.read_text())})
+                 "metrics": json.loads(results.read_text()),
+                 "val_mse": [(row["epoch"], row["val_mse"]) for row in epochs]})
   if not runs:
     raise FdioError(f"{root}: no <run>/eval/{split}/results.json")
   return sorted(runs, key=lambda r: (r["model"], r["seed"]))
@@ -143,3 +149,20 @@ def reproduction_table(runs: list[dict]) -> str:
     commit = (r["commit"] or "unknown")[:7]
     lines.append(f"- `{r['folder']}` (commit {commit}): `{r['command'] or 'not recorded'}`")
   return "\n".join(lines) + "\n"
+
+
+def plot_validation_curves(path: str | os.PathLike, runs: list[dict]) -> None:
+  """Validation MSE ((m/s)^2, log scale) against epoch, one line per run of `load_runs`."""
+  from matplotlib.figure import Figure
+
+  fig = Figure(figsize=(6.4, 4.2))
+  ax = fig.add_subplot()
+  for r in runs:
+    if r["val_mse"]:
+      epochs, mse = zip(*r["val_mse"])
+      ax.plot(epochs, mse, marker="o", ms=3, lw=1.2, label=r["folder"])
+  ax.set(xlabel="epoch", ylabel="validation MSE ((m/s)$^2$)", yscale="log",
+         title="validation (selection) MSE per epoch")
+  ax.grid(alpha=0.3, which="both")
+  ax.legend(loc="best", fontsize="small")
+  save_figure(fig, pathlib.Path(path))
