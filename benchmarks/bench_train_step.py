@@ -106,12 +106,12 @@ class _JaxModel:
     import jax.numpy as jnp
 
     # The jitted eval-mode forward that evaluation runs (`predict_windows` uses it per batch).
-    from fdio_jax.eval.evaluate import _forward_fn
+    from fdio_jax.eval.evaluate import eval_forward
     from fdio_jax.train.config import OptimConfig
     from fdio_jax.train.step import build_steps, init_state, make_mesh
 
     self.s = s
-    self.forward = _forward_fn(model)
+    self.forward = eval_forward(model)
     self.x_infer, self.x_one = jnp.asarray(data["x_infer"]), jnp.asarray(data["x_one"])
     self.first = {}
     out = []

@@ -69,8 +69,9 @@ _WINDOW_MULTIPLE = 512
 _BUCKETS = 4
 
 
-def _forward_fn(model: nnx.Module):
-  """A jitted `x (b, window, 6) -> (b, 2) float32` of the model in eval mode; `model` is untouched."""
+def eval_forward(model: nnx.Module):
+  """A jitted `x (b, window, 6) -> (b, 2) float32` m/s of the model in eval mode (running
+  statistics, no dropout); `model` is untouched. What evaluation and the inference benchmarks run."""
   # merge() builds new module objects, so switching them to eval mode leaves the caller's in train.
   graphdef, state = nnx.split(model)
   eval_model = nnx.merge(graphdef, state)
@@ -87,7 +88,7 @@ def _forward_fn(model: nnx.Module):
 def predict_windows(model: nnx.Module, sequences: Sequence, starts: Sequence[np.ndarray], *,
                     batch_size: int = 1024, window: int = 200) -> list[np.ndarray]:
   """The model's velocity for every window: one (W_i, 2) float32 array (m/s) per sequence."""
-  forward = _forward_fn(model)
+  forward = eval_forward(model)
   index = np.concatenate([np.stack([np.full(len(s), i), s], axis=1)
                           for i, s in enumerate(starts)]).astype(np.int64)
   offsets = np.arange(window)
