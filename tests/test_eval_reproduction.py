@@ -28,7 +28,11 @@ def results_dir(tmp_path_factory):
     config.model.name, config.train.seed, config.data.format = model, seed, "oxiod"
     folder.mkdir()
     save_config(config, folder / "config.json")
+    groups = ({"grad_norm_conv_branch": gain / 10, "grad_norm_mamba_branch": gain}
+              if model == "fdio" else {})
     (folder / "metrics.jsonl").write_text("".join(
+        json.dumps({"type": "train", "epoch": e, "step": e * 3 + k, "grad_norm": gain + k,
+                    **groups}) + "\n" for e in range(3) for k in range(3)) + "".join(
         json.dumps({"type": "epoch", "epoch": e, "val_mse": gain / (e + 1)}) + "\n"
         for e in range(3)))
     (folder / "run.json").write_text(json.dumps({"invocations": [
@@ -49,6 +53,10 @@ def test_models_are_averaged_over_their_seeds(results_dir):
   runs = load_runs(results_dir)
   assert [(r["model"], r["seed"]) for r in runs] == sorted(RUNS)
   assert runs[0]["val_mse"] == [(0, 0.9), (1, 0.45), (2, 0.3)]
+  # Medians over each epoch's steps (gain + 0, 1, 2): gain + 1; FDIO's branch groups beside.
+  assert runs[0]["grad_norms"][1] == pytest.approx(
+      {"grad_norm": 1.9, "grad_norm_conv_branch": 0.09, "grad_norm_mamba_branch": 0.9})
+  assert runs[2]["grad_norms"][0] == pytest.approx({"grad_norm": 1.5})
   table = reproduction_table(runs)
   ate = {(r["model"], r["seed"]): r["metrics"]["mean"]["start"]["ate_ronin_m"] for r in runs}
   a, b = ate[("fdio", 0)], ate[("fdio", 1)]
@@ -64,6 +72,9 @@ def test_models_are_averaged_over_their_seeds(results_dir):
   # The paper's OxIOD numbers beside ours, and every run's command and commit.
   assert "| ronin_resnet18 | 3.498 | 1.305 |" in table
   assert "`fdio-s1` (commit 0123456): `fdio train --config.model.name=fdio" in table
+  assert "| epoch | grad_norm | grad_norm_conv_branch | grad_norm_mamba_branch |" in table
+  assert "| 2 | 1.8000 | 0.0800 | 0.8000 |" in table  # fdio-s1, epoch 2
+  assert "`ronin_resnet18-s0`: median gradient norm" not in table  # no groups logged
 
 
 def test_compare_cli_writes_the_table_and_refuses_mixed_arguments(results_dir, tmp_path, capsys):

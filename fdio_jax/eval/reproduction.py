@@ -39,9 +39,10 @@ def load_runs(results_dir: str | os.PathLike, split: str = "val") -> list[dict]:
   """Every run folder under `results_dir` with eval/<split>/results.json, sorted by model and seed.
 
   Returns:
-    [{"folder", "model", "seed", "dataset", "command", "commit", "metrics", "val_mse"}], metrics
-    being the results.json of the split and val_mse the [(epoch, validation MSE (m/s)^2)] of
-    metrics.jsonl (empty without one).
+    [{"folder", "model", "seed", "dataset", "command", "commit", "metrics", "val_mse",
+    "grad_norms"}], metrics being the results.json of the split, val_mse the [(epoch, validation
+    MSE (m/s)^2)] of metrics.jsonl and grad_norms its {epoch: {"grad_norm" or
+    "grad_norm_<group>": median over the epoch's logged steps}} (empty without metrics.jsonl).
 
   Raises:
     FdioError: no run folder has that split evaluated, or a run lacks its config.json.
@@ -57,16 +58,43 @@ def load_runs(results_dir: str | os.PathLike, split: str = "val") -> list[dict]:
     run_path = folder / "run.json"
     first = json.loads(run_path.read_text())["invocations"][0] if run_path.is_file() else {}
     log = folder / "metrics.jsonl"
-    epochs = ([row for row in map(json.loads, log.read_text().splitlines())
-               if row.get("type") == "epoch"] if log.is_file() else [])
+    rows = list(map(json.loads, log.read_text().splitlines())) if log.is_file() else []
+    epochs = [row for row in rows if row.get("type") == "epoch"]
     runs.append({"folder": folder.name, "model": config["model"]["name"],
                  "seed": int(config["train"]["seed"]), "dataset": config["data"]["format"],
                  "command": first.get("command"), "commit": first.get("commit"),
                  "metrics": json.loads(results.read_text()),
-                 "val_mse": [(row["epoch"], row["val_mse"]) for row in epochs]})
+                 "val_mse": [(row["epoch"], row["val_mse"]) for row in epochs],
+                 "grad_norms": _median_grad_norms([r for r in rows if r.get("type") == "train"])})
   if not runs:
     raise FdioError(f"{root}: no <run>/eval/{split}/results.json")
   return sorted(runs, key=lambda r: (r["model"], r["seed"]))
+
+
+def _median_grad_norms(train_rows: list[dict]) -> dict[int, dict[str, float]]:
+  out: dict[int, dict[str, float]] = {}
+  for epoch in sorted({r["epoch"] for r in train_rows}):
+    mine = [r for r in train_rows if r["epoch"] == epoch]
+    keys = sorted({k for r in mine for k in r if k.startswith("grad_norm")})
+    out[epoch] = {k: float(np.median([r[k] for r in mine if k in r])) for k in keys}
+  return out
+
+
+def gradient_table(runs: list[dict]) -> str:
+  """Markdown: per run with gradient groups (FDIO's branches), the median gradient norm of each
+  group and of the whole model per epoch; empty when no run logged groups."""
+  lines = []
+  for r in runs:
+    groups = sorted({k for norms in r["grad_norms"].values() for k in norms if k != "grad_norm"})
+    if not groups:
+      continue
+    header = ["epoch", "grad_norm", *groups]
+    lines += ["", f"`{r['folder']}`: median gradient norm per epoch, whole model and per group", "",
+              "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for epoch, norms in r["grad_norms"].items():
+      lines.append("| " + " | ".join([str(epoch), *[f"{norms[k]:.4f}" if k in norms else "n/a"
+                                                     for k in header[1:]]]) + " |")
+  return "\n".join(lines) + "\n" if lines else ""
 
 
 def _value(mean: Mapping, alignment: str, field: str) -> float:
@@ -144,6 +172,9 @@ def reproduction_table(runs: list[dict]) -> str:
       cells = (["n/a", "n/a"] if ours is None else
                [f"{ours[('rigid', 'ate_ronin_m')]:.3f}", f"{ours[('rigid', 'rte_ronin_m')]:.3f}"])
       lines.append(f"| {model} | {ate:.3f} | {rte:.3f} | {cells[0]} | {cells[1]} |")
+  gradients = gradient_table(runs)
+  if gradients:
+    lines.append(gradients.rstrip("\n"))
   lines += ["", "Runs:", ""]
   for r in runs:
     commit = (r["commit"] or "unknown")[:7]
