@@ -190,3 +190,15 @@ def test_two_processes_agree_with_one(tmp_path, data_root):
   for a, b in zip(jax.tree.leaves(latest_tree(tmp_path / "two")[1]["params"]),
                   jax.tree.leaves(latest_tree(tmp_path / "one")[1]["params"])):
     np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
+
+
+def test_evaluate_with_a_silenced_branch_writes_its_own_report(uninterrupted, capsys):
+  from fdio_jax.cli import main as fdio_main
+
+  assert fdio_main(["evaluate", "--workdir", str(uninterrupted), "--silence-branch", "mamba"]) == 0
+  assert "without the mamba branch the window velocities change by" in capsys.readouterr().out
+  quiet = json.loads((uninterrupted / "eval" / "val-without-mamba" / "results.json").read_text())
+  full = json.loads((uninterrupted / "eval" / "val" / "results.json").read_text())
+  assert quiet["silenced_branch"]["branch"] == "mamba"
+  assert quiet["silenced_branch"]["output_change_rel"] > 0
+  assert quiet["mean"]["start"]["ate_ronin_m"] != full["mean"]["start"]["ate_ronin_m"]
