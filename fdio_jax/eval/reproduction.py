@@ -112,13 +112,15 @@ def _nanmean(values: list[float]) -> float:
 
 
 def _mean_spread(values: list[float], decimals: int) -> str:
-  values = np.asarray(values, float)
-  if np.all(np.isnan(values)):
+  """The mean ± half the range of the present values (the mean alone for one, n/a for none)."""
+  present = np.asarray(values, float)
+  present = present[~np.isnan(present)]
+  if not len(present):
     return "n/a"
-  text = f"{np.nanmean(values):.{decimals}f}"
-  if np.sum(~np.isnan(values)) > 1:
+  text = f"{np.mean(present):.{decimals}f}"
+  if len(present) > 1:
     # Half the range: with two seeds, the distance of either from their mean.
-    text += f" ± {(np.nanmax(values) - np.nanmin(values)) / 2:.{decimals}f}"
+    text += f" ± {(present.max() - present.min()) / 2:.{decimals}f}"
   return text
 
 
