@@ -1,7 +1,8 @@
 """grain pipelines: shuffled, augmented training batches and ordered evaluation batches.
 
-Shape legend: B = batch (this process's share), T = window (200 samples = 1 s at 200 Hz),
-6 = [gyro_world xyz rad/s, acc_world xyz m/s^2] in the attitude frame (z up); targets (B, 2) m/s.
+Axis names and array aliases: `fdio_jax.array_types` (B = batch, this process's share). Inputs
+are (B, T, 6) [gyro_world xyz rad/s, acc_world xyz m/s^2] in the attitude frame (z up); targets
+(B, 2) m/s.
 
 Training (`train_dataset`): a `grain.MapDataset` over the global (sequence, start) index, shuffled
 per epoch by grain from the seed (``shuffle(seed).repeat(epochs)``: epoch e uses a permutation

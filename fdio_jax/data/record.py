@@ -1,8 +1,9 @@
 """One IMU sequence as every reader returns it, validated when built, and the shared resampler.
 
-Shape legend: N = samples of the sequence (200 Hz after `resample`). Frames: "body" is the IMU's
-axes; "world" is a z-up, gravity-aligned frame whose yaw is the orientation source's own. Quaternions
-are (w, x, y, z) and rotate body -> world: v_world = q (0, v_body) q*.
+Axis names and array aliases: `fdio_jax.array_types` (N = samples, 200 Hz after `resample`).
+Frames: "body" is the IMU's axes; "world" is a z-up, gravity-aligned frame whose yaw is the
+orientation source's own. Quaternions are (w, x, y, z) and rotate body -> world:
+v_world = q (0, v_body) q*.
 """
 
 from __future__ import annotations
