@@ -108,7 +108,8 @@ class _JaxModel:
     # The jitted eval-mode forward that evaluation runs (`predict_windows` uses it per batch).
     from fdio_jax.eval.evaluate import eval_forward
     from fdio_jax.train.config import OptimConfig
-    from fdio_jax.train.step import build_steps, init_state, make_mesh
+    from fdio_jax.train.state import init_state
+    from fdio_jax.train.step import build_steps, make_mesh
 
     self.s = s
     self.forward = eval_forward(model)

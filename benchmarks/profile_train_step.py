@@ -37,7 +37,8 @@ from timing import cpu_name
 
 from fdio_jax.models import build_model
 from fdio_jax.train.config import OptimConfig
-from fdio_jax.train.step import build_steps, init_state, make_mesh
+from fdio_jax.train.state import init_state
+from fdio_jax.train.step import build_steps, make_mesh
 
 FAMILIES = ("scan", "depthwise convs", "dense (matmuls, convs)", "normalisation", "rest")
 _ENTRY = re.compile(r"^ENTRY ")

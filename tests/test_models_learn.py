@@ -16,10 +16,11 @@ import numpy as np
 import pytest
 
 from fdio_jax.data import ensure_synthetic, load_sequences, pipeline, prepare
-from fdio_jax.eval.workdir import mean_window_velocity
+from fdio_jax.train.workdir import mean_window_velocity
 from fdio_jax.models import MODEL_NAMES, build_model
 from fdio_jax.train.config import OptimConfig
-from fdio_jax.train.step import build_steps, init_state, make_mesh
+from fdio_jax.train.state import init_state
+from fdio_jax.train.step import build_steps, make_mesh
 
 FDIO_SMALL = {"widths": (16, 32, 64, 128)}  # the quickstart's widths
 # Narrow variants (full width is tested elsewhere); the same schedule for every model.

@@ -11,7 +11,8 @@ import pytest
 from fdio_jax.data import pipeline, prepare
 from fdio_jax.models import build_model
 from fdio_jax.train.config import OptimConfig
-from fdio_jax.train.step import build_steps, effective_lr, init_state, make_mesh
+from fdio_jax.train.state import effective_lr, init_state
+from fdio_jax.train.step import build_steps, make_mesh
 
 from train_helpers import TINY_MODEL
 

@@ -1,4 +1,4 @@
-"""`fdio evaluate` end to end on a real (tiny) training workdir: checkpoint -> report files."""
+"""A real (tiny) training workdir evaluated end to end (`fdio evaluate`): checkpoint -> report files."""
 
 import json
 import math
@@ -8,15 +8,15 @@ import pytest
 
 from fdio_jax.cli import main as fdio_main
 from fdio_jax.data import window_starts, window_targets
-from fdio_jax.eval import METRIC_FIELDS, evaluate_workdir, load_report
-from fdio_jax.eval.workdir import load_mean_velocity
+from fdio_jax.eval import METRIC_FIELDS, load_report
+from fdio_jax.train.config import read_config
+from fdio_jax.train.loop import train_and_evaluate
+from fdio_jax.train.workdir import evaluate_workdir, load_mean_velocity, load_split
 from train_helpers import PRESET, tiny_config
 
 
 @pytest.fixture(scope="module")
 def workdir(tmp_path_factory):
-  from fdio_jax.train.loop import train_and_evaluate
-
   base = tmp_path_factory.mktemp("eval_workdir")
   run = base / "run"
   train_and_evaluate(tiny_config(base / "data"), run)
@@ -28,11 +28,8 @@ def test_training_evaluates_selection_and_test_splits(workdir):
     metrics = json.loads((workdir / "eval" / split / "results.json").read_text())
     assert metrics["split"] == split and metrics["role"] == role and metrics["orientation"] == "device"
   # The mean-velocity predictor's constant: every training window's target, averaged.
-  from fdio_jax.train.loop import load_split
-  from fdio_jax.train.config import read_config
-
   config = read_config(workdir / "config.json")
-  train = load_split(config, config.data.train_split)
+  train = load_split(config, "train")
   expected = np.concatenate([window_targets(s, window_starts(len(s.t))) for s in train]).mean(0)
   np.testing.assert_allclose(load_mean_velocity(config, workdir), expected, rtol=1e-5)
 

@@ -35,7 +35,7 @@ def register(subparsers) -> None:
 
 def _evaluate(args: argparse.Namespace) -> int:
   # Heavy imports (JAX, the model zoo, orbax) only when the subcommand runs.
-  from fdio_jax.eval import evaluate_workdir
+  from fdio_jax.train.workdir import evaluate_workdir
   from fdio_jax.eval.report import summary_line
 
   workdir = pathlib.Path(args.workdir)

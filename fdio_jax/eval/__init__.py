@@ -4,9 +4,9 @@ Layers: `integrate`, `metrics` and `align` are pure JAX kernels for one sequence
 padded batches with masks); `batch` pads a split (in buckets of similar length) and runs them in two
 jitted calls per batch; `evaluate` runs a model over every window of a split and scores it beside
 the trivial predictors; `floor` scores the true velocities (the best any network could do);
-`report` writes results.json, a markdown table and the figures; `workdir` does all of it for a
-training workdir's best checkpoint (`fdio evaluate`, end of training). docs/evaluation.md says
-what each alignment and orientation source means.
+`report` writes results.json, a markdown table and the figures. Nothing here imports the trainer:
+`fdio_jax.train.workdir` runs all of it for a training workdir's best checkpoint (`fdio evaluate`,
+end of training). docs/evaluation.md says what each alignment and orientation source means.
 """
 
 from fdio_jax.eval.align import ALIGNMENTS, align_frame, align_rigid, align_start
@@ -20,7 +20,6 @@ from fdio_jax.eval.integrate import (
 from fdio_jax.eval.metrics import (
     CONVENTIONS, ate, pde, rte, trajectory_metrics, trajectory_metrics_batch, umeyama_2d)
 from fdio_jax.eval.report import compare_runs, load_report, write_report
-from fdio_jax.eval.workdir import evaluate_model_on_split, evaluate_workdir, split_label
 
 __all__ = [
     "ALIGNMENTS",
@@ -35,10 +34,8 @@ __all__ = [
     "ate",
     "compare_runs",
     "evaluate_batch",
-    "evaluate_model_on_split",
     "evaluate_predictions",
     "evaluate_sequences",
-    "evaluate_workdir",
     "integrate_velocities",
     "integrate_velocities_batch",
     "length_buckets",
@@ -49,7 +46,6 @@ __all__ = [
     "rte",
     "score_velocities",
     "sequence_floors",
-    "split_label",
     "trajectory_metrics",
     "trajectory_metrics_batch",
     "umeyama_2d",

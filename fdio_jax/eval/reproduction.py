@@ -15,6 +15,7 @@ import pathlib
 from typing import Mapping
 
 import numpy as np
+from matplotlib.figure import Figure
 
 from fdio_jax.errors import FdioError
 from fdio_jax.eval.report import save_figure
@@ -186,8 +187,6 @@ def reproduction_table(runs: list[dict]) -> str:
 
 def plot_validation_curves(path: str | os.PathLike, runs: list[dict]) -> None:
   """Validation MSE ((m/s)^2, log scale) against epoch, one line per run of `load_runs`."""
-  from matplotlib.figure import Figure
-
   fig = Figure(figsize=(6.4, 4.2))
   ax = fig.add_subplot()
   for r in runs:

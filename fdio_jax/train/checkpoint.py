@@ -22,7 +22,8 @@ import orbax.checkpoint as ocp
 from flax import nnx
 
 from fdio_jax.errors import FdioError
-from fdio_jax.train.step import TrainState
+from fdio_jax.train.config import read_config
+from fdio_jax.train.state import TrainState, build_experiment_model, init_state
 
 log = logging.getLogger(__name__)
 
@@ -157,10 +158,6 @@ def restore_best(workdir: str | os.PathLike):
   Raises:
     FdioError: no config.json or no best checkpoint in `workdir`.
   """
-  from fdio_jax.train.config import read_config
-  from fdio_jax.train.loop import build_experiment_model
-  from fdio_jax.train.step import init_state
-
   workdir = pathlib.Path(workdir).resolve()
   if not (workdir / "config.json").is_file():
     raise FdioError(f"{workdir}: no config.json; is this a training workdir?")

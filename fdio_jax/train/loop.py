@@ -9,46 +9,39 @@ split (`fdio_jax.eval`: ATE, RTE, PDE, figures) into ``WORKDIR/eval/<split>/``.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import math
 import pathlib
 import sys
 import time
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.experimental import multihost_utils
+from tqdm import tqdm
 
 from fdio_jax import data as fdio_data
 from fdio_jax.data import pipeline
 from fdio_jax.data.readers import check_orientation_source
 from fdio_jax.errors import ConfigError, FdioError
+from fdio_jax.eval.report import summary_line
 from fdio_jax.train import distributed
 from fdio_jax.train.checkpoint import Checkpoints
 from fdio_jax.train.config import ExperimentConfig, from_dict, read_config, save_config
-from fdio_jax.train.step import build_steps, effective_lr, init_state, make_mesh
-from fdio_jax.eval.report import summary_line
-from fdio_jax.eval.workdir import mean_window_velocity, save_mean_velocity
+from fdio_jax.train.state import TrainState, build_experiment_model, effective_lr, init_state
+from fdio_jax.train.step import StepFns, build_steps, make_mesh
+from fdio_jax.train.workdir import (
+    evaluate_model_on_split, load_split, mean_window_velocity, missing_sequences, save_mean_velocity)
 
 log = logging.getLogger(__name__)
 
 
 class NonFiniteLoss(FdioError):
   """Training produced a non-finite loss or gradient; the last good checkpoint is intact."""
-
-
-def build_experiment_model(config: ExperimentConfig):
-  from fdio_jax.models import build_model
-
-  return build_model(config.model.name, seed=config.train.seed, **config.model.options)
-
-
-def load_split(config: ExperimentConfig, split: str) -> list[fdio_data.PreparedSequence]:
-  data = config.data
-  return [fdio_data.prepare(r, orientation=data.orientation)
-          for r in fdio_data.load_sequences(data.root, data.format, split)]
 
 
 def _prepare_data_root(config: ExperimentConfig) -> None:
@@ -84,8 +77,6 @@ class _Log:
     self.file = open(workdir / "metrics.jsonl", "a") if self.active else None
     self.bar = None
     if self.active and sys.stderr.isatty():
-      from tqdm import tqdm
-
       self.bar = tqdm(total=total_steps, initial=initial_step, unit="step", dynamic_ncols=True)
 
   def record(self, row: dict) -> None:
@@ -135,15 +126,27 @@ def _check_batch_sizes(config: ExperimentConfig) -> None:
                         "devices (the batch is split evenly over the data axis)")
 
 
-def train_and_evaluate(config: ExperimentConfig, workdir: str | pathlib.Path) -> dict:
-  """Trains `config` in `workdir` (resuming whatever is there), then evaluates the best state.
+@dataclasses.dataclass
+class _Run:
+  """What `_set_up` builds for a run and its epochs advance: the compiled steps, the data, the
+  checkpoints, and the state that changes (`state`, `rng`, `meta`)."""
 
-  Returns:
-    {"epochs": epochs done, "best_val_mse": ..., "best_epoch": ..., "stopped": reason,
-     "eval": mean metrics of the final evaluation (None on processes other than 0)}.
-  """
+  config: ExperimentConfig
+  workdir: pathlib.Path
+  fns: StepFns
+  ckpt: Checkpoints
+  data_iter: Any
+  val_seqs: list
+  steps_per_epoch: int
+  state: TrainState
+  rng: jax.Array
+  meta: dict
+
+
+def _set_up(config: ExperimentConfig, workdir: pathlib.Path) -> _Run:
+  """Checks the config, saves it, loads the data, builds the steps and restores the latest
+  checkpoint if the workdir has one."""
   distributed.initialize(config.distributed)
-  workdir = pathlib.Path(workdir)
   is_main = jax.process_index() == 0
   if is_main:
     workdir.mkdir(parents=True, exist_ok=True)
@@ -152,8 +155,8 @@ def train_and_evaluate(config: ExperimentConfig, workdir: str | pathlib.Path) ->
   _check_batch_sizes(config)
   check_orientation_source(config.data.format, config.data.orientation)
   _prepare_data_root(config)
-  train_seqs = load_split(config, config.data.train_split)
-  val_seqs = load_split(config, config.data.val_split)
+  train_seqs = load_split(config, "train")
+  val_seqs = load_split(config, "val")
   if is_main:
     save_mean_velocity(workdir, mean_window_velocity(train_seqs, window=config.data.window,
                                                      stride=config.data.stride))
@@ -185,74 +188,106 @@ def train_and_evaluate(config: ExperimentConfig, workdir: str | pathlib.Path) ->
     if is_main:
       print(f"resuming {workdir} from step {int(state.step)} (epoch {meta['epoch']})", flush=True)
   state, rng = fns.replicate((state, rng))
+  return _Run(config=config, workdir=workdir, fns=fns, ckpt=ckpt, data_iter=data_iter,
+              val_seqs=val_seqs, steps_per_epoch=steps_per_epoch, state=state, rng=rng, meta=meta)
 
-  out = _Log(workdir, tc.epochs * steps_per_epoch, int(state.step))
-  try:
-    while meta["stopped"] is None:
-      epoch = meta["epoch"]
-      epoch_start = time.perf_counter()
-      window_start, windows = time.perf_counter(), 0
-      for step in range(int(state.step), (epoch + 1) * steps_per_epoch):
-        batch = fns.shard_batch(next(data_iter))
-        state, metrics = fns.train_step(state, batch, rng)
-        if not bool(metrics["finite"]):
-          ckpt.wait()
-          raise NonFiniteLoss(
-              f"non-finite loss or gradient at step {step} (epoch {epoch}): loss "
-              f"{float(metrics['loss'])}, gradient norm {float(metrics['grad_norm'])}; the update "
-              f"was not applied and the last good checkpoint in {workdir / 'checkpoints'} is "
-              "intact. Check the data (`fdio data check`) or lower optim.lr.")
-        windows += tc.batch_size
-        done = step + 1
-        if done % tc.log_every == 0 or done % steps_per_epoch == 0:
-          rate = windows / (time.perf_counter() - window_start)
-          row = {"type": "train", "step": done, "epoch": epoch, "windows_per_s": rate,
-                 **{k: float(v) for k, v in metrics.items() if k != "finite"}}
-          out.record(row)
-          out.progress(done - (out.bar.n if out.bar else 0),
-                       f"loss {row['loss']:.4f} lr {row['lr']:.1e} {rate:,.0f} win/s")
-          if out.bar is None:
-            out.line(f"step {done}/{tc.epochs * steps_per_epoch} epoch {epoch} "
-                     f"loss {row['loss']:.5f} grad_norm {row['grad_norm']:.3f} "
-                     f"lr {row['lr']:.1e} {rate:,.0f} windows/s")
-          window_start, windows = time.perf_counter(), 0
-        if done % tc.checkpoint_every == 0 and done % steps_per_epoch:
-          ckpt.save(state, rng, data_iter, meta)
 
-      val_mse = _validate(fns, state, val_seqs, config)
-      improved = val_mse < meta["best_val_mse"]
-      state = fns.apply_plateau(state, jnp.asarray(val_mse, jnp.float32))
-      lr = float(effective_lr(state))
-      meta = dict(meta, epoch=epoch + 1)
-      if improved:
-        meta.update(best_val_mse=val_mse, best_epoch=epoch)
-      if lr <= config.optim.min_lr * (1 + 1e-3):
-        meta["stopped"] = f"learning rate reached {lr:.1e} <= min_lr {config.optim.min_lr:.1e}"
-      elif epoch + 1 >= tc.epochs:
-        meta["stopped"] = f"{tc.epochs} epochs done"
-      if improved:
-        ckpt.save_best(state, rng, meta)
-      ckpt.save(state, rng, data_iter, meta)
-      row = {"type": "epoch", "epoch": epoch, "step": int(state.step), "val_mse": val_mse,
-             "lr": lr, "best_val_mse": meta["best_val_mse"], "best_epoch": meta["best_epoch"],
-             "epoch_time_s": time.perf_counter() - epoch_start}
+def _train_epoch(run: _Run, out: _Log) -> None:
+  """The train steps left in the current epoch, logged every `log_every` steps and at its end,
+  with a checkpoint every `checkpoint_every` steps inside it.
+
+  Raises:
+    NonFiniteLoss: a step's loss or gradient was not finite (its update was not applied).
+  """
+  tc, fns, epoch = run.config.train, run.fns, run.meta["epoch"]
+  total = tc.epochs * run.steps_per_epoch
+  window_start, windows = time.perf_counter(), 0
+  for step in range(int(run.state.step), (epoch + 1) * run.steps_per_epoch):
+    batch = fns.shard_batch(next(run.data_iter))
+    run.state, metrics = fns.train_step(run.state, batch, run.rng)
+    if not bool(metrics["finite"]):
+      run.ckpt.wait()
+      raise NonFiniteLoss(
+          f"non-finite loss or gradient at step {step} (epoch {epoch}): loss "
+          f"{float(metrics['loss'])}, gradient norm {float(metrics['grad_norm'])}; the update "
+          f"was not applied and the last good checkpoint in {run.workdir / 'checkpoints'} is "
+          "intact. Check the data (`fdio data check`) or lower optim.lr.")
+    windows += tc.batch_size
+    done = step + 1
+    if done % tc.log_every == 0 or done % run.steps_per_epoch == 0:
+      rate = windows / (time.perf_counter() - window_start)
+      row = {"type": "train", "step": done, "epoch": epoch, "windows_per_s": rate,
+             **{k: float(v) for k, v in metrics.items() if k != "finite"}}
       out.record(row)
-      out.line(f"epoch {epoch}: val MSE {val_mse:.5f} (best {meta['best_val_mse']:.5f} at epoch "
-               f"{meta['best_epoch']}), lr {lr:.1e}, {row['epoch_time_s']:.1f} s")
-    ckpt.wait()
+      out.progress(done - (out.bar.n if out.bar else 0),
+                   f"loss {row['loss']:.4f} lr {row['lr']:.1e} {rate:,.0f} win/s")
+      if out.bar is None:
+        out.line(f"step {done}/{total} epoch {epoch} "
+                 f"loss {row['loss']:.5f} grad_norm {row['grad_norm']:.3f} "
+                 f"lr {row['lr']:.1e} {rate:,.0f} windows/s")
+      window_start, windows = time.perf_counter(), 0
+    if done % tc.checkpoint_every == 0 and done % run.steps_per_epoch:
+      run.ckpt.save(run.state, run.rng, run.data_iter, run.meta)
+
+
+def _end_epoch(run: _Run, out: _Log, epoch_start: float) -> None:
+  """Validation, one plateau update of the learning rate, the stopping rule, the checkpoints (the
+  best kept apart when validation improved) and the epoch's log row, whose time runs from
+  `epoch_start` (`time.perf_counter`) through validation and the checkpoint saves."""
+  config, epoch = run.config, run.meta["epoch"]
+  val_mse = _validate(run.fns, run.state, run.val_seqs, config)
+  improved = val_mse < run.meta["best_val_mse"]
+  run.state = run.fns.apply_plateau(run.state, jnp.asarray(val_mse, jnp.float32))
+  lr = float(effective_lr(run.state))
+  meta = dict(run.meta, epoch=epoch + 1)
+  if improved:
+    meta.update(best_val_mse=val_mse, best_epoch=epoch)
+  if lr <= config.optim.min_lr * (1 + 1e-3):
+    meta["stopped"] = f"learning rate reached {lr:.1e} <= min_lr {config.optim.min_lr:.1e}"
+  elif epoch + 1 >= config.train.epochs:
+    meta["stopped"] = f"{config.train.epochs} epochs done"
+  run.meta = meta
+  if improved:
+    run.ckpt.save_best(run.state, run.rng, meta)
+  run.ckpt.save(run.state, run.rng, run.data_iter, meta)
+  row = {"type": "epoch", "epoch": epoch, "step": int(run.state.step), "val_mse": val_mse,
+         "lr": lr, "best_val_mse": meta["best_val_mse"], "best_epoch": meta["best_epoch"],
+         "epoch_time_s": time.perf_counter() - epoch_start}
+  out.record(row)
+  out.line(f"epoch {epoch}: val MSE {val_mse:.5f} (best {meta['best_val_mse']:.5f} at epoch "
+           f"{meta['best_epoch']}), lr {lr:.1e}, {row['epoch_time_s']:.1f} s")
+
+
+def train_and_evaluate(config: ExperimentConfig, workdir: str | pathlib.Path) -> dict:
+  """Trains `config` in `workdir` (resuming whatever is there), then evaluates the best state.
+
+  Returns:
+    {"epochs": epochs done, "best_val_mse": ..., "best_epoch": ..., "stopped": reason,
+     "eval": mean metrics of the final evaluation (None on processes other than 0)}.
+  """
+  run = _set_up(config, pathlib.Path(workdir))
+  is_main = jax.process_index() == 0
+  out = _Log(run.workdir, config.train.epochs * run.steps_per_epoch, int(run.state.step))
+  try:
+    while run.meta["stopped"] is None:
+      epoch_start = time.perf_counter()
+      _train_epoch(run, out)
+      _end_epoch(run, out, epoch_start)
+    run.ckpt.wait()
     # Every process restores the best state together (orbax coordinates multi-process reads);
     # each then holds a local copy, and process 0 evaluates it.
-    best = ckpt.restore_best_state(state, fns.replicated)
+    best = run.ckpt.restore_best_state(run.state, run.fns.replicated)
   finally:
     out.close()
-    ckpt.close()
+    run.ckpt.close()
+  meta = run.meta
   if is_main:
     print(f"training stopped: {meta['stopped']}", flush=True)
   summary = {"epochs": meta["epoch"], "best_val_mse": meta["best_val_mse"],
              "best_epoch": meta["best_epoch"], "stopped": meta["stopped"], "eval": None}
   if is_main:
-    summary["eval"] = final_evaluation(config, workdir, fns.eval_model(best))
-  if num_proc > 1:
+    summary["eval"] = final_evaluation(config, run.workdir, run.fns.eval_model(best))
+  if jax.process_count() > 1:
     multihost_utils.sync_global_devices("fdio_final_evaluation")
   return summary
 
@@ -264,9 +299,6 @@ def final_evaluation(config: ExperimentConfig, workdir: pathlib.Path, model) -> 
   Returns:
     {"selection": mean metrics on validation, "test": mean metrics on test or None}.
   """
-  from fdio_jax.eval import evaluate_model_on_split
-  from fdio_jax.eval.workdir import missing_sequences
-
   data, ev = config.data, config.eval
   out = {"selection": None, "test": None}
   for role, split in (("selection", "val"), ("test", "test")):

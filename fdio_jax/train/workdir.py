@@ -1,5 +1,5 @@
-"""A training workdir's best checkpoint evaluated on a split: what `fdio evaluate` and the end of
-training both run."""
+"""What a training workdir holds beside its checkpoints, and its best checkpoint evaluated on a
+split: what `fdio evaluate` and the end of training both run."""
 
 from __future__ import annotations
 
@@ -14,6 +14,8 @@ from fdio_jax.data import load_sequences, prepare, sequence_names, window_starts
 from fdio_jax.data.readers import reader
 from fdio_jax.eval.evaluate import evaluate_predictions, evaluate_sequences, predict_windows
 from fdio_jax.eval.report import write_report
+from fdio_jax.models.fdio import silence_branch as silenced_copy
+from fdio_jax.train.checkpoint import restore_best
 
 # The mean training-window velocity (the "mean_velocity" predictor), cached in the workdir so that
 # `fdio evaluate` need not read the training split again.
@@ -40,6 +42,24 @@ def save_mean_velocity(workdir: str | os.PathLike, velocity: np.ndarray) -> None
       json.dumps({"mean_velocity_mps": [float(v) for v in velocity]}) + "\n")
 
 
+def resolve_split(config, split: str) -> str:
+  """The split a role names ("train", "val", "test": the config's splits of that role); any other
+  name or list file is returned as it is."""
+  data = config.data
+  return {"train": data.train_split, "val": data.val_split, "test": data.test_split}.get(split, split)
+
+
+def load_split(config, split: str, *, root: str | None = None, fmt: str | None = None) -> list:
+  """The `PreparedSequence`s of a split (as `resolve_split`), in the run's orientation source.
+
+  root, fmt: dataset root and reader format; default the config's.
+  """
+  data = config.data
+  return [prepare(r, orientation=data.orientation)
+          for r in load_sequences(data.root if root is None else root,
+                                  data.format if fmt is None else fmt, resolve_split(config, split))]
+
+
 def load_mean_velocity(config, workdir: str | os.PathLike) -> np.ndarray:
   """The run's mean training-window velocity (2,) m/s: from the workdir, or computed once from the
   training split (and saved) for a workdir that predates the file."""
@@ -47,9 +67,8 @@ def load_mean_velocity(config, workdir: str | os.PathLike) -> np.ndarray:
   if path.is_file():
     return np.asarray(json.loads(path.read_text())["mean_velocity_mps"], np.float64)
   data = config.data
-  train = [prepare(r, orientation=data.orientation)
-           for r in load_sequences(data.root, data.format, data.train_split)]
-  velocity = mean_window_velocity(train, window=data.window, stride=data.stride)
+  velocity = mean_window_velocity(load_split(config, "train"), window=data.window,
+                                  stride=data.stride)
   save_mean_velocity(workdir, velocity)
   return velocity
 
@@ -64,8 +83,7 @@ def split_role(config, split: str) -> str:
   """"selection" for the split that picked the checkpoint (validation), "test" for the test
   split, "other" for anything else (`ROLES`)."""
   data = config.data
-  resolved = {"train": data.train_split, "val": data.val_split, "test": data.test_split}.get(
-      split, split)
+  resolved = resolve_split(config, split)
   if resolved == data.val_split:
     return "selection"
   return "test" if resolved == data.test_split else "other"
@@ -88,9 +106,6 @@ def evaluate_workdir(workdir: str | os.PathLike, *, root: str | None = None,
   Returns:
     (`evaluate_sequences`' results, the report folder WORKDIR/eval/<split label>).
   """
-  # Checkpoints belong to the training package, which imports the evaluation: imported on use.
-  from fdio_jax.train.checkpoint import restore_best
-
   model, config = restore_best(workdir)
   return evaluate_model_on_split(model, config, workdir, root=root, fmt=fmt, split=split,
                                  batch_size=batch_size, placement=placement, method=method,
@@ -126,11 +141,9 @@ def evaluate_model_on_split(model, config, workdir: str | os.PathLike, *, root: 
   fmt = data.format if fmt is None else fmt
   split = "val" if split is None else split
   role = split_role(config, split)
-  resolved = {"train": data.train_split, "val": data.val_split, "test": data.test_split}.get(
-      split, split)
+  resolved = resolve_split(config, split)
   label = split_label(resolved)
-  sequences = [prepare(r, orientation=data.orientation)
-               for r in load_sequences(root, fmt, resolved)]
+  sequences = load_split(config, split, root=root, fmt=fmt)
   mean_velocity = load_mean_velocity(config, workdir)
   silenced = None
   if silence_branch is None:
@@ -138,8 +151,6 @@ def evaluate_model_on_split(model, config, workdir: str | os.PathLike, *, root: 
                                  batch_size=batch_size, window=data.window, stride=data.stride,
                                  placement=placement, method=method)
   else:
-    from fdio_jax.models.fdio import silence_branch as silenced_copy
-
     starts = [window_starts(len(s.t), window=data.window, stride=data.stride) for s in sequences]
     full = predict_windows(model, sequences, starts, batch_size=batch_size, window=data.window)
     quiet = predict_windows(silenced_copy(model, silence_branch), sequences, starts,
