@@ -1,22 +1,23 @@
 """The package's one shape vocabulary: dimension names, array aliases and the test-time checker.
 
-Dimension names, as jaxtyping spells them in the aliases below (and as the docstrings name axes):
+Dimension names, as jaxtyping spells them in the aliases below, and the letters the docstrings use
+for the same axes:
 
-  ==========  ===  ==========================================================================
-  name        was  meaning
-  ==========  ===  ==========================================================================
-  batch       B    leading batch axis: windows of a training or inference batch (this
-                   process's share), or sequences of a padded evaluation batch
-  samples     N    samples of one sequence, 200 Hz (5 ms apart) after `data.resample`
-  windows     W    windows of one sequence, one every `stride` samples (10: 20 Hz, 50 ms)
-  window_len  T    samples in one window (200 = 1 s)
-  time        t/l  steps along the time axis of a feature map inside a model: window_len at
-                   the input, fewer after a strided layer; the selective scan's length l
-  channels    c/d  feature channels, channels-last (Mamba's d in the selective scan)
-  kernel      k    taps of a 1D filter
-  hidden      r    squeeze-excitation bottleneck width
-  state       n    state size per channel of the selective scan
-  ==========  ===  ==========================================================================
+  ==========  ======  ========================================================================
+  name        letter  meaning
+  ==========  ======  ========================================================================
+  batch       B       leading batch axis: windows of a training or inference batch (this
+                      process's share), or sequences of a padded evaluation batch
+  samples     N       samples of one sequence, 200 Hz (5 ms apart) after `data.record.resample`
+  windows     W       windows of one sequence, one every `stride` samples (10: 20 Hz, 50 ms)
+  window_len  T       samples in one window (200 = 1 s)
+  time        t (l)   steps along the time axis of a feature map inside a model: T at the
+                      input, fewer after a strided layer (l: the selective scan's length)
+  channels    c (d)   feature channels, channels-last (d: Mamba's name in the selective scan)
+  kernel      k       taps of a 1D filter
+  hidden      r       squeeze-excitation bottleneck width
+  state       n       state size per channel of the selective scan
+  ==========  ======  ========================================================================
 
 Fixed sizes: 2 = horizontal (x, y), in m for positions and m/s for velocities; 3 = (x, y, z);
 4 = a quaternion (w, x, y, z); 6 = IMU channels [gyro xyz rad/s, acc xyz m/s^2]. ``*batch`` is
@@ -51,8 +52,8 @@ __all__ = [
     "Features", "FilterKernel", "ImuSamples", "ImuWindows", "Position", "Quaternions",
     "Rotation2D", "Scalar", "ScanInputs", "ScanProjections", "ScanState", "ScanStates",
     "SampleMask", "StateMatrix", "Timestamps", "Track", "Vectors3", "Velocities",
-    "WindowVelocities", "Yaw", "typecheck_enabled", "typed", "Bool", "Float", "Int", "Real",
-    "Shaped",
+    "SampleColumn", "WindowVelocities", "Yaw", "typecheck_enabled", "typed", "unchecked", "Bool",
+    "Float", "Int", "Real", "Shaped",
 ]
 
 TYPECHECK_ENV = "FDIO_JAX_TYPECHECK"
@@ -105,6 +106,8 @@ Timestamps = Real[AnyArray, "samples"]
 """(samples,) timestamps, s, non-decreasing."""
 Track = Float[AnyArray, "samples 2"]
 """(samples, 2) horizontal positions of one trajectory, m (frame stated where used)."""
+SampleColumn = Float[AnyArray, "samples"]
+"""(samples,) one float per sample of one sequence (an x or y column of a track, m)."""
 SampleMask = Bool[AnyArray, "samples"]
 """(samples,) True on the real samples of a padded trajectory (leading, padding at the end)."""
 WindowVelocities = Float[AnyArray, "windows 2"]
@@ -150,4 +153,15 @@ def typed(fn: F) -> F:
     return fn
   import beartype  # test dependency only (pyproject's "test" extra)
   from jaxtyping import jaxtyped
-  return jaxtyped(fn, typechecker=beartype.beartype)
+  checked = jaxtyped(fn, typechecker=beartype.beartype)
+  checked._fdio_unchecked = fn
+  return checked
+
+
+def unchecked(fn: Callable) -> Callable:
+  """The function that `typed` wrapped (itself where checking is off): what users' runs call.
+
+  For tests of a kernel's own argument errors (its ValueErrors), which the checker would
+  otherwise pre-empt with a `jaxtyping.TypeCheckError`.
+  """
+  return getattr(fn, "_fdio_unchecked", fn)

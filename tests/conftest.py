@@ -1,7 +1,8 @@
 """Test-wide JAX hardening (as diffrax/equinox do) and shared fixtures.
 
 Four fake CPU devices are made available so that sharded code is really sharded in tests; code that
-does not ask for a mesh runs on the first device as usual.
+does not ask for a mesh runs on the first device as usual. Runtime shape checking of the annotated
+kernels (`fdio_jax.array_types.typed`) is switched on for the whole suite.
 """
 
 import os
@@ -11,6 +12,9 @@ import pytest
 
 # Must happen before JAX initialises its backends.
 os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=4")
+# Must happen before anything imports fdio_jax: `fdio_jax.array_types.typed` then checks the
+# annotated kernels' shapes and dtypes (jaxtyping + beartype) in every test, and only in tests.
+os.environ["FDIO_JAX_TYPECHECK"] = "1"
 
 import jax  # noqa: E402
 
