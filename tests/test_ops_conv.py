@@ -1,9 +1,13 @@
 """Depthwise convs, squeeze-excitation and the Laplacian split against direct NumPy sums."""
 
+import functools
+
+import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from absl.testing import parameterized
 
 from fdio_jax.ops import (depthwise_conv1d, laplacian_split, multiscale_depthwise_conv1d,
                           squeeze_excitation)
@@ -20,20 +24,24 @@ def reference_depthwise(x, kernel, bias, stride, left, right):
   return out + (0 if bias is None else bias)
 
 
-@pytest.mark.parametrize("k,stride,padding,expected_pad",
-                         [(1, 1, "same", (0, 0)), (3, 1, "same", (1, 1)), (7, 1, "same", (3, 3)),
-                          (4, 1, "same", (1, 2)), (5, 2, "same", (2, 2)), (3, 2, "valid", (0, 0)),
-                          (5, 3, (1, 4), (1, 4))])
-def test_depthwise_conv_matches_direct_sum(k, stride, padding, expected_pad):
-  rng = np.random.default_rng(k * 10 + stride)
-  x = rng.normal(size=(2, 23, 5)).astype(np.float32)
-  kernel = rng.normal(size=(k, 5)).astype(np.float32)
-  bias = rng.normal(size=(5,)).astype(np.float32)
-  out = depthwise_conv1d(x, kernel, bias, stride=stride, padding=padding)
-  np.testing.assert_allclose(out, reference_depthwise(x, kernel, bias, stride, *expected_pad),
-                             atol=1e-5)
-  np.testing.assert_allclose(depthwise_conv1d(x[1], kernel, bias, stride=stride, padding=padding),
-                             out[1], atol=1e-6)
+class DepthwiseConvTest(chex.TestCase):
+  """Each case eagerly and under jit (the padding and stride are static)."""
+
+  @chex.variants(with_jit=True, without_jit=True)
+  @parameterized.parameters(
+      (1, 1, "same", (0, 0)), (3, 1, "same", (1, 1)), (7, 1, "same", (3, 3)),
+      (4, 1, "same", (1, 2)), (5, 2, "same", (2, 2)), (3, 2, "valid", (0, 0)),
+      (5, 3, (1, 4), (1, 4)))
+  def test_depthwise_conv_matches_direct_sum(self, k, stride, padding, expected_pad):
+    rng = np.random.default_rng(k * 10 + stride)
+    x = rng.normal(size=(2, 23, 5)).astype(np.float32)
+    kernel = rng.normal(size=(k, 5)).astype(np.float32)
+    bias = rng.normal(size=(5,)).astype(np.float32)
+    conv = self.variant(functools.partial(depthwise_conv1d, stride=stride, padding=padding))
+    out = conv(x, kernel, bias)
+    chex.assert_trees_all_close(out, reference_depthwise(x, kernel, bias, stride, *expected_pad),
+                                rtol=1e-7, atol=1e-5)
+    chex.assert_trees_all_close(conv(x[1], kernel, bias), out[1], rtol=1e-7, atol=1e-6)
 
 
 def test_multiscale_concatenates_each_scale():
@@ -42,10 +50,9 @@ def test_multiscale_concatenates_each_scale():
   kernels = [rng.normal(size=(k, 4)).astype(np.float32) for k in (1, 3, 7)]
   out = multiscale_depthwise_conv1d(x, kernels)
   assert out.shape == (3, 40, 12)
-  for i, kern in enumerate(kernels):
-    k = kern.shape[0]
-    np.testing.assert_allclose(out[..., 4 * i:4 * (i + 1)],
-                               reference_depthwise(x, kern, None, 1, k // 2, k // 2), atol=1e-5)
+  expected = [reference_depthwise(x, kern, None, 1, len(kern) // 2, len(kern) // 2)
+              for kern in kernels]
+  chex.assert_trees_all_close(jnp.split(out, 3, axis=-1), expected, rtol=1e-7, atol=1e-5)
 
 
 def test_squeeze_excitation_gates_channels_by_temporal_mean():
@@ -59,18 +66,20 @@ def test_squeeze_excitation_gates_channels_by_temporal_mean():
   np.testing.assert_allclose(out, x * gate[:, None, :], atol=1e-5)
 
 
-@pytest.mark.parametrize("t", [200, 201, 17, 4, 1])
-def test_laplacian_split(t):
-  rng = np.random.default_rng(t)
-  x = rng.normal(size=(2, t, 3)).astype(np.float32)
-  low, high = laplacian_split(x)
-  assert low.shape == high.shape == x.shape
-  np.testing.assert_allclose(low + high, x, atol=1e-6)
-  # The low band is, for sample j, the zero-padded 5-point mean around 2 * (j // 2).
-  xp = np.pad(x.astype(np.float64), ((0, 0), (2, 2), (0, 0)))
-  for j in range(t):
-    centre = 2 * (j // 2)
-    np.testing.assert_allclose(low[:, j], xp[:, centre:centre + 5].mean(1), atol=1e-5)
+class LaplacianSplitTest(chex.TestCase):
+
+  @chex.variants(with_jit=True, without_jit=True)
+  @parameterized.parameters(200, 201, 17, 4, 1)
+  def test_laplacian_split(self, t):
+    rng = np.random.default_rng(t)
+    x = rng.normal(size=(2, t, 3)).astype(np.float32)
+    low, high = self.variant(laplacian_split)(x)
+    assert low.shape == high.shape == x.shape
+    chex.assert_trees_all_close(low + high, x, rtol=1e-7, atol=1e-6)
+    # The low band is, for sample j, the zero-padded 5-point mean around 2 * (j // 2).
+    xp = np.pad(x.astype(np.float64), ((0, 0), (2, 2), (0, 0)))
+    expected = np.stack([xp[:, 2 * (j // 2):2 * (j // 2) + 5].mean(1) for j in range(t)], axis=1)
+    chex.assert_trees_all_close(low, expected, rtol=1e-7, atol=1e-5)
 
 
 def test_laplacian_interior_is_five_point_mean_constant_on_pairs():

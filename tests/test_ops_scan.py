@@ -1,12 +1,17 @@
 """selective_scan: every form against a float64 NumPy loop, and gradients across forms."""
 
+import functools
 import itertools
 
+import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from absl.testing import parameterized
+from jaxtyping import TypeCheckError
 
+from fdio_jax.array_types import unchecked
 from fdio_jax.ops import SCAN_IMPLS, selective_scan
 
 B_, L, D_, N = 2, 200, 16, 8
@@ -68,16 +73,19 @@ def test_matches_float64_reference(impl, chunk, with_d, with_z, with_bias, softp
                         delta_bias=opt["delta_bias"], delta_softplus=softplus,
                         return_last_state=True, impl=impl, chunk_size=chunk or 32)
   assert y.dtype == jnp.float32 and h.shape == (B_, D_, N)
-  np.testing.assert_allclose(y, y_ref, atol=1e-5, rtol=0)
-  np.testing.assert_allclose(h, h_ref, atol=1e-5, rtol=0)
+  chex.assert_trees_all_close((y, h), (y_ref, h_ref), rtol=0, atol=1e-5)
 
 
-def test_unbatched_equals_batched():
-  x = random_inputs(1)
-  y = selective_scan(x["u"], x["delta"], x["A"], x["B"], x["C"], x["D"], delta_softplus=True)
-  y0 = selective_scan(x["u"][0], x["delta"][0], x["A"], x["B"][0], x["C"][0], x["D"],
-                      delta_softplus=True)
-  np.testing.assert_allclose(y0, y[0], atol=1e-6)
+class UnbatchedTest(chex.TestCase):
+
+  @chex.variants(with_jit=True, without_jit=True)
+  @parameterized.parameters(*SCAN_IMPLS)
+  def test_unbatched_equals_batched(self, impl):
+    x = random_inputs(1)
+    scan = self.variant(functools.partial(selective_scan, delta_softplus=True, impl=impl))
+    y = scan(x["u"], x["delta"], x["A"], x["B"], x["C"], x["D"])
+    y0 = scan(x["u"][0], x["delta"][0], x["A"], x["B"][0], x["C"][0], x["D"])
+    chex.assert_trees_all_close(y0, y[0], rtol=1e-7, atol=1e-6)
 
 
 @pytest.mark.parametrize("impl", SCAN_IMPLS)
@@ -109,10 +117,12 @@ def test_gradients_agree_between_impls():
   grads = {(impl, c): jax.grad(loss)(args, impl, c)
            for impl, c in [("sequential", 32), ("associative", 32), ("chunked", 37)]}
   ref = grads[("sequential", 32)]
-  for key, g in grads.items():
-    for name, a, b in zip(names, g, ref):
-      scale = np.abs(np.asarray(b)).max()
-      np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-4 * scale, err_msg=f"{key} d/d{name}")
+  # Divided by each reference gradient's largest entry, so that one atol is 1e-4 of that scale.
+  scale = [np.abs(np.asarray(b, np.float64)).max() for b in ref]
+  per_name = lambda g: {f"d/d{n}": np.asarray(a, np.float64) / s
+                        for n, a, s in zip(names, g, scale)}
+  chex.assert_trees_all_close({key: per_name(g) for key, g in grads.items()},
+                              {key: per_name(ref) for key in grads}, rtol=1e-4, atol=1e-4)
 
 
 def test_sequential_backward_matches_autodiff_through_the_last_state():
@@ -131,16 +141,24 @@ def test_sequential_backward_matches_autodiff_through_the_last_state():
   args = tuple(jnp.asarray(x[k]) for k in names)
   got = jax.jit(jax.grad(loss), static_argnums=1)(args, "sequential")
   expected = jax.grad(loss)(args, "associative")
-  for name, a, b in zip(names, got, expected):
-    scale = np.abs(np.asarray(b)).max()
-    np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5 * scale, err_msg=f"d/d{name}")
+  # Divided by each expected gradient's largest entry, so that one atol is 1e-5 of that scale.
+  scale = [np.abs(np.asarray(b, np.float64)).max() for b in expected]
+  per_name = lambda g: {f"d/d{n}": np.asarray(a, np.float64) / s
+                        for n, a, s in zip(names, g, scale)}
+  chex.assert_trees_all_close(per_name(got), per_name(expected), rtol=1e-4, atol=1e-5)
 
 
 def test_shape_errors_name_the_argument():
   x = random_inputs()
+  # What users get: the kernel's own errors.
   with pytest.raises(ValueError, match="B must have shape"):
-    selective_scan(x["u"], x["delta"], x["A"], x["B"][:, :10], x["C"])
+    unchecked(selective_scan)(x["u"], x["delta"], x["A"], x["B"][:, :10], x["C"])
   with pytest.raises(ValueError, match="impl must be"):
+    unchecked(selective_scan)(x["u"], x["delta"], x["A"], x["B"], x["C"], impl="parallel")
+  # Under the test suite's checker (`fdio_jax.array_types.typed`), its error comes first.
+  with pytest.raises(TypeCheckError, match="parameter 'B'"):
+    selective_scan(x["u"], x["delta"], x["A"], x["B"][:, :10], x["C"])
+  with pytest.raises(TypeCheckError, match="parameter 'impl'"):
     selective_scan(x["u"], x["delta"], x["A"], x["B"], x["C"], impl="parallel")
 
 

@@ -1,6 +1,7 @@
 """Pure jnp kernels (no Flax, no parameters owned): the maths the model modules call.
 
-Arrays are channels-last, (b, t, c), and every kernel also takes an unbatched (t, c).
+Arrays are channels-last, (batch, time, channels), and every kernel also takes an unbatched
+(time, channels); the axis names and array aliases are `fdio_jax.array_types`'.
 """
 
 from fdio_jax.ops.conv import depthwise_conv1d, multiscale_depthwise_conv1d, squeeze_excitation

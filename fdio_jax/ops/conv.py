@@ -1,16 +1,19 @@
 """Depthwise 1D convolutions and squeeze-excitation as plain jnp functions (no parameters owned).
 
-Arrays are channels-last: (b, t, c) or an unbatched (t, c). Padding follows PyTorch's Conv1d
+Arrays are channels-last: (batch, time, channels) or an unbatched (time, channels); axis names
+are `fdio_jax.array_types`'. Padding follows PyTorch's Conv1d
 (symmetric `(k - 1) // 2` zeros for odd k) rather than XLA's "SAME", which for stride 2 pads
 1 left / 2 right and would shift every output by one sample against the paper's code.
 """
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import jax
 import jax.numpy as jnp
+
+from fdio_jax.array_types import AnyArray, Bias, Features, FilterKernel, Float, typed
 
 Padding = str | tuple[int, int]
 
@@ -27,29 +30,30 @@ def _resolve_padding(padding: Padding, kernel_size: int) -> tuple[int, int]:
   return (int(left), int(right))
 
 
+@typed
 def depthwise_conv1d(
-    x: jax.Array,
-    kernel: jax.Array,
-    bias: jax.Array | None = None,
+    x: Features,
+    kernel: FilterKernel,
+    bias: Bias | None = None,
     *,
     stride: int = 1,
     padding: Padding = "same",
-) -> jax.Array:
+) -> Float[AnyArray, "*batch _ channels"]:
   """Per-channel 1D convolution (cross-correlation, as in PyTorch), zero padded.
 
   ``out[i, c] = sum_j kernel[j, c] * xpad[i * stride + j, c] + bias[c]``, where `xpad` is `x` with
   `padding` zeros added before and after along time.
 
   Args:
-    x: (b, t, c) or (t, c).
-    kernel: (k, c), one filter per channel.
-    bias: optional (c,).
+    x: (batch, time, channels) or (time, channels).
+    kernel: (kernel, channels), one filter of k taps per channel.
+    bias: optional (channels,).
     stride: step between outputs, in samples.
     padding: "same" (PyTorch alignment: ((k-1)//2, k//2) zeros), "valid", or (left, right).
 
   Returns:
-    (b, t_out, c) or (t_out, c), with ``t_out = (t + left + right - k) // stride + 1``, in the
-    dtype of `x`.
+    (batch, t_out, channels) or (t_out, channels), with
+    ``t_out = (time + left + right - k) // stride + 1``, in the dtype of `x`.
   """
   if kernel.ndim != 2 or kernel.shape[1] != x.shape[-1]:
     raise ValueError(f"kernel must be (k, c={x.shape[-1]}), got {kernel.shape}")
@@ -79,22 +83,24 @@ def depthwise_conv1d(
   return out
 
 
+@typed
 def multiscale_depthwise_conv1d(
-    x: jax.Array,
-    kernels: Sequence[jax.Array],
-    biases: Sequence[jax.Array | None] | None = None,
-) -> jax.Array:
+    x: Features,
+    kernels: Sequence[Float[AnyArray, "_ channels"]],
+    biases: Sequence[Bias | None] | None = None,
+) -> Float[AnyArray, "*batch time _"]:
   """Parallel stride-1 "same" depthwise convs of several sizes, concatenated along channels.
 
   FDIO's MSC uses kernel sizes 1, 3 and 7 on the high band.
 
   Args:
-    x: (b, t, c) or (t, c).
-    kernels: sequence of (k_i, c) filters.
-    biases: optional sequence of (c,) or None, one per kernel.
+    x: (batch, time, channels) or (time, channels).
+    kernels: sequence of (k_i, channels) filters.
+    biases: optional sequence of (channels,) or None, one per kernel.
 
   Returns:
-    (b, t, c * len(kernels)) or (t, c * len(kernels)); block i holds the response to kernel i.
+    (batch, time, channels * len(kernels)) or (time, channels * len(kernels)); block i holds the
+    response to kernel i.
   """
   biases = biases if biases is not None else [None] * len(kernels)
   if len(biases) != len(kernels):
@@ -103,20 +109,22 @@ def multiscale_depthwise_conv1d(
       [depthwise_conv1d(x, k, b, padding="same") for k, b in zip(kernels, biases)], axis=-1)
 
 
+@typed
 def squeeze_excitation(
-    x: jax.Array,
-    w_reduce: jax.Array,
-    b_reduce: jax.Array,
-    w_expand: jax.Array,
-    b_expand: jax.Array,
-) -> jax.Array:
+    x: Features,
+    w_reduce: Float[AnyArray, "channels hidden"],
+    b_reduce: Float[AnyArray, "hidden"],
+    w_expand: Float[AnyArray, "hidden channels"],
+    b_expand: Bias,
+) -> Features:
   """Squeeze-and-excitation (Hu et al., 2018) over time: channel gates from the temporal mean.
 
   ``g = sigmoid(relu(mean_t(x) @ w_reduce + b_reduce) @ w_expand + b_expand)``; returns ``x * g``.
 
   Args:
-    x: (b, t, c) or (t, c).
-    w_reduce: (c, r); b_reduce: (r,); w_expand: (r, c); b_expand: (c,).
+    x: (batch, time, channels) or (time, channels).
+    w_reduce: (channels, hidden); b_reduce: (hidden,); w_expand: (hidden, channels);
+    b_expand: (channels,).
 
   Returns:
     Same shape and dtype as `x`.

@@ -2,15 +2,16 @@
 
 from __future__ import annotations
 
-import jax
 import jax.numpy as jnp
 
+from fdio_jax.array_types import Features, typed
 from fdio_jax.ops.conv import depthwise_conv1d
 
 
+@typed
 def laplacian_split(
-    x: jax.Array, *, kernel_size: int = 5, stride: int = 2
-) -> tuple[jax.Array, jax.Array]:
+    x: Features, *, kernel_size: int = 5, stride: int = 2
+) -> tuple[Features, Features]:
   """Splits `x` into a low band and a high band with ``low + high == x``.
 
   As in the FDIO paper's code (a PyTorch ``Conv1d(k, stride, padding=(k-1)//2, groups=C)`` with
@@ -25,7 +26,7 @@ def laplacian_split(
   ``high = x - low``. The kernel is fixed: no parameters, gradients flow to `x`.
 
   Args:
-    x: (b, t, c) or (t, c), any float dtype.
+    x: (batch, time, channels) or (time, channels), any float dtype.
     kernel_size: averaging kernel length k (odd).
     stride: downsampling factor of the low band before upsampling.
 

@@ -1,6 +1,7 @@
 """The selective scan of Mamba (S6), in three forms behind one function.
 
-Semantics are those of Mamba's ``selective_scan_ref``, channels-last (see `selective_scan`). The
+Semantics are those of Mamba's ``selective_scan_ref``, channels-last (see `selective_scan`), with
+Mamba's letters for the axes: l = time, d = channels, n = state (`fdio_jax.array_types`). The
 recurrence is written once per sequence, as recurrentgemma and S5 do, and vmapped over the batch:
 
 - "sequential": `jax.lax.scan` over time, the reference form, with a hand-written reverse-time
@@ -20,6 +21,9 @@ from typing import Literal
 
 import jax
 import jax.numpy as jnp
+
+from fdio_jax.array_types import (
+    Bias, ScanInputs, ScanProjections, ScanState, StateMatrix, typed)
 
 ScanImpl = Literal["auto", "sequential", "associative", "chunked"]
 SCAN_IMPLS: tuple[str, ...] = ("sequential", "associative", "chunked")
@@ -162,22 +166,23 @@ def _selective_scan_one(u, delta, A, B, C, D, z, delta_bias, *, delta_softplus, 
   return y, h_last
 
 
+@typed
 def selective_scan(
-    u: jax.Array,
-    delta: jax.Array,
-    A: jax.Array,
-    B: jax.Array,
-    C: jax.Array,
-    D: jax.Array | None = None,
+    u: ScanInputs,
+    delta: ScanInputs,
+    A: StateMatrix,
+    B: ScanProjections,
+    C: ScanProjections,
+    D: Bias | None = None,
     *,
-    z: jax.Array | None = None,
-    delta_bias: jax.Array | None = None,
+    z: ScanInputs | None = None,
+    delta_bias: Bias | None = None,
     delta_softplus: bool = False,
     return_last_state: bool = False,
     impl: ScanImpl = "auto",
     chunk_size: int = 32,
     unroll: int | bool = 1,
-) -> jax.Array | tuple[jax.Array, jax.Array]:
+) -> ScanInputs | tuple[ScanInputs, ScanState]:
   """Mamba's selective scan (``selective_scan_ref`` semantics), channels-last.
 
   1. ``delta += delta_bias`` (if given); ``delta = softplus(delta)`` (if `delta_softplus`).
