@@ -2,13 +2,17 @@
 
 import functools
 
+import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from absl.testing import parameterized
 from jax.test_util import check_grads
+from jaxtyping import TypeCheckError
 from scipy.interpolate import interp1d
 
+from fdio_jax.array_types import unchecked
 from fdio_jax.eval import (
     ate, evaluate_batch, integrate_velocities, integrate_velocities_batch, pad_batch,
     trajectory_metrics)
@@ -27,16 +31,19 @@ def starts_for(n: int, stride: int) -> np.ndarray:
   return np.arange(0, n - WINDOW, stride)
 
 
-@pytest.mark.parametrize("method", ["trapezoid", "euler"])
-@pytest.mark.parametrize("jitter", [0.0, 0.3])
-def test_constant_velocity_is_exact(method, jitter):
-  n, v, origin = 3001, np.array([1.3, -0.4]), np.array([2.0, 5.0])
-  t = uniform_times(n, jitter)
-  starts = starts_for(n, 10)
-  with jax.enable_x64(True):
-    est = integrate_velocities(jnp.tile(jnp.asarray(v), (len(starts), 1)), jnp.asarray(t),
-                               jnp.asarray(origin), method=method)
-  np.testing.assert_allclose(np.asarray(est), origin + (t - t[0])[:, None] * v, rtol=0, atol=1e-11)
+class ConstantVelocityTest(chex.TestCase):
+
+  @chex.variants(with_jit=True, without_jit=True)
+  @parameterized.product(method=["trapezoid", "euler"], jitter=[0.0, 0.3])
+  def test_constant_velocity_is_exact(self, method, jitter):
+    n, v, origin = 3001, np.array([1.3, -0.4]), np.array([2.0, 5.0])
+    t = uniform_times(n, jitter)
+    starts = starts_for(n, 10)
+    integrate = self.variant(functools.partial(integrate_velocities, method=method))
+    with jax.enable_x64(True):
+      est = integrate(jnp.tile(jnp.asarray(v), (len(starts), 1)), jnp.asarray(t),
+                      jnp.asarray(origin))
+    chex.assert_trees_all_close(est, origin + (t - t[0])[:, None] * v, rtol=0, atol=1e-11)
 
 
 def analytic(t):
@@ -78,18 +85,21 @@ def ronin_reconstruction_reference(vel, t, starts, origin):
   return interp1d(knots, pos, axis=0)(t)
 
 
-def test_ronin_placement_reproduces_ronin_reconstruction():
-  rng = np.random.default_rng(1)
-  n = 4000
-  t = uniform_times(n, 0.3)
-  starts = starts_for(n, 10)
-  vel = rng.normal(0.0, 1.0, size=(len(starts), 2))
-  origin = np.array([0.5, -1.0])
-  with jax.enable_x64(True):
-    est = integrate_velocities(jnp.asarray(vel), jnp.asarray(t), jnp.asarray(origin),
-                               placement="ronin")
-  np.testing.assert_allclose(np.asarray(est), ronin_reconstruction_reference(vel, t, starts, origin),
-                             rtol=0, atol=1e-9)
+class RoninPlacementTest(chex.TestCase):
+
+  @chex.variants(with_jit=True, without_jit=True)
+  def test_ronin_placement_reproduces_ronin_reconstruction(self):
+    rng = np.random.default_rng(1)
+    n = 4000
+    t = uniform_times(n, 0.3)
+    starts = starts_for(n, 10)
+    vel = rng.normal(0.0, 1.0, size=(len(starts), 2))
+    origin = np.array([0.5, -1.0])
+    integrate = self.variant(functools.partial(integrate_velocities, placement="ronin"))
+    with jax.enable_x64(True):
+      est = integrate(jnp.asarray(vel), jnp.asarray(t), jnp.asarray(origin))
+    chex.assert_trees_all_close(est, ronin_reconstruction_reference(vel, t, starts, origin),
+                                rtol=0, atol=1e-9)
 
 
 def test_ronin_placement_leads_where_centre_placement_does_not():
@@ -148,7 +158,7 @@ def test_padded_batch_equals_per_sequence_loop(placement, method):
                                        jnp.asarray(gt), jnp.asarray(n_samples),
                                        placement=placement, method=method, rte_delta=1000)
   # With no start yaw, the "start" alignment is the integration from the true start.
-  np.testing.assert_allclose(np.asarray(est_b), np.asarray(est_e["start"]), atol=1e-6)
+  chex.assert_trees_all_close(est_b, est_e["start"], rtol=1e-7, atol=1e-6)
   metrics_b = metrics_b["start"]
 
   @jax.jit
@@ -158,9 +168,8 @@ def test_padded_batch_equals_per_sequence_loop(placement, method):
 
   for b, (ts, v, g) in enumerate(seqs):
     est, single = one_sequence(jnp.asarray(v), jnp.asarray(ts), jnp.asarray(g))
-    np.testing.assert_allclose(np.asarray(est_b[b, :len(ts)]), np.asarray(est), rtol=1e-5, atol=1e-4)
-    for key, value in single.items():
-      np.testing.assert_allclose(float(metrics_b[key][b]), float(value), rtol=1e-4, err_msg=key)
+    chex.assert_trees_all_close(est_b[b, :len(ts)], est, rtol=1e-5, atol=1e-4)
+    chex.assert_trees_all_close({k: m[b] for k, m in metrics_b.items()}, single, rtol=1e-4, atol=0)
 
 
 def test_bad_options_and_shapes_raise():
@@ -171,6 +180,9 @@ def test_bad_options_and_shapes_raise():
   with pytest.raises(ValueError, match="method"):
     integrate_velocities(*args, method="simpson")
   with pytest.raises(ValueError, match=r"\(W, 2\)"):
+    unchecked(integrate_velocities)(jnp.zeros((5, 3)), *args[1:])
+  # Under the test suite's checker (`fdio_jax.array_types.typed`), its error comes first.
+  with pytest.raises(TypeCheckError, match="parameter 'vel'"):
     integrate_velocities(jnp.zeros((5, 3)), *args[1:])
   with pytest.raises(ValueError, match="need more than"):
     integrate_velocities(jnp.zeros((100, 2)), *args[1:])

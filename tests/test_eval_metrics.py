@@ -1,10 +1,16 @@
 """ATE / RTE / PDE against evo (float64), RoNIN's rules, and masked batches against the loop."""
 
+import functools
+
+import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from absl.testing import parameterized
+from jaxtyping import TypeCheckError
 
+from fdio_jax.array_types import unchecked
 from fdio_jax.eval import align_rigid, ate, pde, rte, trajectory_metrics, trajectory_metrics_batch
 
 evo_metrics = pytest.importorskip("evo.core.metrics")
@@ -77,21 +83,26 @@ def ronin_rte_reference(est, gt, delta):
   return np.sqrt(np.mean(err**2)) * (delta / n if n <= delta else 1.0)
 
 
-@pytest.mark.parametrize("n,delta", [(400, 399), (400, 400), (400, 1000), (400, 12000)])
-def test_rte_short_sequence_rule(n, delta):
-  est, gt = random_pair(3, n)
-  with jax.enable_x64(True):
-    value = float(rte(jnp.asarray(est), jnp.asarray(gt), delta=delta))
-  np.testing.assert_allclose(value, ronin_rte_reference(est, gt, delta), rtol=RTOL)
+class ByHandTest(chex.TestCase):
+  """RoNIN's rules and hand-computed values, eagerly and under jit."""
 
+  @chex.variants(with_jit=True, without_jit=True)
+  @parameterized.parameters((400, 399), (400, 400), (400, 1000), (400, 12000))
+  def test_rte_short_sequence_rule(self, n, delta):
+    est, gt = random_pair(3, n)
+    with jax.enable_x64(True):
+      value = self.variant(functools.partial(rte, delta=delta))(jnp.asarray(est), jnp.asarray(gt))
+    chex.assert_trees_all_close(value, ronin_rte_reference(est, gt, delta), rtol=RTOL, atol=0)
 
-def test_pde_and_unaligned_ate_by_hand():
-  gt = np.array([[0.0, 0.0], [3.0, 0.0], [3.0, 4.0]])
-  est = np.array([[0.0, 0.0], [3.0, 1.0], [6.0, 8.0]])
-  with jax.enable_x64(True):
-    np.testing.assert_allclose(float(pde(jnp.asarray(est), jnp.asarray(gt))), 5.0 / 7.0, rtol=RTOL)
-    np.testing.assert_allclose(float(ate(jnp.asarray(est), jnp.asarray(gt))),
-                               np.sqrt((1.0 + 9.0 + 16.0) / 6.0), rtol=RTOL)
+  @chex.variants(with_jit=True, without_jit=True)
+  def test_pde_and_unaligned_ate_by_hand(self):
+    gt = np.array([[0.0, 0.0], [3.0, 0.0], [3.0, 4.0]])
+    est = np.array([[0.0, 0.0], [3.0, 1.0], [6.0, 8.0]])
+    with jax.enable_x64(True):
+      both = self.variant(lambda e, g: {"pde": pde(e, g), "ate": ate(e, g)})
+      got = both(jnp.asarray(est), jnp.asarray(gt))
+    chex.assert_trees_all_close(got, {"pde": 5.0 / 7.0, "ate": np.sqrt((1.0 + 9.0 + 16.0) / 6.0)},
+                                rtol=RTOL, atol=0)
 
 
 def test_alignment_recovers_a_similarity_exactly():
@@ -116,12 +127,14 @@ def test_masked_batch_equals_per_sequence_loop():
   for b, (e, g) in enumerate(pairs):
     single = trajectory_metrics(jnp.asarray(e, jnp.float32), jnp.asarray(g, jnp.float32),
                                 jnp.ones(len(e), bool), rte_delta=100)
-    for key, value in single.items():
-      np.testing.assert_allclose(float(batch[key][b]), float(value), rtol=2e-5, err_msg=key)
+    chex.assert_trees_all_close({k: v[b] for k, v in batch.items()}, single, rtol=2e-5, atol=0)
 
 
 def test_shape_errors_name_the_shape():
   with pytest.raises(ValueError, match=r"\(N, 2\).*\(5, 3\)"):
+    unchecked(ate)(jnp.zeros((5, 3)), jnp.zeros((5, 3)))
+  # Under the test suite's checker (`fdio_jax.array_types.typed`), its error comes first.
+  with pytest.raises(TypeCheckError, match="parameter 'est'"):
     ate(jnp.zeros((5, 3)), jnp.zeros((5, 3)))
   with pytest.raises(ValueError, match="convention"):
     ate(jnp.zeros((5, 2)), jnp.zeros((5, 2)), convention="l2")
@@ -139,8 +152,7 @@ def test_one_pass_metrics_equal_the_direct_ones_in_float64(seed):
         "ate_ronin": ate(e, g), "ate_norm": ate(e, g, convention="norm"),
         "rte_ronin": rte(e, g, delta=37), "rte_norm": rte(e, g, delta=37, convention="norm"),
         "pde": pde(e, g)}
-    for key, value in expected.items():
-      np.testing.assert_allclose(float(got[key]), float(value), rtol=1e-9, err_msg=key)
+    chex.assert_trees_all_close({k: got[k] for k in expected}, expected, rtol=1e-9, atol=0)
 
 
 def test_one_pass_metrics_keep_float32_accuracy_on_a_long_drifting_walk():
@@ -165,5 +177,4 @@ def test_one_pass_metrics_keep_float32_accuracy_on_a_long_drifting_walk():
     expected = {"ate_norm": ate(e, g, convention="norm"),
                 "ate_rigid_norm": ate(e, g, convention="norm", align="umeyama"),
                 "rte_norm": rte(e, g, delta=12000, convention="norm"), "pde": pde(e, g)}
-  for key, value in expected.items():
-    np.testing.assert_allclose(float(got[key]), float(value), rtol=1e-4, err_msg=key)
+  chex.assert_trees_all_close({k: got[k] for k in expected}, expected, rtol=1e-4, atol=0)

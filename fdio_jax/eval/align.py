@@ -1,10 +1,10 @@
 """The named alignments of an estimated trajectory onto a ground-truth track, for one sequence.
 
-Shape legend: N = samples of one trajectory. `est` is (N, 2) m, integrated in the features' frame
-(the frame of the orientation source the network saw) from the origin (0, 0) at the first
-timestamp (`integrate_velocities` with origin 0; RoNIN's placement is already one step past it
-there, as in RoNIN's code); tracks are (N, 2) m. Every reported number
-names its alignment (docs/evaluation.md):
+Axis names (samples N) and array aliases: `fdio_jax.array_types`. `est` is (N, 2) m, integrated
+in the features' frame (the frame of the orientation source the network saw) from the origin
+(0, 0) at the first timestamp (`integrate_velocities` with origin 0; RoNIN's placement is already
+one step past it there, as in RoNIN's code); tracks are (N, 2) m. Every reported number names its
+alignment (docs/evaluation.md):
 
 - "start" (the headline, what a user gets): the estimate starts at the reference's start position,
   rotated once by the orientation-to-reference yaw measured over the first seconds
@@ -20,21 +20,23 @@ names its alignment (docs/evaluation.md):
 
 from __future__ import annotations
 
-import jax
 import jax.numpy as jnp
 
+from fdio_jax.array_types import SampleMask, Scalar, Track, Yaw, typed
 from fdio_jax.eval.metrics import umeyama_2d
 
 ALIGNMENTS = ("start", "rigid", "frame")
 
 
-def rotate_xy(xy: jax.Array, angle: jax.Array) -> jax.Array:
+@typed
+def rotate_xy(xy: Track, angle: Yaw) -> Track:
   """(N, 2) vectors rotated by angle (rad, scalar) about +z."""
   c, s = jnp.cos(angle), jnp.sin(angle)
   return jnp.stack([c * xy[:, 0] - s * xy[:, 1], s * xy[:, 0] + c * xy[:, 1]], axis=1)
 
 
-def align_start(est: jax.Array, reference: jax.Array, start_yaw: jax.Array) -> jax.Array:
+@typed
+def align_start(est: Track, reference: Track, start_yaw: Yaw) -> Track:
   """The "start" alignment: reference[0] + Rz(start_yaw) est, (N, 2) m.
 
   Args:
@@ -44,8 +46,9 @@ def align_start(est: jax.Array, reference: jax.Array, start_yaw: jax.Array) -> j
   return reference[:1] + rotate_xy(est, start_yaw)
 
 
-def align_rigid(est: jax.Array, reference: jax.Array, mask: jax.Array | None = None
-                ) -> tuple[jax.Array, jax.Array]:
+@typed
+def align_rigid(est: Track, reference: Track, mask: SampleMask | None = None
+                ) -> tuple[Track, Scalar]:
   """The "rigid" alignment: the rotation about z and translation that best fit est to reference.
 
   Args:
@@ -60,6 +63,7 @@ def align_rigid(est: jax.Array, reference: jax.Array, mask: jax.Array | None = N
   return est @ rot.T + trans[None], jnp.arctan2(rot[1, 0], rot[0, 0])
 
 
-def align_frame(est: jax.Array, frame: jax.Array) -> jax.Array:
+@typed
+def align_frame(est: Track, frame: Track) -> Track:
   """The "frame" alignment: frame[0] + est, (N, 2) m (no rotation: the same frame)."""
   return frame[:1] + est

@@ -1,8 +1,9 @@
 """A whole split in one jitted call: padding on the host, integration and metrics on the device.
 
-Shape legend: B = sequences, W = windows (padded to the longest), N = samples (padded likewise).
-A split is evaluated as a few such batches of sequences of similar length (`length_buckets`):
-padding costs as much as real samples in the memory-bound pass over the samples.
+Axis names and array aliases: `fdio_jax.array_types`; here B = sequences, W = windows (padded to
+the longest), N = samples (padded likewise). A split is evaluated as a few such batches of
+sequences of similar length (`length_buckets`): padding costs as much as real samples in the
+memory-bound pass over the samples.
 Padding repeats each array's last row, so padded timestamps stay finite and increasing-or-equal,
 and nothing past a sequence's end can produce a NaN; the
 counts returned with the padded arrays are the masks, applied in the kernels of `integrate` and
@@ -12,18 +13,23 @@ counts returned with the padded arrays are the masks, applied in the kernels of 
 from __future__ import annotations
 
 import functools
-from typing import Sequence
+from collections.abc import Sequence
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from fdio_jax.array_types import (
+    AnyArray, BatchCounts, BatchTimestamps, BatchTracks, BatchWindowVelocities, BatchYaws, Float,
+    Int, Shaped, typed)
 from fdio_jax.eval.align import align_frame, align_rigid, align_start
 from fdio_jax.eval.integrate import positions_batch, window_tables_batch
 from fdio_jax.eval.metrics import metrics_from_columns
 
 
-def pad_batch(arrays: Sequence[np.ndarray], multiple: int = 1) -> tuple[np.ndarray, np.ndarray]:
+@typed
+def pad_batch(arrays: Sequence[Shaped[AnyArray, "_ ..."]], multiple: int = 1
+              ) -> tuple[Shaped[np.ndarray, "batch _ ..."], Int[np.ndarray, "batch"]]:
   """Stacks arrays of different lengths along a new first axis, padding with each one's last row.
 
   Args:
@@ -84,21 +90,22 @@ def _positions_and_metrics(tables, t, reference, frame, start_yaw, num_samples, 
   return aligned, metrics, rigid_yaw
 
 
+@typed
 def evaluate_batch(
-    vel: jax.Array,
-    t: jax.Array,
-    num_windows: jax.Array,
-    reference: jax.Array,
-    num_samples: jax.Array,
+    vel: BatchWindowVelocities,
+    t: BatchTimestamps,
+    num_windows: BatchCounts,
+    reference: BatchTracks,
+    num_samples: BatchCounts,
     *,
-    frame: jax.Array | None = None,
-    start_yaw: jax.Array | None = None,
+    frame: BatchTracks | None = None,
+    start_yaw: BatchYaws | None = None,
     stride: int = 10,
     window: int = 200,
     placement: str = "centre",
     method: str = "trapezoid",
     rte_delta: int = 12000,
-) -> tuple[dict[str, jax.Array], dict[str, dict[str, jax.Array]], jax.Array]:
+) -> tuple[dict[str, BatchTracks], dict[str, dict[str, Float[AnyArray, "batch"]]], BatchYaws]:
   """Reconstructs every trajectory of a padded batch, aligns it every way and scores it.
 
   Two jitted calls: the per-window tables (`window_tables_batch`), then one fused pass over the

@@ -1,6 +1,6 @@
 """Window velocities (20 Hz) -> positions at the IMU timestamps (200 Hz), in pure JAX.
 
-Shape legend: W = windows of one sequence, N = samples of one sequence, B = sequences in a batch.
+Axis names (windows W, samples N, batch B) and array aliases: `fdio_jax.array_types`.
 Velocities are the mean horizontal velocity over each window (m/s) in the heading-agnostic world
 frame; positions come back in the same frame (m), anchored at `origin` (the ground-truth start).
 Windows are those `fdio_jax.data.window_starts` makes: window k starts at sample k * stride and
@@ -41,6 +41,10 @@ import functools
 
 import jax
 import jax.numpy as jnp
+
+from fdio_jax.array_types import (
+    BatchCounts, BatchPositions, BatchTimestamps, BatchTracks, BatchWindowVelocities, Count,
+    Position, Timestamps, Track, WindowVelocities, typed)
 
 PLACEMENTS = ("centre", "ronin")
 METHODS = ("trapezoid", "euler")
@@ -101,17 +105,18 @@ def _safe_div(num: jax.Array, den: jax.Array) -> jax.Array:
   return jnp.where(ok, num / jnp.where(ok, den, 1.0), 0.0)
 
 
+@typed
 def integrate_velocities(
-    vel: jax.Array,
-    t: jax.Array,
-    origin: jax.Array,
+    vel: WindowVelocities,
+    t: Timestamps,
+    origin: Position,
     *,
     stride: int = 10,
     window: int = 200,
-    num_windows: int | jax.Array | None = None,
+    num_windows: Count | None = None,
     placement: str = "centre",
     method: str = "trapezoid",
-) -> jax.Array:
+) -> Track:
   """Integrates one sequence's window velocities into positions at its timestamps.
 
   Args:
@@ -219,13 +224,21 @@ def _window_tables_batch(vel, t, origin, num_windows, *, stride, window, num_sam
   return jax.vmap(one)(vel, t, origin, num_windows)
 
 
-def window_tables_batch(vel, t, origin, num_windows, *, stride=10, window=200,
-                        placement="centre", method="trapezoid"):
+@typed
+def window_tables_batch(vel: BatchWindowVelocities, t: BatchTimestamps, origin: BatchPositions,
+                        num_windows: BatchCounts, *, stride: int = 10, window: int = 200,
+                        placement: str = "centre", method: str = "trapezoid"
+                        ) -> tuple[list[tuple[jax.Array, ...]], int]:
   """The per-window part of `integrate_velocities_batch`, in its own jitted call.
 
   Its own call because XLA (CPU) would otherwise fuse the tables' concatenations and arithmetic
   into the per-sample loop and redo them for every sample (measured 2x slower); an optimisation
-  barrier does not stop that on CPU. Returns (tables, offset) for `positions_batch`.
+  barrier does not stop that on CPU. Args as `integrate_velocities_batch`.
+
+  Returns:
+    (tables, offset) for `positions_batch`: (B, ceil(N / stride), ...) tables of the
+    reconstruction's per-window terms, and the offset, samples, of their grid (sample i reads
+    row (i - offset) // stride).
   """
   _check_options(placement, method)
   offset = (window + 1) // 2 if placement == "centre" else 0
@@ -233,8 +246,10 @@ def window_tables_batch(vel, t, origin, num_windows, *, stride=10, window=200,
                               num_samples=t.shape[1], placement=placement, method=method), offset
 
 
-def positions_batch(tables, t: jax.Array, *, offset: int, stride: int, placement: str) -> jax.Array:
-  """Stage 2 (traceable, vmapped): `window_tables_batch`' tables and (B, N) t -> (B, N, 2), m."""
+@typed
+def positions_batch(tables: list[tuple[jax.Array, ...]], t: BatchTimestamps, *, offset: int,
+                    stride: int, placement: str) -> BatchTracks:
+  """Stage 2 (traceable, vmapped): `window_tables_batch`' tables and (B, N) t, s -> (B, N, 2), m."""
   return jax.vmap(functools.partial(_positions, offset=offset, stride=stride, placement=placement)
                   )(tables, t)
 
@@ -242,17 +257,18 @@ def positions_batch(tables, t: jax.Array, *, offset: int, stride: int, placement
 _positions_batch = jax.jit(positions_batch, static_argnames=("offset", "stride", "placement"))
 
 
+@typed
 def integrate_velocities_batch(
-    vel: jax.Array,
-    t: jax.Array,
-    origin: jax.Array,
-    num_windows: jax.Array,
+    vel: BatchWindowVelocities,
+    t: BatchTimestamps,
+    origin: BatchPositions,
+    num_windows: BatchCounts,
     *,
     stride: int = 10,
     window: int = 200,
     placement: str = "centre",
     method: str = "trapezoid",
-) -> jax.Array:
+) -> BatchTracks:
   """`integrate_velocities` over a padded batch: (B, W, 2), (B, N), (B, 2), (B,) -> (B, N, 2).
 
   Padding: windows past num_windows[b] are ignored; samples past a sequence's end come out

@@ -1,9 +1,10 @@
 """Trajectory metrics ATE, RTE and PDE for one planar trajectory, with masks for padded batches.
 
-Shape legend: N = samples of one trajectory. `est` and `gt` are (N, 2) positions in metres, in the
-same frame, at the same timestamps. `mask` (N,) bool marks the real samples of a padded trajectory:
-the valid samples must come first (padding at the end), as `pad_batch` lays them out. Every function
-here is a kernel for one trajectory; vmap it (`trajectory_metrics_batch`) for a padded batch.
+Axis names (samples N, batch B) and array aliases: `fdio_jax.array_types`. `est` and `gt` are
+(N, 2) positions in metres, in the same frame, at the same timestamps. `mask` (N,) bool marks the
+real samples of a padded trajectory: the valid samples must come first (padding at the end), as
+`pad_batch` lays them out. Every function here is a kernel for one trajectory; vmap it
+(`trajectory_metrics_batch`) for a padded batch.
 
 Conventions (docs/evaluation.md); every reported number says which one it uses:
 - "ronin" (RoNIN, IMUNet, DeepILS): RMS over all N x 2 coordinates of the error.
@@ -17,6 +18,10 @@ import functools
 
 import jax
 import jax.numpy as jnp
+
+from fdio_jax.array_types import (
+    AnyArray, BatchSampleMasks, BatchTracks, Count, Float, Position, Rotation2D, SampleColumn,
+    SampleMask, Scalar, Track, typed)
 
 CONVENTIONS = ("ronin", "norm")
 # Fits `ate` can apply before the error (evo's --align / --correct_scale).
@@ -55,8 +60,9 @@ def _path_length(gt: jax.Array, mask: jax.Array) -> jax.Array:
   return jnp.sum(jnp.where(mask[1:], steps, 0.0))
 
 
-def umeyama_2d(est: jax.Array, gt: jax.Array, *, with_scale: bool = False,
-               mask: jax.Array | None = None) -> tuple[jax.Array, jax.Array, jax.Array]:
+@typed
+def umeyama_2d(est: Track, gt: Track, *, with_scale: bool = False,
+               mask: SampleMask | None = None) -> tuple[Rotation2D, Position, Scalar]:
   """Least-squares similarity transform taking est onto gt: gt ~ c R est + t.
 
   Umeyama, "Least-squares estimation of transformation parameters between two point patterns",
@@ -92,8 +98,9 @@ def umeyama_2d(est: jax.Array, gt: jax.Array, *, with_scale: bool = False,
   return rot, mu_g - scale * rot @ mu_e, scale
 
 
-def ate(est: jax.Array, gt: jax.Array, *, convention: str = "ronin", align: str | None = None,
-        mask: jax.Array | None = None) -> jax.Array:
+@typed
+def ate(est: Track, gt: Track, *, convention: str = "ronin", align: str | None = None,
+        mask: SampleMask | None = None) -> Scalar:
   """Absolute trajectory error, m: RMS of est - gt over the trajectory.
 
   Args:
@@ -118,8 +125,9 @@ def ate(est: jax.Array, gt: jax.Array, *, convention: str = "ronin", align: str 
   return _rms(ex - gt[:, 0], ey - gt[:, 1], mask, convention)
 
 
-def rte(est: jax.Array, gt: jax.Array, *, delta: int, convention: str = "ronin",
-        mask: jax.Array | None = None) -> jax.Array:
+@typed
+def rte(est: Track, gt: Track, *, delta: int, convention: str = "ronin",
+        mask: SampleMask | None = None) -> Scalar:
   """Relative trajectory error over `delta` samples, m (RoNIN's definition).
 
   RMS over every start i of (est[i + delta] - est[i]) - (gt[i + delta] - gt[i]). RoNIN's rule for
@@ -149,7 +157,8 @@ def rte(est: jax.Array, gt: jax.Array, *, delta: int, convention: str = "ronin",
   return value * jnp.where(short, delta / n.astype(value.dtype), 1.0)
 
 
-def pde(est: jax.Array, gt: jax.Array, *, mask: jax.Array | None = None) -> jax.Array:
+@typed
+def pde(est: Track, gt: Track, *, mask: SampleMask | None = None) -> Scalar:
   """Position drift error (unitless): ||est[-1] - gt[-1]|| / length of the true trajectory.
 
   The paper defines it in words only; this is that text: the end-point drift divided by
@@ -190,8 +199,9 @@ def _masked_sums(*terms: tuple[jax.Array, jax.Array], block: int = 128) -> tuple
   return tuple(jnp.sum(p) for p in partial)
 
 
-def trajectory_metrics(est: jax.Array, gt: jax.Array, mask: jax.Array, *, rte_delta: int
-                       ) -> dict[str, jax.Array]:
+@typed
+def trajectory_metrics(est: Track, gt: Track, mask: SampleMask, *, rte_delta: int
+                       ) -> dict[str, Scalar]:
   """Every metric the reports show, for one trajectory: a dict of scalars.
 
   Keys name the convention: ate_ronin, ate_norm, rte_ronin, rte_norm (over rte_delta samples,
@@ -204,8 +214,9 @@ def trajectory_metrics(est: jax.Array, gt: jax.Array, mask: jax.Array, *, rte_de
                               rte_delta=rte_delta)
 
 
-def metrics_from_columns(ex: jax.Array, ey: jax.Array, gx: jax.Array, gy: jax.Array,
-                         count: jax.Array, *, rte_delta: int) -> dict[str, jax.Array]:
+@typed
+def metrics_from_columns(ex: SampleColumn, ey: SampleColumn, gx: SampleColumn, gy: SampleColumn,
+                         count: Count, *, rte_delta: int) -> dict[str, Scalar]:
   """`trajectory_metrics` from (N,) x and y columns of est and gt (m), the first `count` real.
 
   Everything comes from one pass of sums over the samples (one variadic reduction) instead of one
@@ -258,7 +269,8 @@ def metrics_from_columns(ex: jax.Array, ey: jax.Array, gx: jax.Array, gy: jax.Ar
 
 
 @functools.partial(jax.jit, static_argnames=("rte_delta",))
-def trajectory_metrics_batch(est: jax.Array, gt: jax.Array, mask: jax.Array, *, rte_delta: int
-                             ) -> dict[str, jax.Array]:
+@typed
+def trajectory_metrics_batch(est: BatchTracks, gt: BatchTracks, mask: BatchSampleMasks, *,
+                             rte_delta: int) -> dict[str, Float[AnyArray, "batch"]]:
   """`trajectory_metrics` over a padded batch: (B, N, 2), (B, N, 2), (B, N) -> dict of (B,)."""
   return jax.vmap(functools.partial(trajectory_metrics, rte_delta=rte_delta))(est, gt, mask)
