@@ -176,9 +176,12 @@ def test_bad_options_and_shapes_raise():
   t, vel, gt = random_split(0, (900,))[0]
   args = (jnp.asarray(vel), jnp.asarray(t), jnp.asarray(gt[0]))
   with pytest.raises(ValueError, match="placement"):
-    integrate_velocities(*args, placement="start")
+    unchecked(integrate_velocities)(*args, placement="start")
   with pytest.raises(ValueError, match="method"):
-    integrate_velocities(*args, method="simpson")
+    unchecked(integrate_velocities)(*args, method="simpson")
+  # The choices are `Literal`s: under the suite's checker a bad one fails at the signature.
+  with pytest.raises(TypeCheckError, match="placement"):
+    integrate_velocities(*args, placement="start")
   with pytest.raises(ValueError, match=r"\(W, 2\)"):
     unchecked(integrate_velocities)(jnp.zeros((5, 3)), *args[1:])
   # Under the test suite's checker (`fdio_jax.array_types.typed`), its error comes first.

@@ -21,13 +21,7 @@ def build_parser() -> argparse.ArgumentParser:
   parser = argparse.ArgumentParser(prog="fdio", description=__doc__.splitlines()[0])
   subparsers = parser.add_subparsers(dest="command", required=True)
   for name in _SUBCOMMAND_MODULES:
-    try:
-      module = importlib.import_module(f"fdio_jax.cli.{name}")
-    except ModuleNotFoundError as e:
-      if e.name != f"fdio_jax.cli.{name}":
-        raise
-      continue  # subcommand not built yet
-    module.register(subparsers)
+    importlib.import_module(f"fdio_jax.cli.{name}").register(subparsers)
   return parser
 
 

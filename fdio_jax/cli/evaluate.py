@@ -11,6 +11,7 @@ import argparse
 import pathlib
 
 from fdio_jax.errors import FdioError
+from fdio_jax.choices import DEFAULT_METHOD, DEFAULT_PLACEMENT, Branch, Method, Placement, choices_of
 
 
 def register(subparsers) -> None:
@@ -21,12 +22,12 @@ def register(subparsers) -> None:
   parser.add_argument("--split", default=None,
                       help="train/val/test (the config's split of that role) or a list file "
                       "(default: the config's validation split)")
-  parser.add_argument("--placement", default="centre", choices=("centre", "ronin"),
+  parser.add_argument("--placement", default=DEFAULT_PLACEMENT, choices=choices_of(Placement),
                       help="reconstruction: window centre (default) or RoNIN's, for peer numbers")
-  parser.add_argument("--method", default="trapezoid", choices=("trapezoid", "euler"),
+  parser.add_argument("--method", default=DEFAULT_METHOD, choices=choices_of(Method),
                       help="integration between window centres (centre placement)")
   parser.add_argument("--batch-size", type=int, default=1024, help="windows per forward pass")
-  parser.add_argument("--silence-branch", default=None, choices=("conv", "mamba"),
+  parser.add_argument("--silence-branch", default=None, choices=choices_of(Branch),
                       help="FDIO only: zero that branch's output in every block and score what "
                       "is left (report in eval/<split>-without-<branch>, with the relative change "
                       "of the window velocities)")

@@ -22,6 +22,7 @@ import numpy as np
 from fdio_jax.array_types import (
     AnyArray, BatchCounts, BatchTimestamps, BatchTracks, BatchWindowVelocities, BatchYaws, Float,
     Int, Shaped, typed)
+from fdio_jax.choices import DEFAULT_METHOD, DEFAULT_PLACEMENT, Method, Placement
 from fdio_jax.eval.align import align_frame, align_rigid, align_start
 from fdio_jax.eval.integrate import positions_batch, window_tables_batch
 from fdio_jax.eval.metrics import metrics_from_columns
@@ -102,8 +103,8 @@ def evaluate_batch(
     start_yaw: BatchYaws | None = None,
     stride: int = 10,
     window: int = 200,
-    placement: str = "centre",
-    method: str = "trapezoid",
+    placement: Placement = DEFAULT_PLACEMENT,
+    method: Method = DEFAULT_METHOD,
     rte_delta: int = 12000,
 ) -> tuple[dict[str, BatchTracks], dict[str, dict[str, Float[AnyArray, "batch"]]], BatchYaws]:
   """Reconstructs every trajectory of a padded batch, aligns it every way and scores it.

@@ -45,12 +45,13 @@ import jax.numpy as jnp
 from fdio_jax.array_types import (
     BatchCounts, BatchPositions, BatchTimestamps, BatchTracks, BatchWindowVelocities, Count,
     Position, Timestamps, Track, WindowVelocities, typed)
+from fdio_jax.choices import DEFAULT_METHOD, DEFAULT_PLACEMENT, Method, Placement, choices_of
 
-PLACEMENTS = ("centre", "ronin")
-METHODS = ("trapezoid", "euler")
+PLACEMENTS = choices_of(Placement)
+METHODS = choices_of(Method)
 
 
-def _check_options(placement: str, method: str) -> None:
+def _check_options(placement: Placement, method: Method) -> None:
   if placement not in PLACEMENTS:
     raise ValueError(f"placement must be one of {PLACEMENTS}, got {placement!r}")
   if method not in METHODS:
@@ -114,8 +115,8 @@ def integrate_velocities(
     stride: int = 10,
     window: int = 200,
     num_windows: Count | None = None,
-    placement: str = "centre",
-    method: str = "trapezoid",
+    placement: Placement = DEFAULT_PLACEMENT,
+    method: Method = DEFAULT_METHOD,
 ) -> Track:
   """Integrates one sequence's window velocities into positions at its timestamps.
 
@@ -197,7 +198,7 @@ def _window_terms(vel, t, origin, *, stride, window, num_windows, placement, met
   return (knot_p, vel, slope, centre_t, gap), (window + 1) // 2
 
 
-def _positions(tables, t: jax.Array, *, offset: int, stride: int, placement: str) -> jax.Array:
+def _positions(tables, t: jax.Array, *, offset: int, stride: int, placement: Placement) -> jax.Array:
   """(N, 2) positions, m, at the timestamps t (N,) s, from `_blocks` of the `_window_terms`."""
   n_samples = t.shape[0]
   per = [_expand(x, offset, stride, n_samples) for x in tables]
@@ -227,7 +228,7 @@ def _window_tables_batch(vel, t, origin, num_windows, *, stride, window, num_sam
 @typed
 def window_tables_batch(vel: BatchWindowVelocities, t: BatchTimestamps, origin: BatchPositions,
                         num_windows: BatchCounts, *, stride: int = 10, window: int = 200,
-                        placement: str = "centre", method: str = "trapezoid"
+                        placement: Placement = DEFAULT_PLACEMENT, method: Method = DEFAULT_METHOD
                         ) -> tuple[list[tuple[jax.Array, ...]], int]:
   """The per-window part of `integrate_velocities_batch`, in its own jitted call.
 
@@ -248,7 +249,7 @@ def window_tables_batch(vel: BatchWindowVelocities, t: BatchTimestamps, origin: 
 
 @typed
 def positions_batch(tables: list[tuple[jax.Array, ...]], t: BatchTimestamps, *, offset: int,
-                    stride: int, placement: str) -> BatchTracks:
+                    stride: int, placement: Placement) -> BatchTracks:
   """Stage 2 (traceable, vmapped): `window_tables_batch`' tables and (B, N) t, s -> (B, N, 2), m."""
   return jax.vmap(functools.partial(_positions, offset=offset, stride=stride, placement=placement)
                   )(tables, t)
@@ -266,8 +267,8 @@ def integrate_velocities_batch(
     *,
     stride: int = 10,
     window: int = 200,
-    placement: str = "centre",
-    method: str = "trapezoid",
+    placement: Placement = DEFAULT_PLACEMENT,
+    method: Method = DEFAULT_METHOD,
 ) -> BatchTracks:
   """`integrate_velocities` over a padded batch: (B, W, 2), (B, N), (B, 2), (B,) -> (B, N, 2).
 

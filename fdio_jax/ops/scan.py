@@ -17,16 +17,16 @@ All forms accumulate in float32 whatever the input dtype.
 from __future__ import annotations
 
 import functools
-from typing import Literal
 
 import jax
 import jax.numpy as jnp
 
 from fdio_jax.array_types import (
     Bias, ScanInputs, ScanProjections, ScanState, StateMatrix, typed)
+from fdio_jax.choices import ScanImpl, choices_of
 
-ScanImpl = Literal["auto", "sequential", "associative", "chunked"]
-SCAN_IMPLS: tuple[str, ...] = ("sequential", "associative", "chunked")
+# The concrete forms ("auto" picks one of them per backend).
+SCAN_IMPLS: tuple[str, ...] = tuple(f for f in choices_of(ScanImpl) if f != "auto")
 
 # Measured on this project's 2-core CPU by `python benchmarks/bench_scan.py --quick` at FDIO's own
 # shapes (batch 128, its four stages): the sequential form is the fastest forward and

@@ -10,6 +10,7 @@ from typing import Sequence
 
 import numpy as np
 
+from fdio_jax.choices import DEFAULT_METHOD, DEFAULT_PLACEMENT, Method, Placement
 from fdio_jax.data import load_sequences, prepare, sequence_names, window_starts, window_targets
 from fdio_jax.data.readers import reader
 from fdio_jax.eval.evaluate import evaluate_predictions, evaluate_sequences, predict_windows
@@ -91,7 +92,7 @@ def split_role(config, split: str) -> str:
 
 def evaluate_workdir(workdir: str | os.PathLike, *, root: str | None = None,
                      fmt: str | None = None, split: str | None = None, batch_size: int = 1024,
-                     placement: str = "centre", method: str = "trapezoid",
+                     placement: Placement = DEFAULT_PLACEMENT, method: Method = DEFAULT_METHOD,
                      silence_branch: str | None = None) -> tuple[dict, pathlib.Path]:
   """Evaluates a workdir's best checkpoint on a split and writes the report (single process).
 
@@ -114,8 +115,8 @@ def evaluate_workdir(workdir: str | os.PathLike, *, root: str | None = None,
 
 def evaluate_model_on_split(model, config, workdir: str | os.PathLike, *, root: str | None = None,
                             fmt: str | None = None, split: str | None = None,
-                            batch_size: int = 1024, placement: str = "centre",
-                            method: str = "trapezoid", silence_branch: str | None = None
+                            batch_size: int = 1024, placement: Placement = DEFAULT_PLACEMENT,
+                            method: Method = DEFAULT_METHOD, silence_branch: str | None = None
                             ) -> tuple[dict, pathlib.Path]:
   """Evaluates `model` (trained under `config`, an `ExperimentConfig`) on a split; writes the report.
 
