@@ -8,8 +8,9 @@ from flax import nnx
 
 from fdio_jax.models import build_model
 from fdio_jax.models.imunet import IMUNet, IMUNetConfig
-from fdio_jax.models.resnet1d import count_params, gaussian_nll
+from fdio_jax.models.losses import gaussian_nll
 from fdio_jax.models.rnin import LSTM, RNIN, RNINConfig
+from fdio_jax.models.summary import count_params
 from baselines_helpers import synthetic_batch, train_losses
 
 # Narrow variants for the training tests, built through the registry with config overrides: the
@@ -73,8 +74,15 @@ def test_tlio_loss_is_the_gaussian_nll_of_its_two_heads():
 def test_gaussian_nll_is_minimised_at_the_true_sigma():
   err = 0.3
   log_stds = jnp.linspace(-3.0, 1.0, 4001)
-  best = log_stds[jnp.argmin(gaussian_nll(jnp.zeros_like(log_stds), log_stds, jnp.full_like(log_stds, err)))]
+  nll = gaussian_nll(jnp.zeros_like(log_stds), jnp.full_like(log_stds, err), log_std=log_stds)
+  best = log_stds[jnp.argmin(nll)]
   np.testing.assert_allclose(jnp.exp(best), err, rtol=1e-3)
+  # The log-variance form (RNIN-VIO's) is the same likelihood.
+  np.testing.assert_allclose(
+      gaussian_nll(jnp.zeros_like(log_stds), jnp.full_like(log_stds, err), log_var=2 * log_stds), nll,
+      rtol=1e-6, atol=1e-6)
+  with pytest.raises(ValueError, match="exactly one"):
+    gaussian_nll(jnp.zeros(2), jnp.zeros(2))
 
 
 def test_rnin_window_is_the_mean_of_its_consecutive_sub_windows():

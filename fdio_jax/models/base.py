@@ -7,7 +7,8 @@ Contract (checked by the tests of every registered model):
 - ``model.loss(x, target) -> (loss, aux)``: the training objective on a batch, a float32 scalar and a
   dict of float32 scalars to log. The default is the MSE on velocity (FDIO, RoNIN); methods with
   their own objective (TLIO's Gaussian NLL) override it, and the training step calls it as is.
-- ``model.train()`` / ``model.eval()`` switch dropout and batch statistics.
+- ``model.train()`` / ``model.eval()`` switch dropout and batch statistics; `eval_copy` gives an
+  eval-mode model without touching the caller's.
 - ``GRADIENT_GROUPS``: named groups of sub-modules (by attribute name, anywhere in the model) whose
   gradient norms the training step logs apart, e.g. FDIO's two branches; empty by default.
 """
@@ -19,6 +20,8 @@ from typing import ClassVar, Mapping
 import jax
 import jax.numpy as jnp
 from flax import nnx
+
+from fdio_jax.models.losses import mse
 
 
 class VelocityModel(nnx.Module):
@@ -42,6 +45,15 @@ class VelocityModel(nnx.Module):
 
   def loss(self, x: jax.Array, target: jax.Array) -> tuple[jax.Array, dict[str, jax.Array]]:
     """MSE between predicted and target velocity, averaged over batch and both axes (m^2/s^2)."""
-    pred = self(x).astype(jnp.float32)
-    mse = jnp.mean(jnp.square(pred - target.astype(jnp.float32)))
-    return mse, {"mse": mse}
+    error = mse(self(x).astype(jnp.float32), target.astype(jnp.float32))
+    return error, {"mse": error}
+
+
+def eval_copy(model: nnx.Module) -> nnx.Module:
+  """`model` in eval mode (running statistics, no dropout) as new module objects sharing its
+  parameters and statistics; `model` itself keeps its mode."""
+  # merge() builds new module objects, so switching them to eval mode leaves the caller's as it is.
+  graphdef, state = nnx.split(model)
+  copy = nnx.merge(graphdef, state)
+  copy.eval()
+  return copy

@@ -36,7 +36,9 @@ import jax.numpy as jnp
 from flax import nnx
 
 from fdio_jax.models.base import VelocityModel
-from fdio_jax.models.resnet1d import ConvBN, ResNet1DTrunk, TransitionFCHead, batch_norm, conv1d
+from fdio_jax.models.losses import mse
+from fdio_jax.models.resnet1d import ConvBN, ResNet1DTrunk, TransitionFCHead, ronin_conv1d
+from fdio_jax.models.torch_style import batch_norm
 
 
 class SeparableConv(nnx.Module):
@@ -44,8 +46,9 @@ class SeparableConv(nnx.Module):
 
   def __init__(self, in_planes: int, out_planes: int, kernel_size: int, *, stride: int = 1,
                rngs: nnx.Rngs):
-    self.depthwise = conv1d(in_planes, in_planes, kernel_size, stride=stride, groups=in_planes, rngs=rngs)
-    self.pointwise = conv1d(in_planes, out_planes, 1, rngs=rngs)
+    self.depthwise = ronin_conv1d(in_planes, in_planes, kernel_size, stride=stride, groups=in_planes,
+                                  rngs=rngs)
+    self.pointwise = ronin_conv1d(in_planes, out_planes, 1, rngs=rngs)
 
   def __call__(self, x: jax.Array) -> jax.Array:
     return self.pointwise(self.depthwise(x))
@@ -55,8 +58,8 @@ class ChannelAttention(nnx.Module):
   """CBAM channel attention: (b, t, c) -> (b, 1, c) weights in (0, 1)."""
 
   def __init__(self, planes: int, *, ratio: int = 16, rngs: nnx.Rngs):
-    self.fc1 = conv1d(planes, planes // ratio, 1, rngs=rngs)
-    self.fc2 = conv1d(planes // ratio, planes, 1, rngs=rngs)
+    self.fc1 = ronin_conv1d(planes, planes // ratio, 1, rngs=rngs)
+    self.fc2 = ronin_conv1d(planes // ratio, planes, 1, rngs=rngs)
 
   def __call__(self, x: jax.Array) -> jax.Array:
     mlp = lambda v: self.fc2(nnx.relu(self.fc1(v)))
@@ -67,7 +70,7 @@ class SpatialAttention(nnx.Module):
   """CBAM spatial (here: temporal) attention: (b, t, c) -> (b, t, 1) weights in (0, 1)."""
 
   def __init__(self, *, kernel_size: int = 7, rngs: nnx.Rngs):
-    self.conv = conv1d(2, 1, kernel_size, rngs=rngs)
+    self.conv = ronin_conv1d(2, 1, kernel_size, rngs=rngs)
 
   def __call__(self, x: jax.Array) -> jax.Array:
     pooled = jnp.concatenate([jnp.mean(x, axis=-1, keepdims=True), jnp.max(x, axis=-1, keepdims=True)], axis=-1)
@@ -130,6 +133,6 @@ class DeepILS(VelocityModel):
 
   def loss(self, x: jax.Array, target: jax.Array) -> tuple[jax.Array, dict[str, jax.Array]]:
     """The source's objective: MSE + mean absolute error on (b, 2) velocities (m/s)."""
-    err = self(x).astype(jnp.float32) - target.astype(jnp.float32)
-    mse, mae = jnp.mean(jnp.square(err)), jnp.mean(jnp.abs(err))
-    return mse + mae, {"mse": mse, "mae": mae}
+    pred, target = self(x).astype(jnp.float32), target.astype(jnp.float32)
+    squared, mae = mse(pred, target), jnp.mean(jnp.abs(pred - target))
+    return squared + mae, {"mse": squared, "mae": mae}

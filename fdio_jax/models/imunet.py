@@ -27,7 +27,7 @@ that could be checked here). Trained with MSE on velocity, as the source (``torc
 
 Choices where the source is silent: channels-last layout; flattening in PyTorch's order so that the
 elementwise input skip pairs the same elements as the source; batch norm as in
-`fdio_jax.models.resnet1d` (PyTorch's eps / momentum).
+`fdio_jax.models.torch_style` (PyTorch's eps / momentum).
 """
 
 from __future__ import annotations
@@ -39,17 +39,9 @@ import jax.numpy as jnp
 from flax import nnx
 
 from fdio_jax.models.base import VelocityModel
-from fdio_jax.models.resnet1d import (batch_norm, conv1d, conv_out_length, flatten_channel_major,
-                                      max_pool_3_2, torch_default_bias_init, torch_default_kernel_init)
-
-
-def _conv(in_channels: int, out_channels: int, kernel_size: int, *, stride: int = 1, groups: int = 1,
-          use_bias: bool = False, rngs: nnx.Rngs) -> nnx.Conv:
-  """A Conv1d with PyTorch's default initialisation (IMUNet re-initialises nothing)."""
-  fan_in = in_channels // groups * kernel_size
-  return conv1d(in_channels, out_channels, kernel_size, stride=stride, groups=groups, use_bias=use_bias,
-                kernel_init=torch_default_kernel_init,
-                bias_init=torch_default_bias_init(fan_in) if use_bias else None, rngs=rngs)
+from fdio_jax.models.resnet1d import conv_out_length, flatten_channel_major, max_pool_3_2
+from fdio_jax.models.torch_style import (batch_norm, conv1d, torch_default_bias_init,
+                                         torch_default_kernel_init)
 
 
 class DSBlock(nnx.Module):
@@ -64,12 +56,12 @@ class DSBlock(nnx.Module):
     if not project and (in_channels != out_channels or stride != 1):
       raise ValueError(f"an identity shortcut needs equal widths and stride 1, got {in_channels}->"
                        f"{out_channels}, stride {stride}")
-    self.depthwise = _conv(in_channels, in_channels, 3, stride=stride, groups=in_channels, rngs=rngs)
+    self.depthwise = conv1d(in_channels, in_channels, 3, stride=stride, groups=in_channels, rngs=rngs)
     self.bn1 = batch_norm(in_channels, rngs=rngs)
-    self.pointwise = _conv(in_channels, out_channels, 1, rngs=rngs)
+    self.pointwise = conv1d(in_channels, out_channels, 1, rngs=rngs)
     self.bn2 = batch_norm(out_channels, rngs=rngs)
     if project:
-      self.proj_conv = _conv(in_channels, out_channels, 1, stride=stride, rngs=rngs)
+      self.proj_conv = conv1d(in_channels, out_channels, 1, stride=stride, rngs=rngs)
       self.proj_bn = batch_norm(out_channels, rngs=rngs)
     else:
       self.proj_conv = self.proj_bn = None
@@ -107,7 +99,7 @@ class IMUNet(VelocityModel):
     if len(config.widths) != len(config.strides):
       raise ValueError(f"IMUNetConfig: {len(config.widths)} widths but {len(config.strides)} strides")
     self.config = config
-    self.stem_conv = _conv(config.in_channels, config.stem_width, 7, stride=2, rngs=rngs)
+    self.stem_conv = conv1d(config.in_channels, config.stem_width, 7, stride=2, rngs=rngs)
     self.stem_bn = batch_norm(config.stem_width, rngs=rngs)
     blocks = [DSBlock(config.stem_width, config.stem_width, project=False, rngs=rngs) for _ in range(2)]
     width = config.stem_width
@@ -117,7 +109,7 @@ class IMUNet(VelocityModel):
       blocks.append(DSBlock(out_width, out_width, project=False, rngs=rngs))
       width, length = out_width, conv_out_length(length, 3, stride, 1)
     self.blocks = nnx.List(blocks)
-    self.head_conv = _conv(width, config.head_channels, config.head_kernel, use_bias=True, rngs=rngs)
+    self.head_conv = conv1d(width, config.head_channels, config.head_kernel, use_bias=True, rngs=rngs)
     self.head_bn = batch_norm(config.head_channels, rngs=rngs)
     features = config.head_channels * conv_out_length(length, config.head_kernel, 1, 0)
     if features != config.in_channels * config.window:

@@ -1,14 +1,14 @@
-"""Small parameter-owning layers shared by the model zoo; the maths is in `fdio_jax.ops`."""
+"""Small parameter-owning layers of FDIO and its Mamba mixer; the maths is in `fdio_jax.ops`, the
+PyTorch conventions (padding, norm settings, default inits) in `fdio_jax.models.torch_style`."""
 
 from __future__ import annotations
 
-import math
-
 import jax
-import jax.numpy as jnp
 from flax import nnx
 
 from fdio_jax import ops
+from fdio_jax.models.torch_style import (NORM_EPSILON, batch_norm, conv1d, symmetric_padding,
+                                         torch_default_bias_init)
 
 
 class DepthwiseConv1d(nnx.Module):
@@ -17,8 +17,7 @@ class DepthwiseConv1d(nnx.Module):
   def __init__(self, channels: int, kernel_size: int, *, stride: int = 1, use_bias: bool = True,
                rngs: nnx.Rngs):
     # PyTorch's default Conv1d init, U(+-1/sqrt(fan_in)) with fan_in = k for a depthwise filter.
-    bound = 1.0 / math.sqrt(kernel_size)
-    uniform = lambda shape: jax.random.uniform(rngs.params(), shape, jnp.float32, -bound, bound)
+    uniform = lambda shape: torch_default_bias_init(kernel_size)(rngs.params(), shape)
     self.kernel = nnx.Param(uniform((kernel_size, channels)))
     self.bias = nnx.Param(uniform((channels,))) if use_bias else None
     self.stride = stride
@@ -29,13 +28,17 @@ class DepthwiseConv1d(nnx.Module):
 
 
 class Conv1d(nnx.Module):
-  """Dense 1D conv with PyTorch's symmetric padding ((k-1)//2 each side), (b, t, c_in) -> (b, t', c_out)."""
+  """Dense 1D conv with PyTorch's symmetric padding ((k-1)//2 each side), (b, t, c_in) -> (b, t', c_out).
+
+  Initialised as Flax's `nnx.Conv` (LeCun-normal kernel, zero bias), not as PyTorch's.
+  """
 
   def __init__(self, in_channels: int, out_channels: int, kernel_size: int, *, stride: int = 1,
                use_bias: bool = True, rngs: nnx.Rngs):
-    pad = (kernel_size - 1) // 2
-    self.conv = nnx.Conv(in_channels, out_channels, (kernel_size,), (stride,), padding=((pad, pad),),
-                         use_bias=use_bias, rngs=rngs)
+    self.conv = conv1d(in_channels, out_channels, kernel_size, stride=stride, use_bias=use_bias,
+                       padding=symmetric_padding(kernel_size),
+                       kernel_init=nnx.initializers.lecun_normal(),
+                       bias_init=nnx.initializers.zeros_init(), rngs=rngs)
 
   def __call__(self, x: jax.Array) -> jax.Array:
     return self.conv(x)
@@ -44,9 +47,9 @@ class Conv1d(nnx.Module):
 def make_norm(kind: str, channels: int, *, rngs: nnx.Rngs) -> nnx.Module:
   """'batch': BatchNorm over (b, t) per channel, PyTorch's momentum 0.1; 'layer': LayerNorm over c."""
   if kind == "batch":
-    return nnx.BatchNorm(channels, momentum=0.9, epsilon=1e-5, rngs=rngs)
+    return batch_norm(channels, rngs=rngs)
   if kind == "layer":
-    return nnx.LayerNorm(channels, epsilon=1e-5, rngs=rngs)
+    return nnx.LayerNorm(channels, epsilon=NORM_EPSILON, rngs=rngs)
   raise ValueError(f"norm must be 'batch' or 'layer', got {kind!r}")
 
 

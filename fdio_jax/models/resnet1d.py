@@ -6,14 +6,9 @@ that the weights of the fully connected layer are a plain transpose of PyTorch's
 `fdio_jax.models.torch_interop`).
 
 Initialisers follow the sources: RoNIN, TLIO, RNIN-VIO and DeepILS re-initialise every layer after
-construction (convolutions Kaiming-normal with fan_out and the ReLU gain, batch-norm scale 1 and bias
-0, linear weights N(0, 0.01^2) and bias 0); IMUNet keeps PyTorch's defaults, which
-`torch_default_kernel_init` / `torch_default_bias_init` reproduce.
-
-Batch norm follows PyTorch's BatchNorm1d: epsilon 1e-5, running averages updated as
-``0.9 * running + 0.1 * batch`` (Flax momentum 0.9). One difference is inherent to Flax: the running
-variance is updated with the biased batch variance where PyTorch uses the unbiased one (a factor
-n / (n - 1), n = batch x time elements; irrelevant to training, negligible in eval).
+construction (convolutions Kaiming-normal with fan_out and the ReLU gain, `ronin_conv1d`; batch-norm
+scale 1 and bias 0; linear weights N(0, 0.01^2) and bias 0); IMUNet keeps PyTorch's defaults.
+Convolutions, batch norm and PyTorch's default initialisers are `fdio_jax.models.torch_style`'s.
 """
 
 from __future__ import annotations
@@ -24,44 +19,17 @@ import jax
 import jax.numpy as jnp
 from flax import nnx
 
+from fdio_jax.models.torch_style import batch_norm, conv1d
+
 # Kaiming normal, mode fan_out, ReLU gain sqrt(2): std = sqrt(2 / (out_channels * kernel_size)).
 ronin_conv_init = nnx.initializers.variance_scaling(2.0, "fan_out", "normal")
 # N(0, 0.01^2) weights and zero biases for every linear layer of RoNIN / TLIO / RNIN-VIO.
 ronin_linear_init = nnx.initializers.normal(0.01)
-# PyTorch's default for Conv1d / Linear weights: kaiming_uniform(a=sqrt(5)), i.e. U(+-1/sqrt(fan_in)).
-torch_default_kernel_init = nnx.initializers.variance_scaling(1.0 / 3.0, "fan_in", "uniform")
 
 
-def torch_default_bias_init(fan_in: int) -> nnx.initializers.Initializer:
-  """PyTorch's default bias initialiser: U(+-1/sqrt(fan_in)), fan_in of the layer's weight."""
-  bound = 1.0 / float(fan_in) ** 0.5
-
-  def init(key, shape, dtype=jnp.float32):
-    return jax.random.uniform(key, shape, dtype, -bound, bound)
-
-  return init
-
-
-def conv1d(in_channels: int, out_channels: int, kernel_size: int, *, stride: int = 1,
-           groups: int = 1, use_bias: bool = False, padding: int | None = None,
-           kernel_init=ronin_conv_init, bias_init=None, rngs: nnx.Rngs) -> nnx.Conv:
-  """A PyTorch-style Conv1d on (b, t, c) with `padding` zeros at each end.
-
-  Default padding: (kernel_size - 1) // 2 for odd kernels (PyTorch's padding=k//2, as the sources
-  use), 0 for even ones (IMUNet's k = 2 output conv is unpadded). JAX's "SAME" pads asymmetrically
-  for stride 2, which would shift every strided output by one sample, hence the explicit padding.
-  """
-  if padding is None:
-    padding = (kernel_size - 1) // 2 if kernel_size % 2 == 1 else 0
-  extra = {} if bias_init is None else {"bias_init": bias_init}
-  return nnx.Conv(in_channels, out_channels, kernel_size=(kernel_size,), strides=(stride,),
-                  padding=((padding, padding),), feature_group_count=groups, use_bias=use_bias,
-                  kernel_init=kernel_init, rngs=rngs, **extra)
-
-
-def batch_norm(num_features: int, *, rngs: nnx.Rngs) -> nnx.BatchNorm:
-  """BatchNorm1d with PyTorch's epsilon and momentum (see the module docstring)."""
-  return nnx.BatchNorm(num_features, momentum=0.9, epsilon=1e-5, rngs=rngs)
+def ronin_conv1d(in_channels: int, out_channels: int, kernel_size: int, **kwargs) -> nnx.Conv:
+  """`torch_style.conv1d` (no bias by default) with RoNIN's Kaiming-normal (fan_out) kernel init."""
+  return conv1d(in_channels, out_channels, kernel_size, kernel_init=ronin_conv_init, **kwargs)
 
 
 def linear(in_features: int, out_features: int, *, rngs: nnx.Rngs) -> nnx.Linear:
@@ -107,9 +75,9 @@ class BasicBlock1D(nnx.Module):
 
   def __init__(self, in_planes: int, planes: int, *, stride: int = 1, kernel_size: int = 3,
                rngs: nnx.Rngs):
-    self.conv1 = conv1d(in_planes, planes, kernel_size, stride=stride, rngs=rngs)
+    self.conv1 = ronin_conv1d(in_planes, planes, kernel_size, stride=stride, rngs=rngs)
     self.bn1 = batch_norm(planes, rngs=rngs)
-    self.conv2 = conv1d(planes, planes, kernel_size, rngs=rngs)
+    self.conv2 = ronin_conv1d(planes, planes, kernel_size, rngs=rngs)
     self.bn2 = batch_norm(planes, rngs=rngs)
     needs_projection = stride != 1 or in_planes != planes
     self.downsample = ConvBN(in_planes, planes, 1, stride=stride, rngs=rngs) if needs_projection else None
@@ -139,7 +107,8 @@ class ResNet1DTrunk(nnx.Module):
     block = BasicBlock1D if block is None else block
     self.stem_pool = stem_pool
     self.stem_kernel, self.stem_padding = stem_kernel, stem_padding
-    self.stem_conv = conv1d(in_channels, base_plane, stem_kernel, stride=2, padding=stem_padding, rngs=rngs)
+    self.stem_conv = ronin_conv1d(in_channels, base_plane, stem_kernel, stride=2, padding=stem_padding,
+                                  rngs=rngs)
     self.stem_bn = batch_norm(base_plane, rngs=rngs)
     self.planes = tuple(base_plane * 2 ** i for i in range(len(group_sizes)))
     self.strides = tuple([1] + [2] * (len(group_sizes) - 1))
@@ -207,16 +176,3 @@ class TransitionFCHead(nnx.Module):
 
   def __call__(self, x: jax.Array) -> jax.Array:
     return self.mlp(flatten_channel_major(self.transition(x)))
-
-
-def gaussian_nll(mean: jax.Array, log_std: jax.Array, target: jax.Array) -> jax.Array:
-  """Per-element Gaussian negative log-likelihood, constant dropped: (y - mu)^2 / (2 sigma^2) + log sigma.
-
-  TLIO's and RNIN-VIO's `loss_distribution_diag`; all arguments share one shape, in the target's unit.
-  """
-  return jnp.square(mean - target) * 0.5 * jnp.exp(-2.0 * log_std) + log_std
-
-
-def count_params(model: nnx.Module) -> int:
-  """Number of trainable parameters (`nnx.Param` leaves); batch-norm running statistics excluded."""
-  return sum(int(p.size) for p in jax.tree.leaves(nnx.state(model, nnx.Param)))

@@ -56,6 +56,7 @@ import jax.numpy as jnp
 from flax import nnx
 
 from fdio_jax.models.base import VelocityModel
+from fdio_jax.models.losses import gaussian_nll, mse
 from fdio_jax.models.resnet1d import ConvBN, MLPHead, ResNet1DTrunk, flatten_channel_major
 
 
@@ -165,7 +166,7 @@ class RNIN(VelocityModel):
     mean = jnp.mean(means, axis=1)
     # log of the window mean's variance, sum_i sigma_i^2 / S^2, computed stably in log space.
     log_var = jax.nn.logsumexp(2.0 * log_stds, axis=1) - 2.0 * jnp.log(float(self.config.num_sub_windows))
-    mse = jnp.mean(jnp.square(mean - target))
-    nll = jnp.mean(jnp.square(mean - target) * 0.5 * jnp.exp(-log_var) + 0.5 * log_var)
-    aux = {"mse": mse, "nll": nll, "sigma_mean": jnp.mean(jnp.exp(0.5 * log_var))}
-    return (mse if self.config.objective == "mse" else nll), aux
+    squared = mse(mean, target)
+    nll = jnp.mean(gaussian_nll(mean, target, log_var=log_var))
+    aux = {"mse": squared, "nll": nll, "sigma_mean": jnp.mean(jnp.exp(0.5 * log_var))}
+    return (squared if self.config.objective == "mse" else nll), aux

@@ -19,7 +19,7 @@ Choices where the source is silent or cannot be matched exactly:
 - Channels-last layout (b, t, c); the flatten before the first FC uses PyTorch's channel-major order
   so RoNIN's checkpoints load with a plain transpose (`fdio_jax.models.import_torch_state_dict`).
 - Batch norm: PyTorch's eps and momentum; Flax updates the running variance with the biased batch
-  variance (see `fdio_jax.models.resnet1d`).
+  variance (see `fdio_jax.models.torch_style`).
 """
 
 from __future__ import annotations

@@ -8,6 +8,8 @@ import jax
 import jax.numpy as jnp
 from flax import nnx
 
+from fdio_jax.data.record import WINDOW
+from fdio_jax.models.base import eval_copy
 from fdio_jax.models.registry import MODEL_NAMES, build_model, model_config
 
 
@@ -16,7 +18,7 @@ def count_params(model: nnx.Module) -> int:
   return int(sum(p.size for p in jax.tree.leaves(nnx.state(model, nnx.Param))))
 
 
-def mflops_per_window(name: str, *, window: int = 200, channels: int = 6, **overrides) -> float:
+def mflops_per_window(name: str, *, window: int = WINDOW, channels: int = 6, **overrides) -> float:
   """MFLOPs of one forward pass on one (1, window, channels) window in eval mode.
 
   Counted by XLA's cost analysis of the compiled CPU forward. Loops are unrolled for the count
@@ -26,9 +28,7 @@ def mflops_per_window(name: str, *, window: int = 200, channels: int = 6, **over
   fields = {f.name for f in dataclasses.fields(model_config(name))}
   if "scan_unroll" in fields:
     overrides.setdefault("scan_unroll", True)
-  model = build_model(name, **overrides)
-  model.eval()
-  graphdef, state = nnx.split(model)
+  graphdef, state = nnx.split(eval_copy(build_model(name, **overrides)))
   forward = lambda state, x: nnx.merge(graphdef, state)(x)
   x = jax.ShapeDtypeStruct((1, window, channels), jnp.float32)
   cost = jax.jit(forward).lower(state, x).compile().cost_analysis()

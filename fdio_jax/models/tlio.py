@@ -40,7 +40,8 @@ import jax.numpy as jnp
 from flax import nnx
 
 from fdio_jax.models.base import VelocityModel
-from fdio_jax.models.resnet1d import ResNet1DTrunk, TransitionFCHead, gaussian_nll
+from fdio_jax.models.losses import gaussian_nll, mse
+from fdio_jax.models.resnet1d import ResNet1DTrunk, TransitionFCHead
 
 
 @dataclasses.dataclass(frozen=True)
@@ -89,7 +90,7 @@ class TLIOResNet(VelocityModel):
     mean, log_std = self.predict(x)
     mean, log_std = mean.astype(jnp.float32), log_std.astype(jnp.float32)
     target = target.astype(jnp.float32)
-    mse = jnp.mean(jnp.square(mean - target))
-    nll = jnp.mean(gaussian_nll(mean, log_std, target))
-    aux = {"mse": mse, "nll": nll, "sigma_mean": jnp.mean(jnp.exp(log_std))}
-    return (nll if self.config.objective == "nll" else mse), aux
+    squared = mse(mean, target)
+    nll = jnp.mean(gaussian_nll(mean, target, log_std=log_std))
+    aux = {"mse": squared, "nll": nll, "sigma_mean": jnp.mean(jnp.exp(log_std))}
+    return (nll if self.config.objective == "nll" else squared), aux
