@@ -9,7 +9,8 @@ from scipy.spatial.transform import Rotation
 
 from fdio_jax.cli import main
 from fdio_jax.data import ensure_synthetic, load_sequences
-from fdio_jax.data.simulate import GRAVITY, Walk, kinematics
+from fdio_jax.data.record import GRAVITY
+from fdio_jax.data.simulate import Walk, kinematics
 from fdio_jax.errors import DataError
 
 

@@ -16,9 +16,8 @@ from scipy.ndimage import gaussian_filter1d
 from scipy.signal import savgol_filter
 from scipy.spatial.transform import Rotation
 
-from fdio_jax.data.record import SequenceRecord, rotations
+from fdio_jax.data.record import GRAVITY, SequenceRecord, rotations
 
-GRAVITY = 9.81
 # Width (s) of the Gaussian that smooths the Vicon -> attitude yaw: long against gait and turns
 # (so the attitude's high-frequency errors and Vicon glitches average out), short against the
 # drift (measured on OxIOD's handheld/data1/4: 1.2 deg/s on average, up to 6.5 deg/s over 10 s, so
@@ -48,6 +47,11 @@ def rotate_z(xy: np.ndarray, angle: np.ndarray | float) -> np.ndarray:
   """Rotate (..., 2) vectors by angle (rad, broadcast against xy[..., 0]) about +z."""
   c, s = np.cos(angle), np.sin(angle)
   return np.stack([c * xy[..., 0] - s * xy[..., 1], s * xy[..., 0] + c * xy[..., 1]], axis=-1)
+
+
+def yaw_rotation(angle: np.ndarray | float) -> Rotation:
+  """Rotations about +z by angle (rad): one per element of `angle` ((N,) -> N rotations)."""
+  return Rotation.from_euler("z", np.asarray(angle)[..., None])
 
 
 @dataclasses.dataclass(frozen=True)
@@ -175,7 +179,7 @@ def align_vicon(record: SequenceRecord, marker: Rotation, *,
   inlier = np.abs(np.angle(np.exp(1j * (psi - yaw)))) <= np.radians(OUTLIER_DEG)
   yaw = _smoothed_yaw(psi, inlier.astype(np.float64), sigma)
 
-  rest = Rotation.from_euler("z", yaw[:, None]).inv() * d
+  rest = yaw_rotation(yaw).inv() * d
   angle = np.degrees(rest.magnitude())
   yaw_err = np.degrees(np.angle(np.exp(1j * (psi - yaw))))
   p = record.gt_position

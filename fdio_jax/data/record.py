@@ -18,7 +18,10 @@ from scipy.spatial.transform import Rotation, Slerp
 from fdio_jax.errors import DataError
 
 RATE_HZ = 200.0
+# Samples per model input window (1 s at RATE_HZ); `fdio_jax.data.windows` indexes windows of it.
 WINDOW = 200
+# Standard gravity (m/s^2) of the readers' unit conversions, the simulator and the Vicon alignment.
+GRAVITY = 9.81
 # A sequence must hold at least one window plus the sample at its end (targets use pos[s + window]).
 MIN_SAMPLES = WINDOW + 1
 # Quaternions further than this from unit norm are refused as corrupt rather than renormalised.

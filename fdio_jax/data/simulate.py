@@ -29,20 +29,17 @@ from scipy.interpolate import make_interp_spline
 from scipy.ndimage import gaussian_filter1d
 from scipy.spatial.transform import Rotation
 
-from fdio_jax.data.record import RATE_HZ, as_wxyz
+from fdio_jax.data.frames import yaw_rotation
+from fdio_jax.data.readers import synthetic_split_list
+from fdio_jax.data.record import GRAVITY, RATE_HZ, as_wxyz
 from fdio_jax.errors import DataError
 
-GRAVITY = 9.81
 MODES = ("swing", "pocket", "bag", "front", "calling")
 _KNOT_HZ = 10.0  # control points of speed, heading and step frequency
 _H_ACC = 2e-3  # s, step of the 4th-order second difference for acceleration
 _H_GYRO = 1e-4  # s, step of the central difference for angular rate
 GYRO_NOISE = 0.003  # rad/s per sample
 ACC_NOISE = 0.03  # m/s^2 per sample
-
-
-def _rz(angle: np.ndarray) -> Rotation:
-  return Rotation.from_euler("z", np.asarray(angle)[..., None])
 
 
 class Walk:
@@ -105,7 +102,7 @@ class Walk:
     local = np.stack([0.015 * a * np.sin(phi), 0.02 * a * np.sin(phi / 2),
                       1.3 + 0.025 * a * np.cos(phi) + 0.005 * a * np.cos(2 * phi)], axis=1)
     base = np.stack([self._x(t) + self.origin[0], self._y(t) + self.origin[1], np.zeros_like(t)], 1)
-    return base + _rz(self._heading(t)).apply(local), _rz(psi)
+    return base + yaw_rotation(self._heading(t)).apply(local), yaw_rotation(psi)
 
   def fd(self, t) -> tuple[np.ndarray, Rotation]:
     """Chest-fixed device: (position (N, 3) m, body -> world Rotation)."""
@@ -216,7 +213,7 @@ def _write_sequence(folder: pathlib.Path, rng: np.random.Generator, t: np.ndarra
   # Stored raw so that RoNIN's calibration, scale * (acce - bias), recovers the specific force.
   acce = (kin["acc"] + rng.normal(0.0, ACC_NOISE, (n, 3))) / acc_scale + acc_bias
   yaw0 = rng.uniform(-np.pi, np.pi)
-  game_rv = as_wxyz(_rz(yaw0 + _yaw_drift(rng, t)) * Rotation.from_quat(kin["orientation"],
+  game_rv = as_wxyz(yaw_rotation(yaw0 + _yaw_drift(rng, t)) * Rotation.from_quat(kin["orientation"],
                                                                         scalar_first=True))
   folder.mkdir(parents=True)
   with h5py.File(folder / "data.hdf5", "w", track_times=False) as f:
@@ -273,7 +270,7 @@ def simulate(out: str | os.PathLike, *, sequences: int = 10, minutes: float = 2.
            "train": order[n_test + n_val:]}
   for split, walks in parts.items():
     lines = [f"walk{w:03d}_{d}" for w in sorted(walks) for d in ("fd", "md")]
-    (out / f"{split}.txt").write_text("\n".join(lines) + "\n")
+    synthetic_split_list(out, split).write_text("\n".join(lines) + "\n")
   (out / "synthetic.json").write_text(json.dumps(
       {"sequences": sequences, "minutes": minutes, "seed": seed}, sort_keys=True) + "\n")
   return out

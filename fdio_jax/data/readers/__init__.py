@@ -65,12 +65,17 @@ def read_list(path: str | os.PathLike) -> list[str]:
   return [line for line in lines if line and not line.startswith("#")]
 
 
+def synthetic_split_list(root: pathlib.Path, split: str) -> pathlib.Path:
+  """Where the simulator writes, and `split_names` reads, a synthetic dataset's list of a split."""
+  return pathlib.Path(root) / f"{split}.txt"
+
+
 def split_names(root: pathlib.Path, fmt: str, split: str | os.PathLike) -> list[str]:
   """Names of a split: a path to a list file, or a split name looked up in the packaged lists
-  (``fdio_jax/data/splits/<fmt>/<split>.txt``; for ``synthetic``, ``root/<split>.txt``)."""
+  (``fdio_jax/data/splits/<fmt>/<split>.txt``; for ``synthetic``, `synthetic_split_list`)."""
   if isinstance(split, str) and split in SPLIT_NAMES:
     if fmt == "synthetic":
-      return read_list(root / f"{split}.txt")
+      return read_list(synthetic_split_list(root, split))
     packaged = importlib.resources.files("fdio_jax.data") / "splits" / fmt / f"{split}.txt"
     with importlib.resources.as_file(packaged) as p:
       return read_list(p)

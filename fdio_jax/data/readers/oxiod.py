@@ -21,13 +21,12 @@ import pathlib
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from fdio_jax.data.record import SequenceRecord, as_wxyz, check_quaternions, resample
+from fdio_jax.data.record import GRAVITY, SequenceRecord, as_wxyz, check_quaternions, resample
 from fdio_jax.data.readers._io import read_csv, require_file
 from fdio_jax.errors import DataError
 
 FORMAT = "oxiod"
 SOURCE_RATE_HZ = 100.0
-G = 9.81
 _DATASET_DIR = "Oxford Inertial Tracking Dataset"
 
 
@@ -80,7 +79,7 @@ def read(root: pathlib.Path, name: str, *, fmt: str = FORMAT) -> SequenceRecord:
                       f"{int(np.argmax(bad)) + 1})")
   roll, pitch, yaw = imu[:, 1], imu[:, 2], imu[:, 3]
   attitude = as_wxyz(Rotation.from_euler("ZXY", np.stack([yaw, pitch, roll], axis=1)))
-  acc = -G * (imu[:, 7:10] + imu[:, 10:13])
+  acc = -GRAVITY * (imu[:, 7:10] + imu[:, 10:13])
   vicon_q = check_quaternions(vi_path, "vicon_rotation", vi[:, [8, 5, 6, 7]])  # xyzw -> wxyz
   t_new, out, info = resample(
       imu_path, t, {"rotation_rate": imu[:, 4:7], "acc": acc, "vicon_translation": vi[:, 2:5]},
