@@ -13,11 +13,13 @@ import pathlib
 
 from fdio_jax.data.readers import FORMATS, reader, split_names
 from fdio_jax.data.record import SequenceRecord
-from fdio_jax.data.windows import PreparedSequence, prepare, window_starts, window_targets
+from fdio_jax.data.windows import (STRIDE, WINDOW, PreparedSequence, WindowGather, prepare,
+                                   window_index, window_starts, window_targets)
 from fdio_jax.errors import DataError
 
-__all__ = ["FORMATS", "PreparedSequence", "SequenceRecord", "ensure_synthetic", "load_sequences",
-           "prepare", "sequence_names", "window_starts", "window_targets"]
+__all__ = ["FORMATS", "STRIDE", "WINDOW", "PreparedSequence", "SequenceRecord", "WindowGather",
+           "ensure_synthetic", "load_sequences", "prepare", "sequence_names", "window_index",
+           "window_starts", "window_targets"]
 
 
 def ensure_synthetic(root: str | os.PathLike, *, sequences: int = 10, minutes: float = 2.0,

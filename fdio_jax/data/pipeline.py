@@ -17,14 +17,15 @@ is the same whatever the number of processes.
 
 from __future__ import annotations
 
-import dataclasses
 from typing import Iterator, Sequence
 
 import grain
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from fdio_jax.data.windows import PreparedSequence, window_starts
+from fdio_jax.data.frames import rotate_z
+from fdio_jax.data.windows import (STRIDE, WINDOW, PreparedSequence, WindowGather, window_index,
+                                   window_starts)
 
 # TLIO's augmentation ranges in the ratio gyro : acc bias = 0.05 rad/s : 0.2 m/s^2.
 _GYRO_PER_ACC_BIAS = 0.25
@@ -33,45 +34,13 @@ _GYRO_PER_ACC_BIAS = 0.25
 def _window_index(sequences: Sequence[PreparedSequence], window: int,
                   stride: int) -> np.ndarray:
   """(W, 2) int64 rows (sequence index, start) of every window of every sequence, in order."""
-  rows = [np.stack([np.full(len(s), i), s], axis=1)
-          for i, seq in enumerate(sequences)
-          for s in [window_starts(len(seq.t), window=window, stride=stride)]]
-  return np.concatenate(rows).astype(np.int64) if rows else np.zeros((0, 2), np.int64)
+  return window_index([window_starts(len(s.t), window=window, stride=stride) for s in sequences])
 
 
-def steps_per_epoch(sequences: Sequence[PreparedSequence], *, batch_size: int, window: int = 200,
-                    stride: int = 10, process_count: int = 1) -> int:
+def steps_per_epoch(sequences: Sequence[PreparedSequence], *, batch_size: int, window: int = WINDOW,
+                    stride: int = STRIDE, process_count: int = 1) -> int:
   """Training steps per epoch: windows // (batch_size * process_count), remainder dropped."""
   return len(_window_index(sequences, window, stride)) // (batch_size * process_count)
-
-
-@dataclasses.dataclass(frozen=True, eq=False)
-class _Arrays:
-  """All sequences concatenated: one gather serves a whole batch."""
-
-  features: np.ndarray  # (total, 6) float32
-  position: np.ndarray  # (total, 2) float64 m
-  t: np.ndarray  # (total,) float64 s
-  offset: np.ndarray  # (S,) int64: first row of each sequence
-  length: np.ndarray  # (S,) int64
-
-  @classmethod
-  def of(cls, sequences: Sequence[PreparedSequence]) -> "_Arrays":
-    length = np.array([len(s.t) for s in sequences], np.int64)
-    return cls(features=np.concatenate([s.features for s in sequences]).astype(np.float32),
-               position=np.concatenate([s.position for s in sequences]).astype(np.float64),
-               t=np.concatenate([s.t for s in sequences]).astype(np.float64),
-               offset=np.concatenate([[0], np.cumsum(length)[:-1]]).astype(np.int64),
-               length=length)
-
-  def gather(self, seq: np.ndarray, start: np.ndarray, window: int) -> tuple[np.ndarray, np.ndarray]:
-    """Features (B, window, 6) float32 and targets (B, 2) float32 m/s of windows (seq, start)."""
-    first = self.offset[seq] + start
-    last = first + window
-    features = self.features[first[:, None] + np.arange(window)]
-    dt = self.t[last] - self.t[first]
-    targets = (self.position[last] - self.position[first]) / dt[:, None]
-    return features, targets.astype(np.float32)
 
 
 class _TrainBatch:
@@ -79,7 +48,7 @@ class _TrainBatch:
 
   def __init__(self, sequences, index, order, *, batch_size, window, max_shift, rotate, bias_noise,
                gravity_tilt_noise, process_index, process_count, steps, seed):
-    self.arrays = _Arrays.of(sequences)
+    self.arrays = WindowGather.of(sequences)
     self.index = index
     self.order = order
     self.batch_size = batch_size
@@ -108,18 +77,14 @@ class _TrainBatch:
       # RoNIN's random shift, kept inside the sequence (s + window must index a sample).
       shift = draw(lambda size: rng.integers(-self.max_shift, self.max_shift + 1, size=size))
       start = np.clip(start + shift, 0, self.arrays.length[seq] - 1 - self.window)
-    features, targets = self.arrays.gather(seq, start, self.window)
+    features = self.arrays.window_features(seq, start, self.window)
+    targets = self.arrays.targets(seq, start, self.window)
     if self.rotate:
       # RoNIN's yaw augmentation: one angle per window applied to gyro xy, acc xy and the target.
       angle = draw(lambda size: rng.uniform(0.0, 2.0 * np.pi, size=size))
-      c, s = np.cos(angle)[:, None, None], np.sin(angle)[:, None, None]
       f = features.reshape(b, self.window, 2, 3)
-      x, y = f[..., 0].copy(), f[..., 1].copy()
-      f[..., 0] = c * x - s * y
-      f[..., 1] = s * x + c * y
-      tc, ts = np.cos(angle), np.sin(angle)
-      targets = np.stack([tc * targets[:, 0] - ts * targets[:, 1],
-                          ts * targets[:, 0] + tc * targets[:, 1]], axis=1).astype(np.float32)
+      f[..., :2] = rotate_z(f[..., :2], angle[:, None, None])
+      targets = rotate_z(targets, angle).astype(np.float32)
     if self.gravity_tilt_noise:
       # TLIO's gravity perturbation: the whole window tilted about a random horizontal axis, as an
       # error of the attitude estimate would; the target stays (it is a horizontal displacement).
@@ -140,7 +105,7 @@ class _TrainBatch:
 
 
 def train_dataset(sequences: Sequence[PreparedSequence], *, batch_size: int, seed: int,
-                  window: int = 200, stride: int = 10, max_shift: int = 5, rotate: bool = True,
+                  window: int = WINDOW, stride: int = STRIDE, max_shift: int = 5, rotate: bool = True,
                   bias_noise: float = 0.0, gravity_tilt_noise: float = 0.0, process_index: int = 0,
                   process_count: int = 1, num_epochs: int | None = None,
                   worker_count: int = 0) -> grain.IterDataset:
@@ -168,7 +133,8 @@ def train_dataset(sequences: Sequence[PreparedSequence], *, batch_size: int, see
   if not 0 <= process_index < process_count:
     raise ValueError(f"process_index {process_index} outside [0, {process_count})")
   index = _window_index(sequences, window, stride)
-  steps = len(index) // (batch_size * process_count)
+  steps = steps_per_epoch(sequences, batch_size=batch_size, window=window, stride=stride,
+                          process_count=process_count)
   if steps == 0:
     raise ValueError(f"{len(index)} windows cannot fill one step of {process_count} x {batch_size}")
   order = grain.MapDataset.range(len(index)).shuffle(seed=seed).repeat(num_epochs)
@@ -185,8 +151,8 @@ def train_dataset(sequences: Sequence[PreparedSequence], *, batch_size: int, see
   return it
 
 
-def eval_batches(sequences: Sequence[PreparedSequence], *, batch_size: int, window: int = 200,
-                 stride: int = 10) -> Iterator[dict[str, np.ndarray]]:
+def eval_batches(sequences: Sequence[PreparedSequence], *, batch_size: int, window: int = WINDOW,
+                 stride: int = STRIDE) -> Iterator[dict[str, np.ndarray]]:
   """Every window of every sequence in order, no augmentation, fixed shapes.
 
   Yields dicts {"features": (B, window, 6) float32, "targets": (B, 2) float32 m/s,
@@ -194,13 +160,14 @@ def eval_batches(sequences: Sequence[PreparedSequence], *, batch_size: int, wind
   batch is zero-padded to B with mask False, so a jitted step never retraces.
   """
   index = _window_index(sequences, window, stride)
-  arrays = _Arrays.of(sequences)
+  arrays = WindowGather.of(sequences)
   for first in range(0, len(index), batch_size):
     rows = index[first:first + batch_size]
     n = len(rows)
     features = np.zeros((batch_size, window, 6), np.float32)
     targets = np.zeros((batch_size, 2), np.float32)
-    features[:n], targets[:n] = arrays.gather(rows[:, 0], rows[:, 1], window)
+    features[:n] = arrays.window_features(rows[:, 0], rows[:, 1], window)
+    targets[:n] = arrays.targets(rows[:, 0], rows[:, 1], window)
     pad = np.zeros((batch_size - n, 2), np.int64)
     rows = np.concatenate([rows, pad])
     yield {"features": features, "targets": targets, "mask": np.arange(batch_size) < n,

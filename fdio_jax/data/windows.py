@@ -1,13 +1,15 @@
-"""Features, targets and window indexing of one prepared sequence.
+"""Features, targets and window indexing of prepared sequences.
 
 Index convention (RoNIN's): a window starting at sample s covers samples s .. s + window - 1 of the
 features, and its target is the mean velocity (pos[s + window] - pos[s]) / (t[s + window] - t[s]),
-so s + window must be a valid index: starts run 0, stride, ... up to N - 1 - window.
+so s + window must be a valid index: starts run 0, stride, ... up to N - 1 - window. Defaults:
+`WINDOW` samples (1 s at 200 Hz) every `STRIDE` samples.
 """
 
 from __future__ import annotations
 
 import dataclasses
+from typing import Sequence
 
 import numpy as np
 
@@ -15,6 +17,9 @@ from fdio_jax.data import frames
 from fdio_jax.data.readers import FORMATS, NO_REFERENCE_ORIENTATION, check_orientation_source
 from fdio_jax.data.record import WINDOW, SequenceRecord, rotations
 from fdio_jax.errors import DataError
+
+# Samples between consecutive window starts (10 = 20 windows per second at 200 Hz).
+STRIDE = 10
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -111,9 +116,29 @@ def prepare(record: SequenceRecord, *, orientation: str = "device") -> PreparedS
       orientation_source=orientation, alignment_residual=residual)
 
 
-def window_starts(num_samples: int, *, window: int = WINDOW, stride: int = 10) -> np.ndarray:
+def window_starts(num_samples: int, *, window: int = WINDOW, stride: int = STRIDE) -> np.ndarray:
   """(W,) int64 starts 0, stride, ... <= num_samples - 1 - window (so s + window indexes a sample)."""
   return np.arange(0, max(num_samples - window, 0), stride, dtype=np.int64)
+
+
+def window_index(starts: Sequence[np.ndarray]) -> np.ndarray:
+  """(W, 2) int64 rows (sequence index, start) of every window, sequence after sequence, in order.
+
+  starts: one (W_i,) array of window starts per sequence (`window_starts`).
+  """
+  rows = [np.stack([np.full(len(s), i), s], axis=1) for i, s in enumerate(starts)]
+  return np.concatenate(rows).astype(np.int64) if rows else np.zeros((0, 2), np.int64)
+
+
+def mean_velocity(position: np.ndarray, t: np.ndarray, first: np.ndarray,
+                  last: np.ndarray) -> np.ndarray:
+  """(W, 2) float32 m/s: (position[last] - position[first]) / (t[last] - t[first]), row by row.
+
+  position (N, 2) m and t (N,) s of one track; first, last (W,) int indices into them. The target
+  formula of every window (`window_targets`, `WindowGather.targets`).
+  """
+  dt = t[last] - t[first]
+  return ((position[last] - position[first]) / dt[:, None]).astype(np.float32)
 
 
 def window_targets(seq: PreparedSequence, starts: np.ndarray, *, window: int = WINDOW,
@@ -128,5 +153,41 @@ def window_targets(seq: PreparedSequence, starts: np.ndarray, *, window: int = W
   if len(starts) and (starts.min() < 0 or end.max() >= len(seq.t)):
     raise ValueError(f"starts must lie in [0, {len(seq.t) - 1 - window}], got "
                      f"[{starts.min()}, {starts.max()}]")
-  dt = seq.t[end] - seq.t[starts]
-  return ((pos[end] - pos[starts]) / dt[:, None]).astype(np.float32)
+  return mean_velocity(pos, seq.t, starts, end)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class WindowGather:
+  """Sequences concatenated, so that one vectorised gather serves a whole batch of windows.
+
+  Attributes:
+    features: (total, 6) float32, every sequence's features one after the other.
+    position: (total, 2) float64 m, their training targets' tracks (`PreparedSequence.position`).
+    t: (total,) float64 s.
+    offset: (S,) int64, the first row of each sequence.
+    length: (S,) int64, samples per sequence.
+  """
+
+  features: np.ndarray
+  position: np.ndarray
+  t: np.ndarray
+  offset: np.ndarray
+  length: np.ndarray
+
+  @classmethod
+  def of(cls, sequences: Sequence[PreparedSequence]) -> "WindowGather":
+    length = np.array([len(s.t) for s in sequences], np.int64)
+    return cls(features=np.concatenate([s.features for s in sequences]).astype(np.float32),
+               position=np.concatenate([s.position for s in sequences]).astype(np.float64),
+               t=np.concatenate([s.t for s in sequences]).astype(np.float64),
+               offset=np.concatenate([[0], np.cumsum(length)[:-1]]).astype(np.int64),
+               length=length)
+
+  def window_features(self, seq: np.ndarray, start: np.ndarray, window: int = WINDOW) -> np.ndarray:
+    """(B, window, 6) float32 features of the windows (seq[i], start[i]), (B,) int arrays each."""
+    return self.features[(self.offset[seq] + start)[:, None] + np.arange(window)]
+
+  def targets(self, seq: np.ndarray, start: np.ndarray, window: int = WINDOW) -> np.ndarray:
+    """(B, 2) float32 m/s targets of the windows (seq[i], start[i]) (`mean_velocity`)."""
+    first = self.offset[seq] + start
+    return mean_velocity(self.position, self.t, first, first + window)
