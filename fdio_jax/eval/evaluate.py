@@ -16,8 +16,13 @@ import jax.numpy as jnp
 import numpy as np
 from flax import nnx
 
+from fdio_jax.data import STRIDE, WINDOW, WindowGather, window_index, window_starts, window_targets
+from fdio_jax.data.frames import rotate_z
+from fdio_jax.data.record import RATE_HZ
 from fdio_jax.eval.align import ALIGNMENTS
 from fdio_jax.eval.batch import evaluate_batch, length_buckets, pad_batch
+from fdio_jax.models.base import eval_copy
+from fdio_jax.models.losses import mse
 
 # Per-sequence metrics of each alignment as written to results.json:
 # key -> (key in `trajectory_metrics`, meaning).
@@ -72,11 +77,7 @@ _BUCKETS = 4
 def eval_forward(model: nnx.Module):
   """A jitted `x (b, window, 6) -> (b, 2) float32` m/s of the model in eval mode (running
   statistics, no dropout); `model` is untouched. What evaluation and the inference benchmarks run."""
-  # merge() builds new module objects, so switching them to eval mode leaves the caller's in train.
-  graphdef, state = nnx.split(model)
-  eval_model = nnx.merge(graphdef, state)
-  eval_model.eval()
-  graphdef, state = nnx.split(eval_model)
+  graphdef, state = nnx.split(eval_copy(model))
 
   @jax.jit
   def forward(state, x):
@@ -86,18 +87,20 @@ def eval_forward(model: nnx.Module):
 
 
 def predict_windows(model: nnx.Module, sequences: Sequence, starts: Sequence[np.ndarray], *,
-                    batch_size: int = 1024, window: int = 200) -> list[np.ndarray]:
-  """The model's velocity for every window: one (W_i, 2) float32 array (m/s) per sequence."""
+                    batch_size: int = 1024, window: int = WINDOW) -> list[np.ndarray]:
+  """The model's velocity for every window: one (W_i, 2) float32 array (m/s) per sequence.
+
+  sequences: `fdio_jax.data.PreparedSequence`s; starts: one (W_i,) array of window starts each.
+  """
   forward = eval_forward(model)
-  index = np.concatenate([np.stack([np.full(len(s), i), s], axis=1)
-                          for i, s in enumerate(starts)]).astype(np.int64)
-  offsets = np.arange(window)
+  index = window_index(starts)
+  windows = WindowGather.of(sequences)
   preds = []
   for lo in range(0, len(index), batch_size):
     chunk = index[lo:lo + batch_size]
     real = len(chunk)
     chunk = np.concatenate([chunk, np.repeat(chunk[-1:], batch_size - real, axis=0)])
-    x = np.stack([sequences[i].features[s + offsets] for i, s in chunk]).astype(np.float32)
+    x = windows.window_features(chunk[:, 0], chunk[:, 1], window)
     preds.append(np.asarray(forward(jnp.asarray(x)))[:real])
   flat = np.concatenate(preds)
   return np.split(flat, np.cumsum([len(s) for s in starts])[:-1])
@@ -118,9 +121,9 @@ def _heading_error_deg(pred: np.ndarray, true: np.ndarray, moving: np.ndarray) -
   return float(np.median(np.where(still, 180.0, angle)))
 
 
-def score_velocities(sequences: Sequence, velocities: Sequence[np.ndarray], *, window: int = 200,
-                     stride: int = 10, placement: str = "centre", method: str = "trapezoid",
-                     rate_hz: float = 200.0, rte_seconds: float = 60.0
+def score_velocities(sequences: Sequence, velocities: Sequence[np.ndarray], *, window: int = WINDOW,
+                     stride: int = STRIDE, placement: str = "centre", method: str = "trapezoid",
+                     rate_hz: float = RATE_HZ, rte_seconds: float = 60.0
                      ) -> tuple[list[dict], dict[str, dict]]:
   """Integrates window velocities and scores them against each sequence's tracks, every alignment.
 
@@ -136,9 +139,6 @@ def score_velocities(sequences: Sequence, velocities: Sequence[np.ndarray], *, w
     trajectories {name: {"t" (N,) s from the start, "reference" (N, 2) m, "frame" (N, 2) m or
     None, "est_<alignment>" (N, 2) m or None}}.
   """
-  from fdio_jax.data import window_starts, window_targets
-  from fdio_jax.data.frames import rotate_z
-
   starts = [window_starts(len(s.t), window=window, stride=stride) for s in sequences]
   rte_delta = int(round(rte_seconds * rate_hz))
   est = [None] * len(sequences)
@@ -188,7 +188,7 @@ def score_velocities(sequences: Sequence, velocities: Sequence[np.ndarray], *, w
     target = true["frame"]
     speed = np.hypot(target[:, 0], target[:, 1])
     moving = speed > MOVING_SPEED_MPS
-    row["vel_rmse_mps"] = float(np.sqrt(np.mean(np.square(pred - target))))
+    row["vel_rmse_mps"] = float(np.sqrt(mse(pred, target)))
     row["speed_err_mps"] = (float(np.median(np.abs(np.hypot(pred[:, 0], pred[:, 1]) - speed)[moving]))
                             if moving.any() else None)
     rows.append(row)
@@ -232,9 +232,9 @@ def _scored(row: dict) -> dict:
 
 
 def evaluate_predictions(sequences: Sequence, predictions: Sequence[np.ndarray], *,
-                         mean_velocity: np.ndarray, window: int = 200, stride: int = 10,
+                         mean_velocity: np.ndarray, window: int = WINDOW, stride: int = STRIDE,
                          placement: str = "centre", method: str = "trapezoid",
-                         rate_hz: float = 200.0, rte_seconds: float = 60.0) -> dict:
+                         rate_hz: float = RATE_HZ, rte_seconds: float = 60.0) -> dict:
   """Scores a model's window velocities beside the trivial predictors (`BASELINES`).
 
   Args:
@@ -294,9 +294,9 @@ def evaluate_predictions(sequences: Sequence, predictions: Sequence[np.ndarray],
 
 
 def evaluate_sequences(model: nnx.Module, sequences: Sequence, *, mean_velocity: np.ndarray,
-                       batch_size: int = 1024, window: int = 200, stride: int = 10,
+                       batch_size: int = 1024, window: int = WINDOW, stride: int = STRIDE,
                        placement: str = "centre", method: str = "trapezoid",
-                       rate_hz: float = 200.0, rte_seconds: float = 60.0) -> dict:
+                       rate_hz: float = RATE_HZ, rte_seconds: float = 60.0) -> dict:
   """Evaluates a velocity model on prepared sequences, beside the trivial predictors.
 
   Args:
@@ -318,8 +318,6 @@ def evaluate_sequences(model: nnx.Module, sequences: Sequence, *, mean_velocity:
      and ``row["ate_ratio_to_zero"]``) and "mean" (the same shape, means over sequences);
      "trajectories": {name: {"t", "reference", "frame", "est_start", "est_rigid", "est_frame"}}}.
   """
-  from fdio_jax.data import window_starts
-
   if not sequences:
     raise ValueError("evaluate_sequences needs at least one sequence")
   starts = [window_starts(len(s.t), window=window, stride=stride) for s in sequences]
