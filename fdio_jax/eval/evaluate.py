@@ -16,6 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import nnx
 
+from fdio_jax.choices import DEFAULT_METHOD, DEFAULT_PLACEMENT, Method, Placement
 from fdio_jax.data import STRIDE, WINDOW, WindowGather, window_index, window_starts, window_targets
 from fdio_jax.data.frames import rotate_z
 from fdio_jax.data.record import RATE_HZ
@@ -122,9 +123,9 @@ def _heading_error_deg(pred: np.ndarray, true: np.ndarray, moving: np.ndarray) -
 
 
 def score_velocities(sequences: Sequence, velocities: Sequence[np.ndarray], *, window: int = WINDOW,
-                     stride: int = STRIDE, placement: str = "centre", method: str = "trapezoid",
-                     rate_hz: float = RATE_HZ, rte_seconds: float = 60.0
-                     ) -> tuple[list[dict], dict[str, dict]]:
+                     stride: int = STRIDE, placement: Placement = DEFAULT_PLACEMENT,
+                     method: Method = DEFAULT_METHOD, rate_hz: float = RATE_HZ,
+                     rte_seconds: float = 60.0) -> tuple[list[dict], dict[str, dict]]:
   """Integrates window velocities and scores them against each sequence's tracks, every alignment.
 
   Args:
@@ -233,7 +234,7 @@ def _scored(row: dict) -> dict:
 
 def evaluate_predictions(sequences: Sequence, predictions: Sequence[np.ndarray], *,
                          mean_velocity: np.ndarray, window: int = WINDOW, stride: int = STRIDE,
-                         placement: str = "centre", method: str = "trapezoid",
+                         placement: Placement = DEFAULT_PLACEMENT, method: Method = DEFAULT_METHOD,
                          rate_hz: float = RATE_HZ, rte_seconds: float = 60.0) -> dict:
   """Scores a model's window velocities beside the trivial predictors (`BASELINES`).
 
@@ -295,7 +296,7 @@ def evaluate_predictions(sequences: Sequence, predictions: Sequence[np.ndarray],
 
 def evaluate_sequences(model: nnx.Module, sequences: Sequence, *, mean_velocity: np.ndarray,
                        batch_size: int = 1024, window: int = WINDOW, stride: int = STRIDE,
-                       placement: str = "centre", method: str = "trapezoid",
+                       placement: Placement = DEFAULT_PLACEMENT, method: Method = DEFAULT_METHOD,
                        rate_hz: float = RATE_HZ, rte_seconds: float = 60.0) -> dict:
   """Evaluates a velocity model on prepared sequences, beside the trivial predictors.
 
