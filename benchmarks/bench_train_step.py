@@ -105,8 +105,8 @@ class _JaxModel:
     import jax
     import jax.numpy as jnp
 
-    # The jitted eval-mode forward that evaluation runs (`predict_windows` uses it per batch).
-    from fdio_jax.eval.evaluate import eval_forward
+    # The jitted eval-mode forward that evaluation runs (`predict_windows` calls it per batch).
+    from fdio_jax.models.base import eval_forward
     from fdio_jax.train.config import OptimConfig
     from fdio_jax.train.state import init_state
     from fdio_jax.train.step import build_steps, make_mesh

@@ -7,6 +7,7 @@ Expected:  generates 10 one-minute walks (20 sequences: chest-fixed and freely c
            the validation split; see README "Quickstart" for the measured wall time and metrics.
 """
 
+from fdio_jax.models import model_config
 from fdio_jax.train.config import default_config
 
 
@@ -16,9 +17,8 @@ def get_config():
   config.data.root = "runs/data/quickstart"
   config.data.synthetic_walks = 10
   config.data.synthetic_minutes = 1.0
-  config.model.name = "fdio"
   # A quarter of the paper's widths: the paper's structure at a size a laptop trains in minutes.
-  config.model.options = {"widths": (16, 32, 64, 128)}
+  config.model = model_config("fdio", widths=(16, 32, 64, 128))
   config.train.batch_size = 64
   config.train.epochs = 4
   config.train.max_steps_per_epoch = 60

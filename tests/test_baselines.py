@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from flax import nnx
 
+from fdio_jax.errors import ConfigError
 from fdio_jax.models import build_model
 from fdio_jax.models.imunet import IMUNet, IMUNetConfig
 from fdio_jax.models.losses import gaussian_nll
@@ -107,8 +108,9 @@ def test_rnin_nll_uses_the_variance_of_the_mean():
 
 
 def test_rnin_rejects_a_non_dividing_split():
-  with pytest.raises(ValueError, match="does not divide"):
-    RNIN(RNINConfig(num_sub_windows=3), rngs=nnx.Rngs(0))
+  # A config error, raised when the config is made, before any module is built.
+  with pytest.raises(ConfigError, match="'model.num_sub_windows': must divide model.window=200"):
+    RNINConfig(num_sub_windows=3)
 
 
 def test_lstm_matches_torch():
@@ -136,8 +138,8 @@ def test_rnin_lstm_initialisation():
 
 
 def test_imunet_input_skip_ties_it_to_200_samples():
-  with pytest.raises(ValueError, match="input skip"):
-    IMUNet(IMUNetConfig(window=100), rngs=nnx.Rngs(0))
+  with pytest.raises(ConfigError, match="'model.head_channels': the input skip needs"):
+    IMUNetConfig(window=100)
 
 
 def test_deepils_loss_is_mse_plus_mae():

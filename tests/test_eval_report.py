@@ -13,6 +13,7 @@ from fdio_jax.data import PreparedSequence, window_starts, window_targets
 from fdio_jax.eval import (
     ALIGNMENTS, METRIC_FIELDS, ate, compare_runs, evaluate_predictions, evaluate_sequences,
     load_report, predict_windows, write_report)
+from fdio_jax.models.base import eval_forward
 
 
 class TinyModel(nnx.Module):
@@ -63,14 +64,14 @@ def _ate(est, gt):
 def evaluated():
   model = TinyModel()
   seqs = synthetic_sequences()
-  return model, seqs, evaluate_sequences(model, seqs, batch_size=64, mean_velocity=MEAN_VELOCITY)
+  return model, seqs, evaluate_sequences(eval_forward(model), seqs, batch_size=64, mean_velocity=MEAN_VELOCITY)
 
 
 def test_predictions_are_the_eval_mode_model_on_every_window(evaluated):
   model, seqs, _ = evaluated
   assert not model.dropout.deterministic  # the caller's model is left in train mode
   starts = [window_starts(len(s.t)) for s in seqs]
-  preds = predict_windows(model, seqs, starts, batch_size=64)
+  preds = predict_windows(eval_forward(model), seqs, starts, batch_size=64)
   model.eval()
   for s, st, p in zip(seqs, starts, preds):
     x = np.stack([s.features[i:i + 200] for i in st])
@@ -108,7 +109,7 @@ def test_every_metric_is_nested_under_its_alignment(evaluated):
                          align="umeyama"))
     assert row["rigid"]["ate_ronin_m"] == pytest.approx(expected, rel=1e-3)
   starts = window_starts(1700)
-  pred = predict_windows(TinyModel(), seqs[1:], [starts], batch_size=64)[0]
+  pred = predict_windows(eval_forward(TinyModel()), seqs[1:], [starts], batch_size=64)[0]
   expected = np.sqrt(np.mean(np.square(pred - window_targets(seqs[1], starts))))
   assert metrics["sequences"][1]["vel_rmse_mps"] == pytest.approx(expected, rel=1e-5)
 
@@ -151,7 +152,7 @@ def test_true_velocities_score_the_drift_only_under_start(evaluated):
 
 def test_sequences_without_a_frame_track_say_why():
   seqs = [dataclasses.replace(s, frame_position=None, start_yaw=0.0) for s in synthetic_sequences()]
-  results = evaluate_sequences(TinyModel(), seqs, batch_size=64, mean_velocity=MEAN_VELOCITY)
+  results = evaluate_sequences(eval_forward(TinyModel()), seqs, batch_size=64, mean_velocity=MEAN_VELOCITY)
   metrics = results["metrics"]
   assert metrics["mean"]["frame"] is None and "null" in metrics["frame_note"]
   assert all(r["frame"] is None and r["ate_ratio_to_zero"]["frame"] is None
@@ -179,7 +180,7 @@ def test_report_files_round_trip(evaluated, tmp_path):
 
 def test_ronin_placement_is_recorded_and_differs(evaluated):
   model, seqs, centre = evaluated
-  ronin = evaluate_sequences(model, seqs, batch_size=64, placement="ronin",
+  ronin = evaluate_sequences(eval_forward(model), seqs, batch_size=64, placement="ronin",
                              mean_velocity=MEAN_VELOCITY)
   assert ronin["metrics"]["placement"] == "ronin"
   assert (ronin["metrics"]["mean"]["start"]["ate_ronin_m"]
@@ -188,7 +189,7 @@ def test_ronin_placement_is_recorded_and_differs(evaluated):
 
 def test_compare_cli_puts_runs_in_one_table(evaluated, tmp_path, capsys):
   model, seqs, results = evaluated
-  other = evaluate_sequences(TinyModel(seed=1), seqs, batch_size=64, mean_velocity=MEAN_VELOCITY)
+  other = evaluate_sequences(eval_forward(TinyModel(seed=1)), seqs, batch_size=64, mean_velocity=MEAN_VELOCITY)
   for run, res in (("run_a", results), ("run_b", other)):
     write_report(res, tmp_path / run / "eval" / "val", title=run)
   out = tmp_path / "cmp"

@@ -9,6 +9,7 @@ from fdio_jax.cli import main as fdio_main
 from fdio_jax.data import window_starts, window_targets
 from fdio_jax.eval import evaluate_predictions, write_report
 from fdio_jax.eval.reproduction import load_runs, reproduction_table
+from fdio_jax.models import model_config
 from fdio_jax.train.config import default_config, save_config
 from test_eval_report import MEAN_VELOCITY, synthetic_sequences
 
@@ -25,7 +26,8 @@ def results_dir(tmp_path_factory):
   for (model, seed), gain in RUNS.items():
     folder = root / f"{model}-s{seed}"
     config = default_config()
-    config.model.name, config.train.seed, config.data.format = model, seed, "oxiod"
+    config.model = model_config(model)
+    config.train.seed, config.data.format = seed, "oxiod"
     folder.mkdir()
     save_config(config, folder / "config.json")
     groups = ({"grad_norm_conv_branch": gain / 10, "grad_norm_mamba_branch": gain}

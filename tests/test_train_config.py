@@ -1,14 +1,19 @@
-"""Configs: every preset loads, overrides reach every field, mistakes are clear errors."""
+"""Configs: every preset loads, overrides reach every field (the model's own fields too), mistakes
+are one-line errors when the config is built, and older config.json files still read."""
 
+import json
 import pathlib
 
 import pytest
 
+from fdio_jax.cli import main as fdio_main
 from fdio_jax.errors import ConfigError
 from fdio_jax.train.config import (apply_overrides, default_config, from_dict, load_config,
                                    read_config, save_config)
+from fdio_jax.train.workdir import check_workdir_config
 
 CONFIGS = pathlib.Path(__file__).resolve().parents[1] / "configs"
+RESULTS = pathlib.Path(__file__).resolve().parents[1] / "results"
 PRESETS = ("quickstart", "synthetic", "oxiod", "ronin", "ridi", "rnin", "imunet", "tlio")
 
 
@@ -43,13 +48,28 @@ def test_overrides_parse_literals_and_reach_every_section():
   config = apply_overrides(default_config(), [
       "--config.optim.lr=3e-4", "--config.train.epochs=2", "--config.data.rotate=False",
       "--config.model.name=ronin_resnet18", "--config.data.root=some/dir",
-      "--config.model.options.widths=(8, 8, 16, 16)", "--config.optim.grad_clip=1",
-      "--config.train.max_steps_per_epoch=None"])
+      "--config.model.fc_dim=256", "--config.optim.grad_clip=1",
+      "--config.train.max_steps_per_epoch=None", "--config.eval.placement=ronin"])
   assert config.optim.lr == 3e-4 and config.train.epochs == 2 and config.data.rotate is False
   assert config.model.name == "ronin_resnet18" and config.data.root == "some/dir"
-  assert config.model.options == {"widths": (8, 8, 16, 16)}
+  assert config.model.fc_dim == 256 and config.model.dropout == 0.5  # ResNet's default
   assert config.optim.grad_clip == 1.0 and isinstance(config.optim.grad_clip, float)
-  assert config.train.max_steps_per_epoch is None
+  assert config.train.max_steps_per_epoch is None and config.eval.placement == "ronin"
+
+
+def test_model_fields_are_typed_and_a_new_name_keeps_the_changed_ones():
+  quickstart = load_config(CONFIGS / "quickstart.py")
+  assert quickstart.model.widths == (16, 32, 64, 128)
+  # Switching model keeps what the preset changed (widths) and takes the new model's defaults.
+  ablation = apply_overrides(quickstart, ["--config.model.name=fdio_mamba_only"])
+  assert (ablation.model.name, ablation.model.branches) == ("fdio_mamba_only", "mamba_only")
+  assert ablation.model.widths == (16, 32, 64, 128)
+  # The name applies first wherever it stands; a list becomes the declared tuple.
+  config = apply_overrides(default_config(), ["--config.model.widths=[8, 8, 16, 16]",
+                                              "--config.model.name=fdio_conv_only"])
+  assert config.model.widths == (8, 8, 16, 16) and config.model.branches == "conv_only"
+  with pytest.raises(ConfigError, match=r"model 'ronin_resnet18' has no config field\(s\) \['widths'\]"):
+    apply_overrides(load_config(CONFIGS / "quickstart.py"), ["--config.model.name=ronin_resnet18"])
 
 
 @pytest.mark.parametrize("arg,message", [
@@ -57,11 +77,57 @@ def test_overrides_parse_literals_and_reach_every_section():
     ("--config.optimizer.lr=1", "no section 'optimizer'"),
     ("--config.train.epochs=many", "expected int"),
     ("--config.train.epochs=1.5", "expected int"),
+    ("--config.train.epochs=0", "'train.epochs': must be >= 1"),
+    ("--config.optim.plateau_factor=1.5", "'optim.plateau_factor': must be in"),
+    ("--config.eval.placement=start", r"'eval.placement': expected one of \['centre', 'ronin'\]"),
+    ("--config.data.orientation=vicon", "'data.orientation': expected one of"),
+    ("--config.model.name=fdio2", "unknown model 'fdio2'"),
+    ("--config.model.mixer_norm=batch", r"'model.mixer_norm': expected one of \['layer', 'none'\]"),
+    ("--config.model.widths=(8, 8)", "'model.widths': .* must be non-empty and of one length"),
+    ("--config.model.widths=(8, 8.5, 8, 8)", r"'model.widths\[1\]': expected int"),
+    ("--config.model.dropout=1.5", "'model.dropout': must be in"),
+    ("--config.model.depth=2", r"model 'fdio' has no config field\(s\) \['depth'\]"),
+    ("--config.model.options.widths=(8, 8, 8, 8)", "set directly, as --config.model.widths="),
+    ("--config.data.window=100", "'data.window' is retired: use model.window"),
+    ("--config.train.eval_batch_size=64", "eval.batch_size serves both"),
     ("--epochs=3", "unrecognised argument"),
 ])
 def test_bad_overrides_are_clear_errors(arg, message):
   with pytest.raises(ConfigError, match=message):
     apply_overrides(default_config(), [arg])
+
+
+def test_a_bad_model_option_is_one_line_before_any_work(tmp_path, capsys):
+  code = fdio_main(["train", "--config", str(CONFIGS / "quickstart.py"), "--workdir",
+                    str(tmp_path / "run"), "--config.model.se_reduction=0"])
+  err = capsys.readouterr().err
+  assert code == 2 and err.count("\n") == 1 and "'model.se_reduction': must be >= 1" in err
+  assert not (tmp_path / "run").exists()
+
+
+def test_a_preset_is_checked_when_it_loads(tmp_path):
+  (tmp_path / "bad.py").write_text(
+      "from fdio_jax.train.config import default_config\n\n"
+      "def get_config():\n  config = default_config()\n  config.train.batch_size = -4\n"
+      "  return config\n")
+  with pytest.raises(ConfigError, match="'train.batch_size': must be >= 1"):
+    load_config(tmp_path / "bad.py")
+
+
+def test_config_json_of_older_versions_reads_and_resumes(tmp_path):
+  # A committed run's config.json, written before the model section was typed: a model "options"
+  # block, data.window and train.eval_batch_size.
+  old = json.loads((RESULTS / "oxiod" / "fdio-s0" / "config.json").read_text())
+  assert "options" in old["model"] and "window" in old["data"]
+  config = from_dict(old)
+  assert (config.model.name, config.model.window, config.model.widths) == (
+      "fdio", 200, (64, 128, 256, 512))
+  assert config.optim.lr == old["optim"]["lr"] and config.data.root == old["data"]["root"]
+  # Resuming an old workdir with the config it was started with is not refused.
+  (tmp_path / "config.json").write_text(json.dumps(old))
+  check_workdir_config(config, tmp_path)
+  with pytest.raises(ConfigError, match="optim.lr"):
+    check_workdir_config(apply_overrides(from_dict(old), ["--config.optim.lr=0.5"]), tmp_path)
 
 
 def test_resolved_config_round_trips_through_json(tmp_path):

@@ -1,14 +1,18 @@
 """A real (tiny) training workdir evaluated end to end (`fdio evaluate`): checkpoint -> report files."""
 
+import hashlib
 import json
 import math
 
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from fdio_jax.cli import main as fdio_main
 from fdio_jax.data import window_starts, window_targets
 from fdio_jax.eval import METRIC_FIELDS, load_report
+from fdio_jax.inference import load_weights
+from fdio_jax.train.checkpoint import restore_best
 from fdio_jax.train.config import read_config
 from fdio_jax.train.loop import train_and_evaluate
 from fdio_jax.train.workdir import evaluate_workdir, load_mean_velocity, load_split
@@ -91,3 +95,33 @@ def test_reference_orientation_is_refused_where_the_truth_is_another_body(tmp_pa
   assert code == 2
   err = capsys.readouterr().err
   assert "data.orientation='reference'" in err and "Tango" in err and "Traceback" not in err
+
+
+def test_weights_export_reloads_and_scores_as_the_workdir(workdir, tmp_path, capsys):
+  out = tmp_path / "weights"
+  assert fdio_main(["export-weights", "--workdir", str(workdir), "--out", str(out)]) == 0
+  manifest = json.loads((out / "weights.json").read_text())
+  blob = (out / "weights.msgpack").read_bytes()
+  assert manifest["model"] == "fdio" and manifest["bytes"] == len(blob)
+  assert manifest["sha256"] == hashlib.sha256(blob).hexdigest()
+  # The reloaded model is the best checkpoint's, bit for bit, in eval mode.
+  model, config = load_weights(out)
+  best, _ = restore_best(workdir)
+  x = jnp.asarray(np.random.default_rng(0).normal(size=(5, config.model.window, 6)), jnp.float32)
+  np.testing.assert_array_equal(np.asarray(model(x)), np.asarray(best(x)))
+  card = (out / "MODEL_CARD.md").read_text()
+  val = json.loads((workdir / "eval" / "val" / "results.json").read_text())
+  assert f"| {val['mean']['start']['ate_ronin_m']:.3f} |" in card and "Known limits" in card
+  # `fdio evaluate --weights` reproduces the workdir's evaluation, and writes into --out only.
+  for flag, folder in (("--workdir", workdir), ("--weights", out)):
+    assert fdio_main(["evaluate", flag, str(folder), "--split", "val",
+                      "--out", str(tmp_path / flag.strip("-"))]) == 0
+  reports = [json.loads((tmp_path / name / "val" / "results.json").read_text())
+             for name in ("workdir", "weights")]
+  assert reports[0]["mean"] == reports[1]["mean"] and not (out / "eval").exists()
+  capsys.readouterr()
+  assert fdio_main(["evaluate", "--weights", str(out)]) == 2
+  assert "--weights needs --out" in capsys.readouterr().err
+  (out / "weights.msgpack").write_bytes(blob[: len(blob) // 2])
+  assert fdio_main(["evaluate", "--weights", str(out), "--out", str(tmp_path / "r2")]) == 2
+  assert "weights.msgpack: cannot be read" in capsys.readouterr().err

@@ -3,6 +3,7 @@
 The data root is given on the command line: --config.data.root=DIR.
 """
 
+from fdio_jax.models import model_config
 from fdio_jax.train.config import default_config
 
 
@@ -12,14 +13,13 @@ def get_config():
   config.data.synthetic_walks = 3
   config.data.synthetic_minutes = 0.5
   config.data.synthetic_seed = 1
-  config.model.options = {"widths": (8, 8, 8, 8), "dropout": 0.1}
+  config.model = model_config("fdio", widths=(8, 8, 8, 8), dropout=0.1)
   config.train.batch_size = 8
-  config.train.eval_batch_size = 64
   config.train.epochs = 3
   config.train.max_steps_per_epoch = 4
   config.train.log_every = 1
   config.train.checkpoint_every = 2
   config.train.keep_checkpoints = 3
   config.optim.lr = 1e-3
-  config.eval.batch_size = 256
+  config.eval.batch_size = 64
   return config

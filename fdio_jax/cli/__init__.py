@@ -14,7 +14,7 @@ import sys
 from fdio_jax.errors import FdioError
 
 # Subcommand modules, in the order `fdio --help` lists them.
-_SUBCOMMAND_MODULES = ("models", "simulate", "data", "train", "evaluate", "compare")
+_SUBCOMMAND_MODULES = ("models", "simulate", "data", "train", "evaluate", "compare", "export")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,8 +1,9 @@
-"""`fdio evaluate --workdir W [--data ROOT --format F --split NAME_OR_FILE]`: metrics and figures.
+"""`fdio evaluate (--workdir W | --weights DIR --out OUT) [--data ROOT --format F --split S]`.
 
-Runs the workdir's best checkpoint over every window of a split, reconstructs each trajectory,
-scores it under the start, rigid and frame alignments beside the zero-velocity and mean-velocity
-predictors, and writes W/eval/<split>/ (results.json, results.md, trajectories.npz and the figures).
+Runs the workdir's best checkpoint (or a weights folder's model, `fdio export-weights`) over every
+window of a split, reconstructs each trajectory, scores it under the start, rigid and frame
+alignments beside the zero-velocity and mean-velocity predictors, and writes W/eval/<split>/ (or
+OUT/<split>/): results.json, results.md, trajectories.npz and the figures.
 """
 
 from __future__ import annotations
@@ -15,8 +16,12 @@ from fdio_jax.choices import DEFAULT_METHOD, DEFAULT_PLACEMENT, Branch, Method, 
 
 
 def register(subparsers) -> None:
-  parser = subparsers.add_parser("evaluate", help="evaluate a trained workdir on a split")
-  parser.add_argument("--workdir", required=True, help="training workdir (its best checkpoint)")
+  parser = subparsers.add_parser("evaluate", help="evaluate a trained model on a split")
+  source = parser.add_mutually_exclusive_group(required=True)
+  source.add_argument("--workdir", help="training workdir (its best checkpoint)")
+  source.add_argument("--weights", help="a weights folder (`fdio export-weights`); needs --out")
+  parser.add_argument("--out", default=None,
+                      help="report parent folder (default: WORKDIR/eval; required with --weights)")
   parser.add_argument("--data", default=None, help="dataset root (default: the run's config)")
   parser.add_argument("--format", default=None, dest="fmt", help="dataset format (default: config)")
   parser.add_argument("--split", default=None,
@@ -36,17 +41,24 @@ def register(subparsers) -> None:
 
 def _evaluate(args: argparse.Namespace) -> int:
   # Heavy imports (JAX, the model zoo, orbax) only when the subcommand runs.
-  from fdio_jax.train.workdir import evaluate_workdir
   from fdio_jax.eval.report import summary_line
+  from fdio_jax.inference import load_weights
+  from fdio_jax.train.checkpoint import restore_best
+  from fdio_jax.train.workdir import evaluate_model_on_split
 
-  workdir = pathlib.Path(args.workdir)
-  if not workdir.is_dir():
-    raise FdioError(f"--workdir {workdir}: not a directory")
+  folder = pathlib.Path(args.workdir or args.weights)
+  flag = "--workdir" if args.workdir else "--weights"
+  if not folder.is_dir():
+    raise FdioError(f"{flag} {folder}: not a directory")
+  if args.weights and args.out is None:
+    raise FdioError("--weights needs --out (the report folder): a weights folder is not written to")
   if args.batch_size < 1:
     raise FdioError(f"--batch-size must be positive, got {args.batch_size}")
-  results, outdir = evaluate_workdir(workdir, root=args.data, fmt=args.fmt, split=args.split,
-                                     batch_size=args.batch_size, placement=args.placement,
-                                     method=args.method, silence_branch=args.silence_branch)
+  model, config = restore_best(folder) if args.workdir else load_weights(folder)
+  results, outdir = evaluate_model_on_split(
+      model, config, folder, root=args.data, fmt=args.fmt, split=args.split,
+      batch_size=args.batch_size, placement=args.placement, method=args.method,
+      silence_branch=args.silence_branch, out=args.out)
   silenced = results["metrics"].get("silenced_branch")
   if silenced is not None:
     print(f"without the {silenced['branch']} branch the window velocities change by "

@@ -20,6 +20,8 @@ from fdio_jax.errors import DataError
 RATE_HZ = 200.0
 # Samples per model input window (1 s at RATE_HZ); `fdio_jax.data.windows` indexes windows of it.
 WINDOW = 200
+# Samples between consecutive window starts (10 = 20 windows per second at 200 Hz).
+STRIDE = 10
 # Standard gravity (m/s^2) of the readers' unit conversions, the simulator and the Vicon alignment.
 GRAVITY = 9.81
 # A sequence must hold at least one window plus the sample at its end (targets use pos[s + window]).

@@ -15,11 +15,8 @@ import numpy as np
 
 from fdio_jax.data import frames
 from fdio_jax.data.readers import FORMATS, NO_REFERENCE_ORIENTATION, check_orientation_source
-from fdio_jax.data.record import WINDOW, SequenceRecord, rotations
+from fdio_jax.data.record import STRIDE, WINDOW, SequenceRecord, rotations
 from fdio_jax.errors import DataError
-
-# Samples between consecutive window starts (10 = 20 windows per second at 200 Hz).
-STRIDE = 10
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

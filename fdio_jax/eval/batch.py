@@ -19,6 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from fdio_jax.data.record import STRIDE, WINDOW
 from fdio_jax.array_types import (
     AnyArray, BatchCounts, BatchTimestamps, BatchTracks, BatchWindowVelocities, BatchYaws, Float,
     Int, Shaped, typed)
@@ -101,8 +102,8 @@ def evaluate_batch(
     *,
     frame: BatchTracks | None = None,
     start_yaw: BatchYaws | None = None,
-    stride: int = 10,
-    window: int = 200,
+    stride: int = STRIDE,
+    window: int = WINDOW,
     placement: Placement = DEFAULT_PLACEMENT,
     method: Method = DEFAULT_METHOD,
     rte_delta: int = 12000,

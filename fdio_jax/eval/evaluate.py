@@ -9,12 +9,11 @@ as `batch.evaluate_batch` on a few batches of sequences of similar length (`batc
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from typing import Callable, Sequence
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from flax import nnx
 
 from fdio_jax.choices import DEFAULT_METHOD, DEFAULT_PLACEMENT, Method, Placement
 from fdio_jax.data import STRIDE, WINDOW, WindowGather, window_index, window_starts, window_targets
@@ -22,8 +21,10 @@ from fdio_jax.data.frames import rotate_z
 from fdio_jax.data.record import RATE_HZ
 from fdio_jax.eval.align import ALIGNMENTS
 from fdio_jax.eval.batch import evaluate_batch, length_buckets, pad_batch
-from fdio_jax.models.base import eval_copy
 from fdio_jax.models.losses import mse
+
+# A model as evaluation sees it: IMU windows (b, window, 6) -> velocities (b, 2) m/s.
+Forward = Callable[[jax.Array], jax.Array]
 
 # Per-sequence metrics of each alignment as written to results.json:
 # key -> (key in `trajectory_metrics`, meaning).
@@ -75,25 +76,15 @@ _WINDOW_MULTIPLE = 512
 _BUCKETS = 4
 
 
-def eval_forward(model: nnx.Module):
-  """A jitted `x (b, window, 6) -> (b, 2) float32` m/s of the model in eval mode (running
-  statistics, no dropout); `model` is untouched. What evaluation and the inference benchmarks run."""
-  graphdef, state = nnx.split(eval_copy(model))
-
-  @jax.jit
-  def forward(state, x):
-    return nnx.merge(graphdef, state)(x).astype(jnp.float32)
-
-  return lambda x: forward(state, x)
-
-
-def predict_windows(model: nnx.Module, sequences: Sequence, starts: Sequence[np.ndarray], *,
+def predict_windows(forward: Forward, sequences: Sequence, starts: Sequence[np.ndarray], *,
                     batch_size: int = 1024, window: int = WINDOW) -> list[np.ndarray]:
-  """The model's velocity for every window: one (W_i, 2) float32 array (m/s) per sequence.
+  """`forward`'s velocity for every window: one (W_i, 2) float32 array (m/s) per sequence.
 
+  forward: (batch_size, window, 6) float32 windows -> (batch_size, 2) m/s, e.g.
+    `fdio_jax.models.base.eval_forward(model)`; always called at that one shape (the last batch
+    is padded by repeating its last window), so a jitted forward compiles once.
   sequences: `fdio_jax.data.PreparedSequence`s; starts: one (W_i,) array of window starts each.
   """
-  forward = eval_forward(model)
   index = window_index(starts)
   windows = WindowGather.of(sequences)
   preds = []
@@ -245,7 +236,7 @@ def evaluate_predictions(sequences: Sequence, predictions: Sequence[np.ndarray],
     window, stride, placement, method, rate_hz, rte_seconds: as `evaluate_sequences`.
 
   Returns:
-    As `evaluate_sequences`.
+    As `evaluate_sequences`; "velocities" are `predictions`.
   """
   if not sequences:
     raise ValueError("evaluate_predictions needs at least one sequence")
@@ -291,17 +282,20 @@ def evaluate_predictions(sequences: Sequence, predictions: Sequence[np.ndarray],
           "fields": fields, "mean": mean, "sequences": out_rows,
       },
       "trajectories": trajectories,
+      "velocities": {seq.name: pred for seq, pred in zip(sequences, predictions)},
   }
 
 
-def evaluate_sequences(model: nnx.Module, sequences: Sequence, *, mean_velocity: np.ndarray,
+def evaluate_sequences(forward: Forward, sequences: Sequence, *, mean_velocity: np.ndarray,
                        batch_size: int = 1024, window: int = WINDOW, stride: int = STRIDE,
                        placement: Placement = DEFAULT_PLACEMENT, method: Method = DEFAULT_METHOD,
                        rate_hz: float = RATE_HZ, rte_seconds: float = 60.0) -> dict:
   """Evaluates a velocity model on prepared sequences, beside the trivial predictors.
 
   Args:
-    model: NNX module, (b, window, 6) IMU windows in the features' frame -> (b, 2) velocities, m/s.
+    forward: the model as a function of (batch_size, window, 6) IMU windows in the features'
+      frame -> (batch_size, 2) velocities, m/s (`predict_windows`); this module never builds or
+      trains a model.
     sequences: `fdio_jax.data.PreparedSequence`s (t (N,) s at rate_hz, features (N, 6), the
       reference track (N, 2) m, the frame track where the reader has one, the start yaw).
     mean_velocity: (2,) m/s, mean training-window velocity (the "mean_velocity" predictor).
@@ -317,7 +311,8 @@ def evaluate_sequences(model: nnx.Module, sequences: Sequence, *, mean_velocity:
      field and baseline means, "sequences" (per-sequence rows: every metric nested under its
      alignment, ``row["start"]["ate_ronin_m"]``, with the baselines' under ``row["baselines"]``
      and ``row["ate_ratio_to_zero"]``) and "mean" (the same shape, means over sequences);
-     "trajectories": {name: {"t", "reference", "frame", "est_start", "est_rigid", "est_frame"}}}.
+     "trajectories": {name: {"t", "reference", "frame", "est_start", "est_rigid", "est_frame"}},
+     "velocities": {name: the model's (W, 2) window velocities, m/s}}.
   """
   if not sequences:
     raise ValueError("evaluate_sequences needs at least one sequence")
@@ -326,7 +321,7 @@ def evaluate_sequences(model: nnx.Module, sequences: Sequence, *, mean_velocity:
     if len(st) < 2:
       raise ValueError(f"sequence {s.name!r} has {len(s.t)} samples: fewer than 2 windows of "
                        f"{window} at stride {stride}")
-  preds = predict_windows(model, sequences, starts, batch_size=batch_size, window=window)
+  preds = predict_windows(forward, sequences, starts, batch_size=batch_size, window=window)
   return evaluate_predictions(sequences, preds, mean_velocity=mean_velocity, window=window,
                               stride=stride, placement=placement, method=method, rate_hz=rate_hz,
                               rte_seconds=rte_seconds)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from typing import Sequence
 
+from fdio_jax.data.record import STRIDE, WINDOW
 from fdio_jax.data import SequenceRecord, prepare, window_starts, window_targets
 from fdio_jax.data.readers import ORIENTATION_SOURCES, check_orientation_source
 from fdio_jax.errors import ConfigError
@@ -16,7 +17,7 @@ from fdio_jax.eval.align import ALIGNMENTS
 from fdio_jax.eval.evaluate import score_velocities
 
 
-def sequence_floors(records: Sequence[SequenceRecord], *, window: int = 200, stride: int = 10
+def sequence_floors(records: Sequence[SequenceRecord], *, window: int = WINDOW, stride: int = STRIDE
                     ) -> list[dict]:
   """The floor of each record: {source: {alignment: metrics or None} or None, "unavailable": ...}.
 

@@ -42,6 +42,7 @@ import functools
 import jax
 import jax.numpy as jnp
 
+from fdio_jax.data.record import STRIDE, WINDOW
 from fdio_jax.array_types import (
     BatchCounts, BatchPositions, BatchTimestamps, BatchTracks, BatchWindowVelocities, Count,
     Position, Timestamps, Track, WindowVelocities, typed)
@@ -112,8 +113,8 @@ def integrate_velocities(
     t: Timestamps,
     origin: Position,
     *,
-    stride: int = 10,
-    window: int = 200,
+    stride: int = STRIDE,
+    window: int = WINDOW,
     num_windows: Count | None = None,
     placement: Placement = DEFAULT_PLACEMENT,
     method: Method = DEFAULT_METHOD,
@@ -227,7 +228,7 @@ def _window_tables_batch(vel, t, origin, num_windows, *, stride, window, num_sam
 
 @typed
 def window_tables_batch(vel: BatchWindowVelocities, t: BatchTimestamps, origin: BatchPositions,
-                        num_windows: BatchCounts, *, stride: int = 10, window: int = 200,
+                        num_windows: BatchCounts, *, stride: int = STRIDE, window: int = WINDOW,
                         placement: Placement = DEFAULT_PLACEMENT, method: Method = DEFAULT_METHOD
                         ) -> tuple[list[tuple[jax.Array, ...]], int]:
   """The per-window part of `integrate_velocities_batch`, in its own jitted call.
@@ -265,8 +266,8 @@ def integrate_velocities_batch(
     origin: BatchPositions,
     num_windows: BatchCounts,
     *,
-    stride: int = 10,
-    window: int = 200,
+    stride: int = STRIDE,
+    window: int = WINDOW,
     placement: Placement = DEFAULT_PLACEMENT,
     method: Method = DEFAULT_METHOD,
 ) -> BatchTracks:

@@ -15,13 +15,49 @@ Contract (checked by the tests of every registered model):
 
 from __future__ import annotations
 
-from typing import ClassVar, Mapping
+import dataclasses
+from typing import Callable, ClassVar, Mapping
 
 import jax
 import jax.numpy as jnp
 from flax import nnx
 
+from fdio_jax.fields import check_fields, require
 from fdio_jax.models.losses import mse
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class ModelConfig:
+  """The fields every model's config shares; each model's frozen config dataclass extends it.
+
+  It is the model section of an experiment's config (``--config.model.FIELD=value``): every field
+  is type-checked (`fdio_jax.fields`) and range-checked (`check`, which subclasses extend) when the
+  config is built, so a bad option is a `ConfigError` naming it before any module is made.
+
+  Attributes:
+    name: the registry name (`fdio_jax.models.MODEL_NAMES`) whose defaults the config started
+      from; set by `fdio_jax.models.model_config`.
+    window: samples per input window (200 = 1 s at 200 Hz). The data pipeline cuts windows of this
+      length; models with a dense head (every baseline) are built for it, fully convolutional ones
+      (FDIO) take any length.
+    in_channels: input channels, [gyro xyz rad/s, acc xyz m/s^2] = 6.
+    out_dim: outputs, the 2D velocity in m/s = 2.
+  """
+
+  name: str = ""
+  window: int = 200
+  in_channels: int = 6
+  out_dim: int = 2
+
+  def __post_init__(self):
+    check_fields(self, "model")
+    self.check()
+
+  def check(self) -> None:
+    """Range checks; raises `ConfigError` naming the field (``fdio_jax.fields.require``)."""
+    require(self.window >= 1, "model.window", "must be >= 1 sample")
+    require(self.in_channels >= 1 and self.out_dim >= 1, "model.in_channels",
+            "in_channels and out_dim must be >= 1")
 
 
 class VelocityModel(nnx.Module):
@@ -47,6 +83,19 @@ class VelocityModel(nnx.Module):
     """MSE between predicted and target velocity, averaged over batch and both axes (m^2/s^2)."""
     error = mse(self(x).astype(jnp.float32), target.astype(jnp.float32))
     return error, {"mse": error}
+
+
+def eval_forward(model: nnx.Module) -> Callable[[jax.Array], jax.Array]:
+  """`model` in eval mode (running statistics, no dropout) as one jitted function, windows
+  (b, window, 6) -> (b, 2) float32 velocities in m/s; `model` itself is untouched. What
+  evaluation (`fdio_jax.eval.evaluate_sequences`) and the inference benchmarks run."""
+  graphdef, state = nnx.split(eval_copy(model))
+
+  @jax.jit
+  def forward(state, x):
+    return nnx.merge(graphdef, state)(x).astype(jnp.float32)
+
+  return lambda x: forward(state, x)
 
 
 def eval_copy(model: nnx.Module) -> nnx.Module:

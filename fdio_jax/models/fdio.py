@@ -7,27 +7,26 @@ of FDE blocks with channels [64, 128, 256, 512]; the window's mean 2D velocity i
 from __future__ import annotations
 
 import dataclasses
-from typing import Literal
 
 import jax
 import jax.numpy as jnp
 from flax import nnx
 
 from fdio_jax import ops
+from fdio_jax.choices import Branch, Branches, MixerNorm, Norm, ScanImpl, choices_of
 from fdio_jax.errors import ConfigError
-from fdio_jax.models.base import VelocityModel
+from fdio_jax.fields import require
+from fdio_jax.models.base import ModelConfig, VelocityModel
 from fdio_jax.models.layers import Conv1d, DepthwiseConv1d, Mlp, make_norm
 from fdio_jax.models.mamba import MambaVisionMixer
 
-Branches = Literal["both", "conv_only", "mamba_only"]
-
-
-@dataclasses.dataclass(frozen=True)
-class FDIOConfig:
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class FDIOConfig(ModelConfig):
   """FDIO's architecture. Fixed by the paper: the LP (averaging kernel k=5, stride 2, nearest
   upsampling, residual high band), MSC (depthwise k=1,3,7 -> concat -> SE -> pointwise), the
   MambaVision mixer on the low band, the fusion conv, four stages of widths [64, 128, 256, 512], and
-  the ablations. Everything else the paper leaves open; each choice below says why.
+  the ablations. Everything else the paper leaves open; each choice below says why. FDIO is fully
+  convolutional: the shared `ModelConfig.window` only sets the length the data pipeline cuts.
 
   Attributes:
     widths: channels of the four stages (the paper's [64, 128, 256, 512]).
@@ -71,13 +70,11 @@ class FDIOConfig:
   widths: tuple[int, ...] = (64, 128, 256, 512)
   depths: tuple[int, ...] = (1, 1, 1, 1)
   branches: Branches = "both"
-  in_channels: int = 6
-  out_dim: int = 2
   stem_kernel: int = 7
   stem_stride: int = 2
   downsample_kernel: int = 3
-  norm: str = "batch"
-  mixer_norm: str = "layer"
+  norm: Norm = "batch"
+  mixer_norm: MixerNorm = "layer"
   mlp_ratio: float = 2.0
   msc_kernels: tuple[int, ...] = (1, 3, 7)
   se_reduction: int = 16
@@ -88,18 +85,26 @@ class FDIOConfig:
   d_conv: int = 3
   expand: int = 1
   dropout: float = 0.2
-  scan_impl: str = "auto"
+  scan_impl: ScanImpl = "auto"
   scan_chunk: int = 32
   scan_unroll: int | bool = 1
   mambavision_quirks: bool = False
 
-  def __post_init__(self):
-    if len(self.widths) != len(self.depths):
-      raise ValueError(f"widths {self.widths} and depths {self.depths} must have the same length")
-    if self.mixer_norm not in ("layer", "none"):
-      raise ValueError(f"mixer_norm must be 'layer' or 'none', got {self.mixer_norm!r}")
-    if self.branches not in ("both", "conv_only", "mamba_only"):
-      raise ValueError(f"branches must be 'both', 'conv_only' or 'mamba_only', got {self.branches!r}")
+  def check(self) -> None:
+    super().check()
+    require(len(self.widths) == len(self.depths) >= 1, "model.widths",
+            f"widths {self.widths} and depths {self.depths} must be non-empty and of one length")
+    require(all(w >= 1 for w in self.widths) and all(d >= 1 for d in self.depths), "model.widths",
+            "widths and depths must be >= 1 each")
+    require(all(self.expand * w % 2 == 0 for w in self.widths), "model.expand",
+            "expand x every width must be even (the mixer splits it into x and z)")
+    require(all(k >= 1 for k in self.msc_kernels) and self.msc_kernels, "model.msc_kernels",
+            "must be >= 1 each")
+    for name in ("stem_kernel", "stem_stride", "downsample_kernel", "se_reduction", "lp_kernel",
+                 "lp_stride", "fusion_kernel", "d_state", "d_conv", "expand", "scan_chunk"):
+      require(getattr(self, name) >= 1, f"model.{name}", "must be >= 1")
+    require(self.mlp_ratio >= 0, "model.mlp_ratio", "must be >= 0 (0: no MLP)")
+    require(0 <= self.dropout < 1, "model.dropout", "must be in [0, 1)")
 
 
 class MultiScaleConv(nnx.Module):
@@ -230,10 +235,10 @@ class FDIO(VelocityModel):
     return self.head(self.dropout(h)).astype(jnp.float32)
 
 
-BRANCH_NAMES = ("conv", "mamba")
+BRANCH_NAMES = choices_of(Branch)
 
 
-def silence_branch(model: FDIO, branch: str) -> FDIO:
+def silence_branch(model: FDIO, branch: Branch) -> FDIO:
   """A copy of a (trained) FDIO-family model whose `branch` outputs zeros in every FDE block.
 
   "conv": MSC's pointwise conv (kernel and bias) is zeroed, so MSC(X_H) = 0; "mamba": the mixer's

@@ -38,7 +38,8 @@ import jax
 import jax.numpy as jnp
 from flax import nnx
 
-from fdio_jax.models.base import VelocityModel
+from fdio_jax.fields import require
+from fdio_jax.models.base import ModelConfig, VelocityModel
 from fdio_jax.models.resnet1d import conv_out_length, flatten_channel_major, max_pool_3_2
 from fdio_jax.models.torch_style import (batch_norm, conv1d, torch_default_bias_init,
                                          torch_default_kernel_init)
@@ -73,8 +74,8 @@ class DSBlock(nnx.Module):
     return nnx.elu(out + residual)
 
 
-@dataclasses.dataclass(frozen=True)
-class IMUNetConfig:
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class IMUNetConfig(ModelConfig):
   """IMUNet hyper-parameters (defaults: the source's network).
 
   stem_width: channels of the input block and of the first stage's two blocks; widths / strides: the
@@ -82,39 +83,46 @@ class IMUNetConfig:
   head_channels x (its output length) must equal in_channels x window for the input skip.
   """
 
-  window: int = 200
-  in_channels: int = 6
-  out_dim: int = 2
   stem_width: int = 64
   widths: tuple[int, ...] = (64, 128, 256, 512, 1024)
   strides: tuple[int, ...] = (1, 2, 2, 2, 2)
   head_channels: int = 400
   head_kernel: int = 2
 
+  def head_length(self) -> int:
+    """Output length of the head conv: stem conv and pool, then each stage's stride."""
+    length = conv_out_length(conv_out_length(self.window, 7, 2, 3), 3, 2, 1)
+    for stride in self.strides:
+      length = conv_out_length(length, 3, stride, 1)
+    return conv_out_length(length, self.head_kernel, 1, 0)
+
+  def check(self) -> None:
+    super().check()
+    require(len(self.widths) == len(self.strides), "model.widths",
+            f"{len(self.widths)} widths but {len(self.strides)} strides")
+    features = self.head_channels * self.head_length()
+    require(features == self.in_channels * self.window, "model.head_channels",
+            f"the input skip needs head_channels x head output length ({features}) to equal "
+            f"in_channels x window ({self.in_channels * self.window})")
+
 
 class IMUNet(VelocityModel):
   """IMUNet: (b, 200, 6) IMU [gyro rad/s, acc m/s^2] -> (b, 2) velocity in m/s."""
 
   def __init__(self, config: IMUNetConfig, *, rngs: nnx.Rngs):
-    if len(config.widths) != len(config.strides):
-      raise ValueError(f"IMUNetConfig: {len(config.widths)} widths but {len(config.strides)} strides")
     self.config = config
     self.stem_conv = conv1d(config.in_channels, config.stem_width, 7, stride=2, rngs=rngs)
     self.stem_bn = batch_norm(config.stem_width, rngs=rngs)
     blocks = [DSBlock(config.stem_width, config.stem_width, project=False, rngs=rngs) for _ in range(2)]
     width = config.stem_width
-    length = conv_out_length(conv_out_length(config.window, 7, 2, 3), 3, 2, 1)
     for out_width, stride in zip(config.widths, config.strides):
       blocks.append(DSBlock(width, out_width, stride=stride, project=True, rngs=rngs))
       blocks.append(DSBlock(out_width, out_width, project=False, rngs=rngs))
-      width, length = out_width, conv_out_length(length, 3, stride, 1)
+      width = out_width
     self.blocks = nnx.List(blocks)
     self.head_conv = conv1d(width, config.head_channels, config.head_kernel, use_bias=True, rngs=rngs)
     self.head_bn = batch_norm(config.head_channels, rngs=rngs)
-    features = config.head_channels * conv_out_length(length, config.head_kernel, 1, 0)
-    if features != config.in_channels * config.window:
-      raise ValueError(f"IMUNet's input skip needs head_channels x output length ({features}) to equal "
-                       f"in_channels x window ({config.in_channels * config.window})")
+    features = config.in_channels * config.window  # = head_channels x head_length(), checked
     self.skip_scale = nnx.Param(jax.random.normal(rngs.params(), (features,)))
     self.skip_bias = nnx.Param(jnp.zeros((features,)))
     self.fc = nnx.Linear(features, config.out_dim, kernel_init=torch_default_kernel_init,

@@ -7,6 +7,7 @@ import jax
 from flax import nnx
 
 from fdio_jax import ops
+from fdio_jax.choices import Norm
 from fdio_jax.models.torch_style import (NORM_EPSILON, batch_norm, conv1d, symmetric_padding,
                                          torch_default_bias_init)
 
@@ -44,7 +45,7 @@ class Conv1d(nnx.Module):
     return self.conv(x)
 
 
-def make_norm(kind: str, channels: int, *, rngs: nnx.Rngs) -> nnx.Module:
+def make_norm(kind: Norm, channels: int, *, rngs: nnx.Rngs) -> nnx.Module:
   """'batch': BatchNorm over (b, t) per channel, PyTorch's momentum 0.1; 'layer': LayerNorm over c."""
   if kind == "batch":
     return batch_norm(channels, rngs=rngs)

@@ -13,31 +13,39 @@ from typing import Any, Callable, NamedTuple
 from flax import nnx
 
 from fdio_jax.errors import ConfigError
-from fdio_jax.models import fdio
-from fdio_jax.models import deepils, imunet, rnin, ronin_resnet, tlio
+from fdio_jax.models import deepils, fdio, imunet, rnin, ronin_resnet, tlio
+from fdio_jax.models.base import ModelConfig
 
 
 class ModelEntry(NamedTuple):
   module: Callable[..., nnx.Module]  # called as module(config, rngs=nnx.Rngs(seed))
-  config: Any  # a frozen dataclass instance: the defaults of this name
+  config: ModelConfig  # a frozen dataclass instance: the defaults of this name
   summary: str
 
 
 _ENTRIES: types.MappingProxyType[str, ModelEntry] = types.MappingProxyType({
-    "fdio": ModelEntry(fdio.FDIO, fdio.FDIOConfig(), "FDIO: LP -> (MSC on high, Mamba on low) -> fusion"),
+    "fdio": ModelEntry(fdio.FDIO, fdio.FDIOConfig(name="fdio"),
+                       "FDIO: LP -> (MSC on high, Mamba on low) -> fusion"),
     "fdio_conv_only": ModelEntry(
-        fdio.FDIO, fdio.FDIOConfig(branches="conv_only"), "FDIO ablation: MSC on raw features, no LP"),
+        fdio.FDIO, fdio.FDIOConfig(name="fdio_conv_only", branches="conv_only"),
+        "FDIO ablation: MSC on raw features, no LP"),
     "fdio_mamba_only": ModelEntry(
-        fdio.FDIO, fdio.FDIOConfig(branches="mamba_only"), "FDIO ablation: Mamba on raw features, no LP"),
+        fdio.FDIO, fdio.FDIOConfig(name="fdio_mamba_only", branches="mamba_only"),
+        "FDIO ablation: Mamba on raw features, no LP"),
     "ronin_resnet18": ModelEntry(
-        ronin_resnet.RoninResNet, ronin_resnet.RoninResNetConfig(), "RoNIN ResNet-18 (1D), MSE on velocity"),
+        ronin_resnet.RoninResNet, ronin_resnet.RoninResNetConfig(name="ronin_resnet18"),
+        "RoNIN ResNet-18 (1D), MSE on velocity"),
     "tlio_resnet": ModelEntry(
-        tlio.TLIOResNet, tlio.TLIOConfig(), "TLIO: RoNIN trunk, mean + log-std heads, Gaussian NLL"),
+        tlio.TLIOResNet, tlio.TLIOConfig(name="tlio_resnet"),
+        "TLIO: RoNIN trunk, mean + log-std heads, Gaussian NLL"),
     "rnin": ModelEntry(
-        rnin.RNIN, rnin.RNINConfig(), "RNIN-VIO: ResNet per sub-window, LSTM over the sub-windows"),
-    "imunet": ModelEntry(imunet.IMUNet, imunet.IMUNetConfig(), "IMUNet: depthwise separable 1D ResNet"),
+        rnin.RNIN, rnin.RNINConfig(name="rnin"),
+        "RNIN-VIO: ResNet per sub-window, LSTM over the sub-windows"),
+    "imunet": ModelEntry(imunet.IMUNet, imunet.IMUNetConfig(name="imunet"),
+                         "IMUNet: depthwise separable 1D ResNet"),
     "deepils": ModelEntry(
-        deepils.DeepILS, deepils.DeepILSConfig(), "DeepILS: separable-conv ResNet with CBAM, MSE + MAE"),
+        deepils.DeepILS, deepils.DeepILSConfig(name="deepils"),
+        "DeepILS: separable-conv ResNet with CBAM, MSE + MAE"),
 })
 
 MODEL_NAMES: tuple[str, ...] = tuple(_ENTRIES)
@@ -49,14 +57,42 @@ def model_entry(name: str) -> ModelEntry:
   return _ENTRIES[name]
 
 
-def model_config(name: str, **overrides: Any) -> Any:
-  """The default config of `name` with `overrides` applied (unknown fields raise ConfigError)."""
+def model_config(name: str, **overrides: Any) -> ModelConfig:
+  """The default config of `name` with `overrides` applied, type- and range-checked.
+
+  Raises:
+    ConfigError: an unknown model, an unknown field (the message lists the model's fields) or a
+      bad value (named by its ``model.FIELD`` key).
+  """
   config = model_entry(name).config
-  fields = {f.name for f in dataclasses.fields(config)}
+  fields = {f.name for f in dataclasses.fields(config)} - {"name"}
   unknown = sorted(set(overrides) - fields)
   if unknown:
     raise ConfigError(f"model {name!r} has no config field(s) {unknown}; fields: {sorted(fields)}")
   return dataclasses.replace(config, **overrides)
+
+
+def renamed_model_config(config: ModelConfig, name: str) -> ModelConfig:
+  """`name`'s defaults with the fields `config` changed from its own model's defaults carried over
+  (how ``--config.model.name`` switches model without losing, e.g., a preset's widths).
+
+  Raises:
+    ConfigError: as `model_config`, e.g. a changed field that the new model does not have.
+  """
+  defaults = model_config(config.name)
+  changed = {f.name: getattr(config, f.name) for f in dataclasses.fields(config)
+             if f.name != "name" and getattr(config, f.name) != getattr(defaults, f.name)}
+  return model_config(name, **changed)
+
+
+def build_model_from_config(config: ModelConfig, *, seed: int = 0) -> nnx.Module:
+  """The module of ``config.name`` built from `config` (a `model_config`), parameters from `seed`.
+
+  Returns:
+    An NNX module in train mode; ``model(x)`` maps (b, config.window, 6) IMU windows in the
+    heading-agnostic frame to (b, 2) velocities (m/s).
+  """
+  return model_entry(config.name).module(config, rngs=nnx.Rngs(seed))
 
 
 def build_model(name: str, *, seed: int = 0, **overrides: Any) -> nnx.Module:
@@ -68,7 +104,6 @@ def build_model(name: str, *, seed: int = 0, **overrides: Any) -> nnx.Module:
     **overrides: fields of the model's config dataclass to change (e.g. ``widths=(8, 8, 8, 8)``).
 
   Returns:
-    An NNX module in train mode; ``model(x)`` maps (b, 200, 6) windows to (b, 2) velocities (m/s).
+    As `build_model_from_config`.
   """
-  entry = model_entry(name)
-  return entry.module(model_config(name, **overrides), rngs=nnx.Rngs(seed))
+  return build_model_from_config(model_config(name, **overrides), seed=seed)

@@ -55,23 +55,21 @@ import jax
 import jax.numpy as jnp
 from flax import nnx
 
-from fdio_jax.models.base import VelocityModel
+from fdio_jax.fields import require
+from fdio_jax.models.base import ModelConfig, VelocityModel
 from fdio_jax.models.losses import gaussian_nll, mse
 from fdio_jax.models.resnet1d import ConvBN, MLPHead, ResNet1DTrunk, flatten_channel_major
 
 
-@dataclasses.dataclass(frozen=True)
-class RNINConfig:
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class RNINConfig(ModelConfig):
   """RNIN-VIO ResNet-LSTM hyper-parameters (defaults: ``config/resnet_lstm.yaml``, 2D output).
 
-  window: samples per input window (200); num_sub_windows: LSTM steps it is split into (must divide
-  window). objective: "mse" (released configuration) or "nll" (with the covariance head).
+  num_sub_windows: LSTM steps the window (`ModelConfig.window`, 200) is split into (must divide
+  it). objective: "mse" (released configuration) or "nll" (with the covariance head).
   """
 
-  window: int = 200
   num_sub_windows: int = 2
-  in_channels: int = 6
-  out_dim: int = 2
   base_plane: int = 64
   group_sizes: tuple[int, ...] = (2, 2, 2, 2)
   code_planes: int = 128
@@ -79,6 +77,12 @@ class RNINConfig:
   fc_dim: int = 256
   dropout: float = 0.2
   objective: Literal["mse", "nll"] = "mse"
+
+  def check(self) -> None:
+    super().check()
+    require(self.num_sub_windows >= 1 and self.window % self.num_sub_windows == 0,
+            "model.num_sub_windows", f"must divide model.window={self.window}")
+    require(0 <= self.dropout < 1, "model.dropout", "must be in [0, 1)")
 
 
 def lstm_sequence(xw: jax.Array, w_hh: jax.Array) -> jax.Array:
@@ -125,10 +129,6 @@ class RNIN(VelocityModel):
   """RNIN-VIO ResNet-LSTM: (b, window, 6) IMU [gyro rad/s, acc m/s^2] -> (b, 2) velocity (m/s)."""
 
   def __init__(self, config: RNINConfig, *, rngs: nnx.Rngs):
-    if config.window % config.num_sub_windows:
-      raise ValueError(f"num_sub_windows={config.num_sub_windows} does not divide window={config.window}")
-    if config.objective not in ("mse", "nll"):
-      raise ValueError(f"RNINConfig.objective must be 'mse' or 'nll', got {config.objective!r}")
     self.config = config
     self.sub_window = config.window // config.num_sub_windows
     self.trunk = ResNet1DTrunk(config.in_channels, base_plane=config.base_plane,

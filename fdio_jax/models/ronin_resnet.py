@@ -29,26 +29,29 @@ import dataclasses
 import jax
 from flax import nnx
 
-from fdio_jax.models.base import VelocityModel
+from fdio_jax.fields import require
+from fdio_jax.models.base import ModelConfig, VelocityModel
 from fdio_jax.models.resnet1d import ResNet1DTrunk, TransitionFCHead
 
 
-@dataclasses.dataclass(frozen=True)
-class RoninResNetConfig:
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class RoninResNetConfig(ModelConfig):
   """RoNIN's ResNet1D hyper-parameters (defaults: the released ``ronin_resnet.py`` model).
 
-  window: samples per input window (200 at 200 Hz = 1 s); fixes the flattened length (7 for 200).
+  The shared `ModelConfig.window` fixes the flattened length (7 for 200 samples).
   """
 
-  window: int = 200
-  in_channels: int = 6
-  out_dim: int = 2
   base_plane: int = 64
   group_sizes: tuple[int, ...] = (2, 2, 2, 2)
   kernel_size: int = 3
   trans_planes: int = 128
   fc_dim: int = 512
   dropout: float = 0.5
+
+  def check(self) -> None:
+    super().check()
+    require(all(g >= 1 for g in self.group_sizes), "model.group_sizes", "must be >= 1 each")
+    require(0 <= self.dropout < 1, "model.dropout", "must be in [0, 1)")
 
 
 class RoninResNet(VelocityModel):

@@ -8,9 +8,8 @@ import jax
 import jax.numpy as jnp
 from flax import nnx
 
-from fdio_jax.data.record import WINDOW
 from fdio_jax.models.base import eval_copy
-from fdio_jax.models.registry import MODEL_NAMES, build_model, model_config
+from fdio_jax.models.registry import MODEL_NAMES, build_model, build_model_from_config, model_config
 
 
 def count_params(model: nnx.Module) -> int:
@@ -18,19 +17,21 @@ def count_params(model: nnx.Module) -> int:
   return int(sum(p.size for p in jax.tree.leaves(nnx.state(model, nnx.Param))))
 
 
-def mflops_per_window(name: str, *, window: int = WINDOW, channels: int = 6, **overrides) -> float:
-  """MFLOPs of one forward pass on one (1, window, channels) window in eval mode.
+def mflops_per_window(name: str, **overrides) -> float:
+  """MFLOPs of one forward pass on one (1, window, in_channels) window in eval mode.
 
-  Counted by XLA's cost analysis of the compiled CPU forward. Loops are unrolled for the count
-  (`scan_unroll=True` where the model has it) because the cost analysis counts a while-loop body
-  once, whatever its trip count.
+  `overrides` are fields of the model's config (`model_config`), ``window`` among them (200 by
+  default). Counted by XLA's cost analysis of the compiled CPU forward. Loops are unrolled for the
+  count (`scan_unroll=True` where the model has it) because the cost analysis counts a while-loop
+  body once, whatever its trip count.
   """
   fields = {f.name for f in dataclasses.fields(model_config(name))}
   if "scan_unroll" in fields:
     overrides.setdefault("scan_unroll", True)
-  graphdef, state = nnx.split(eval_copy(build_model(name, **overrides)))
+  config = model_config(name, **overrides)
+  graphdef, state = nnx.split(eval_copy(build_model_from_config(config)))
   forward = lambda state, x: nnx.merge(graphdef, state)(x)
-  x = jax.ShapeDtypeStruct((1, window, channels), jnp.float32)
+  x = jax.ShapeDtypeStruct((1, config.window, config.in_channels), jnp.float32)
   cost = jax.jit(forward).lower(state, x).compile().cost_analysis()
   if isinstance(cost, (list, tuple)):  # older jax returned one dict per computation
     cost = cost[0]

@@ -39,21 +39,19 @@ import jax
 import jax.numpy as jnp
 from flax import nnx
 
-from fdio_jax.models.base import VelocityModel
+from fdio_jax.fields import require
+from fdio_jax.models.base import ModelConfig, VelocityModel
 from fdio_jax.models.losses import gaussian_nll, mse
 from fdio_jax.models.resnet1d import ResNet1DTrunk, TransitionFCHead
 
 
-@dataclasses.dataclass(frozen=True)
-class TLIOConfig:
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class TLIOConfig(ModelConfig):
   """TLIO ResNet hyper-parameters (defaults: the released ``arch="resnet"`` network, 2D output).
 
   objective: "nll" (TLIO's Gaussian NLL) or "mse" (its first-10-epochs warm-up loss).
   """
 
-  window: int = 200
-  in_channels: int = 6
-  out_dim: int = 2
   base_plane: int = 64
   group_sizes: tuple[int, ...] = (2, 2, 2, 2)
   trans_planes: int = 128
@@ -61,13 +59,15 @@ class TLIOConfig:
   dropout: float = 0.5
   objective: Literal["nll", "mse"] = "nll"
 
+  def check(self) -> None:
+    super().check()
+    require(0 <= self.dropout < 1, "model.dropout", "must be in [0, 1)")
+
 
 class TLIOResNet(VelocityModel):
   """TLIO: (b, window, 6) IMU [gyro rad/s, acc m/s^2] -> (b, 2) velocity (m/s); also log sigma."""
 
   def __init__(self, config: TLIOConfig, *, rngs: nnx.Rngs):
-    if config.objective not in ("nll", "mse"):
-      raise ValueError(f"TLIOConfig.objective must be 'nll' or 'mse', got {config.objective!r}")
     self.config = config
     self.trunk = ResNet1DTrunk(config.in_channels, base_plane=config.base_plane,
                                group_sizes=config.group_sizes, stem_pool=True, rngs=rngs)

@@ -5,6 +5,14 @@ overrides a few fields (big_vision / flax-examples style). On the command line e
 changed as ``--config.section.field=value``; values are parsed as Python literals (``3e-4``,
 ``True``, ``(8, 8, 16, 16)``, ``'train'``), falling back to the raw string. The resolved config
 is written to ``WORKDIR/config.json`` and read back by `from_dict` for evaluation and resume.
+
+The model section is the model's own frozen config dataclass (`fdio_jax.models.ModelConfig`, e.g.
+`FDIOConfig` for "fdio"): ``--config.model.widths='(16, 32, 64, 128)'`` sets one of its fields,
+and ``--config.model.name=...`` switches to another model, keeping the fields changed from the old
+model's defaults. Every value is type-checked (`fdio_jax.fields`) and range-checked when the
+config is built, loaded or overridden, so a bad value is a one-line `ConfigError` before any work.
+config.json files of older versions (a model "options" block, ``data.window``,
+``train.eval_batch_size``) are read into this schema.
 """
 
 from __future__ import annotations
@@ -15,11 +23,15 @@ import importlib.util
 import json
 import os
 import pathlib
-import types
 import typing
 from typing import Any
 
+from fdio_jax.data.readers import FORMATS
 from fdio_jax.errors import ConfigError
+from fdio_jax.choices import DEFAULT_METHOD, DEFAULT_PLACEMENT, Method, OrientationSource, Placement
+from fdio_jax.data.record import STRIDE
+from fdio_jax.fields import check_fields, coerce, require
+from fdio_jax.models import ModelConfig, model_config, renamed_model_config
 
 
 @dataclasses.dataclass
@@ -31,8 +43,9 @@ class DataConfig:
       `root` on first use (`synthetic_walks` walks of `synthetic_minutes`, seed `synthetic_seed`).
     root: dataset root folder (relative paths are relative to the working directory).
     train_split, val_split, test_split: split names (packaged lists) or list files.
-    window, stride: samples per window (200 = 1 s at 200 Hz) and between windows (10 = 20 Hz).
-    orientation: the frame the IMU is rotated into (`fdio_jax.data.readers.ORIENTATION_SOURCES`):
+    stride: samples between windows (10 = 20 Hz); a window's length is the model's
+      (``model.window``, 200 = 1 s at 200 Hz).
+    orientation: the frame the IMU is rotated into (`fdio_jax.choices.OrientationSource`):
       "device", the phone's own attitude estimate (what a user has; its yaw drifts), or
       "reference", the ground-truth orientation of the IMU device (OxIOD: Vicon composed with the
       solved marker-to-IMU rotation; the simulator's true pose; TLIO's and RNIN's own), refused for
@@ -47,9 +60,8 @@ class DataConfig:
   train_split: str = "train"
   val_split: str = "val"
   test_split: str = "test"
-  window: int = 200
-  stride: int = 10
-  orientation: str = "device"
+  stride: int = STRIDE
+  orientation: OrientationSource = "device"
   max_shift: int = 5
   rotate: bool = True
   bias_noise: float = 0.0
@@ -59,13 +71,15 @@ class DataConfig:
   synthetic_minutes: float = 2.0
   synthetic_seed: int = 0
 
-
-@dataclasses.dataclass
-class ModelConfig:
-  """`name` of `fdio_jax.models.MODEL_NAMES`; `options` override fields of that model's config."""
-
-  name: str = "fdio"
-  options: dict = dataclasses.field(default_factory=dict)
+  def check(self) -> None:
+    require(self.format in FORMATS, "data.format", f"expected one of {list(FORMATS)}")
+    require(self.stride >= 1, "data.stride", "must be >= 1 sample")
+    require(self.max_shift >= 0, "data.max_shift", "must be >= 0 samples")
+    require(self.bias_noise >= 0 and self.gravity_tilt_noise >= 0, "data.bias_noise",
+            "augmentation ranges must be >= 0")
+    require(self.worker_count >= 0, "data.worker_count", "must be >= 0")
+    require(self.synthetic_walks >= 3 and self.synthetic_minutes > 0, "data.synthetic_walks",
+            "the simulator needs >= 3 walks (train, val, test) of a positive duration")
 
 
 @dataclasses.dataclass
@@ -89,13 +103,22 @@ class OptimConfig:
   min_lr: float = 1e-6
   grad_clip: float | None = None
 
+  def check(self) -> None:
+    require(self.lr > 0, "optim.lr", "must be > 0")
+    require(0 < self.plateau_factor < 1, "optim.plateau_factor", "must be in (0, 1)")
+    require(self.plateau_patience >= 0 and self.plateau_cooldown >= 0, "optim.plateau_patience",
+            "patience and cooldown must be >= 0 epochs")
+    require(self.plateau_rtol >= 0, "optim.plateau_rtol", "must be >= 0")
+    require(0 <= self.min_lr <= self.lr, "optim.min_lr", f"must be in [0, lr={self.lr}]")
+    require(self.grad_clip is None or self.grad_clip > 0, "optim.grad_clip", "must be > 0 or None")
+
 
 @dataclasses.dataclass
 class TrainConfig:
   """Loop settings. `batch_size` is global (split over processes and devices); `epochs` is the
   paper's 40 at most; `max_steps_per_epoch` caps an epoch (None: every window once);
   checkpoints every `checkpoint_every` steps and at each epoch's end, the last `keep_checkpoints`
-  kept, the best-validation state kept apart."""
+  kept, the best-validation state kept apart. The validation pass runs at ``eval.batch_size``."""
 
   seed: int = 0
   batch_size: int = 128
@@ -104,18 +127,28 @@ class TrainConfig:
   log_every: int = 50
   checkpoint_every: int = 500
   keep_checkpoints: int = 3
-  eval_batch_size: int = 512
+
+  def check(self) -> None:
+    for name in ("batch_size", "epochs", "log_every", "checkpoint_every", "keep_checkpoints"):
+      require(getattr(self, name) >= 1, f"train.{name}", "must be >= 1")
+    require(self.max_steps_per_epoch is None or self.max_steps_per_epoch >= 1,
+            "train.max_steps_per_epoch", "must be >= 1 or None")
 
 
 @dataclasses.dataclass
 class EvalConfig:
   """The evaluation of the best checkpoint at the end of training (`fdio_jax.eval`): on the
   validation split (marked "selection": it picked the checkpoint) and on the test split when every
-  sequence it lists is present."""
+  sequence it lists is present. `batch_size` windows per forward pass, also in the validation
+  pass of every epoch; `placement` and `method` reconstruct the trajectories
+  (`fdio_jax.eval.integrate_velocities`)."""
 
-  placement: str = "centre"
-  method: str = "trapezoid"
+  placement: Placement = DEFAULT_PLACEMENT
+  method: Method = DEFAULT_METHOD
   batch_size: int = 1024
+
+  def check(self) -> None:
+    require(self.batch_size >= 1, "eval.batch_size", "must be >= 1")
 
 
 @dataclasses.dataclass
@@ -128,11 +161,17 @@ class DistributedConfig:
   num_processes: int | None = None
   process_id: int | None = None
 
+  def check(self) -> None:
+    require(self.num_processes is None or self.num_processes >= 1, "distributed.num_processes",
+            "must be >= 1 or None")
+
 
 @dataclasses.dataclass
 class ExperimentConfig:
+  """Every section of an experiment; ``model`` is the chosen model's own config dataclass."""
+
   data: DataConfig = dataclasses.field(default_factory=DataConfig)
-  model: ModelConfig = dataclasses.field(default_factory=ModelConfig)
+  model: ModelConfig = dataclasses.field(default_factory=lambda: model_config("fdio"))
   optim: OptimConfig = dataclasses.field(default_factory=OptimConfig)
   train: TrainConfig = dataclasses.field(default_factory=TrainConfig)
   eval: EvalConfig = dataclasses.field(default_factory=EvalConfig)
@@ -146,17 +185,53 @@ def default_config() -> ExperimentConfig:
   return ExperimentConfig()
 
 
-def from_dict(raw: dict) -> ExperimentConfig:
-  """Inverse of `ExperimentConfig.to_dict` (e.g. a workdir's config.json); unknown keys raise."""
-  config = default_config()
-  for section, fields in raw.items():
-    for field, value in fields.items():
-      _set(config, f"{section}.{field}", value)
+def check_config(config: ExperimentConfig) -> ExperimentConfig:
+  """Type-checks (converting ints to floats and lists to tuples) and range-checks every section.
+
+  The model section checked itself when it was built (its dataclass is frozen).
+
+  Raises:
+    ConfigError: naming the first bad field, its expected type or range and the value.
+  """
+  if not isinstance(config.model, ModelConfig):
+    raise ConfigError(f"config.model must be a model config (fdio_jax.models.model_config(name, "
+                      f"...)), got {type(config.model).__name__}")
+  for field in dataclasses.fields(config):
+    if field.name != "model":
+      section = getattr(config, field.name)
+      check_fields(section, field.name)
+      section.check()
   return config
 
 
+# Keys of older config.json files: where their value goes now (None: dropped, its role merged).
+_RETIRED_KEYS = {"data.window": "model.window", "train.eval_batch_size": None}
+
+
+def from_dict(raw: dict) -> ExperimentConfig:
+  """Inverse of `ExperimentConfig.to_dict` (e.g. a workdir's config.json); unknown keys raise.
+
+  Older files are read too: a model section ``{"name", "options": {...}}`` and the retired keys
+  (`_RETIRED_KEYS`) map onto the current fields.
+  """
+  raw = {section: dict(fields) for section, fields in raw.items()}
+  model = raw.pop("model", {})
+  fields = dict(model.get("options", {}), **{k: v for k, v in model.items() if k != "options"})
+  for old, new in _RETIRED_KEYS.items():
+    section, field = old.split(".")
+    value = raw.get(section, {}).pop(field, None)
+    if new is not None and value is not None:
+      fields.setdefault(new.split(".")[1], value)
+  config = default_config()
+  config.model = model_config(fields.pop("name", "fdio"), **fields)
+  for section, values in raw.items():
+    for field, value in values.items():
+      _set(config, f"{section}.{field}", value)
+  return check_config(config)
+
+
 def load_config(path: str | os.PathLike) -> ExperimentConfig:
-  """Runs the preset file `path` and returns its `get_config()`."""
+  """Runs the preset file `path` and returns its `get_config()`, checked (`check_config`)."""
   path = pathlib.Path(path)
   if not path.is_file():
     raise ConfigError(f"--config {path}: no such file")
@@ -169,18 +244,25 @@ def load_config(path: str | os.PathLike) -> ExperimentConfig:
   if not isinstance(config, ExperimentConfig):
     raise ConfigError(f"--config {path}: get_config() returned {type(config).__name__}, "
                       "not an ExperimentConfig")
-  return config
+  return check_config(config)
 
 
 def apply_overrides(config: ExperimentConfig, overrides: list[str]) -> ExperimentConfig:
-  """Applies ``--config.section.field=value`` arguments (``--config.model.options.KEY=value`` too)."""
+  """Applies ``--config.section.field=value`` arguments, then checks the config.
+
+  ``--config.model.name`` is applied first, wherever it stands, so that the other model fields
+  given beside it are fields of the new model.
+  """
+  parsed = []
   for arg in overrides:
     if not arg.startswith("--config.") or "=" not in arg:
       raise ConfigError(f"unrecognised argument {arg!r}; overrides look like "
                         "--config.section.field=value")
     key, raw = arg[len("--config."):].split("=", 1)
-    _set(config, key, _parse_literal(raw))
-  return config
+    parsed.append((key, _parse_literal(raw)))
+  for key, value in sorted(parsed, key=lambda kv: kv[0] != "model.name"):
+    _set(config, key, value)
+  return check_config(config)
 
 
 def _parse_literal(raw: str) -> Any:
@@ -192,12 +274,23 @@ def _parse_literal(raw: str) -> Any:
 
 def _set(config: ExperimentConfig, key: str, value: Any) -> None:
   parts = key.split(".")
-  if len(parts) == 3 and parts[:2] == ["model", "options"]:
-    config.model.options[parts[2]] = tuple(value) if isinstance(value, list) else value
-    return
   if len(parts) != 2:
-    raise ConfigError(f"config key {key!r}: expected section.field")
+    hint = (f"; model fields are set directly, as --config.model.{parts[2]}=..."
+            if parts[:2] == ["model", "options"] and len(parts) == 3 else "")
+    raise ConfigError(f"config key {key!r}: expected section.field{hint}")
   section_name, field = parts
+  if key in _RETIRED_KEYS:
+    moved = _RETIRED_KEYS[key]
+    raise ConfigError(f"config key {key!r} is retired: "
+                      + (f"use {moved}" if moved else "eval.batch_size serves both passes"))
+  if section_name == "model":
+    if field == "name":
+      config.model = renamed_model_config(config.model, value)
+    else:
+      config.model = model_config(config.model.name, **{
+          **{f.name: getattr(config.model, f.name) for f in dataclasses.fields(config.model)
+             if f.name != "name"}, field: value})
+    return
   section = getattr(config, section_name, None)
   if not dataclasses.is_dataclass(section):
     sections = [f.name for f in dataclasses.fields(config)]
@@ -206,23 +299,7 @@ def _set(config: ExperimentConfig, key: str, value: Any) -> None:
   if field not in types_:
     raise ConfigError(f"config key {key!r}: section {section_name!r} has no field {field!r} "
                       f"(fields: {sorted(types_)})")
-  setattr(section, field, _coerce(key, value, types_[field]))
-
-
-def _coerce(key: str, value: Any, hint: Any) -> Any:
-  """Checks `value` against the field's type, converting where it is unambiguous (int -> float)."""
-  if isinstance(hint, types.UnionType) or typing.get_origin(hint) is typing.Union:
-    options = typing.get_args(hint)
-    if value is None and type(None) in options:
-      return None
-    hint = next(h for h in options if h is not type(None))
-  if hint is float and isinstance(value, int) and not isinstance(value, bool):
-    return float(value)
-  if hint is dict and isinstance(value, dict):
-    return {k: tuple(v) if isinstance(v, list) else v for k, v in value.items()}
-  if not isinstance(value, hint) or (hint is int and isinstance(value, bool)):
-    raise ConfigError(f"config key {key!r}: expected {hint.__name__}, got {value!r}")
-  return value
+  setattr(section, field, coerce(key, value, types_[field]))
 
 
 def save_config(config: ExperimentConfig, path: str | os.PathLike) -> None:

@@ -31,11 +31,11 @@ from fdio_jax.errors import ConfigError, FdioError
 from fdio_jax.eval.report import summary_line
 from fdio_jax.train import distributed
 from fdio_jax.train.checkpoint import Checkpoints
-from fdio_jax.train.config import ExperimentConfig, from_dict, read_config, save_config
+from fdio_jax.train.config import ExperimentConfig, save_config
 from fdio_jax.train.state import TrainState, build_experiment_model, effective_lr, init_state
 from fdio_jax.train.step import StepFns, build_steps, make_mesh
 from fdio_jax.train.workdir import (
-    evaluate_model_on_split, load_split, mean_window_velocity, missing_sequences, save_mean_velocity)
+    check_workdir_config, evaluate_model_on_split, load_split, mean_window_velocity, missing_sequences, save_mean_velocity)
 
 log = logging.getLogger(__name__)
 
@@ -53,20 +53,6 @@ def _prepare_data_root(config: ExperimentConfig) -> None:
                                  minutes=data.synthetic_minutes, seed=data.synthetic_seed)
     if jax.process_count() > 1:
       multihost_utils.sync_global_devices("fdio_synthetic_data")
-
-
-def _check_workdir_config(config: ExperimentConfig, workdir: pathlib.Path) -> None:
-  """A workdir belongs to one experiment: resuming with a different config is refused."""
-  path = workdir / "config.json"
-  if path.exists():
-    saved = read_config(path).to_dict()
-    # Round trip the new config through JSON so that tuples and lists compare equal.
-    new = from_dict(json.loads(json.dumps(config.to_dict()))).to_dict()
-    diff = [f"{s}.{k}: {saved[s][k]!r} -> {new[s][k]!r}"
-            for s in new for k in new[s] if saved[s][k] != new[s][k]]
-    if diff:
-      raise ConfigError(f"{workdir} holds a run with another config ({'; '.join(diff)}); "
-                        "use a new --workdir, or the same config to resume")
 
 
 class _Log:
@@ -106,11 +92,11 @@ class _Log:
 
 def _validate(fns, state, sequences, config: ExperimentConfig) -> float:
   """Velocity MSE (m^2/s^2, mean over windows and both axes) over every validation window."""
-  per_process = config.train.eval_batch_size // jax.process_count()
+  per_process = config.eval.batch_size // jax.process_count()
   lo = jax.process_index() * per_process
   total_sq, total_n = 0.0, 0.0
-  for batch in pipeline.eval_batches(sequences, batch_size=config.train.eval_batch_size,
-                                     window=config.data.window, stride=config.data.stride):
+  for batch in pipeline.eval_batches(sequences, batch_size=config.eval.batch_size,
+                                     window=config.model.window, stride=config.data.stride):
     local = {k: batch[k][lo:lo + per_process] for k in ("features", "targets", "mask")}
     out = fns.eval_step(state, fns.shard_batch(local))
     total_sq += float(out["sq_error_sum"])
@@ -119,10 +105,10 @@ def _validate(fns, state, sequences, config: ExperimentConfig) -> float:
 
 
 def _check_batch_sizes(config: ExperimentConfig) -> None:
-  for name in ("batch_size", "eval_batch_size"):
-    size = getattr(config.train, name)
+  for key, size in (("train.batch_size", config.train.batch_size),
+                    ("eval.batch_size", config.eval.batch_size)):
     if size % jax.device_count():
-      raise ConfigError(f"train.{name}={size} must be a multiple of the {jax.device_count()} "
+      raise ConfigError(f"{key}={size} must be a multiple of the {jax.device_count()} "
                         "devices (the batch is split evenly over the data axis)")
 
 
@@ -150,7 +136,7 @@ def _set_up(config: ExperimentConfig, workdir: pathlib.Path) -> _Run:
   is_main = jax.process_index() == 0
   if is_main:
     workdir.mkdir(parents=True, exist_ok=True)
-    _check_workdir_config(config, workdir)
+    check_workdir_config(config, workdir)
     save_config(config, workdir / "config.json")
   _check_batch_sizes(config)
   check_orientation_source(config.data.format, config.data.orientation)
@@ -158,20 +144,20 @@ def _set_up(config: ExperimentConfig, workdir: pathlib.Path) -> _Run:
   train_seqs = load_split(config, "train")
   val_seqs = load_split(config, "val")
   if is_main:
-    save_mean_velocity(workdir, mean_window_velocity(train_seqs, window=config.data.window,
+    save_mean_velocity(workdir, mean_window_velocity(train_seqs, window=config.model.window,
                                                      stride=config.data.stride))
 
   tc, dc = config.train, config.data
   num_proc = jax.process_count()
   steps_per_epoch = pipeline.steps_per_epoch(train_seqs, batch_size=tc.batch_size // num_proc,
-                                             window=dc.window, stride=dc.stride,
+                                             window=config.model.window, stride=dc.stride,
                                              process_count=num_proc)
   if tc.max_steps_per_epoch is not None:
     steps_per_epoch = min(steps_per_epoch, tc.max_steps_per_epoch)
   if steps_per_epoch < 1:
     raise ConfigError(f"the training split has too few windows for one batch of {tc.batch_size}")
   dataset = pipeline.train_dataset(
-      train_seqs, batch_size=tc.batch_size // num_proc, seed=tc.seed, window=dc.window,
+      train_seqs, batch_size=tc.batch_size // num_proc, seed=tc.seed, window=config.model.window,
       stride=dc.stride, max_shift=dc.max_shift, rotate=dc.rotate, bias_noise=dc.bias_noise,
       gravity_tilt_noise=dc.gravity_tilt_noise, process_index=jax.process_index(),
       process_count=num_proc, num_epochs=None, worker_count=dc.worker_count)

@@ -12,7 +12,7 @@ import jax.numpy as jnp
 import optax
 from flax import nnx
 
-from fdio_jax.models import build_model
+from fdio_jax.models import build_model_from_config
 from fdio_jax.train.config import ExperimentConfig, OptimConfig
 
 
@@ -37,7 +37,7 @@ class TrainState:
 
 def build_experiment_model(config: ExperimentConfig) -> nnx.Module:
   """The NNX model of `config` (``config.model``), initialised from ``config.train.seed``."""
-  return build_model(config.model.name, seed=config.train.seed, **config.model.options)
+  return build_model_from_config(config.model, seed=config.train.seed)
 
 
 def make_optimizer(optim: OptimConfig) -> optax.GradientTransformation:

@@ -17,6 +17,8 @@ import numpy as np
 import optax
 from flax import nnx
 
+from fdio_jax.models.base import eval_copy
+from fdio_jax.models.losses import squared_error
 from fdio_jax.train.config import OptimConfig
 from fdio_jax.train.state import TrainState, effective_lr, make_optimizer, make_plateau
 
@@ -100,8 +102,7 @@ def build_steps(graphdef: nnx.GraphDef, state: TrainState, optim: OptimConfig,
   replicated = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec())
   batch_sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("data"))
   # Eval mode (running statistics, no dropout) is static structure: its own graphdef.
-  probe = nnx.merge(graphdef, state.params, state.rngs, state.stats, copy=True)
-  probe.eval()
+  probe = eval_copy(nnx.merge(graphdef, state.params, state.rngs, state.stats))
   eval_graphdef = nnx.graphdef(probe)
   gradient_groups = getattr(probe, "GRADIENT_GROUPS", {})
 
@@ -137,7 +138,7 @@ def build_steps(graphdef: nnx.GraphDef, state: TrainState, optim: OptimConfig,
     model = nnx.merge(eval_graphdef, state.params, state.rngs, state.stats)
     pred = model(batch["features"]).astype(jnp.float32)
     mask = batch["mask"].astype(jnp.float32)
-    sq = jnp.sum(jnp.square(pred - batch["targets"]), axis=-1)
+    sq = jnp.sum(squared_error(pred, batch["targets"]), axis=-1)
     return {"sq_error_sum": jnp.sum(sq * mask), "count": jnp.sum(mask)}
 
   def apply_plateau(state: TrainState, val_loss: jax.Array) -> TrainState:

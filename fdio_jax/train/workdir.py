@@ -10,13 +10,18 @@ from typing import Sequence
 
 import numpy as np
 
-from fdio_jax.choices import DEFAULT_METHOD, DEFAULT_PLACEMENT, Method, Placement
+from fdio_jax.data.record import STRIDE, WINDOW
+from fdio_jax.choices import DEFAULT_METHOD, DEFAULT_PLACEMENT, Branch, Method, Placement
 from fdio_jax.data import load_sequences, prepare, sequence_names, window_starts, window_targets
 from fdio_jax.data.readers import reader
-from fdio_jax.eval.evaluate import evaluate_predictions, evaluate_sequences, predict_windows
+from fdio_jax.eval.evaluate import evaluate_sequences, predict_windows
 from fdio_jax.eval.report import write_report
+from fdio_jax.models.base import eval_forward
+from fdio_jax.models.losses import mse
 from fdio_jax.models.fdio import silence_branch as silenced_copy
+from fdio_jax.errors import ConfigError
 from fdio_jax.train.checkpoint import restore_best
+from fdio_jax.train.config import ExperimentConfig, from_dict, read_config
 
 # The mean training-window velocity (the "mean_velocity" predictor), cached in the workdir so that
 # `fdio evaluate` need not read the training split again.
@@ -30,7 +35,7 @@ def split_label(split: str) -> str:
   return path.stem if path.suffix or len(path.parts) > 1 else split
 
 
-def mean_window_velocity(sequences: Sequence, *, window: int = 200, stride: int = 10) -> np.ndarray:
+def mean_window_velocity(sequences: Sequence, *, window: int = WINDOW, stride: int = STRIDE) -> np.ndarray:
   """(2,) float64 m/s: the mean target velocity over every window of `PreparedSequence`s, in their
   features' frames and without augmentation (the constant that fits them best in MSE)."""
   targets = [window_targets(s, window_starts(len(s.t), window=window, stride=stride), window=window)
@@ -41,6 +46,28 @@ def mean_window_velocity(sequences: Sequence, *, window: int = 200, stride: int 
 def save_mean_velocity(workdir: str | os.PathLike, velocity: np.ndarray) -> None:
   (pathlib.Path(workdir) / MEAN_VELOCITY_JSON).write_text(
       json.dumps({"mean_velocity_mps": [float(v) for v in velocity]}) + "\n")
+
+
+def check_workdir_config(config: ExperimentConfig, workdir: str | os.PathLike) -> None:
+  """A workdir belongs to one experiment: resuming it with a different config is refused.
+
+  The saved config.json is read through `from_dict` (so an older file compares in today's
+  schema), and both sides are compared field by field after a JSON round trip (tuples and lists
+  equal).
+
+  Raises:
+    ConfigError: naming every field that differs, old -> new.
+  """
+  path = pathlib.Path(workdir) / "config.json"
+  if not path.exists():
+    return
+  saved = read_config(path).to_dict()
+  new = from_dict(json.loads(json.dumps(config.to_dict()))).to_dict()
+  diff = [f"{s}.{k}: {saved[s].get(k, '(absent)')!r} -> {new[s][k]!r}"
+          for s in new for k in new[s] if saved[s].get(k, "(absent)") != new[s][k]]
+  if diff:
+    raise ConfigError(f"{workdir} holds a run with another config ({'; '.join(diff)}); "
+                      "use a new --workdir, or the same config to resume")
 
 
 def resolve_split(config, split: str) -> str:
@@ -68,7 +95,7 @@ def load_mean_velocity(config, workdir: str | os.PathLike) -> np.ndarray:
   if path.is_file():
     return np.asarray(json.loads(path.read_text())["mean_velocity_mps"], np.float64)
   data = config.data
-  velocity = mean_window_velocity(load_split(config, "train"), window=data.window,
+  velocity = mean_window_velocity(load_split(config, "train"), window=config.model.window,
                                   stride=data.stride)
   save_mean_velocity(workdir, velocity)
   return velocity
@@ -93,7 +120,7 @@ def split_role(config, split: str) -> str:
 def evaluate_workdir(workdir: str | os.PathLike, *, root: str | None = None,
                      fmt: str | None = None, split: str | None = None, batch_size: int = 1024,
                      placement: Placement = DEFAULT_PLACEMENT, method: Method = DEFAULT_METHOD,
-                     silence_branch: str | None = None) -> tuple[dict, pathlib.Path]:
+                     silence_branch: Branch | None = None) -> tuple[dict, pathlib.Path]:
   """Evaluates a workdir's best checkpoint on a split and writes the report (single process).
 
   Args:
@@ -116,8 +143,8 @@ def evaluate_workdir(workdir: str | os.PathLike, *, root: str | None = None,
 def evaluate_model_on_split(model, config, workdir: str | os.PathLike, *, root: str | None = None,
                             fmt: str | None = None, split: str | None = None,
                             batch_size: int = 1024, placement: Placement = DEFAULT_PLACEMENT,
-                            method: Method = DEFAULT_METHOD, silence_branch: str | None = None
-                            ) -> tuple[dict, pathlib.Path]:
+                            method: Method = DEFAULT_METHOD, silence_branch: Branch | None = None,
+                            out: str | os.PathLike | None = None) -> tuple[dict, pathlib.Path]:
   """Evaluates `model` (trained under `config`, an `ExperimentConfig`) on a split; writes the report.
 
   The sequences are prepared with the run's orientation source (``config.data.orientation``) and
@@ -127,12 +154,14 @@ def evaluate_model_on_split(model, config, workdir: str | os.PathLike, *, root: 
   Args:
     model: NNX velocity model, (b, window, 6) -> (b, 2) m/s.
     config: the run's config (data root, format, splits, window, stride, orientation).
-    workdir: the run's workdir; the report goes to WORKDIR/eval/<split label>.
+    workdir: the run's workdir, or a weights folder (`fdio_jax.inference.export_weights`): it
+      holds the mean training velocity; the report goes to WORKDIR/eval/<split label>.
     root, fmt: dataset root and format; default the config's.
     split: "train", "val" or "test" (the config's split of that role), another split name, or a
       list file; default the config's validation split.
     batch_size: windows per forward pass. placement, method: reconstruction (`evaluate_sequences`).
     silence_branch: as `evaluate_workdir`.
+    out: the report's parent folder instead of WORKDIR/eval (the report goes to OUT/<label>).
 
   Returns:
     (`evaluate_sequences`' results with "split", "split_list" and "role" added, the report folder).
@@ -146,27 +175,23 @@ def evaluate_model_on_split(model, config, workdir: str | os.PathLike, *, root: 
   label = split_label(resolved)
   sequences = load_split(config, split, root=root, fmt=fmt)
   mean_velocity = load_mean_velocity(config, workdir)
-  silenced = None
-  if silence_branch is None:
-    results = evaluate_sequences(model, sequences, mean_velocity=mean_velocity,
-                                 batch_size=batch_size, window=data.window, stride=data.stride,
-                                 placement=placement, method=method)
-  else:
-    starts = [window_starts(len(s.t), window=data.window, stride=data.stride) for s in sequences]
-    full = predict_windows(model, sequences, starts, batch_size=batch_size, window=data.window)
-    quiet = predict_windows(silenced_copy(model, silence_branch), sequences, starts,
-                            batch_size=batch_size, window=data.window)
-    change = (np.sqrt(np.mean(np.square(np.concatenate(quiet) - np.concatenate(full))))
-              / np.sqrt(np.mean(np.square(np.concatenate(full)))))
-    silenced = {"branch": silence_branch, "output_change_rel": float(change)}
-    results = evaluate_predictions(sequences, quiet, mean_velocity=mean_velocity,
-                                   window=data.window, stride=data.stride, placement=placement,
-                                   method=method)
+  window, stride = config.model.window, data.stride
+  scored = model if silence_branch is None else silenced_copy(model, silence_branch)
+  results = evaluate_sequences(eval_forward(scored), sequences, mean_velocity=mean_velocity,
+                               batch_size=batch_size, window=window, stride=stride,
+                               placement=placement, method=method)
+  if silence_branch is not None:
+    full = np.concatenate(predict_windows(
+        eval_forward(model), sequences,
+        [window_starts(len(s.t), window=window, stride=stride) for s in sequences],
+        batch_size=batch_size, window=window))
+    quiet = np.concatenate([results["velocities"][s.name] for s in sequences])
+    change = np.sqrt(mse(quiet, full) / mse(full, np.zeros_like(full)))
+    results["metrics"]["silenced_branch"] = {"branch": silence_branch,
+                                             "output_change_rel": float(change)}
     label = f"{label}-without-{silence_branch}"
   results["metrics"].update(split=label, split_list=str(resolved), role=role)
-  if silenced is not None:
-    results["metrics"]["silenced_branch"] = silenced
-  outdir = pathlib.Path(workdir) / "eval" / label
+  outdir = (pathlib.Path(workdir) / "eval" if out is None else pathlib.Path(out)) / label
   write_report(results, outdir, title=f"{pathlib.Path(workdir).name}: {config.model.name} on "
                f"{fmt} {label} ({role})")
   return results, outdir

@@ -14,6 +14,7 @@ import importlib.resources
 import os
 import pathlib
 
+from fdio_jax.choices import OrientationSource, choices_of
 from fdio_jax.data.readers import imunet, oxiod, ridi, rnin, ronin, tlio
 from fdio_jax.errors import ConfigError, DataError
 
@@ -25,7 +26,7 @@ SPLIT_NAMES = ("train", "val", "test")
 # Orientation sources (`fdio_jax.data.windows.prepare`): "device", the phone's own attitude
 # estimate (CoreMotion for OxIOD, game rotation vector for RoNIN / RIDI / the simulator), and
 # "reference", the ground-truth rotation of the IMU device itself.
-ORIENTATION_SOURCES = ("device", "reference")
+ORIENTATION_SOURCES = choices_of(OrientationSource)
 # Formats whose ground-truth orientation is not that of the IMU device, and why: "reference" is
 # refused for them. (OxIOD's Vicon marker sits on the phone at a fixed rotation that `frames`
 # solves; the simulator writes the device's own pose; TLIO's and RNIN's orientation is the one
