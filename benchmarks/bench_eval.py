@@ -22,9 +22,7 @@ import os
 import time
 
 import jax
-import jax.numpy as jnp
 import numpy as np
-
 from timing import cpu_name, median_time
 
 from fdio_jax.eval import evaluate_batch, length_buckets, pad_batch
@@ -50,13 +48,22 @@ def _split(count: int, minutes_min: float, minutes_max: float, seed: int = 0):
     yaw0 = rng.uniform(-np.pi, np.pi)
     # The features' frame: start_yaw away from the reference, drifting at up to 1 deg/s.
     yaw = yaw0 + np.radians(rng.uniform(-1.0, 1.0)) * t
-    frame = np.concatenate([np.zeros((1, 2)), np.cumsum(_rotate(np.diff(ref, axis=0),
-                                                                -yaw[1:]), axis=0)])
+    frame = np.concatenate(
+      [np.zeros((1, 2)), np.cumsum(_rotate(np.diff(ref, axis=0), -yaw[1:]), axis=0)]
+    )
     starts = np.arange(0, n - WINDOW, STRIDE)
     vel = (frame[starts + WINDOW] - frame[starts]) / (t[starts + WINDOW] - t[starts])[:, None]
     vel += rng.normal(0.0, 0.1, vel.shape)
-    seqs.append((t.astype(np.float32), starts, vel.astype(np.float32), ref.astype(np.float32),
-                 frame.astype(np.float32), np.float32(yaw0)))
+    seqs.append(
+      (
+        t.astype(np.float32),
+        starts,
+        vel.astype(np.float32),
+        ref.astype(np.float32),
+        frame.astype(np.float32),
+        np.float32(yaw0),
+      )
+    )
   return seqs
 
 
@@ -67,12 +74,12 @@ def _numpy_metrics(est, gt) -> dict[str, float]:
   rel = (est[d:] - est[:-d]) - (gt[d:] - gt[:-d])
   length = np.sum(np.linalg.norm(np.diff(gt, axis=0), axis=-1))
   return {
-      "ate_ronin": np.sqrt(np.mean(err**2)),
-      "ate_norm": np.sqrt(np.mean(np.sum(err**2, -1))),
-      "rte_ronin": np.sqrt(np.mean(rel**2)) * scale,
-      "rte_norm": np.sqrt(np.mean(np.sum(rel**2, -1))) * scale,
-      "pde": np.linalg.norm(err[-1]) / length,
-      "length_m": length,
+    "ate_ronin": np.sqrt(np.mean(err**2)),
+    "ate_norm": np.sqrt(np.mean(np.sum(err**2, -1))),
+    "rte_ronin": np.sqrt(np.mean(rel**2)) * scale,
+    "rte_norm": np.sqrt(np.mean(np.sum(rel**2, -1))) * scale,
+    "pde": np.linalg.norm(err[-1]) / length,
+    "length_m": length,
   }
 
 
@@ -85,9 +92,11 @@ def numpy_one_sequence(t, starts, vel, ref, frame, yaw0) -> dict[str, dict[str, 
   # Rigid Umeyama in the plane: rotation angle from the centred cross and dot sums.
   ec, gc = est - est.mean(0), ref - ref.mean(0)
   angle = np.arctan2(np.sum(ec[:, 0] * gc[:, 1] - ec[:, 1] * gc[:, 0]), np.sum(ec * gc))
-  return {"start": _numpy_metrics(ref[0] + _rotate(est, yaw0), ref),
-          "rigid": _numpy_metrics(_rotate(ec, angle) + ref.mean(0), ref),
-          "frame": _numpy_metrics(frame[0] + est, frame)}
+  return {
+    "start": _numpy_metrics(ref[0] + _rotate(est, yaw0), ref),
+    "rigid": _numpy_metrics(_rotate(ec, angle) + ref.mean(0), ref),
+    "frame": _numpy_metrics(frame[0] + est, frame),
+  }
 
 
 def main() -> None:
@@ -96,8 +105,12 @@ def main() -> None:
   parser.add_argument("--minutes-min", type=float, default=2.0)
   parser.add_argument("--minutes-max", type=float, default=10.0)
   parser.add_argument("--repeats", type=int, default=7)
-  parser.add_argument("--buckets", type=int, default=4,
-                      help="batches of sequences of similar length (1: one padded batch)")
+  parser.add_argument(
+    "--buckets",
+    type=int,
+    default=4,
+    help="batches of sequences of similar length (1: one padded batch)",
+  )
   args = parser.parse_args()
   seqs = _split(args.sequences, args.minutes_min, args.minutes_max)
   groups = length_buckets([len(s[0]) for s in seqs], args.buckets)
@@ -109,13 +122,18 @@ def main() -> None:
     ref, _ = pad_batch([seqs[b][3] for b in group], multiple=STRIDE)
     frame, _ = pad_batch([seqs[b][4] for b in group], multiple=STRIDE)
     yaw0 = np.array([seqs[b][5] for b in group])
-    batches.append([jax.device_put(a) for a in (vel, t, num_windows, ref, num_samples, frame, yaw0)])
+    batches.append(
+      [jax.device_put(a) for a in (vel, t, num_windows, ref, num_samples, frame, yaw0)]
+    )
 
   def batched():
     # Dispatch is asynchronous: the buckets' calls queue up, one wait at the end.
-    return jax.block_until_ready([
+    return jax.block_until_ready(
+      [
         evaluate_batch(vel, t, nw, ref, ns, frame=frame, start_yaw=yaw0, rte_delta=RTE_DELTA)
-        for vel, t, nw, ref, ns, frame, yaw0 in batches])
+        for vel, t, nw, ref, ns, frame, yaw0 in batches
+      ]
+    )
 
   def loop():
     return [numpy_one_sequence(*s) for s in seqs]
@@ -129,22 +147,29 @@ def main() -> None:
       value = np.zeros(len(seqs))
       for group, (_, metrics, _) in zip(groups, results):
         value[group] = np.asarray(metrics[alignment][key])
-      np.testing.assert_allclose(value, [r[alignment][key] for r in reference], rtol=2e-3,
-                                 err_msg=f"{alignment} {key}")
+      np.testing.assert_allclose(
+        value, [r[alignment][key] for r in reference], rtol=2e-3, err_msg=f"{alignment} {key}"
+      )
   jax_s = median_time(batched, args.repeats)
   numpy_s = median_time(loop, args.repeats)
   samples = sum(int(b[4].sum()) for b in batches)
   padded = sum(b[1].size for b in batches)
   shapes = ", ".join(f"{b[1].shape[0]} x {b[1].shape[1]:,}" for b in batches)
-  print(f"machine: {cpu_name()}, load average "
-        f"{os.getloadavg()[0]:.1f}; jax {jax.__version__} on {jax.devices()[0].platform}, "
-        f"numpy {np.__version__}")
-  print(f"split: {len(seqs)} sequences, {samples / RATE_HZ / 3600:.1f} h at 200 Hz "
-        f"({samples:,} samples), in {len(batches)} length buckets padded to {shapes} "
-        f"({100 * (1 - samples / padded):.0f} % padding)")
-  print(f"batched JAX (integration, 3 alignments + metrics, two jitted calls per bucket): first call "
-        f"{compile_s:.2f} s "
-        f"(compilation), median {1e3 * jax_s:.1f} ms")
+  print(
+    f"machine: {cpu_name()}, load average "
+    f"{os.getloadavg()[0]:.1f}; jax {jax.__version__} on {jax.devices()[0].platform}, "
+    f"numpy {np.__version__}"
+  )
+  print(
+    f"split: {len(seqs)} sequences, {samples / RATE_HZ / 3600:.1f} h at 200 Hz "
+    f"({samples:,} samples), in {len(batches)} length buckets padded to {shapes} "
+    f"({100 * (1 - samples / padded):.0f} % padding)"
+  )
+  print(
+    f"batched JAX (integration, 3 alignments + metrics, two jitted calls per bucket): first call "
+    f"{compile_s:.2f} s "
+    f"(compilation), median {1e3 * jax_s:.1f} ms"
+  )
   print(f"per-sequence NumPy loop, same work: median {1e3 * numpy_s:.1f} ms")
   print(f"speed-up: {numpy_s / jax_s:.1f}x (median of {args.repeats} repeats each)")
 

@@ -9,11 +9,9 @@ augmentation (shift and yaw rotation). Warms up, then reports the median of repe
 from __future__ import annotations
 
 import argparse
-import os
 import platform
 
 import numpy as np
-
 from timing import cpu_name, median_time
 
 from fdio_jax.data import PreparedSequence
@@ -24,9 +22,15 @@ def _sequences(count: int, minutes: float) -> list[PreparedSequence]:
   rng = np.random.default_rng(0)
   n = int(minutes * 60 * 200)
   t = np.arange(n) / 200.0
-  return [PreparedSequence(name=f"s{i}", t=t, features=rng.normal(size=(n, 6)).astype(np.float32),
-                           reference_position=np.cumsum(rng.normal(size=(n, 2)) * 0.005, axis=0))
-          for i in range(count)]
+  return [
+    PreparedSequence(
+      name=f"s{i}",
+      t=t,
+      features=rng.normal(size=(n, 6)).astype(np.float32),
+      reference_position=np.cumsum(rng.normal(size=(n, 2)) * 0.005, axis=0),
+    )
+    for i in range(count)
+  ]
 
 
 def main() -> None:
@@ -46,10 +50,11 @@ def main() -> None:
       next(it)
 
   rate = args.steps * args.batch_size / median_time(steps, args.repeats)
-  print(f"machine: {cpu_name()}, "
-        f"python {platform.python_version()}")
-  print(f"batch {args.batch_size}, workers {args.workers}: {rate:,.0f} windows/s "
-        f"(median of {args.repeats} x {args.steps} steps)")
+  print(f"machine: {cpu_name()}, python {platform.python_version()}")
+  print(
+    f"batch {args.batch_size}, workers {args.workers}: {rate:,.0f} windows/s "
+    f"(median of {args.repeats} x {args.steps} steps)"
+  )
 
 
 if __name__ == "__main__":

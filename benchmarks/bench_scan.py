@@ -70,12 +70,10 @@ import numpy as np
 import torch
 from flax import nnx
 from matplotlib.figure import Figure
-
 from timing import compiled_memory, cpu_name, median_time, memory_bandwidth
 
 from fdio_jax import ops
-from fdio_jax.models import build_model
-from fdio_jax.models import torch_twins
+from fdio_jax.models import build_model, torch_twins
 
 ARG_NAMES = ("u", "delta", "A", "B", "C", "D")
 FDIO_INPUT = (128, 200, 6)
@@ -98,9 +96,14 @@ def fdio_scan_calls(batch_shape=FDIO_INPUT):
   original = ops.selective_scan
 
   def recording(u, delta, A, B, C, D=None, **kwargs):
-    calls.append(dict(shape=(*u.shape, A.shape[1]), D=D is not None,
-                      kwargs={k: v for k, v in kwargs.items() if not hasattr(v, "shape")},
-                      arrays=[k for k, v in kwargs.items() if hasattr(v, "shape")]))
+    calls.append(
+      dict(
+        shape=(*u.shape, A.shape[1]),
+        D=D is not None,
+        kwargs={k: v for k, v in kwargs.items() if not hasattr(v, "shape")},
+        arrays=[k for k, v in kwargs.items() if hasattr(v, "shape")],
+      )
+    )
     return original(u, delta, A, B, C, D, **kwargs)
 
   ops.selective_scan = recording
@@ -108,8 +111,9 @@ def fdio_scan_calls(batch_shape=FDIO_INPUT):
     model = nnx.eval_shape(lambda: build_model("fdio"))
     model.eval()
     graphdef, state = nnx.split(model)
-    jax.eval_shape(lambda s, x: nnx.merge(graphdef, s)(x), state,
-                   jax.ShapeDtypeStruct(batch_shape, jnp.float32))
+    jax.eval_shape(
+      lambda s, x: nnx.merge(graphdef, s)(x), state, jax.ShapeDtypeStruct(batch_shape, jnp.float32)
+    )
   finally:
     ops.selective_scan = original
   return calls
@@ -120,8 +124,7 @@ def inputs(b, l, d, n, seed=0):
   rng = np.random.default_rng(seed)
   f = lambda *shape: rng.normal(size=shape).astype(np.float32)
   A = -np.tile(np.arange(1, n + 1, dtype=np.float32), (d, 1))
-  return dict(u=f(b, l, d), delta=f(b, l, d), A=A, B=f(b, l, n), C=f(b, l, n), D=f(d),
-              g=f(b, l, d))
+  return dict(u=f(b, l, d), delta=f(b, l, d), A=A, B=f(b, l, n), C=f(b, l, n), D=f(d), g=f(b, l, d))
 
 
 def minimal_bytes(b, l, d, n):
@@ -185,8 +188,10 @@ def check_equal(label, ours, ref, ref_label):
     atol = ATOL_SCALE * float(np.max(np.abs(r)))
     if not np.allclose(a, r, rtol=RTOL, atol=atol):
       err = float(np.max(np.abs(a - r)))
-      raise AssertionError(f"{label}: {name} differs from {ref_label} (max |diff| {err:.3g}, "
-                           f"atol {atol:.3g}, rtol {RTOL})")
+      raise AssertionError(
+        f"{label}: {name} differs from {ref_label} (max |diff| {err:.3g}, "
+        f"atol {atol:.3g}, rtol {RTOL})"
+      )
 
 
 def bench_shape(shape, forms, args, bandwidth, section, stage=None):
@@ -195,16 +200,21 @@ def bench_shape(shape, forms, args, bandwidth, section, stage=None):
   base = dict(section=section, stage=stage, b=b, l=l, d=d, n=n)
   state_bytes = 4 * b * l * d * n
   if state_bytes > args.max_state_gb * 1e9:
-    reason = (f"skipped: (b, l, d, n) float32 state {state_bytes / 1e9:.3g} GB > "
-              f"{args.max_state_gb:g} GB")
+    reason = (
+      f"skipped: (b, l, d, n) float32 state {state_bytes / 1e9:.3g} GB > {args.max_state_gb:g} GB"
+    )
     print(f"  b={b} l={l} d={d} n={n}: {reason}")
     return [dict(base, form="(all)", skipped=reason)]
   x = inputs(b, l, d, n)
   bytes_fwd, bytes_bwd = minimal_bytes(b, l, d, n)
   traffic = lambda t_fwd, t_bwd: dict(
-      bytes_fwd=bytes_fwd, bytes_fwdbwd=bytes_bwd,
-      gbps_fwd=bytes_fwd / t_fwd / 1e9, gbps_fwdbwd=bytes_bwd / t_bwd / 1e9,
-      frac_bw_fwd=bytes_fwd / t_fwd / bandwidth, frac_bw_fwdbwd=bytes_bwd / t_bwd / bandwidth)
+    bytes_fwd=bytes_fwd,
+    bytes_fwdbwd=bytes_bwd,
+    gbps_fwd=bytes_fwd / t_fwd / 1e9,
+    gbps_fwdbwd=bytes_bwd / t_bwd / 1e9,
+    frac_bw_fwd=bytes_fwd / t_fwd / bandwidth,
+    frac_bw_fwdbwd=bytes_bwd / t_bwd / bandwidth,
+  )
 
   torch_bytes = TORCH_STATES_KEPT * state_bytes
   rows, torch_row, reference, reference_label = [], None, None, None
@@ -212,8 +222,10 @@ def bench_shape(shape, forms, args, bandwidth, section, stage=None):
     # Too large for the eager baseline: its autograd graph would pass the memory limit. The forms
     # are then checked against the first one that runs (sequential, unless it too is over the
     # limit), itself checked against PyTorch on every smaller row.
-    reason = (f"not run: PyTorch autograd would keep about {torch_bytes / 1e9:.3g} GB "
-              f"(> {args.max_peak_gb:g} GB); forms checked against the first form that runs")
+    reason = (
+      f"not run: PyTorch autograd would keep about {torch_bytes / 1e9:.3g} GB "
+      f"(> {args.max_peak_gb:g} GB); forms checked against the first form that runs"
+    )
     rows.append(dict(base, form=TORCH, skipped=reason))
     print(f"  b={b} l={l} d={d} n={n}  {TORCH:<18} {reason}")
   else:
@@ -224,37 +236,56 @@ def bench_shape(shape, forms, args, bandwidth, section, stage=None):
       torch.set_num_threads(threads)
       t_fwd, r_fwd = budgeted_median(torch_fwd, args.repeats, args.budget_s)
       t_bwd, r_bwd = budgeted_median(torch_bwd, args.repeats, args.budget_s)
-      by_threads[threads] = dict(fwd_ms=1e3 * t_fwd, fwdbwd_ms=1e3 * t_bwd,
-                                 repeats=[r_fwd, r_bwd])
+      by_threads[threads] = dict(fwd_ms=1e3 * t_fwd, fwdbwd_ms=1e3 * t_bwd, repeats=[r_fwd, r_bwd])
     # The baseline is PyTorch at its faster thread count for each kind: even with passive OpenMP
     # waiting, on a loaded machine one thread can beat two.
-    best = {kind: min(by_threads, key=lambda th: by_threads[th][kind])
-            for kind in ("fwd_ms", "fwdbwd_ms")}
+    best = {
+      kind: min(by_threads, key=lambda th: by_threads[th][kind]) for kind in ("fwd_ms", "fwdbwd_ms")
+    }
     t_fwd = by_threads[best["fwd_ms"]]["fwd_ms"] / 1e3
     t_bwd = by_threads[best["fwdbwd_ms"]]["fwdbwd_ms"] / 1e3
-    torch_row = dict(base, form=TORCH, fwd_ms=1e3 * t_fwd, fwdbwd_ms=1e3 * t_bwd,
-                     torch_threads_fwd=best["fwd_ms"], torch_threads_fwdbwd=best["fwdbwd_ms"],
-                     by_threads=by_threads, **traffic(t_fwd, t_bwd))
+    torch_row = dict(
+      base,
+      form=TORCH,
+      fwd_ms=1e3 * t_fwd,
+      fwdbwd_ms=1e3 * t_bwd,
+      torch_threads_fwd=best["fwd_ms"],
+      torch_threads_fwdbwd=best["fwdbwd_ms"],
+      by_threads=by_threads,
+      **traffic(t_fwd, t_bwd),
+    )
     rows.append(torch_row)
-    timings = ", ".join(f"{th} thread(s) fwd {v['fwd_ms']:.2f} ms fwd+bwd {v['fwdbwd_ms']:.2f} ms"
-                        for th, v in by_threads.items())
+    timings = ", ".join(
+      f"{th} thread(s) fwd {v['fwd_ms']:.2f} ms fwd+bwd {v['fwdbwd_ms']:.2f} ms"
+      for th, v in by_threads.items()
+    )
     print(f"  b={b} l={l} d={d} n={n}  {TORCH:<18} {timings}")
 
   device_x = {k: jnp.asarray(v) for k, v in x.items()}
   scan_args = [device_x[k] for k in ARG_NAMES]
   for label, opts in forms:
-    row = dict(base, form=label, impl=opts["impl"], chunk_size=opts.get("chunk_size"),
-               unroll=opts.get("unroll"))
+    row = dict(
+      base,
+      form=label,
+      impl=opts["impl"],
+      chunk_size=opts.get("chunk_size"),
+      unroll=opts.get("unroll"),
+    )
     scan, fwd_bwd = jax_functions(dict(opts, delta_softplus=True))
     c_fwd, s_fwd = compile_timed(scan, scan_args)
     c_bwd, s_bwd = compile_timed(fwd_bwd, scan_args + [device_x["g"]])
     mem_fwd, mem_bwd = compiled_memory(c_fwd), compiled_memory(c_bwd)
-    row.update(compile_fwd_s=s_fwd, compile_fwdbwd_s=s_bwd, memory_fwd=mem_fwd,
-               memory_fwdbwd=mem_bwd, peak_fwd_bytes=mem_fwd["peak"],
-               peak_fwdbwd_bytes=mem_bwd["peak"])
+    row.update(
+      compile_fwd_s=s_fwd,
+      compile_fwdbwd_s=s_bwd,
+      memory_fwd=mem_fwd,
+      memory_fwdbwd=mem_bwd,
+      peak_fwd_bytes=mem_fwd["peak"],
+      peak_fwdbwd_bytes=mem_bwd["peak"],
+    )
     peak = max(p for p in (mem_fwd["peak"], mem_bwd["peak"]) if p is not None)
     if peak > args.max_peak_gb * 1e9:
-      row["skipped"] = (f"not run: compiled peak {peak / 1e9:.3g} GB > {args.max_peak_gb:g} GB")
+      row["skipped"] = f"not run: compiled peak {peak / 1e9:.3g} GB > {args.max_peak_gb:g} GB"
       print(f"  b={b} l={l} d={d} n={n}  {label:<18} {row['skipped']}")
       rows.append(row)
       continue
@@ -264,24 +295,34 @@ def bench_shape(shape, forms, args, bandwidth, section, stage=None):
       reference, reference_label = [np.asarray(a) for a in (y, *grads)], label
     else:
       check_equal(f"{label} at b={b} l={l} d={d} n={n}", [y, *grads], reference, reference_label)
-    check_equal(f"{label} forward at b={b} l={l} d={d} n={n}", [c_fwd(*scan_args)], reference[:1],
-                reference_label)
-    t_fwd, r_fwd = budgeted_median(lambda: jax.block_until_ready(c_fwd(*scan_args)),
-                                   args.repeats, args.budget_s)
+    check_equal(
+      f"{label} forward at b={b} l={l} d={d} n={n}",
+      [c_fwd(*scan_args)],
+      reference[:1],
+      reference_label,
+    )
+    t_fwd, r_fwd = budgeted_median(
+      lambda: jax.block_until_ready(c_fwd(*scan_args)), args.repeats, args.budget_s
+    )
     t_bwd, r_bwd = budgeted_median(
-        lambda: jax.block_until_ready(c_bwd(*scan_args, device_x["g"])), args.repeats,
-        args.budget_s)
-    row.update(fwd_ms=1e3 * t_fwd, fwdbwd_ms=1e3 * t_bwd, repeats=[r_fwd, r_bwd],
-               **traffic(t_fwd, t_bwd))
+      lambda: jax.block_until_ready(c_bwd(*scan_args, device_x["g"])), args.repeats, args.budget_s
+    )
+    row.update(
+      fwd_ms=1e3 * t_fwd, fwdbwd_ms=1e3 * t_bwd, repeats=[r_fwd, r_bwd], **traffic(t_fwd, t_bwd)
+    )
     if torch_row is not None:
-      row.update(x_torch_fwd=1e3 * t_fwd / torch_row["fwd_ms"],
-                 x_torch_fwdbwd=1e3 * t_bwd / torch_row["fwdbwd_ms"])
+      row.update(
+        x_torch_fwd=1e3 * t_fwd / torch_row["fwd_ms"],
+        x_torch_fwdbwd=1e3 * t_bwd / torch_row["fwdbwd_ms"],
+      )
     rows.append(row)
     ratio = f"{row['x_torch_fwdbwd']:.2f}" if torch_row is not None else "-"
-    print(f"  b={b} l={l} d={d} n={n}  {label:<18} fwd {row['fwd_ms']:9.2f} ms  "
-          f"fwd+bwd {row['fwdbwd_ms']:9.2f} ms  x torch {ratio}  "
-          f"{100 * row['frac_bw_fwdbwd']:.1f} % of bw  compile {s_fwd:.1f}+{s_bwd:.1f} s  "
-          f"peak {mem_bwd['peak'] / 1e6:.1f} MB")
+    print(
+      f"  b={b} l={l} d={d} n={n}  {label:<18} fwd {row['fwd_ms']:9.2f} ms  "
+      f"fwd+bwd {row['fwdbwd_ms']:9.2f} ms  x torch {ratio}  "
+      f"{100 * row['frac_bw_fwdbwd']:.1f} % of bw  compile {s_fwd:.1f}+{s_bwd:.1f} s  "
+      f"peak {mem_bwd['peak'] / 1e6:.1f} MB"
+    )
   return rows
 
 
@@ -293,11 +334,26 @@ def fdio_totals(rows, bandwidth):
     mine = [r for r in rows if r["form"] == form and "fwd_ms" in r]
     if len(mine) != len(stages):
       continue
-    total = dict(section="fdio", stage="sum", b=mine[0]["b"], l=None, d=None, n=None, form=form,
-                 impl=mine[0].get("impl"), chunk_size=mine[0].get("chunk_size"),
-                 unroll=mine[0].get("unroll"))
-    for key in ("fwd_ms", "fwdbwd_ms", "bytes_fwd", "bytes_fwdbwd", "compile_fwd_s",
-                "compile_fwdbwd_s"):
+    total = dict(
+      section="fdio",
+      stage="sum",
+      b=mine[0]["b"],
+      l=None,
+      d=None,
+      n=None,
+      form=form,
+      impl=mine[0].get("impl"),
+      chunk_size=mine[0].get("chunk_size"),
+      unroll=mine[0].get("unroll"),
+    )
+    for key in (
+      "fwd_ms",
+      "fwdbwd_ms",
+      "bytes_fwd",
+      "bytes_fwdbwd",
+      "compile_fwd_s",
+      "compile_fwdbwd_s",
+    ):
       if key in mine[0]:
         total[key] = sum(r[key] for r in mine)
     for kind in ("fwd", "fwdbwd"):
@@ -314,14 +370,17 @@ def fdio_totals(rows, bandwidth):
 
 
 def markdown_table(rows):
-  head = ("| stage | b, l, d, n | form | fwd ms | fwd+bwd ms | x torch (fwd / fwd+bwd) | "
-          "compile s (fwd / fwd+bwd) | peak MB (fwd / fwd+bwd) | MB moved (fwd / fwd+bwd) | "
-          "GB/s fwd+bwd | % of bw (fwd / fwd+bwd) |")
+  head = (
+    "| stage | b, l, d, n | form | fwd ms | fwd+bwd ms | x torch (fwd / fwd+bwd) | "
+    "compile s (fwd / fwd+bwd) | peak MB (fwd / fwd+bwd) | MB moved (fwd / fwd+bwd) | "
+    "GB/s fwd+bwd | % of bw (fwd / fwd+bwd) |"
+  )
   lines = [head, "|" + "---|" * head.count(" | ") + "---|"]
   mb = lambda v: "" if v is None else f"{v / 1e6:.1f}"
   for r in rows:
-    shape = ("sum of stages" if r.get("stage") == "sum"
-             else f"{r['b']}, {r['l']}, {r['d']}, {r['n']}")
+    shape = (
+      "sum of stages" if r.get("stage") == "sum" else f"{r['b']}, {r['l']}, {r['d']}, {r['n']}"
+    )
     stage = r["stage"] if r.get("stage") is not None else r["section"]
     if r.get("skipped") and "fwd_ms" not in r:
       lines.append(f"| {stage} | {shape} | {r['form']} | {r['skipped']} |" + " |" * 7)
@@ -334,15 +393,18 @@ def markdown_table(rows):
       ratio = "baseline (sum)"
     else:
       ratio = "no baseline"
-    compile_s = (f"{r['compile_fwd_s']:.2f} / {r['compile_fwdbwd_s']:.2f}"
-                 if "compile_fwd_s" in r else "")
-    peak = (f"{mb(r['peak_fwd_bytes'])} / {mb(r['peak_fwdbwd_bytes'])}"
-            if "peak_fwd_bytes" in r else "")
+    compile_s = (
+      f"{r['compile_fwd_s']:.2f} / {r['compile_fwdbwd_s']:.2f}" if "compile_fwd_s" in r else ""
+    )
+    peak = (
+      f"{mb(r['peak_fwd_bytes'])} / {mb(r['peak_fwdbwd_bytes'])}" if "peak_fwd_bytes" in r else ""
+    )
     lines.append(
-        f"| {stage} | {shape} | {r['form']} | {r['fwd_ms']:.3g} | {r['fwdbwd_ms']:.3g} | {ratio} | "
-        f"{compile_s} | {peak} | {mb(r['bytes_fwd'])} / {mb(r['bytes_fwdbwd'])} | "
-        f"{r['gbps_fwdbwd']:.2f} | {100 * r['frac_bw_fwd']:.1f} / "
-        f"{100 * r['frac_bw_fwdbwd']:.1f} |")
+      f"| {stage} | {shape} | {r['form']} | {r['fwd_ms']:.3g} | {r['fwdbwd_ms']:.3g} | {ratio} | "
+      f"{compile_s} | {peak} | {mb(r['bytes_fwd'])} / {mb(r['bytes_fwdbwd'])} | "
+      f"{r['gbps_fwdbwd']:.2f} | {100 * r['frac_bw_fwd']:.1f} / "
+      f"{100 * r['frac_bw_fwdbwd']:.1f} |"
+    )
   return "\n".join(lines)
 
 
@@ -359,8 +421,9 @@ def plot_time_vs_length(rows, path):
     for row_i, (key, what) in enumerate((("fwd_ms", "forward"), ("fwdbwd_ms", "forward+backward"))):
       ax = axes[row_i][col]
       for form in forms:
-        pts = sorted((r["l"], r[key]) for r in sweep if r["form"] == form and r["d"] == d
-                     and r["n"] == n)
+        pts = sorted(
+          (r["l"], r[key]) for r in sweep if r["form"] == form and r["d"] == d and r["n"] == n
+        )
         if pts:
           style = dict(color="black", linewidth=2) if form == TORCH else {}
           ax.plot(*zip(*pts), marker="o", markersize=3, label=form, **style)
@@ -383,12 +446,17 @@ def load_average():
 
 def main():
   parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-  parser.add_argument("--quick", action="store_true",
-                      help="fewer forms, a 2-row sweep, fewer repeats (a few minutes)")
+  parser.add_argument(
+    "--quick", action="store_true", help="fewer forms, a 2-row sweep, fewer repeats (a few minutes)"
+  )
   parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
   parser.add_argument("--repeats", type=int, default=None, help="10 (full) or 5 (--quick)")
-  parser.add_argument("--budget-s", type=float, default=None,
-                      help="time per measurement before repeats are cut (10 full, 1 --quick)")
+  parser.add_argument(
+    "--budget-s",
+    type=float,
+    default=None,
+    help="time per measurement before repeats are cut (10 full, 1 --quick)",
+  )
   parser.add_argument("--sweep-batch", type=int, default=4)
   parser.add_argument("--lengths", type=int, nargs="+", default=None)
   parser.add_argument("--channels", type=int, nargs="+", default=None)
@@ -397,9 +465,14 @@ def main():
   parser.add_argument("--chunks", type=int, nargs="+", default=None)
   parser.add_argument("--max-state-gb", type=float, default=4.0)
   parser.add_argument("--max-peak-gb", type=float, default=4.0)
-  parser.add_argument("--torch-threads", type=int, nargs="+", default=None,
-                      help="PyTorch thread counts to time, the faster is the baseline "
-                           "(default: os.cpu_count() and 1)")
+  parser.add_argument(
+    "--torch-threads",
+    type=int,
+    nargs="+",
+    default=None,
+    help="PyTorch thread counts to time, the faster is the baseline "
+    "(default: os.cpu_count() and 1)",
+  )
   parser.add_argument("--no-sweep", action="store_true", help="FDIO's shapes only")
   args = parser.parse_args()
   quick = args.quick
@@ -412,42 +485,65 @@ def main():
   states = pick(args.states, [8, 16], [8])
   unrolls = pick(args.unrolls, [1, 2, 4, 8], [1])
   chunks = pick(args.chunks, [8, 16, 32], [16])
-  forms = ([(f"sequential(u={u})", dict(impl="sequential", unroll=u)) for u in unrolls]
-           + [("associative", dict(impl="associative"))]
-           + [(f"chunked({c})", dict(impl="chunked", chunk_size=c)) for c in chunks])
+  forms = (
+    [(f"sequential(u={u})", dict(impl="sequential", unroll=u)) for u in unrolls]
+    + [("associative", dict(impl="associative"))]
+    + [(f"chunked({c})", dict(impl="chunked", chunk_size=c)) for c in chunks]
+  )
 
   started = time.perf_counter()
   device = jax.devices()[0]
   auto = ops.resolve_impl("auto")
   bandwidth = memory_bandwidth()
   meta = dict(
-      date=datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
-      host=cpu_name(), platform=platform.platform(), python=platform.python_version(),
-      jax=jax.__version__, torch=torch.__version__,
-      device=f"{device.platform} ({device.device_kind})",
-      torch_threads=args.torch_threads, omp_wait_policy=os.environ.get("OMP_WAIT_POLICY"),
-      load_average_start=load_average(), quick=quick,
-      auto_impl=auto, bandwidth_bytes_per_s=bandwidth, repeats=args.repeats, budget_s=args.budget_s,
-      rtol=RTOL, atol_scale=ATOL_SCALE, max_state_gb=args.max_state_gb,
-      max_peak_gb=args.max_peak_gb)
-  print(f"device: {meta['device']}; host: {meta['host']}; jax {jax.__version__}, torch "
-        f"{torch.__version__} (timed at {args.torch_threads} threads, OMP_WAIT_POLICY="
-        f"{meta['omp_wait_policy']}); load average "
-        f"{meta['load_average_start']}")
-  print(f"'auto' resolves to {auto!r} here; memory bandwidth (donated jitted x + 1, 256 MiB, "
-        f"read + write): {bandwidth / 1e9:.1f} GB/s")
+    date=datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
+    host=cpu_name(),
+    platform=platform.platform(),
+    python=platform.python_version(),
+    jax=jax.__version__,
+    torch=torch.__version__,
+    device=f"{device.platform} ({device.device_kind})",
+    torch_threads=args.torch_threads,
+    omp_wait_policy=os.environ.get("OMP_WAIT_POLICY"),
+    load_average_start=load_average(),
+    quick=quick,
+    auto_impl=auto,
+    bandwidth_bytes_per_s=bandwidth,
+    repeats=args.repeats,
+    budget_s=args.budget_s,
+    rtol=RTOL,
+    atol_scale=ATOL_SCALE,
+    max_state_gb=args.max_state_gb,
+    max_peak_gb=args.max_peak_gb,
+  )
+  print(
+    f"device: {meta['device']}; host: {meta['host']}; jax {jax.__version__}, torch "
+    f"{torch.__version__} (timed at {args.torch_threads} threads, OMP_WAIT_POLICY="
+    f"{meta['omp_wait_policy']}); load average "
+    f"{meta['load_average_start']}"
+  )
+  print(
+    f"'auto' resolves to {auto!r} here; memory bandwidth (donated jitted x + 1, 256 MiB, "
+    f"read + write): {bandwidth / 1e9:.1f} GB/s"
+  )
 
   calls = fdio_scan_calls()
   print(f"FDIO's scans for a {FDIO_INPUT} batch (from the model):")
   for i, c in enumerate(calls):
-    print(f"  stage {i + 1}: (b, l, d, n) = {c['shape']}, D passed: {c['D']}, arrays passed by "
-          f"keyword: {c['arrays'] or 'none'}, {c['kwargs']}")
-  meta["fdio_scans"] = [dict(stage=i + 1, shape=c["shape"], D=c["D"], arrays=c["arrays"],
-                             kwargs=c["kwargs"]) for i, c in enumerate(calls)]
+    print(
+      f"  stage {i + 1}: (b, l, d, n) = {c['shape']}, D passed: {c['D']}, arrays passed by "
+      f"keyword: {c['arrays'] or 'none'}, {c['kwargs']}"
+    )
+  meta["fdio_scans"] = [
+    dict(stage=i + 1, shape=c["shape"], D=c["D"], arrays=c["arrays"], kwargs=c["kwargs"])
+    for i, c in enumerate(calls)
+  ]
   # The benchmarked call is the mixer's: D, softplus delta, nothing else. Stop if that changes.
   if any(c["arrays"] or not c["D"] or not c["kwargs"].get("delta_softplus") for c in calls):
-    raise SystemExit("the mixer's scan call is no longer (u, delta, A, B, C, D, softplus delta): "
-                     "update this benchmark's call to match it")
+    raise SystemExit(
+      "the mixer's scan call is no longer (u, delta, A, B, C, D, softplus delta): "
+      "update this benchmark's call to match it"
+    )
 
   rows = []
   print("FDIO's shapes:")
@@ -465,43 +561,62 @@ def main():
   jax_totals = [t for t in totals if t["form"] != TORCH]
   best = min(jax_totals, key=lambda t: t["fwdbwd_ms"])
   torch_total = next(t for t in totals if t["form"] == TORCH)
-  auto_total = next((t for t in jax_totals if t["impl"] == auto and t.get("unroll", 1) in (1, None)
-                     and t.get("chunk_size") in (None, 32)), None)
+  auto_total = next(
+    (
+      t
+      for t in jax_totals
+      if t["impl"] == auto and t.get("unroll", 1) in (1, None) and t.get("chunk_size") in (None, 32)
+    ),
+    None,
+  )
   summary = dict(
-      best_form=best["form"], best_fwdbwd_ms=best["fwdbwd_ms"],
-      torch_fwdbwd_ms=torch_total["fwdbwd_ms"],
-      speedup_vs_torch_fwdbwd=torch_total["fwdbwd_ms"] / best["fwdbwd_ms"],
-      best_frac_bw_fwdbwd=best["frac_bw_fwdbwd"], goal_speedup=1.5,
-      auto_form=auto_total["form"] if auto_total else None)
+    best_form=best["form"],
+    best_fwdbwd_ms=best["fwdbwd_ms"],
+    torch_fwdbwd_ms=torch_total["fwdbwd_ms"],
+    speedup_vs_torch_fwdbwd=torch_total["fwdbwd_ms"] / best["fwdbwd_ms"],
+    best_frac_bw_fwdbwd=best["frac_bw_fwdbwd"],
+    goal_speedup=1.5,
+    auto_form=auto_total["form"] if auto_total else None,
+  )
   # Measured again at the end only to show how far the limit drifted under load while the rows
   # ran; every fraction uses the measurement from the start.
-  meta.update(load_average_end=load_average(), bandwidth_end_bytes_per_s=memory_bandwidth(),
-              wall_s=time.perf_counter() - started, summary=summary)
+  meta.update(
+    load_average_end=load_average(),
+    bandwidth_end_bytes_per_s=memory_bandwidth(),
+    wall_s=time.perf_counter() - started,
+    summary=summary,
+  )
   speedup = summary["speedup_vs_torch_fwdbwd"]
-  line = (f"FDIO's scans, forward+backward, sum of the {len(calls)} stages at batch "
-          f"{calls[0]['shape'][0]}: best form {best['form']} {best['fwdbwd_ms']:.1f} ms, PyTorch "
-          f"eager {torch_total['fwdbwd_ms']:.1f} ms: PyTorch time / ours = {speedup:.2f} (goal "
-          f"1.5, {'met' if speedup >= 1.5 else 'not met'} in this run); "
-          f"{100 * best['frac_bw_fwdbwd']:.1f} % of the {bandwidth / 1e9:.1f} GB/s bandwidth "
-          f"limit; the model's default form ('auto') is {summary['auto_form']}")
+  line = (
+    f"FDIO's scans, forward+backward, sum of the {len(calls)} stages at batch "
+    f"{calls[0]['shape'][0]}: best form {best['form']} {best['fwdbwd_ms']:.1f} ms, PyTorch "
+    f"eager {torch_total['fwdbwd_ms']:.1f} ms: PyTorch time / ours = {speedup:.2f} (goal "
+    f"1.5, {'met' if speedup >= 1.5 else 'not met'} in this run); "
+    f"{100 * best['frac_bw_fwdbwd']:.1f} % of the {bandwidth / 1e9:.1f} GB/s bandwidth "
+    f"limit; the model's default form ('auto') is {summary['auto_form']}"
+  )
   print(line)
 
   os.makedirs(args.out, exist_ok=True)
   with open(os.path.join(args.out, "bench_scan.json"), "w") as f:
     json.dump(dict(meta=meta, rows=rows), f, indent=1)
   with open(os.path.join(args.out, "bench_scan.md"), "w") as f:
-    f.write(f"# Selective scan ({'--quick' if quick else 'full'}), {meta['date']}\n\n"
-            f"{meta['host']}; {meta['device']}; jax {jax.__version__}, torch {torch.__version__} "
-            f"(timed at {args.torch_threads} threads, the faster per row is the baseline; "
-            f"OMP_WAIT_POLICY={meta['omp_wait_policy']}); load average "
-            f"{meta['load_average_start']} at start, {meta['load_average_end']} at end; memory "
-            f"bandwidth {bandwidth / 1e9:.1f} GB/s (the limit used; "
-            f"{meta['bandwidth_end_bytes_per_s'] / 1e9:.1f} GB/s at the end); "
-            f"'auto' = {auto}; wall {meta['wall_s']:.0f} s.\n\n{line}.\n\n"
-            f"{markdown_table(rows)}\n")
+    f.write(
+      f"# Selective scan ({'--quick' if quick else 'full'}), {meta['date']}\n\n"
+      f"{meta['host']}; {meta['device']}; jax {jax.__version__}, torch {torch.__version__} "
+      f"(timed at {args.torch_threads} threads, the faster per row is the baseline; "
+      f"OMP_WAIT_POLICY={meta['omp_wait_policy']}); load average "
+      f"{meta['load_average_start']} at start, {meta['load_average_end']} at end; memory "
+      f"bandwidth {bandwidth / 1e9:.1f} GB/s (the limit used; "
+      f"{meta['bandwidth_end_bytes_per_s'] / 1e9:.1f} GB/s at the end); "
+      f"'auto' = {auto}; wall {meta['wall_s']:.0f} s.\n\n{line}.\n\n"
+      f"{markdown_table(rows)}\n"
+    )
   plot_time_vs_length(rows, os.path.join(args.out, "bench_scan_time_vs_length.png"))
-  print(f"wrote bench_scan.json, bench_scan.md, bench_scan_time_vs_length.png to {args.out} "
-        f"({meta['wall_s']:.0f} s)")
+  print(
+    f"wrote bench_scan.json, bench_scan.md, bench_scan_time_vs_length.png to {args.out} "
+    f"({meta['wall_s']:.0f} s)"
+  )
 
 
 if __name__ == "__main__":

@@ -88,8 +88,12 @@ def _data(s: Settings) -> dict:
 
   rng = np.random.default_rng(0)
   f32 = lambda *shape: rng.normal(size=shape).astype(np.float32)
-  return dict(x_train=f32(s.train_batch, s.window, 6), y_train=f32(s.train_batch, 2),
-              x_infer=f32(s.infer_batch, s.window, 6), x_one=f32(1, s.window, 6))
+  return dict(
+    x_train=f32(s.train_batch, s.window, 6),
+    y_train=f32(s.train_batch, 2),
+    x_infer=f32(s.infer_batch, s.window, 6),
+    x_one=f32(1, s.window, 6),
+  )
 
 
 def _timed(fn) -> float:
@@ -116,8 +120,9 @@ class _JaxModel:
     self.x_infer, self.x_one = jnp.asarray(data["x_infer"]), jnp.asarray(data["x_one"])
     self.first = {}
     out = []
-    self.first["infer_s"] = _timed(lambda: out.append(jax.block_until_ready(
-        self.forward(self.x_infer))))
+    self.first["infer_s"] = _timed(
+      lambda: out.append(jax.block_until_ready(self.forward(self.x_infer)))
+    )
     self.infer_out = out[0]
     self.first["latency_s"] = _timed(lambda: jax.block_until_ready(self.forward(self.x_one)))
     # Exactly what `fdio train` does with a model, on one device.
@@ -148,10 +153,13 @@ class _JaxModel:
       for _ in range(s.infer_calls):
         jax.block_until_ready(self.forward(self.x_infer))
 
-    latency = [_timed(lambda: jax.block_until_ready(self.forward(self.x_one)))
-               for _ in range(s.latency_calls)]
-    return dict(train_s=train, infer_s=_timed(infer) / s.infer_calls,
-                latency_s=statistics.median(latency))
+    latency = [
+      _timed(lambda: jax.block_until_ready(self.forward(self.x_one)))
+      for _ in range(s.latency_calls)
+    ]
+    return dict(
+      train_s=train, infer_s=_timed(infer) / s.infer_calls, latency_s=statistics.median(latency)
+    )
 
 
 class _TorchModel:
@@ -165,7 +173,8 @@ class _TorchModel:
     self.s, self.twin = s, twin
     layout = (lambda a: a.transpose(0, 2, 1).copy()) if channels_first else (lambda a: a)
     self.x_train, self.x_infer, self.x_one = (
-        torch.from_numpy(layout(data[k])) for k in ("x_train", "x_infer", "x_one"))
+      torch.from_numpy(layout(data[k])) for k in ("x_train", "x_infer", "x_one")
+    )
     self.y_train = torch.from_numpy(data["y_train"])
     self.opt = torch.optim.Adam(twin.parameters(), lr=OptimConfig().lr)
     twin.eval()
@@ -233,7 +242,7 @@ class _Matmul:
 
     rng = np.random.default_rng(1)
     a, b = (rng.normal(size=(n, n)).astype(np.float32) for _ in range(2))
-    self.flop = 2.0 * n ** 3
+    self.flop = 2.0 * n**3
     mm = jax.jit(jnp.matmul)
     ja, jb = jnp.asarray(a), jnp.asarray(b)
     self.jax = lambda: jax.block_until_ready(mm(ja, jb))
@@ -266,9 +275,15 @@ def _worker(label: str, s: Settings, with_torch: bool) -> None:
   if tree not in where.parents:
     raise RuntimeError(f"worker {label}: fdio_jax imported from {where}, not from {tree}")
   data = _data(s)
-  ready = dict(label=label, fdio_jax=str(where.parent), jax=jax.__version__,
-               devices=[str(d) for d in jax.devices()[:1]], compile={}, check={},
-               torch_first={})
+  ready = dict(
+    label=label,
+    fdio_jax=str(where.parent),
+    jax=jax.__version__,
+    devices=[str(d) for d in jax.devices()[:1]],
+    compile={},
+    check={},
+    torch_first={},
+  )
   jax_side, torch_side = {}, {}
   if with_torch:
     import torch
@@ -287,11 +302,13 @@ def _worker(label: str, s: Settings, with_torch: bool) -> None:
       torch_side[name] = _TorchModel(twin, channels_first, data, s)
       got, expected = np.asarray(jax_side[name].infer_out), torch_side[name].infer_out
       diff = float(np.max(np.abs(got - expected)))
-      ready["check"][name] = dict(max_abs_diff=diff, max_abs_output=float(np.max(np.abs(expected))),
-                                  windows=int(len(got)))
+      ready["check"][name] = dict(
+        max_abs_diff=diff, max_abs_output=float(np.max(np.abs(expected))), windows=int(len(got))
+      )
       # Different summation orders only: float32 on outputs of order 1 m/s.
-      np.testing.assert_allclose(got, expected, rtol=1e-4, atol=1e-4,
-                                 err_msg=f"{name}: JAX and PyTorch twin outputs differ")
+      np.testing.assert_allclose(
+        got, expected, rtol=1e-4, atol=1e-4, err_msg=f"{name}: JAX and PyTorch twin outputs differ"
+      )
       ready["torch_first"][name] = torch_side[name].first
   matmul = None
   if with_torch:
@@ -316,16 +333,25 @@ class _Worker:
 
   def __init__(self, label: str, tree: pathlib.Path, s: Settings, role: str):
     self.label, self.tree = label, tree
-    cmd = [sys.executable, str(pathlib.Path(__file__).resolve()), "--worker", label,
-           "--worker-role", role, "--worker-settings", json.dumps(dataclasses.asdict(s))]
+    cmd = [
+      sys.executable,
+      str(pathlib.Path(__file__).resolve()),
+      "--worker",
+      label,
+      "--worker-role",
+      role,
+      "--worker-settings",
+      json.dumps(dataclasses.asdict(s)),
+    ]
     env = dict(os.environ, PYTHONPATH=str(tree))
-    self.proc = subprocess.Popen(cmd, cwd=tree, env=env, stdin=subprocess.PIPE,
-                                 stdout=subprocess.PIPE, text=True, bufsize=1)
+    self.proc = subprocess.Popen(
+      cmd, cwd=tree, env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, bufsize=1
+    )
 
   def receive(self) -> dict:
     for line in self.proc.stdout:
       if line.startswith(_REPLY):
-        reply = json.loads(line[len(_REPLY):])
+        reply = json.loads(line[len(_REPLY) :])
         if "error" in reply:
           raise RuntimeError(f"worker {self.label} failed:\n{reply['error']}")
         return reply
@@ -343,8 +369,9 @@ class _Worker:
 
 
 def _git_describe(tree: pathlib.Path) -> str:
-  run = lambda *a: subprocess.run(["git", "-C", str(tree), *a], capture_output=True,
-                                  text=True).stdout.strip()
+  run = lambda *a: subprocess.run(
+    ["git", "-C", str(tree), *a], capture_output=True, text=True
+  ).stdout.strip()
   commit = run("rev-parse", "--short", "HEAD") or "not a git checkout"
   dirty = run("status", "--porcelain", "--untracked-files=no")
   return commit + (" + uncommitted changes" if dirty else "")
@@ -354,10 +381,16 @@ def _summarise(ready: dict, rounds: list[dict], side: str, s: Settings) -> dict:
   """Medians over rounds of one side's per-model timings -> rates, latency, compile times."""
   out = {}
   for name in s.models:
-    med = {k: statistics.median(r[side][name][k] for r in rounds)
-           for k in ("train_s", "infer_s", "latency_s")}
-    row = dict(train_wps=s.train_batch / med["train_s"], infer_wps=s.infer_batch / med["infer_s"],
-               latency_ms=1e3 * med["latency_s"], per_round=[r[side][name] for r in rounds])
+    med = {
+      k: statistics.median(r[side][name][k] for r in rounds)
+      for k in ("train_s", "infer_s", "latency_s")
+    }
+    row = dict(
+      train_wps=s.train_batch / med["train_s"],
+      infer_wps=s.infer_batch / med["infer_s"],
+      latency_ms=1e3 * med["latency_s"],
+      per_round=[r[side][name] for r in rounds],
+    )
     first = ready["compile" if side == "jax" else "torch_first"][name]
     # A first call is trace + compile + one run; less a steady run, it is the compile time.
     row["compile_s"] = {k.replace("_s", ""): first[k] - med[k] for k in first}
@@ -377,31 +410,41 @@ def _markdown(result: dict) -> str:
   s, info = result["settings"], result["machine"]
   peak = result["matmul_gflops"]["jax"]
   lines = [
-      "# Training step and inference: JAX vs PyTorch twins",
-      "",
-      f"- machine: {info['cpu']}; load average {info['load_start']} at the start, "
-      f"{info['load_end']} at the end",
-      f"- jax {info['jax']} ({info['jax_device']}), torch {info['torch']} "
-      f"({info['torch_threads']} threads), python {info['python']}",
-      "- " + "; ".join(f"{label} tree: {tree}" for label, tree in result["trees"].items()),
-      f"- {s['rounds']} rounds (medians); per round {s['train_steps']} train steps, "
-      f"{s['infer_calls']} batch-{s['infer_batch']} forwards, {s['latency_calls']} batch-1 "
-      f"forwards (median); wall time {result['wall_s']:.0f} s",
-      f"- {s['matmul']}x{s['matmul']} float32 matmul: JAX {_fmt(peak)} GFLOP/s, torch.mm "
-      f"{_fmt(result['matmul_gflops']['torch'])} GFLOP/s; GFLOP/s columns give the fraction of "
-      "the JAX matmul's rate in brackets",
+    "# Training step and inference: JAX vs PyTorch twins",
+    "",
+    f"- machine: {info['cpu']}; load average {info['load_start']} at the start, "
+    f"{info['load_end']} at the end",
+    f"- jax {info['jax']} ({info['jax_device']}), torch {info['torch']} "
+    f"({info['torch_threads']} threads), python {info['python']}",
+    "- " + "; ".join(f"{label} tree: {tree}" for label, tree in result["trees"].items()),
+    f"- {s['rounds']} rounds (medians); per round {s['train_steps']} train steps, "
+    f"{s['infer_calls']} batch-{s['infer_batch']} forwards, {s['latency_calls']} batch-1 "
+    f"forwards (median); wall time {result['wall_s']:.0f} s",
+    f"- {s['matmul']}x{s['matmul']} float32 matmul: JAX {_fmt(peak)} GFLOP/s, torch.mm "
+    f"{_fmt(result['matmul_gflops']['torch'])} GFLOP/s; GFLOP/s columns give the fraction of "
+    "the JAX matmul's rate in brackets",
   ]
   if result["flops_alongside_compile"]:
-    lines.append("- --quick: the MFLOPs were counted while the workers compiled, so compile times "
-                 "read high")
+    lines.append(
+      "- --quick: the MFLOPs were counted while the workers compiled, so compile times read high"
+    )
   lines.append("")
   has_base = "baseline" in result["trees"]
-  head = ["model", "measure", "JAX", "PyTorch", "JAX vs PyTorch", "JAX GFLOP/s",
-          "PyTorch GFLOP/s"] + (["baseline JAX", "current vs baseline"] if has_base else [])
+  head = [
+    "model",
+    "measure",
+    "JAX",
+    "PyTorch",
+    "JAX vs PyTorch",
+    "JAX GFLOP/s",
+    "PyTorch GFLOP/s",
+  ] + (["baseline JAX", "current vs baseline"] if has_base else [])
   lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-  measures = (("train_wps", f"train step, batch {s['train_batch']} (windows/s)", 3.0),
-              ("infer_wps", f"inference, batch {s['infer_batch']} (windows/s)", 1.0),
-              ("latency_ms", "latency, batch 1 (ms)", None))
+  measures = (
+    ("train_wps", f"train step, batch {s['train_batch']} (windows/s)", 3.0),
+    ("infer_wps", f"inference, batch {s['infer_batch']} (windows/s)", 1.0),
+    ("latency_ms", "latency, batch 1 (ms)", None),
+  )
   for name, m in result["models"].items():
     for key, label, flop_factor in measures:
       j, t = m["jax"][key], m["torch"][key]
@@ -420,9 +463,13 @@ def _markdown(result: dict) -> str:
         b = m["baseline"][key]
         cells += [_fmt(b), f"{speed(j, b):.2f}x"]
       lines.append("| " + " | ".join(cells) + " |")
-  lines += ["", "| model | MFLOPs/window | JAX compile: train step / forward b1024 / forward b1 (s)"
-            + (" | baseline compile (s)" if has_base else "") + " | check: max abs diff |",
-            "|---|---|---|" + ("---|" if has_base else "") + "---|"]
+  lines += [
+    "",
+    "| model | MFLOPs/window | JAX compile: train step / forward b1024 / forward b1 (s)"
+    + (" | baseline compile (s)" if has_base else "")
+    + " | check: max abs diff |",
+    "|---|---|---|" + ("---|" if has_base else "") + "---|",
+  ]
   for name, m in result["models"].items():
     c = m["jax"]["compile_s"]
     # First call less a steady one: under load a small compile can come out at or below 0.
@@ -439,23 +486,40 @@ def _markdown(result: dict) -> str:
 
 def main() -> None:
   parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-  parser.add_argument("--quick", action="store_true",
-                      help=f"few rounds and steps ({QUICK}), for a check in a few minutes")
-  parser.add_argument("--models", nargs="+", default=["fdio", "ronin_resnet18"],
-                      choices=MODELS_WITH_TWINS)
+  parser.add_argument(
+    "--quick",
+    action="store_true",
+    help=f"few rounds and steps ({QUICK}), for a check in a few minutes",
+  )
+  parser.add_argument(
+    "--models", nargs="+", default=["fdio", "ronin_resnet18"], choices=MODELS_WITH_TWINS
+  )
   parser.add_argument("--out", type=pathlib.Path, default=REPO_ROOT / "benchmarks" / "results")
-  parser.add_argument("--baseline-tree", type=pathlib.Path, default=None,
-                      help="another checkout of the repository (e.g. a git worktree of the "
-                           "previous commit) whose JAX side is timed in the same run")
+  parser.add_argument(
+    "--baseline-tree",
+    type=pathlib.Path,
+    default=None,
+    help="another checkout of the repository (e.g. a git worktree of the "
+    "previous commit) whose JAX side is timed in the same run",
+  )
   for name, default in FULL.items():
-    parser.add_argument(f"--{name.replace('_', '-')}", type=int, default=None,
-                        help=f"default {default} ({QUICK[name]} with --quick)")
-  parser.add_argument("--torch-threads", type=int, default=None,
-                      help="torch.set_num_threads (default: PyTorch's own choice)")
+    parser.add_argument(
+      f"--{name.replace('_', '-')}",
+      type=int,
+      default=None,
+      help=f"default {default} ({QUICK[name]} with --quick)",
+    )
+  parser.add_argument(
+    "--torch-threads",
+    type=int,
+    default=None,
+    help="torch.set_num_threads (default: PyTorch's own choice)",
+  )
   parser.add_argument("--worker", help=argparse.SUPPRESS)
   parser.add_argument("--worker-settings", help=argparse.SUPPRESS)
-  parser.add_argument("--worker-role", choices=("jax", "jax+torch", "flops"),
-                      help=argparse.SUPPRESS)
+  parser.add_argument(
+    "--worker-role", choices=("jax", "jax+torch", "flops"), help=argparse.SUPPRESS
+  )
   args = parser.parse_args()
 
   if args.worker:
@@ -470,13 +534,15 @@ def main() -> None:
       raise
     return
 
-  counts = {k: getattr(args, k) if getattr(args, k) is not None else (QUICK if args.quick
-                                                                       else FULL)[k]
-            for k in FULL}
+  counts = {
+    k: getattr(args, k) if getattr(args, k) is not None else (QUICK if args.quick else FULL)[k]
+    for k in FULL
+  }
   s = Settings(models=args.models, torch_threads=args.torch_threads, **counts)
   start = time.perf_counter()
-  say = lambda msg: print(f"[{time.perf_counter() - start:5.0f} s] {msg}", file=sys.stderr,
-                          flush=True)
+  say = lambda msg: print(
+    f"[{time.perf_counter() - start:5.0f} s] {msg}", file=sys.stderr, flush=True
+  )
   load_start = " ".join(f"{x:.1f}" for x in os.getloadavg())
   trees = {"current": REPO_ROOT}
   if args.baseline_tree is not None:
@@ -519,26 +585,43 @@ def main() -> None:
   cur = ready["current"]
   jax_rows = _summarise(cur, rounds["current"], "jax", s)
   torch_rows = _summarise(cur, rounds["current"], "torch", s)
-  base_rows = (_summarise(ready["baseline"], rounds["baseline"], "jax", s)
-               if "baseline" in workers else None)
-  matmul = {k: cur["matmul_flop"] / 1e9 / statistics.median(r["matmul"][f"{k}_s"]
-                                                             for r in rounds["current"])
-            for k in ("jax", "torch")}
+  base_rows = (
+    _summarise(ready["baseline"], rounds["baseline"], "jax", s) if "baseline" in workers else None
+  )
+  matmul = {
+    k: cur["matmul_flop"]
+    / 1e9
+    / statistics.median(r["matmul"][f"{k}_s"] for r in rounds["current"])
+    for k in ("jax", "torch")
+  }
   result = dict(
-      settings=dataclasses.asdict(s),
-      machine=dict(cpu=cpu_name(), load_start=load_start,
-                   load_end=" ".join(f"{x:.1f}" for x in os.getloadavg()),
-                   jax=cur["jax"], jax_device=cur["devices"][0], torch=cur["torch"],
-                   torch_threads=cur["torch_threads"], python=platform.python_version()),
-      trees={label: f"{tree} ({_git_describe(tree)})" for label, tree in trees.items()},
-      matmul_gflops=matmul,
-      flops_alongside_compile=args.quick,
-      models={name: dict(mflops=mflops[name], check=cur["check"][name],
-                         jax=jax_rows[name], torch=torch_rows[name],
-                         **({"baseline": base_rows[name]} if base_rows else {}))
-              for name in s.models},
-      workers=ready,
-      wall_s=time.perf_counter() - start)
+    settings=dataclasses.asdict(s),
+    machine=dict(
+      cpu=cpu_name(),
+      load_start=load_start,
+      load_end=" ".join(f"{x:.1f}" for x in os.getloadavg()),
+      jax=cur["jax"],
+      jax_device=cur["devices"][0],
+      torch=cur["torch"],
+      torch_threads=cur["torch_threads"],
+      python=platform.python_version(),
+    ),
+    trees={label: f"{tree} ({_git_describe(tree)})" for label, tree in trees.items()},
+    matmul_gflops=matmul,
+    flops_alongside_compile=args.quick,
+    models={
+      name: dict(
+        mflops=mflops[name],
+        check=cur["check"][name],
+        jax=jax_rows[name],
+        torch=torch_rows[name],
+        **({"baseline": base_rows[name]} if base_rows else {}),
+      )
+      for name in s.models
+    },
+    workers=ready,
+    wall_s=time.perf_counter() - start,
+  )
   md = _markdown(result)
   args.out.mkdir(parents=True, exist_ok=True)
   (args.out / "bench_train_step.json").write_text(json.dumps(result, indent=2) + "\n")

@@ -32,7 +32,6 @@ import time
 
 import jax
 import numpy as np
-
 from timing import cpu_name
 
 from fdio_jax.models import build_model
@@ -93,7 +92,9 @@ def main() -> None:
   parser.add_argument("--model", default="fdio")
   parser.add_argument("--batch", type=int, default=128)
   parser.add_argument("--steps", type=int, default=3)
-  parser.add_argument("--top", type=int, default=0, help="also list the N most expensive instructions")
+  parser.add_argument(
+    "--top", type=int, default=0, help="also list the N most expensive instructions"
+  )
   parser.add_argument("--json", default=None, help="also write the table as JSON to this file")
   args = parser.parse_args()
 
@@ -102,8 +103,12 @@ def main() -> None:
   graphdef, state = init_state(model, optim)
   fns = build_steps(graphdef, state, optim, make_mesh(jax.devices()[:1]))
   rng = np.random.default_rng(0)
-  batch = fns.shard_batch({"features": rng.normal(size=(args.batch, 200, 6)).astype(np.float32),
-                           "targets": rng.normal(size=(args.batch, 2)).astype(np.float32)})
+  batch = fns.shard_batch(
+    {
+      "features": rng.normal(size=(args.batch, 200, 6)).astype(np.float32),
+      "targets": rng.normal(size=(args.batch, 2)).astype(np.float32),
+    }
+  )
   state, key = fns.replicate((state, jax.random.key(0)))
   names = entry_instructions(fns.train_step.lower(state, batch, key).compile().as_text())
   state, metrics = fns.train_step(state, batch, key)  # compile and warm up
@@ -123,26 +128,41 @@ def main() -> None:
     per_family[family(op_name)] += totals.get(name, 0.0) / args.steps
   named = sum(per_family.values())
   print(f"machine: {cpu_name()}, load average {os.getloadavg()[0]:.1f}; jax {jax.__version__}")
-  print(f"{args.model} training step, batch {args.batch}: mean over "
-        f"{args.steps} traced steps: {1e3 * wall:.0f} ms wall per step (profiling on), "
-        f"{1e3 * named:.0f} ms in top-level instructions")
-  print(f"| op family | ms per step | share |\n|---|---|---|")
+  print(
+    f"{args.model} training step, batch {args.batch}: mean over "
+    f"{args.steps} traced steps: {1e3 * wall:.0f} ms wall per step (profiling on), "
+    f"{1e3 * named:.0f} ms in top-level instructions"
+  )
+  print("| op family | ms per step | share |\n|---|---|---|")
   rows = []
   for fam in FAMILIES:
     rows.append({"family": fam, "ms": 1e3 * per_family[fam], "share": per_family[fam] / named})
     print(f"| {fam} | {1e3 * per_family[fam]:.0f} | {100 * per_family[fam] / named:.0f} % |")
   if args.top:
-    print(f"\nthe {args.top} most expensive top-level instructions (ms per step, family, name, "
-          "result shape, JAX scope):")
-    for name in sorted(names, key=lambda n: -totals.get(n, 0.0))[:args.top]:
+    print(
+      f"\nthe {args.top} most expensive top-level instructions (ms per step, family, name, "
+      "result shape, JAX scope):"
+    )
+    for name in sorted(names, key=lambda n: -totals.get(n, 0.0))[: args.top]:
       op_name, shape = names[name]
-      print(f"{1e3 * totals.get(name, 0.0) / args.steps:8.1f}  {family(op_name):<22} "
-            f"{name:<28} {shape[:40]:<40} {op_name}")
+      print(
+        f"{1e3 * totals.get(name, 0.0) / args.steps:8.1f}  {family(op_name):<22} "
+        f"{name:<28} {shape[:40]:<40} {op_name}"
+      )
   if args.json:
     with open(args.json, "w") as f:
-      json.dump({"model": args.model, "batch": args.batch, "wall_ms": 1e3 * wall,
-                 "machine": cpu_name(), "load_average": os.getloadavg()[0], "families": rows}, f,
-                indent=1)
+      json.dump(
+        {
+          "model": args.model,
+          "batch": args.batch,
+          "wall_ms": 1e3 * wall,
+          "machine": cpu_name(),
+          "load_average": os.getloadavg()[0],
+          "families": rows,
+        },
+        f,
+        indent=1,
+      )
 
 
 if __name__ == "__main__":

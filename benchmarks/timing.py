@@ -6,7 +6,7 @@ import os
 import platform
 import statistics
 import time
-from typing import Callable
+from collections.abc import Callable
 
 
 def cpu_name() -> str:
@@ -47,11 +47,22 @@ def compiled_memory(compiled) -> dict[str, int | None]:
   if isinstance(stats, (list, tuple)):
     stats = stats[0] if stats else None
   if stats is None:
-    return dict(argument=None, output=None, temp=None, alias=None, generated_code=None, peak=None,
-                xla_peak=None)
-  out = dict(argument=stats.argument_size_in_bytes, output=stats.output_size_in_bytes,
-             temp=stats.temp_size_in_bytes, alias=stats.alias_size_in_bytes,
-             generated_code=stats.generated_code_size_in_bytes)
+    return dict(
+      argument=None,
+      output=None,
+      temp=None,
+      alias=None,
+      generated_code=None,
+      peak=None,
+      xla_peak=None,
+    )
+  out = dict(
+    argument=stats.argument_size_in_bytes,
+    output=stats.output_size_in_bytes,
+    temp=stats.temp_size_in_bytes,
+    alias=stats.alias_size_in_bytes,
+    generated_code=stats.generated_code_size_in_bytes,
+  )
   out["peak"] = out["argument"] + out["output"] + out["temp"] - out["alias"]
   out["xla_peak"] = getattr(stats, "peak_memory_in_bytes", None) or None
   return out

@@ -40,20 +40,54 @@ declare. Put `typed` below `jax.jit` so that jit traces the checking wrapper.
 from __future__ import annotations
 
 import os
-from typing import Callable, TypeVar
+from collections.abc import Callable
+from typing import TypeVar
 
 import jax
 import numpy as np
 from jaxtyping import ArrayLike, Bool, Float, Int, Real, Shaped
 
 __all__ = [
-    "TYPECHECK_ENV", "AnyArray", "BatchCounts", "BatchPositions", "BatchSampleMasks",
-    "BatchTimestamps", "BatchTracks", "BatchWindowVelocities", "BatchYaws", "Bias", "Count",
-    "Features", "FilterKernel", "ImuSamples", "ImuWindows", "Position", "Quaternions",
-    "Rotation2D", "Scalar", "ScanInputs", "ScanProjections", "ScanState", "ScanStates",
-    "SampleMask", "StateMatrix", "Timestamps", "Track", "Vectors3", "Velocities",
-    "SampleColumn", "WindowVelocities", "Yaw", "typecheck_enabled", "typed", "unchecked", "Bool",
-    "Float", "Int", "Real", "Shaped",
+  "TYPECHECK_ENV",
+  "AnyArray",
+  "BatchCounts",
+  "BatchPositions",
+  "BatchSampleMasks",
+  "BatchTimestamps",
+  "BatchTracks",
+  "BatchWindowVelocities",
+  "BatchYaws",
+  "Bias",
+  "Count",
+  "Features",
+  "FilterKernel",
+  "ImuSamples",
+  "ImuWindows",
+  "Position",
+  "Quaternions",
+  "Rotation2D",
+  "Scalar",
+  "ScanInputs",
+  "ScanProjections",
+  "ScanState",
+  "ScanStates",
+  "SampleMask",
+  "StateMatrix",
+  "Timestamps",
+  "Track",
+  "Vectors3",
+  "Velocities",
+  "SampleColumn",
+  "WindowVelocities",
+  "Yaw",
+  "typecheck_enabled",
+  "typed",
+  "unchecked",
+  "Bool",
+  "Float",
+  "Int",
+  "Real",
+  "Shaped",
 ]
 
 TYPECHECK_ENV = "FDIO_JAX_TYPECHECK"
@@ -153,6 +187,7 @@ def typed(fn: F) -> F:
     return fn
   import beartype  # test dependency only (pyproject's "test" extra)
   from jaxtyping import jaxtyped
+
   checked = jaxtyped(fn, typechecker=beartype.beartype)
   checked._fdio_unchecked = fn
   return checked

@@ -46,8 +46,11 @@ def coerce(key: str, value: Any, hint: Any) -> Any:
         return coerce(key, value, option)
       except ConfigError as e:
         errors.append(e)
-    raise errors[0] if len(others) == 1 else ConfigError(
-        f"config key {key!r}: expected {_describe(hint)}, got {value!r}")
+    raise (
+      errors[0]
+      if len(others) == 1
+      else ConfigError(f"config key {key!r}: expected {_describe(hint)}, got {value!r}")
+    )
   if origin is Literal:
     if value not in args:
       raise ConfigError(f"config key {key!r}: expected one of {list(args)}, got {value!r}")

@@ -9,7 +9,9 @@ import optax
 from flax import nnx
 
 
-def synthetic_batch(batch: int = 16, window: int = 200, seed: int = 0) -> tuple[jax.Array, jax.Array]:
+def synthetic_batch(
+  batch: int = 16, window: int = 200, seed: int = 0
+) -> tuple[jax.Array, jax.Array]:
   """Random windows (b, window, 6) with a per-window offset on every channel; the target (b, 2) is the
   offset of the acc x / acc y channels, i.e. (up to noise) their mean over the window: learnable."""
   rng = np.random.default_rng(seed)
@@ -18,8 +20,9 @@ def synthetic_batch(batch: int = 16, window: int = 200, seed: int = 0) -> tuple[
   return jnp.asarray(x), jnp.asarray(offset[:, 0, 3:5])
 
 
-def train_losses(model: nnx.Module, x: jax.Array, y: jax.Array, steps: int = 8,
-                 lr: float = 1e-2) -> list[float]:
+def train_losses(
+  model: nnx.Module, x: jax.Array, y: jax.Array, steps: int = 8, lr: float = 1e-2
+) -> list[float]:
   """Runs `steps` Adam steps of ``model.loss`` on one fixed batch (train mode); returns the losses.
 
   Every step also checks forward and backward: the loss, its aux values and every gradient are
@@ -33,8 +36,11 @@ def train_losses(model: nnx.Module, x: jax.Array, y: jax.Array, steps: int = 8,
     (loss, aux), grads = nnx.value_and_grad(lambda m: m.loss(x, y), has_aux=True)(model)
     optimizer.update(model, grads)
     leaves = jax.tree.leaves(grads)
-    finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(g)) for g in leaves] +
-                               [jnp.isfinite(v) for v in aux.values()]))
+    finite = jnp.all(
+      jnp.stack(
+        [jnp.all(jnp.isfinite(g)) for g in leaves] + [jnp.isfinite(v) for v in aux.values()]
+      )
+    )
     nonzero = jnp.any(jnp.stack([jnp.any(g != 0) for g in leaves]))
     return loss, finite, nonzero
 

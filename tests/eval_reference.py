@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 
 
-def centre_trapezoid_positions(t: np.ndarray, vel: np.ndarray, *, stride: int = 10,
-                               window: int = 200) -> np.ndarray:
+def centre_trapezoid_positions(
+  t: np.ndarray, vel: np.ndarray, *, stride: int = 10, window: int = 200
+) -> np.ndarray:
   """Positions (N, 2) m from the origin at t[0] of window velocities (W, 2) m/s placed at the
   centres of their target intervals t[s] .. t[s + window] (the middle sample, or the mean of the
   two middle ones), linear between centres, held before the first and after the last, integrated
@@ -16,9 +17,12 @@ def centre_trapezoid_positions(t: np.ndarray, vel: np.ndarray, *, stride: int = 
   starts = np.arange(len(vel)) * stride
   centre = 0.5 * (t[starts + window // 2] + t[starts + (window + 1) // 2])
   # Position at each centre: hold v_0 from t[0], then the exact integral of the linear pieces.
-  knots = np.concatenate([[vel[0] * centre[0]],
-                          vel[0] * centre[0] + np.cumsum(0.5 * (vel[1:] + vel[:-1])
-                                                         * np.diff(centre)[:, None], axis=0)])
+  knots = np.concatenate(
+    [
+      [vel[0] * centre[0]],
+      vel[0] * centre[0] + np.cumsum(0.5 * (vel[1:] + vel[:-1]) * np.diff(centre)[:, None], axis=0),
+    ]
+  )
   k = np.clip(np.searchsorted(centre, t, side="right") - 1, 0, len(vel) - 1)
   tau = t - centre[k]
   nxt = np.minimum(k + 1, len(vel) - 1)

@@ -12,19 +12,51 @@ from jaxtyping import TypeCheckError
 
 from fdio_jax import array_types
 from fdio_jax.eval import (
-    align_frame, align_rigid, align_start, ate, evaluate_batch, integrate_velocities,
-    integrate_velocities_batch, pad_batch, pde, rte, trajectory_metrics, trajectory_metrics_batch,
-    umeyama_2d)
+  align_frame,
+  align_rigid,
+  align_start,
+  ate,
+  evaluate_batch,
+  integrate_velocities,
+  integrate_velocities_batch,
+  pad_batch,
+  pde,
+  rte,
+  trajectory_metrics,
+  trajectory_metrics_batch,
+  umeyama_2d,
+)
 from fdio_jax.eval.integrate import positions_batch, window_tables_batch
 from fdio_jax.eval.metrics import metrics_from_columns
-from fdio_jax.ops import (depthwise_conv1d, laplacian_split, multiscale_depthwise_conv1d,
-                          selective_scan, squeeze_excitation)
+from fdio_jax.ops import (
+  depthwise_conv1d,
+  laplacian_split,
+  multiscale_depthwise_conv1d,
+  selective_scan,
+  squeeze_excitation,
+)
 
 ANNOTATED = [
-    depthwise_conv1d, multiscale_depthwise_conv1d, squeeze_excitation, laplacian_split,
-    selective_scan, integrate_velocities, window_tables_batch, positions_batch,
-    integrate_velocities_batch, umeyama_2d, ate, rte, pde, trajectory_metrics, metrics_from_columns,
-    align_start, align_rigid, align_frame, pad_batch, evaluate_batch,
+  depthwise_conv1d,
+  multiscale_depthwise_conv1d,
+  squeeze_excitation,
+  laplacian_split,
+  selective_scan,
+  integrate_velocities,
+  window_tables_batch,
+  positions_batch,
+  integrate_velocities_batch,
+  umeyama_2d,
+  ate,
+  rte,
+  pde,
+  trajectory_metrics,
+  metrics_from_columns,
+  align_start,
+  align_rigid,
+  align_frame,
+  pad_batch,
+  evaluate_batch,
 ]
 
 
@@ -74,10 +106,12 @@ def test_checks_run_at_trace_time_under_jit():
     jax.jit(ate)(est, gt)
   # trajectory_metrics_batch is itself jitted, with the check inside.
   with pytest.raises(TypeCheckError, match="parameter 'mask'"):
-    trajectory_metrics_batch(jnp.zeros((3, 5, 2)), jnp.zeros((3, 5, 2)), jnp.ones((3, 4), bool),
-                             rte_delta=2)
-  out = trajectory_metrics_batch(jnp.ones((3, 5, 2)), jnp.zeros((3, 5, 2)), jnp.ones((3, 5), bool),
-                                 rte_delta=2)
+    trajectory_metrics_batch(
+      jnp.zeros((3, 5, 2)), jnp.zeros((3, 5, 2)), jnp.ones((3, 4), bool), rte_delta=2
+    )
+  out = trajectory_metrics_batch(
+    jnp.ones((3, 5, 2)), jnp.zeros((3, 5, 2)), jnp.ones((3, 5), bool), rte_delta=2
+  )
   assert out["ate_norm"].shape == (3,)
 
 

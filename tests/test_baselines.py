@@ -4,23 +4,23 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from baselines_helpers import synthetic_batch, train_losses
 from flax import nnx
 
 from fdio_jax.errors import ConfigError
 from fdio_jax.models import build_model
-from fdio_jax.models.imunet import IMUNet, IMUNetConfig
+from fdio_jax.models.imunet import IMUNetConfig
 from fdio_jax.models.losses import gaussian_nll
 from fdio_jax.models.rnin import LSTM, RNIN, RNINConfig
 from fdio_jax.models.summary import count_params
-from baselines_helpers import synthetic_batch, train_losses
 
 # Narrow variants for the training tests, built through the registry with config overrides: the
 # loop and the loss, not the full width, are tested.
 SMALL = {
-    "tlio_resnet": dict(base_plane=8, trans_planes=8, fc_dim=32, dropout=0.0),
-    "rnin": dict(base_plane=8, code_planes=8, lstm_size=16, fc_dim=16, dropout=0.0),
-    "imunet": dict(stem_width=8, widths=(8, 16, 16, 16, 16)),
-    "deepils": dict(base_plane=16, trans_planes=8, fc_dim=32, dropout=0.0),
+  "tlio_resnet": dict(base_plane=8, trans_planes=8, fc_dim=32, dropout=0.0),
+  "rnin": dict(base_plane=8, code_planes=8, lstm_size=16, fc_dim=16, dropout=0.0),
+  "imunet": dict(stem_width=8, widths=(8, 16, 16, 16, 16)),
+  "deepils": dict(base_plane=16, trans_planes=8, fc_dim=32, dropout=0.0),
 }
 
 
@@ -28,7 +28,9 @@ def small(name, **overrides):
   return build_model(name, **{**SMALL[name], **overrides})
 
 
-@pytest.mark.parametrize("name, overrides, expected", [
+@pytest.mark.parametrize(
+  "name, overrides, expected",
+  [
     # Counted from the sources' layer lists (none of the papers states a count); the 3-output
     # variants are the sources' own networks (TLIO, RNIN-VIO regress 3D displacement).
     ("tlio_resnet", {}, 5_423_620),
@@ -37,7 +39,8 @@ def small(name, **overrides):
     ("rnin", {"out_dim": 3}, 5_358_342),
     ("imunet", {}, 3_661_618),
     ("deepils", {}, 2_290_226),
-])
+  ],
+)
 def test_parameter_counts_and_full_width_forward(name, overrides, expected):
   model = build_model(name, **overrides)
   assert count_params(model) == expected
@@ -80,8 +83,11 @@ def test_gaussian_nll_is_minimised_at_the_true_sigma():
   np.testing.assert_allclose(jnp.exp(best), err, rtol=1e-3)
   # The log-variance form (RNIN-VIO's) is the same likelihood.
   np.testing.assert_allclose(
-      gaussian_nll(jnp.zeros_like(log_stds), jnp.full_like(log_stds, err), log_var=2 * log_stds), nll,
-      rtol=1e-6, atol=1e-6)
+    gaussian_nll(jnp.zeros_like(log_stds), jnp.full_like(log_stds, err), log_var=2 * log_stds),
+    nll,
+    rtol=1e-6,
+    atol=1e-6,
+  )
   with pytest.raises(ValueError, match="exactly one"):
     gaussian_nll(jnp.zeros(2), jnp.zeros(2))
 
@@ -102,9 +108,11 @@ def test_rnin_nll_uses_the_variance_of_the_mean():
   model.eval()
   x, y = synthetic_batch(batch=4)
   means, log_stds = model.predict(x)
-  var = np.sum(np.exp(2 * np.asarray(log_stds)), axis=1) / 2 ** 2
+  var = np.sum(np.exp(2 * np.asarray(log_stds)), axis=1) / 2**2
   err = np.asarray(means).mean(axis=1) - np.asarray(y)
-  np.testing.assert_allclose(model.loss(x, y)[0], np.mean(err ** 2 / (2 * var) + 0.5 * np.log(var)), rtol=1e-5)
+  np.testing.assert_allclose(
+    model.loss(x, y)[0], np.mean(err**2 / (2 * var) + 0.5 * np.log(var)), rtol=1e-5
+  )
 
 
 def test_rnin_rejects_a_non_dividing_split():
@@ -133,8 +141,12 @@ def test_lstm_matches_torch():
 def test_rnin_lstm_initialisation():
   lstm = RNIN(RNINConfig(), rngs=nnx.Rngs(0)).lstm
   w = np.asarray(lstm.w_hh[...])
-  np.testing.assert_allclose(w @ w.T, np.eye(256), atol=1e-4)  # orthogonal rows, as torch's orthogonal_
-  np.testing.assert_array_equal(np.asarray(lstm.b_hh[...]).reshape(4, 256).mean(axis=1), [0, 1, 0, 0])
+  np.testing.assert_allclose(
+    w @ w.T, np.eye(256), atol=1e-4
+  )  # orthogonal rows, as torch's orthogonal_
+  np.testing.assert_array_equal(
+    np.asarray(lstm.b_hh[...]).reshape(4, 256).mean(axis=1), [0, 1, 0, 0]
+  )
 
 
 def test_imunet_input_skip_ties_it_to_200_samples():
@@ -147,4 +159,4 @@ def test_deepils_loss_is_mse_plus_mae():
   model.eval()
   x, y = synthetic_batch(batch=4)
   err = np.asarray(model(x)) - np.asarray(y)
-  np.testing.assert_allclose(model.loss(x, y)[0], np.mean(err ** 2) + np.mean(np.abs(err)), rtol=1e-5)
+  np.testing.assert_allclose(model.loss(x, y)[0], np.mean(err**2) + np.mean(np.abs(err)), rtol=1e-5)

@@ -2,13 +2,13 @@
 
 import numpy as np
 import pytest
+from baselines_helpers import synthetic_batch, train_losses
 from flax import nnx
 
 from fdio_jax.models import build_model, import_torch_state_dict
 from fdio_jax.models.ronin_resnet import RoninResNet, RoninResNetConfig
 from fdio_jax.models.summary import count_params
 from fdio_jax.models.torch_interop import load_torch_checkpoint, load_torch_state_dict
-from baselines_helpers import synthetic_batch, train_losses
 
 
 def test_parameter_count_shape_and_window_check():

@@ -14,17 +14,29 @@ from fdio_jax.errors import DataError
 def _ronin(root, n=400, **overrides):
   folder = root / "a000_1"
   folder.mkdir(parents=True)
-  arrays = {"synced/time": np.arange(n) / 200.0, "synced/gyro_uncalib": np.zeros((n, 3)),
-            "synced/acce": np.tile([0, 0, 9.81], (n, 1)), "synced/game_rv": np.tile([1.0, 0, 0, 0], (n, 1)),
-            "pose/tango_pos": np.zeros((n, 3)), "pose/tango_ori": np.tile([1.0, 0, 0, 0], (n, 1))}
+  arrays = {
+    "synced/time": np.arange(n) / 200.0,
+    "synced/gyro_uncalib": np.zeros((n, 3)),
+    "synced/acce": np.tile([0, 0, 9.81], (n, 1)),
+    "synced/game_rv": np.tile([1.0, 0, 0, 0], (n, 1)),
+    "pose/tango_pos": np.zeros((n, 3)),
+    "pose/tango_ori": np.tile([1.0, 0, 0, 0], (n, 1)),
+  }
   arrays.update(overrides)
   with h5py.File(folder / "data.hdf5", "w") as f:
     for k, v in arrays.items():
       if v is not None:
         f[k] = v
-  (folder / "info.json").write_text(json.dumps({
-      "imu_init_gyro_bias": [0, 0, 0], "imu_acce_bias": [0, 0, 0], "imu_acce_scale": [1, 1, 1],
-      "start_calibration": [1, 0, 0, 0]}))
+  (folder / "info.json").write_text(
+    json.dumps(
+      {
+        "imu_init_gyro_bias": [0, 0, 0],
+        "imu_acce_bias": [0, 0, 0],
+        "imu_acce_scale": [1, 1, 1],
+        "start_calibration": [1, 0, 0, 0],
+      }
+    )
+  )
   return folder
 
 

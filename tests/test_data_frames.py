@@ -12,16 +12,24 @@ def _record(seconds=20.0, seed=0):
   walk = Walk(np.random.default_rng(seed), seconds + 1.0)
   t = np.arange(int(seconds * 200)) / 200.0
   k = kinematics(walk.md, t)
-  return SequenceRecord(name="walk", t=t, gyro=k["gyro"], acc=k["acc"], orientation=k["orientation"],
-                        gt_position=k["position"], gt_orientation=k["orientation"],
-                        meta={"gt_frame": "orientation"})
+  return SequenceRecord(
+    name="walk",
+    t=t,
+    gyro=k["gyro"],
+    acc=k["acc"],
+    orientation=k["orientation"],
+    gt_position=k["position"],
+    gt_orientation=k["orientation"],
+    meta={"gt_frame": "orientation"},
+  )
 
 
 def test_rotation_keeps_norms_and_sends_gravity_up():
   rec = _record()
   world = to_world(rec.orientation, rec.acc)
-  np.testing.assert_allclose(np.linalg.norm(world, axis=1), np.linalg.norm(rec.acc, axis=1),
-                             rtol=1e-12)
+  np.testing.assert_allclose(
+    np.linalg.norm(world, axis=1), np.linalg.norm(rec.acc, axis=1), rtol=1e-12
+  )
   # At rest (the walk starts standing), the specific force is +g along world z.
   np.testing.assert_allclose(world[:50], np.tile([0.0, 0.0, 9.81], (50, 1)), atol=5e-3)
   seq = prepare(rec)

@@ -48,8 +48,12 @@ def test_check_cli_json_and_a_corrupted_copy(oxiod_root, tmp_path, capsys):
     assert set(floor) == {"device", "reference", "unavailable"} and floor["unavailable"] == {}
     for source in ("device", "reference"):
       for alignment in ("start", "rigid", "frame"):
-        assert set(floor[source][alignment]) >= {"ate_ronin_m", "rte_ronin_m", "pde",
-                                                 "heading_err_deg"}, (source, alignment)
+        assert set(floor[source][alignment]) >= {
+          "ate_ronin_m",
+          "rte_ronin_m",
+          "pde",
+          "heading_err_deg",
+        }, (source, alignment)
     # The attitude's drift is the floor under start; the network-only and Vicon-frame floors are
     # centimetres.
     assert floor["device"]["frame"]["ate_ronin_m"] < 0.05

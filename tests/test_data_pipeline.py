@@ -13,8 +13,14 @@ def _seqs():
   out = []
   for i, n in enumerate((1500, 2300)):
     t = np.arange(n) / 200.0
-    out.append(PreparedSequence(name=f"s{i}", t=t, features=rng.normal(size=(n, 6)).astype(np.float32),
-                                reference_position=np.cumsum(rng.normal(size=(n, 2)) * 0.01, axis=0)))
+    out.append(
+      PreparedSequence(
+        name=f"s{i}",
+        t=t,
+        features=rng.normal(size=(n, 6)).astype(np.float32),
+        reference_position=np.cumsum(rng.normal(size=(n, 2)) * 0.01, axis=0),
+      )
+    )
   return out
 
 
@@ -56,8 +62,10 @@ def test_process_shards_together_are_the_single_process_batch():
   seqs = _seqs()
   kw = dict(seed=5, max_shift=5, rotate=True, bias_noise=0.1, gravity_tilt_noise=0.05)
   whole = next(iter(train_dataset(seqs, batch_size=8, **kw)))
-  shards = [next(iter(train_dataset(seqs, batch_size=4, process_index=p, process_count=2, **kw)))
-            for p in range(2)]
+  shards = [
+    next(iter(train_dataset(seqs, batch_size=4, process_index=p, process_count=2, **kw)))
+    for p in range(2)
+  ]
   for key in ("features", "targets"):
     np.testing.assert_array_equal(np.concatenate([s[key] for s in shards]), whole[key])
 

@@ -49,33 +49,62 @@ def write_ronin(root, name, t, k):
     f["synced/game_rv"] = grv
     f["pose/tango_pos"] = k["position"]
     f["pose/tango_ori"] = k["orientation"]
-  (folder / "info.json").write_text(json.dumps({
-      "imu_init_gyro_bias": bias.tolist(), "imu_acce_bias": acc_bias.tolist(),
-      "imu_acce_scale": [scale] * 3, "start_calibration": [1, 0, 0, 0], "start_frame": 0}))
+  (folder / "info.json").write_text(
+    json.dumps(
+      {
+        "imu_init_gyro_bias": bias.tolist(),
+        "imu_acce_bias": acc_bias.tolist(),
+        "imu_acce_scale": [scale] * 3,
+        "start_calibration": [1, 0, 0, 0],
+        "start_frame": 0,
+      }
+    )
+  )
 
 
 def write_ridi(root, name, t, k):
   rv = _wxyz(Rotation.from_euler("z", YAW0) * _rot(k["orientation"]))
-  header = ["", "time"] + [f"{p}_{a}" for p in ("gyro", "acce") for a in "xyz"] + \
-      [f"pos_{a}" for a in "xyz"] + [f"ori_{a}" for a in "wxyz"] + [f"rv_{a}" for a in "wxyz"]
-  _csv(root / name / "processed" / "data.csv", header,
-       [np.arange(len(t)), np.round(t * 1e9), k["gyro"], k["acc"], k["position"],
-        k["orientation"], rv])
+  header = (
+    ["", "time"]
+    + [f"{p}_{a}" for p in ("gyro", "acce") for a in "xyz"]
+    + [f"pos_{a}" for a in "xyz"]
+    + [f"ori_{a}" for a in "wxyz"]
+    + [f"rv_{a}" for a in "wxyz"]
+  )
+  _csv(
+    root / name / "processed" / "data.csv",
+    header,
+    [
+      np.arange(len(t)),
+      np.round(t * 1e9),
+      k["gyro"],
+      k["acc"],
+      k["position"],
+      k["orientation"],
+      rv,
+    ],
+  )
 
 
 def write_rnin(root, name, t, k):
-  header = ["times"] + [f"{p}_{a}" for p in ("gyro", "acce") for a in "xyz"] + \
-      [f"gt_q_{a}" for a in "wxyz"] + [f"gt_p_{a}" for a in "xyz"]
-  _csv(root / name / "SenseINS.csv", header, [t, k["gyro"], k["acc"], k["orientation"],
-                                              k["position"]])
+  header = (
+    ["times"]
+    + [f"{p}_{a}" for p in ("gyro", "acce") for a in "xyz"]
+    + [f"gt_q_{a}" for a in "wxyz"]
+    + [f"gt_p_{a}" for a in "xyz"]
+  )
+  _csv(
+    root / name / "SenseINS.csv", header, [t, k["gyro"], k["acc"], k["orientation"], k["position"]]
+  )
 
 
 def write_tlio(root, name, t, k):
   folder = root / name
   folder.mkdir(parents=True)
   q = k["orientation"][:, [1, 2, 3, 0]]
-  data = np.concatenate([np.round(t * 1e6)[:, None], k["gyro"], k["acc"], q, k["position"],
-                         k["velocity"]], axis=1)
+  data = np.concatenate(
+    [np.round(t * 1e6)[:, None], k["gyro"], k["acc"], q, k["position"], k["velocity"]], axis=1
+  )
   np.save(folder / "imu0_resampled.npy", data)
   (folder / "imu0_resampled_description.json").write_text(json.dumps({"num_rows": len(data)}))
 
@@ -96,17 +125,28 @@ def write_oxiod(root, name, t, k, attitude_drift=None):
   gravity = r.inv().apply([0.0, 0.0, -1.0])  # in G, CoreMotion's sign
   user = -k["acc"] / 9.81 - gravity
   n = len(t)
-  _csv(syn / f"imu{num}.csv", None, [np.full(n, 1.4955e11), roll, pitch, yaw, k["gyro"], gravity,
-                                     user, np.zeros((n, 3))])
+  _csv(
+    syn / f"imu{num}.csv",
+    None,
+    [np.full(n, 1.4955e11), roll, pitch, yaw, k["gyro"], gravity, user, np.zeros((n, 3))],
+  )
   vicon = Rotation.from_euler("z", VICON_YAW)
   q_marker = (vicon * r * MARKER.inv()).as_quat()  # (x, y, z, w)
-  _csv(syn / f"vi{num}.csv", None, [np.full(n, 1.4955e11), np.arange(n),
-                                    vicon.apply(k["position"]), q_marker])
+  _csv(
+    syn / f"vi{num}.csv",
+    None,
+    [np.full(n, 1.4955e11), np.arange(n), vicon.apply(k["position"]), q_marker],
+  )
 
 
-WRITERS = {"ronin": (write_ronin, "a000_1", 200.0), "ridi": (write_ridi, "seq1", 200.0),
-           "imunet": (write_ridi, "seq1", 200.0), "rnin": (write_rnin, "s1", 200.0),
-           "tlio": (write_tlio, "s1", 200.0), "oxiod": (write_oxiod, "handheld/data1/2", 100.0)}
+WRITERS = {
+  "ronin": (write_ronin, "a000_1", 200.0),
+  "ridi": (write_ridi, "seq1", 200.0),
+  "imunet": (write_ridi, "seq1", 200.0),
+  "rnin": (write_rnin, "s1", 200.0),
+  "tlio": (write_tlio, "s1", 200.0),
+  "oxiod": (write_oxiod, "handheld/data1/2", 100.0),
+}
 
 
 @pytest.mark.parametrize("fmt", sorted(WRITERS))

@@ -62,7 +62,8 @@ def test_cli_writes_same_bytes_and_ronin_reader_reads_it(tmp_path):
   assert _digest(tmp_path / "a") == _digest(tmp_path / "b")
   splits = {s: (tmp_path / "a" / f"{s}.txt").read_text().split() for s in ("train", "val", "test")}
   assert sorted(sum(splits.values(), [])) == sorted(
-      f"walk{i:03d}_{d}" for i in range(3) for d in ("fd", "md"))
+    f"walk{i:03d}_{d}" for i in range(3) for d in ("fd", "md")
+  )
   recs = load_sequences(tmp_path / "a", "synthetic", "train")
   assert [r.meta["device"] for r in recs] == ["fd", "md"]
   assert len(recs[0].t) == 1200

@@ -3,14 +3,14 @@ Vicon frame at a known, time-varying rate; and the orientation sources of the ot
 
 import numpy as np
 import pytest
-
 from eval_reference import ate_ronin, centre_trapezoid_positions, circular_mean, rotate
+from test_data_readers import VICON_YAW, write_oxiod, write_ronin
+
 from fdio_jax.data import load_sequences, prepare, window_starts, window_targets
 from fdio_jax.data.frames import align_vicon, marker_to_imu
 from fdio_jax.data.simulate import Walk, kinematics
 from fdio_jax.errors import ConfigError
 from fdio_jax.eval import score_velocities
-from test_data_readers import VICON_YAW, write_oxiod, write_ronin
 
 DURATION_S = 60.0
 
@@ -48,8 +48,9 @@ def test_alignment_recovers_the_known_drift(drifting):
   assert np.abs(err[inner]).max() < 1.0
   seq = prepare(drifting)
   head = drifting.t <= 2.0
-  assert np.degrees(abs(_wrap(seq.start_yaw - circular_mean(VICON_YAW - drift(drifting.t[head])))))\
-      < 0.2
+  assert (
+    np.degrees(abs(_wrap(seq.start_yaw - circular_mean(VICON_YAW - drift(drifting.t[head]))))) < 0.2
+  )
 
 
 def test_start_scoring_counts_the_drift_and_frame_does_not(drifting):
@@ -83,8 +84,9 @@ def test_reference_orientation_is_the_imu_truth(drifting):
   assert seq.start_yaw == 0.0 and seq.frame_position is seq.reference_position
   # Features rotated by the Vicon orientation of the IMU: gravity along +z, norms kept.
   f = seq.features.astype(np.float64)
-  np.testing.assert_allclose(np.linalg.norm(f[:, 3:], axis=1),
-                             np.linalg.norm(drifting.acc, axis=1), rtol=1e-5)
+  np.testing.assert_allclose(
+    np.linalg.norm(f[:, 3:], axis=1), np.linalg.norm(drifting.acc, axis=1), rtol=1e-5
+  )
   assert abs(f[:, 5].mean() - 9.81) < 0.1
 
 

@@ -14,8 +14,13 @@ from scipy.interpolate import interp1d
 
 from fdio_jax.array_types import unchecked
 from fdio_jax.eval import (
-    ate, evaluate_batch, integrate_velocities, integrate_velocities_batch, pad_batch,
-    trajectory_metrics)
+  ate,
+  evaluate_batch,
+  integrate_velocities,
+  integrate_velocities_batch,
+  pad_batch,
+  trajectory_metrics,
+)
 
 RATE_HZ = 200.0
 WINDOW = 200
@@ -32,7 +37,6 @@ def starts_for(n: int, stride: int) -> np.ndarray:
 
 
 class ConstantVelocityTest(chex.TestCase):
-
   @chex.variants(with_jit=True, without_jit=True)
   @parameterized.product(method=["trapezoid", "euler"], jitter=[0.0, 0.3])
   def test_constant_velocity_is_exact(self, method, jitter):
@@ -41,8 +45,9 @@ class ConstantVelocityTest(chex.TestCase):
     starts = starts_for(n, 10)
     integrate = self.variant(functools.partial(integrate_velocities, method=method))
     with jax.enable_x64(True):
-      est = integrate(jnp.tile(jnp.asarray(v), (len(starts), 1)), jnp.asarray(t),
-                      jnp.asarray(origin))
+      est = integrate(
+        jnp.tile(jnp.asarray(v), (len(starts), 1)), jnp.asarray(t), jnp.asarray(origin)
+      )
     chex.assert_trees_all_close(est, origin + (t - t[0])[:, None] * v, rtol=0, atol=1e-11)
 
 
@@ -68,7 +73,9 @@ def test_convergence_order_in_window_stride(method, order):
     for stride in strides:
       starts = starts_for(n, stride)
       vel, _ = analytic(t[starts + WINDOW // 2])
-      integrate = jax.jit(functools.partial(integrate_velocities, stride=int(stride), method=method))
+      integrate = jax.jit(
+        functools.partial(integrate_velocities, stride=int(stride), method=method)
+      )
       est = np.asarray(integrate(jnp.asarray(vel), jnp.asarray(t), jnp.zeros(2)))
       drift = (est - est[WINDOW // 2]) - (pos - pos[WINDOW // 2])
       errors.append(np.abs(drift[inside]).max())
@@ -86,7 +93,6 @@ def ronin_reconstruction_reference(vel, t, starts, origin):
 
 
 class RoninPlacementTest(chex.TestCase):
-
   @chex.variants(with_jit=True, without_jit=True)
   def test_ronin_placement_reproduces_ronin_reconstruction(self):
     rng = np.random.default_rng(1)
@@ -98,8 +104,9 @@ class RoninPlacementTest(chex.TestCase):
     integrate = self.variant(functools.partial(integrate_velocities, placement="ronin"))
     with jax.enable_x64(True):
       est = integrate(jnp.asarray(vel), jnp.asarray(t), jnp.asarray(origin))
-    chex.assert_trees_all_close(est, ronin_reconstruction_reference(vel, t, starts, origin),
-                                rtol=0, atol=1e-9)
+    chex.assert_trees_all_close(
+      est, ronin_reconstruction_reference(vel, t, starts, origin), rtol=0, atol=1e-9
+    )
 
 
 def test_ronin_placement_leads_where_centre_placement_does_not():
@@ -114,8 +121,11 @@ def test_ronin_placement_leads_where_centre_placement_does_not():
   pos = np.stack([np.sin(heading), 1 - np.cos(heading)], axis=-1) * 50.0 / (2 * np.pi)
   starts = starts_for(n, 10)
   vel = (pos[starts + WINDOW] - pos[starts]) / (t[starts + WINDOW] - t[starts])[:, None]
-  args = (jnp.asarray(vel, jnp.float32), jnp.asarray(t, jnp.float32),
-          jnp.asarray(pos[0], jnp.float32))
+  args = (
+    jnp.asarray(vel, jnp.float32),
+    jnp.asarray(t, jnp.float32),
+    jnp.asarray(pos[0], jnp.float32),
+  )
   centre = float(ate(integrate_velocities(*args), jnp.asarray(pos, jnp.float32)))
   ronin = float(ate(integrate_velocities(*args, placement="ronin"), jnp.asarray(pos, jnp.float32)))
   assert centre < 0.02 and abs(ronin - 0.526) < 0.03, (centre, ronin)
@@ -145,18 +155,32 @@ def random_split(seed: int, lengths=(2000, 1177, 950)):
   return seqs
 
 
-@pytest.mark.parametrize("placement,method", [("centre", "trapezoid"), ("centre", "euler"),
-                                              ("ronin", "trapezoid")])
+@pytest.mark.parametrize(
+  "placement,method", [("centre", "trapezoid"), ("centre", "euler"), ("ronin", "trapezoid")]
+)
 def test_padded_batch_equals_per_sequence_loop(placement, method):
   seqs = random_split(3)
   t, n_samples = pad_batch([s[0] for s in seqs], multiple=256)
   vel, n_windows = pad_batch([s[1] for s in seqs], multiple=64)
   gt, _ = pad_batch([s[2] for s in seqs], multiple=256)
-  est_b = integrate_velocities_batch(jnp.asarray(vel), jnp.asarray(t), jnp.asarray(gt[:, 0]),
-                                     jnp.asarray(n_windows), placement=placement, method=method)
-  est_e, metrics_b, _ = evaluate_batch(jnp.asarray(vel), jnp.asarray(t), jnp.asarray(n_windows),
-                                       jnp.asarray(gt), jnp.asarray(n_samples),
-                                       placement=placement, method=method, rte_delta=1000)
+  est_b = integrate_velocities_batch(
+    jnp.asarray(vel),
+    jnp.asarray(t),
+    jnp.asarray(gt[:, 0]),
+    jnp.asarray(n_windows),
+    placement=placement,
+    method=method,
+  )
+  est_e, metrics_b, _ = evaluate_batch(
+    jnp.asarray(vel),
+    jnp.asarray(t),
+    jnp.asarray(n_windows),
+    jnp.asarray(gt),
+    jnp.asarray(n_samples),
+    placement=placement,
+    method=method,
+    rte_delta=1000,
+  )
   # With no start yaw, the "start" alignment is the integration from the true start.
   chex.assert_trees_all_close(est_b, est_e["start"], rtol=1e-7, atol=1e-6)
   metrics_b = metrics_b["start"]
@@ -168,7 +192,7 @@ def test_padded_batch_equals_per_sequence_loop(placement, method):
 
   for b, (ts, v, g) in enumerate(seqs):
     est, single = one_sequence(jnp.asarray(v), jnp.asarray(ts), jnp.asarray(g))
-    chex.assert_trees_all_close(est_b[b, :len(ts)], est, rtol=1e-5, atol=1e-4)
+    chex.assert_trees_all_close(est_b[b, : len(ts)], est, rtol=1e-5, atol=1e-4)
     chex.assert_trees_all_close({k: m[b] for k, m in metrics_b.items()}, single, rtol=1e-4, atol=0)
 
 

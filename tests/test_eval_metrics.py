@@ -39,19 +39,33 @@ def evo_traj(xy: np.ndarray) -> PoseTrajectory3D:
   """Planar positions as an evo trajectory: z = 0, identity orientations, 200 Hz stamps."""
   n = len(xy)
   quat = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
-  return PoseTrajectory3D(positions_xyz=np.c_[xy, np.zeros(n)], orientations_quat_wxyz=quat,
-                          timestamps=np.arange(n) / 200.0)
+  return PoseTrajectory3D(
+    positions_xyz=np.c_[xy, np.zeros(n)],
+    orientations_quat_wxyz=quat,
+    timestamps=np.arange(n) / 200.0,
+  )
 
 
 def evo_ape_rmse(est, gt, *, align=False, correct_scale=False):
-  result = evo_ape(evo_traj(gt), evo_traj(est), evo_metrics.PoseRelation.translation_part,
-                   align=align, correct_scale=correct_scale)
+  result = evo_ape(
+    evo_traj(gt),
+    evo_traj(est),
+    evo_metrics.PoseRelation.translation_part,
+    align=align,
+    correct_scale=correct_scale,
+  )
   return result.stats["rmse"]
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
-@pytest.mark.parametrize("align,evo_kwargs", [
-    (None, {}), ("umeyama", {"align": True}), ("umeyama_scale", {"align": True, "correct_scale": True})])
+@pytest.mark.parametrize(
+  "align,evo_kwargs",
+  [
+    (None, {}),
+    ("umeyama", {"align": True}),
+    ("umeyama_scale", {"align": True, "correct_scale": True}),
+  ],
+)
 def test_ate_matches_evo_ape(seed, align, evo_kwargs):
   est, gt = random_pair(seed)
   expected = evo_ape_rmse(est, gt, **evo_kwargs)
@@ -65,8 +79,14 @@ def test_ate_matches_evo_ape(seed, align, evo_kwargs):
 @pytest.mark.parametrize("seed,delta", [(0, 1), (1, 37), (2, 250)])
 def test_rte_matches_evo_rpe_all_pairs(seed, delta):
   est, gt = random_pair(seed)
-  result = evo_rpe(evo_traj(gt), evo_traj(est), evo_metrics.PoseRelation.translation_part,
-                   delta=delta, delta_unit=evo_metrics.Unit.frames, all_pairs=True)
+  result = evo_rpe(
+    evo_traj(gt),
+    evo_traj(est),
+    evo_metrics.PoseRelation.translation_part,
+    delta=delta,
+    delta_unit=evo_metrics.Unit.frames,
+    all_pairs=True,
+  )
   expected = result.stats["rmse"]
   with jax.enable_x64(True):
     norm = float(rte(jnp.asarray(est), jnp.asarray(gt), delta=delta, convention="norm"))
@@ -101,8 +121,9 @@ class ByHandTest(chex.TestCase):
     with jax.enable_x64(True):
       both = self.variant(lambda e, g: {"pde": pde(e, g), "ate": ate(e, g)})
       got = both(jnp.asarray(est), jnp.asarray(gt))
-    chex.assert_trees_all_close(got, {"pde": 5.0 / 7.0, "ate": np.sqrt((1.0 + 9.0 + 16.0) / 6.0)},
-                                rtol=RTOL, atol=0)
+    chex.assert_trees_all_close(
+      got, {"pde": 5.0 / 7.0, "ate": np.sqrt((1.0 + 9.0 + 16.0) / 6.0)}, rtol=RTOL, atol=0
+    )
 
 
 def test_alignment_recovers_a_similarity_exactly():
@@ -122,11 +143,16 @@ def test_masked_batch_equals_per_sequence_loop():
   est = np.stack([np.pad(e, ((0, size - len(e)), (0, 0)), constant_values=7.0) for e, _ in pairs])
   gt = np.stack([np.pad(g, ((0, size - len(g)), (0, 0)), constant_values=-3.0) for _, g in pairs])
   mask = np.arange(size)[None] < np.array(lengths)[:, None]
-  batch = trajectory_metrics_batch(jnp.asarray(est, jnp.float32), jnp.asarray(gt, jnp.float32),
-                                   jnp.asarray(mask), rte_delta=100)
+  batch = trajectory_metrics_batch(
+    jnp.asarray(est, jnp.float32), jnp.asarray(gt, jnp.float32), jnp.asarray(mask), rte_delta=100
+  )
   for b, (e, g) in enumerate(pairs):
-    single = trajectory_metrics(jnp.asarray(e, jnp.float32), jnp.asarray(g, jnp.float32),
-                                jnp.ones(len(e), bool), rte_delta=100)
+    single = trajectory_metrics(
+      jnp.asarray(e, jnp.float32),
+      jnp.asarray(g, jnp.float32),
+      jnp.ones(len(e), bool),
+      rte_delta=100,
+    )
     chex.assert_trees_all_close({k: v[b] for k, v in batch.items()}, single, rtol=2e-5, atol=0)
 
 
@@ -140,7 +166,6 @@ def test_shape_errors_name_the_shape():
     ate(jnp.zeros((5, 2)), jnp.zeros((5, 2)), convention="l2")
 
 
-
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_one_pass_metrics_equal_the_direct_ones_in_float64(seed):
   # trajectory_metrics' closed-form sums against the per-metric functions (themselves against evo).
@@ -149,9 +174,12 @@ def test_one_pass_metrics_equal_the_direct_ones_in_float64(seed):
     e, g = jnp.asarray(est), jnp.asarray(gt)
     got = trajectory_metrics(e, g, jnp.ones(len(est), bool), rte_delta=37)
     expected = {
-        "ate_ronin": ate(e, g), "ate_norm": ate(e, g, convention="norm"),
-        "rte_ronin": rte(e, g, delta=37), "rte_norm": rte(e, g, delta=37, convention="norm"),
-        "pde": pde(e, g)}
+      "ate_ronin": ate(e, g),
+      "ate_norm": ate(e, g, convention="norm"),
+      "rte_ronin": rte(e, g, delta=37),
+      "rte_norm": rte(e, g, delta=37, convention="norm"),
+      "pde": pde(e, g),
+    }
     chex.assert_trees_all_close({k: got[k] for k in expected}, expected, rtol=1e-9, atol=0)
 
 
@@ -164,17 +192,32 @@ def test_one_pass_metrics_keep_float32_accuracy_on_a_long_drifting_walk():
   gt = 1000.0 + np.cumsum(np.stack([np.cos(heading), np.sin(heading)], -1), axis=0) / 200.0
   drift = np.deg2rad(10.0) * np.arange(n) / n
   steps = np.diff(gt, axis=0, prepend=gt[:1])
-  est = gt[0] + np.cumsum(np.stack([np.cos(drift) * steps[:, 0] - np.sin(drift) * steps[:, 1],
-                                    np.sin(drift) * steps[:, 0] + np.cos(drift) * steps[:, 1]], -1),
-                          axis=0) + rng.normal(0.0, 0.05, (n, 2))
+  est = (
+    gt[0]
+    + np.cumsum(
+      np.stack(
+        [
+          np.cos(drift) * steps[:, 0] - np.sin(drift) * steps[:, 1],
+          np.sin(drift) * steps[:, 0] + np.cos(drift) * steps[:, 1],
+        ],
+        -1,
+      ),
+      axis=0,
+    )
+    + rng.normal(0.0, 0.05, (n, 2))
+  )
   e32, g32 = jnp.asarray(est, jnp.float32), jnp.asarray(gt, jnp.float32)
   got = trajectory_metrics(e32, g32, jnp.ones(n, bool), rte_delta=12000)
   # The "rigid" alignment in float32, then the same one-pass metrics.
-  got["ate_rigid_norm"] = trajectory_metrics(align_rigid(e32, g32)[0], g32, jnp.ones(n, bool),
-                                             rte_delta=12000)["ate_norm"]
+  got["ate_rigid_norm"] = trajectory_metrics(
+    align_rigid(e32, g32)[0], g32, jnp.ones(n, bool), rte_delta=12000
+  )["ate_norm"]
   with jax.enable_x64(True):
     e, g = jnp.asarray(est), jnp.asarray(gt)
-    expected = {"ate_norm": ate(e, g, convention="norm"),
-                "ate_rigid_norm": ate(e, g, convention="norm", align="umeyama"),
-                "rte_norm": rte(e, g, delta=12000, convention="norm"), "pde": pde(e, g)}
+    expected = {
+      "ate_norm": ate(e, g, convention="norm"),
+      "ate_rigid_norm": ate(e, g, convention="norm", align="umeyama"),
+      "rte_norm": rte(e, g, delta=12000, convention="norm"),
+      "pde": pde(e, g),
+    }
   chex.assert_trees_all_close({k: got[k] for k in expected}, expected, rtol=1e-4, atol=0)

@@ -5,11 +5,10 @@ orientation-to-reference yaw of the first 2 s, a NumPy integration and RoNIN's A
 where the data is absent (see conftest.oxiod_root).
 """
 
-import numpy as np
 import pytest
+from eval_reference import ate_ronin, centre_trapezoid_positions, circular_mean, rotate
 from scipy.spatial.transform import Rotation
 
-from eval_reference import ate_ronin, centre_trapezoid_positions, circular_mean, rotate
 from fdio_jax.data import load_sequences, prepare, window_starts, window_targets
 from fdio_jax.data.frames import marker_to_imu
 from fdio_jax.eval import score_velocities

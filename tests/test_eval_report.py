@@ -11,8 +11,16 @@ from flax import nnx
 from fdio_jax.cli import main as fdio_main
 from fdio_jax.data import PreparedSequence, window_starts, window_targets
 from fdio_jax.eval import (
-    ALIGNMENTS, METRIC_FIELDS, ate, compare_runs, evaluate_predictions, evaluate_sequences,
-    load_report, predict_windows, write_report)
+  ALIGNMENTS,
+  METRIC_FIELDS,
+  ate,
+  compare_runs,
+  evaluate_predictions,
+  evaluate_sequences,
+  load_report,
+  predict_windows,
+  write_report,
+)
 from fdio_jax.models.base import eval_forward
 
 
@@ -51,8 +59,16 @@ def synthetic_sequences():
     yaw = START_YAW + DRIFT_RATE * (t - t[0])
     steps = _rotate(np.diff(ref, axis=0), -0.5 * (yaw[1:] + yaw[:-1]))
     frame = np.array([-1.0, 2.0]) + np.concatenate([np.zeros((1, 2)), np.cumsum(steps, axis=0)])
-    seqs.append(PreparedSequence(name=name, t=t, features=rng.normal(size=(n, 6)).astype(np.float32),
-                                 reference_position=ref, frame_position=frame, start_yaw=START_YAW))
+    seqs.append(
+      PreparedSequence(
+        name=name,
+        t=t,
+        features=rng.normal(size=(n, 6)).astype(np.float32),
+        reference_position=ref,
+        frame_position=frame,
+        start_yaw=START_YAW,
+      )
+    )
   return seqs
 
 
@@ -64,7 +80,11 @@ def _ate(est, gt):
 def evaluated():
   model = TinyModel()
   seqs = synthetic_sequences()
-  return model, seqs, evaluate_sequences(eval_forward(model), seqs, batch_size=64, mean_velocity=MEAN_VELOCITY)
+  return (
+    model,
+    seqs,
+    evaluate_sequences(eval_forward(model), seqs, batch_size=64, mean_velocity=MEAN_VELOCITY),
+  )
 
 
 def test_predictions_are_the_eval_mode_model_on_every_window(evaluated):
@@ -74,7 +94,7 @@ def test_predictions_are_the_eval_mode_model_on_every_window(evaluated):
   preds = predict_windows(eval_forward(model), seqs, starts, batch_size=64)
   model.eval()
   for s, st, p in zip(seqs, starts, preds):
-    x = np.stack([s.features[i:i + 200] for i in st])
+    x = np.stack([s.features[i : i + 200] for i in st])
     np.testing.assert_allclose(p, np.asarray(model(jnp.asarray(x))), rtol=1e-5, atol=1e-6)
   model.train()
 
@@ -84,7 +104,9 @@ def test_every_metric_is_nested_under_its_alignment(evaluated):
   metrics = results["metrics"]
   assert [r["name"] for r in metrics["sequences"]] == ["walk/a", "walk/b"]
   assert set(metrics["alignments"]) == set(ALIGNMENTS) and metrics["frame_note"] is None
-  assert metrics["orientation"] == "device" and "RoNIN convention" in metrics["fields"]["ate_ronin_m"]
+  assert (
+    metrics["orientation"] == "device" and "RoNIN convention" in metrics["fields"]["ate_ronin_m"]
+  )
   for name in ALIGNMENTS:
     for key in (*METRIC_FIELDS, "heading_err_deg"):
       values = [r[name][key] for r in metrics["sequences"]]
@@ -98,15 +120,17 @@ def test_every_metric_is_nested_under_its_alignment(evaluated):
     assert tr["est_start"].shape == tr["reference"].shape == (len(seq.t), 2)
     # One integration in the features' frame, placed three ways.
     est = tr["est_frame"] - seq.frame_position[0]
-    np.testing.assert_allclose(tr["est_start"], seq.reference_position[0] + _rotate(est, START_YAW),
-                               atol=1e-4)
+    np.testing.assert_allclose(
+      tr["est_start"], seq.reference_position[0] + _rotate(est, START_YAW), atol=1e-4
+    )
     for name, gt in (("start", seq.reference_position), ("frame", seq.frame_position)):
       assert row[name]["ate_ronin_m"] == pytest.approx(_ate(tr[f"est_{name}"], gt), rel=1e-4)
     # The rigid fit is the best rotation + shift: no worse than the start alignment, and the
     # Umeyama optimum of the same estimate.
     assert row["rigid"]["ate_ronin_m"] <= row["start"]["ate_ronin_m"]
-    expected = float(ate(jnp.asarray(est), jnp.asarray(seq.reference_position, jnp.float32),
-                         align="umeyama"))
+    expected = float(
+      ate(jnp.asarray(est), jnp.asarray(seq.reference_position, jnp.float32), align="umeyama")
+    )
     assert row["rigid"]["ate_ronin_m"] == pytest.approx(expected, rel=1e-3)
   starts = window_starts(1700)
   pred = predict_windows(eval_forward(TinyModel()), seqs[1:], [starts], batch_size=64)[0]
@@ -123,18 +147,22 @@ def test_trivial_predictors_are_scored_beside_the_model(evaluated):
     # Standing still holds the start; the constant velocity integrates exactly to v t.
     assert zero["start"]["ate_ronin_m"] == pytest.approx(_ate(ref[:1], ref), rel=1e-5)
     assert zero["frame"]["ate_ronin_m"] == pytest.approx(
-        _ate(seq.frame_position[:1], seq.frame_position), rel=1e-5)
+      _ate(seq.frame_position[:1], seq.frame_position), rel=1e-5
+    )
     const = ref[0] + _rotate(MEAN_VELOCITY * t[:, None], START_YAW)
     assert mean["start"]["ate_ronin_m"] == pytest.approx(_ate(const, ref), rel=1e-4)
     assert zero["start"]["heading_err_deg"] == 180.0  # a predictor that never moves
     assert zero["speed_err_mps"] == pytest.approx(
-        np.median(np.hypot(*window_targets(seq, window_starts(len(t))).T)), rel=1e-5)
+      np.median(np.hypot(*window_targets(seq, window_starts(len(t))).T)), rel=1e-5
+    )
     for name in ALIGNMENTS:
       assert row["ate_ratio_to_zero"][name] == pytest.approx(
-          row[name]["ate_ronin_m"] / zero[name]["ate_ronin_m"], rel=1e-6)
+        row[name]["ate_ronin_m"] / zero[name]["ate_ronin_m"], rel=1e-6
+      )
   mean = metrics["mean"]
   assert mean["ate_ratio_to_zero"]["start"] == pytest.approx(
-      mean["start"]["ate_ronin_m"] / mean["baselines"]["zero_velocity"]["start"]["ate_ronin_m"])
+    mean["start"]["ate_ronin_m"] / mean["baselines"]["zero_velocity"]["start"]["ate_ronin_m"]
+  )
   assert metrics["mean_velocity_mps"] == pytest.approx(MEAN_VELOCITY.tolist())
 
 
@@ -152,11 +180,14 @@ def test_true_velocities_score_the_drift_only_under_start(evaluated):
 
 def test_sequences_without_a_frame_track_say_why():
   seqs = [dataclasses.replace(s, frame_position=None, start_yaw=0.0) for s in synthetic_sequences()]
-  results = evaluate_sequences(eval_forward(TinyModel()), seqs, batch_size=64, mean_velocity=MEAN_VELOCITY)
+  results = evaluate_sequences(
+    eval_forward(TinyModel()), seqs, batch_size=64, mean_velocity=MEAN_VELOCITY
+  )
   metrics = results["metrics"]
   assert metrics["mean"]["frame"] is None and "null" in metrics["frame_note"]
-  assert all(r["frame"] is None and r["ate_ratio_to_zero"]["frame"] is None
-             for r in metrics["sequences"])
+  assert all(
+    r["frame"] is None and r["ate_ratio_to_zero"]["frame"] is None for r in metrics["sequences"]
+  )
   assert results["trajectories"]["walk/a"]["est_frame"] is None
   json.dumps(metrics, allow_nan=False)
 
@@ -175,25 +206,34 @@ def test_report_files_round_trip(evaluated, tmp_path):
   loaded, trajectories = load_report(tmp_path)
   assert loaded == metrics
   for key in ("est_start", "est_rigid", "est_frame", "reference", "frame"):
-    np.testing.assert_array_equal(trajectories["walk/a"][key], results["trajectories"]["walk/a"][key])
+    np.testing.assert_array_equal(
+      trajectories["walk/a"][key], results["trajectories"]["walk/a"][key]
+    )
 
 
 def test_ronin_placement_is_recorded_and_differs(evaluated):
   model, seqs, centre = evaluated
-  ronin = evaluate_sequences(eval_forward(model), seqs, batch_size=64, placement="ronin",
-                             mean_velocity=MEAN_VELOCITY)
+  ronin = evaluate_sequences(
+    eval_forward(model), seqs, batch_size=64, placement="ronin", mean_velocity=MEAN_VELOCITY
+  )
   assert ronin["metrics"]["placement"] == "ronin"
-  assert (ronin["metrics"]["mean"]["start"]["ate_ronin_m"]
-          != centre["metrics"]["mean"]["start"]["ate_ronin_m"])
+  assert (
+    ronin["metrics"]["mean"]["start"]["ate_ronin_m"]
+    != centre["metrics"]["mean"]["start"]["ate_ronin_m"]
+  )
 
 
 def test_compare_cli_puts_runs_in_one_table(evaluated, tmp_path, capsys):
   model, seqs, results = evaluated
-  other = evaluate_sequences(eval_forward(TinyModel(seed=1)), seqs, batch_size=64, mean_velocity=MEAN_VELOCITY)
+  other = evaluate_sequences(
+    eval_forward(TinyModel(seed=1)), seqs, batch_size=64, mean_velocity=MEAN_VELOCITY
+  )
   for run, res in (("run_a", results), ("run_b", other)):
     write_report(res, tmp_path / run / "eval" / "val", title=run)
   out = tmp_path / "cmp"
-  assert fdio_main(["compare", str(tmp_path / "run_a"), str(tmp_path / "run_b"), "--out", str(out)]) == 0
+  assert (
+    fdio_main(["compare", str(tmp_path / "run_a"), str(tmp_path / "run_b"), "--out", str(out)]) == 0
+  )
   table = (out / "compare.md").read_text()
   assert "| run_a |" in table and "| run_b |" in table and "| walk/a |" in table
   assert "zero velocity (stands still)" in table

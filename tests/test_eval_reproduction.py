@@ -2,8 +2,8 @@
 
 import json
 
-import numpy as np
 import pytest
+from test_eval_report import MEAN_VELOCITY, synthetic_sequences
 
 from fdio_jax.cli import main as fdio_main
 from fdio_jax.data import window_starts, window_targets
@@ -11,7 +11,6 @@ from fdio_jax.eval import evaluate_predictions, write_report
 from fdio_jax.eval.reproduction import load_runs, reproduction_table
 from fdio_jax.models import model_config
 from fdio_jax.train.config import default_config, save_config
-from test_eval_report import MEAN_VELOCITY, synthetic_sequences
 
 # Each run predicts the true window velocities (features' frame) scaled by this gain: the runs
 # differ, seeds of one model differ a little, and every score is a real one of the evaluator.
@@ -30,16 +29,37 @@ def results_dir(tmp_path_factory):
     config.train.seed, config.data.format = seed, "oxiod"
     folder.mkdir()
     save_config(config, folder / "config.json")
-    groups = ({"grad_norm_conv_branch": gain / 10, "grad_norm_mamba_branch": gain}
-              if model == "fdio" else {})
-    (folder / "metrics.jsonl").write_text("".join(
-        json.dumps({"type": "train", "epoch": e, "step": e * 3 + k, "grad_norm": gain + k,
-                    **groups}) + "\n" for e in range(3) for k in range(3)) + "".join(
+    groups = (
+      {"grad_norm_conv_branch": gain / 10, "grad_norm_mamba_branch": gain}
+      if model == "fdio"
+      else {}
+    )
+    (folder / "metrics.jsonl").write_text(
+      "".join(
+        json.dumps(
+          {"type": "train", "epoch": e, "step": e * 3 + k, "grad_norm": gain + k, **groups}
+        )
+        + "\n"
+        for e in range(3)
+        for k in range(3)
+      )
+      + "".join(
         json.dumps({"type": "epoch", "epoch": e, "val_mse": gain / (e + 1)}) + "\n"
-        for e in range(3)))
-    (folder / "run.json").write_text(json.dumps({"invocations": [
-        {"command": f"fdio train --config.model.name={model} --config.train.seed={seed}",
-         "commit": "0123456789abcdef0123456789abcdef01234567"}]}))
+        for e in range(3)
+      )
+    )
+    (folder / "run.json").write_text(
+      json.dumps(
+        {
+          "invocations": [
+            {
+              "command": f"fdio train --config.model.name={model} --config.train.seed={seed}",
+              "commit": "0123456789abcdef0123456789abcdef01234567",
+            }
+          ]
+        }
+      )
+    )
     results = evaluate_predictions(seqs, [gain * v for v in truth], mean_velocity=MEAN_VELOCITY)
     results["metrics"].update(split="val", role="selection")
     write_report(results, folder / "eval" / "val", title=folder.name)
@@ -57,7 +77,8 @@ def test_models_are_averaged_over_their_seeds(results_dir):
   assert runs[0]["val_mse"] == [(0, 0.9), (1, 0.45), (2, 0.3)]
   # Medians over each epoch's steps (gain + 0, 1, 2): gain + 1; FDIO's branch groups beside.
   assert runs[0]["grad_norms"][1] == pytest.approx(
-      {"grad_norm": 1.9, "grad_norm_conv_branch": 0.09, "grad_norm_mamba_branch": 0.9})
+    {"grad_norm": 1.9, "grad_norm_conv_branch": 0.09, "grad_norm_mamba_branch": 0.9}
+  )
   assert runs[2]["grad_norms"][0] == pytest.approx({"grad_norm": 1.5})
   table = reproduction_table(runs)
   ate = {(r["model"], r["seed"]): r["metrics"]["mean"]["start"]["ate_ronin_m"] for r in runs}
@@ -66,7 +87,9 @@ def test_models_are_averaged_over_their_seeds(results_dir):
   cells = row(table, "fdio")
   assert cells[1] == "0, 1"
   assert cells[2] == f"{(a + b) / 2:.3f} ± {abs(a - b) / 2:.3f}"
-  assert row(table, "ronin_resnet18")[2] == f"{ate[('ronin_resnet18', 0)]:.3f}"  # one seed: no spread
+  assert (
+    row(table, "ronin_resnet18")[2] == f"{ate[('ronin_resnet18', 0)]:.3f}"
+  )  # one seed: no spread
   gain = 100 * (ate[("ronin_resnet18", 0)] - (a + b) / 2) / ate[("ronin_resnet18", 0)]
   assert row(table, "FDIO vs RoNIN ResNet (% lower)")[2] == f"{gain:+.0f} %"
   zero = runs[0]["metrics"]["mean"]["baselines"]["zero_velocity"]["start"]["ate_ronin_m"]

@@ -8,8 +8,8 @@ import pytest
 from flax import nnx
 
 from fdio_jax import ops
-from fdio_jax.models import MODEL_NAMES, build_model
 from fdio_jax.errors import ConfigError
+from fdio_jax.models import MODEL_NAMES, build_model
 from fdio_jax.models.fdio import FDE, FDIOConfig, silence_branch
 from fdio_jax.models.summary import count_params
 
@@ -120,6 +120,7 @@ def test_train_mode_differs_only_through_dropout_and_batch_statistics():
 
 def test_unknown_model_and_field_are_clear_errors():
   from fdio_jax.errors import ConfigError
+
   with pytest.raises(ConfigError, match="unknown model"):
     build_model("fdio_xl")
   with pytest.raises(ConfigError, match="no config field"):

@@ -16,23 +16,23 @@ import numpy as np
 import pytest
 
 from fdio_jax.data import ensure_synthetic, load_sequences, pipeline, prepare
-from fdio_jax.train.workdir import mean_window_velocity
 from fdio_jax.models import MODEL_NAMES, build_model
 from fdio_jax.train.config import OptimConfig
 from fdio_jax.train.state import init_state
 from fdio_jax.train.step import build_steps, make_mesh
+from fdio_jax.train.workdir import mean_window_velocity
 
 FDIO_SMALL = {"widths": (16, 32, 64, 128)}  # the quickstart's widths
 # Narrow variants (full width is tested elsewhere); the same schedule for every model.
 SMALL = {
-    "fdio": FDIO_SMALL,
-    "fdio_conv_only": FDIO_SMALL,
-    "fdio_mamba_only": FDIO_SMALL,
-    "ronin_resnet18": dict(base_plane=16, trans_planes=32, fc_dim=64),
-    "tlio_resnet": dict(base_plane=16, trans_planes=32, fc_dim=64),
-    "rnin": dict(base_plane=16, code_planes=16, lstm_size=32, fc_dim=32),
-    "imunet": dict(stem_width=16, widths=(16, 32, 32, 64, 64)),
-    "deepils": dict(base_plane=16, trans_planes=16, fc_dim=64),
+  "fdio": FDIO_SMALL,
+  "fdio_conv_only": FDIO_SMALL,
+  "fdio_mamba_only": FDIO_SMALL,
+  "ronin_resnet18": dict(base_plane=16, trans_planes=32, fc_dim=64),
+  "tlio_resnet": dict(base_plane=16, trans_planes=32, fc_dim=64),
+  "rnin": dict(base_plane=16, code_planes=16, lstm_size=32, fc_dim=32),
+  "imunet": dict(stem_width=16, widths=(16, 32, 32, 64, 64)),
+  "deepils": dict(base_plane=16, trans_planes=16, fc_dim=64),
 }
 EPOCHS, STEPS, BATCH = 3, 40, 64
 
@@ -41,8 +41,10 @@ EPOCHS, STEPS, BATCH = 3, 40, 64
 def splits(tmp_path_factory):
   # The quickstart's dataset (configs/quickstart.py): 10 one-minute dual-device walks, seed 0.
   root = ensure_synthetic(tmp_path_factory.mktemp("quickstart"), sequences=10, minutes=1.0, seed=0)
-  return {split: [prepare(r) for r in load_sequences(root, "synthetic", split)]
-          for split in ("train", "val")}
+  return {
+    split: [prepare(r) for r in load_sequences(root, "synthetic", split)]
+    for split in ("train", "val")
+  }
 
 
 def validation_mse(fns, state, sequences) -> float:
@@ -70,8 +72,9 @@ def test_validation_mse_falls_without_a_blow_up(name, splits):
       state, metrics = fns.train_step(state, fns.shard_batch(next(data)), rng)
       assert bool(metrics["finite"])
     val.append(validation_mse(fns, state, splits["val"]))
-  targets = np.concatenate([b["targets"][b["mask"]]
-                            for b in pipeline.eval_batches(splits["val"], batch_size=512)])
+  targets = np.concatenate(
+    [b["targets"][b["mask"]] for b in pipeline.eval_batches(splits["val"], batch_size=512)]
+  )
   constant = float(np.mean((targets - mean_window_velocity(splits["train"])) ** 2))
   assert all(np.isfinite(val)), val
   assert all(v <= 2 * min(val[:i]) for i, v in enumerate(val) if i), (val, constant)

@@ -43,9 +43,17 @@ def test_fdio_twin_follows_the_other_options():
   # Options the presets do not use, so that a twin that hard-codes a default fails here: layer
   # norm, no MLP, two blocks in a stage, the MambaVision quirks, a k=3 fusion conv, another LP
   # kernel and an even MSC kernel (asymmetric "same" padding).
-  got, expected = _outputs("fdio", widths=(8, 8, 16, 16), depths=(2, 1, 1, 1), norm="layer",
-                           mlp_ratio=0.0, mambavision_quirks=True, fusion_kernel=3, lp_kernel=3,
-                           msc_kernels=(1, 2, 5))
+  got, expected = _outputs(
+    "fdio",
+    widths=(8, 8, 16, 16),
+    depths=(2, 1, 1, 1),
+    norm="layer",
+    mlp_ratio=0.0,
+    mambavision_quirks=True,
+    fusion_kernel=3,
+    lp_kernel=3,
+    msc_kernels=(1, 2, 5),
+  )
   assert np.abs(expected).max() > 0.1
   np.testing.assert_allclose(got, expected, rtol=1e-5, atol=1e-5)
 

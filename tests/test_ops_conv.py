@@ -9,8 +9,12 @@ import numpy as np
 import pytest
 from absl.testing import parameterized
 
-from fdio_jax.ops import (depthwise_conv1d, laplacian_split, multiscale_depthwise_conv1d,
-                          squeeze_excitation)
+from fdio_jax.ops import (
+  depthwise_conv1d,
+  laplacian_split,
+  multiscale_depthwise_conv1d,
+  squeeze_excitation,
+)
 
 
 def reference_depthwise(x, kernel, bias, stride, left, right):
@@ -29,9 +33,14 @@ class DepthwiseConvTest(chex.TestCase):
 
   @chex.variants(with_jit=True, without_jit=True)
   @parameterized.parameters(
-      (1, 1, "same", (0, 0)), (3, 1, "same", (1, 1)), (7, 1, "same", (3, 3)),
-      (4, 1, "same", (1, 2)), (5, 2, "same", (2, 2)), (3, 2, "valid", (0, 0)),
-      (5, 3, (1, 4), (1, 4)))
+    (1, 1, "same", (0, 0)),
+    (3, 1, "same", (1, 1)),
+    (7, 1, "same", (3, 3)),
+    (4, 1, "same", (1, 2)),
+    (5, 2, "same", (2, 2)),
+    (3, 2, "valid", (0, 0)),
+    (5, 3, (1, 4), (1, 4)),
+  )
   def test_depthwise_conv_matches_direct_sum(self, k, stride, padding, expected_pad):
     rng = np.random.default_rng(k * 10 + stride)
     x = rng.normal(size=(2, 23, 5)).astype(np.float32)
@@ -39,8 +48,9 @@ class DepthwiseConvTest(chex.TestCase):
     bias = rng.normal(size=(5,)).astype(np.float32)
     conv = self.variant(functools.partial(depthwise_conv1d, stride=stride, padding=padding))
     out = conv(x, kernel, bias)
-    chex.assert_trees_all_close(out, reference_depthwise(x, kernel, bias, stride, *expected_pad),
-                                rtol=1e-7, atol=1e-5)
+    chex.assert_trees_all_close(
+      out, reference_depthwise(x, kernel, bias, stride, *expected_pad), rtol=1e-7, atol=1e-5
+    )
     chex.assert_trees_all_close(conv(x[1], kernel, bias), out[1], rtol=1e-7, atol=1e-6)
 
 
@@ -50,8 +60,9 @@ def test_multiscale_concatenates_each_scale():
   kernels = [rng.normal(size=(k, 4)).astype(np.float32) for k in (1, 3, 7)]
   out = multiscale_depthwise_conv1d(x, kernels)
   assert out.shape == (3, 40, 12)
-  expected = [reference_depthwise(x, kern, None, 1, len(kern) // 2, len(kern) // 2)
-              for kern in kernels]
+  expected = [
+    reference_depthwise(x, kern, None, 1, len(kern) // 2, len(kern) // 2) for kern in kernels
+  ]
   chex.assert_trees_all_close(jnp.split(out, 3, axis=-1), expected, rtol=1e-7, atol=1e-5)
 
 
@@ -67,7 +78,6 @@ def test_squeeze_excitation_gates_channels_by_temporal_mean():
 
 
 class LaplacianSplitTest(chex.TestCase):
-
   @chex.variants(with_jit=True, without_jit=True)
   @parameterized.parameters(200, 201, 17, 4, 1)
   def test_laplacian_split(self, t):
@@ -78,7 +88,7 @@ class LaplacianSplitTest(chex.TestCase):
     chex.assert_trees_all_close(low + high, x, rtol=1e-7, atol=1e-6)
     # The low band is, for sample j, the zero-padded 5-point mean around 2 * (j // 2).
     xp = np.pad(x.astype(np.float64), ((0, 0), (2, 2), (0, 0)))
-    expected = np.stack([xp[:, 2 * (j // 2):2 * (j // 2) + 5].mean(1) for j in range(t)], axis=1)
+    expected = np.stack([xp[:, 2 * (j // 2) : 2 * (j // 2) + 5].mean(1) for j in range(t)], axis=1)
     chex.assert_trees_all_close(low, expected, rtol=1e-7, atol=1e-5)
 
 

@@ -43,41 +43,63 @@ def reference_scan(u, delta, A, B, C, D=None, z=None, delta_bias=None, delta_sof
 def random_inputs(seed=0):
   rng = np.random.default_rng(seed)
   return dict(
-      u=rng.normal(size=(B_, L, D_)).astype(np.float32),
-      delta=rng.normal(-1.0, 0.5, size=(B_, L, D_)).astype(np.float32),
-      A=-np.exp(rng.normal(size=(D_, N))).astype(np.float32),
-      B=rng.normal(size=(B_, L, N)).astype(np.float32),
-      C=rng.normal(size=(B_, L, N)).astype(np.float32),
-      D=rng.normal(size=(D_,)).astype(np.float32),
-      z=rng.normal(size=(B_, L, D_)).astype(np.float32),
-      delta_bias=rng.normal(size=(D_,)).astype(np.float32),
+    u=rng.normal(size=(B_, L, D_)).astype(np.float32),
+    delta=rng.normal(-1.0, 0.5, size=(B_, L, D_)).astype(np.float32),
+    A=-np.exp(rng.normal(size=(D_, N))).astype(np.float32),
+    B=rng.normal(size=(B_, L, N)).astype(np.float32),
+    C=rng.normal(size=(B_, L, N)).astype(np.float32),
+    D=rng.normal(size=(D_,)).astype(np.float32),
+    z=rng.normal(size=(B_, L, D_)).astype(np.float32),
+    delta_bias=rng.normal(size=(D_,)).astype(np.float32),
   )
 
 
-IMPL_CASES = [("sequential", None), ("associative", None), ("chunked", 40), ("chunked", 37),
-              ("chunked", 1), ("chunked", 256)]
+IMPL_CASES = [
+  ("sequential", None),
+  ("associative", None),
+  ("chunked", 40),
+  ("chunked", 37),
+  ("chunked", 1),
+  ("chunked", 256),
+]
 
 
 @pytest.mark.parametrize("impl,chunk", IMPL_CASES)
-@pytest.mark.parametrize("with_d,with_z,with_bias,softplus",
-                         list(itertools.product([False, True], repeat=4))[::3] + [(True,) * 4])
+@pytest.mark.parametrize(
+  "with_d,with_z,with_bias,softplus",
+  list(itertools.product([False, True], repeat=4))[::3] + [(True,) * 4],
+)
 def test_matches_float64_reference(impl, chunk, with_d, with_z, with_bias, softplus):
   x = random_inputs()
   if not softplus:
     x["delta"] = np.abs(x["delta"])  # positive step sizes, as after a softplus
-  opt = dict(D=x["D"] if with_d else None, z=x["z"] if with_z else None,
-             delta_bias=np.abs(x["delta_bias"]) if with_bias else None)
-  y_ref, h_ref = reference_scan(x["u"], x["delta"], x["A"], x["B"], x["C"],
-                                delta_softplus=softplus, **opt)
-  y, h = selective_scan(x["u"], x["delta"], x["A"], x["B"], x["C"], opt["D"], z=opt["z"],
-                        delta_bias=opt["delta_bias"], delta_softplus=softplus,
-                        return_last_state=True, impl=impl, chunk_size=chunk or 32)
+  opt = dict(
+    D=x["D"] if with_d else None,
+    z=x["z"] if with_z else None,
+    delta_bias=np.abs(x["delta_bias"]) if with_bias else None,
+  )
+  y_ref, h_ref = reference_scan(
+    x["u"], x["delta"], x["A"], x["B"], x["C"], delta_softplus=softplus, **opt
+  )
+  y, h = selective_scan(
+    x["u"],
+    x["delta"],
+    x["A"],
+    x["B"],
+    x["C"],
+    opt["D"],
+    z=opt["z"],
+    delta_bias=opt["delta_bias"],
+    delta_softplus=softplus,
+    return_last_state=True,
+    impl=impl,
+    chunk_size=chunk or 32,
+  )
   assert y.dtype == jnp.float32 and h.shape == (B_, D_, N)
   chex.assert_trees_all_close((y, h), (y_ref, h_ref), rtol=0, atol=1e-5)
 
 
 class UnbatchedTest(chex.TestCase):
-
   @chex.variants(with_jit=True, without_jit=True)
   @parameterized.parameters(*SCAN_IMPLS)
   def test_unbatched_equals_batched(self, impl):
@@ -99,8 +121,9 @@ def test_low_precision_input_accumulates_in_float32(impl):
   # bf16, at most 2^-8 of each value (8-bit significand). A scan that accumulated in bf16 rounds
   # the state at each of the 200 steps: measured, about 60 % of the outputs then exceed this bound.
   y_ref, _ = reference_scan(*[np.asarray(a, np.float64) for a in args], delta_softplus=True)
-  np.testing.assert_allclose(np.asarray(y, np.float64), y_ref, rtol=2**-8,
-                             atol=1e-5 * np.abs(y_ref).max())
+  np.testing.assert_allclose(
+    np.asarray(y, np.float64), y_ref, rtol=2**-8, atol=1e-5 * np.abs(y_ref).max()
+  )
 
 
 def test_gradients_agree_between_impls():
@@ -109,20 +132,28 @@ def test_gradients_agree_between_impls():
 
   def loss(args, impl, chunk):
     u, delta, A, B, C, D = args
-    y = selective_scan(u, delta, A, B, C, D, z=x["z"], delta_softplus=True, impl=impl,
-                       chunk_size=chunk)
+    y = selective_scan(
+      u, delta, A, B, C, D, z=x["z"], delta_softplus=True, impl=impl, chunk_size=chunk
+    )
     return jnp.sum(jnp.sin(y))
 
   args = tuple(jnp.asarray(x[k]) for k in names)
-  grads = {(impl, c): jax.grad(loss)(args, impl, c)
-           for impl, c in [("sequential", 32), ("associative", 32), ("chunked", 37)]}
+  grads = {
+    (impl, c): jax.grad(loss)(args, impl, c)
+    for impl, c in [("sequential", 32), ("associative", 32), ("chunked", 37)]
+  }
   ref = grads[("sequential", 32)]
   # Divided by each reference gradient's largest entry, so that one atol is 1e-4 of that scale.
   scale = [np.abs(np.asarray(b, np.float64)).max() for b in ref]
-  per_name = lambda g: {f"d/d{n}": np.asarray(a, np.float64) / s
-                        for n, a, s in zip(names, g, scale)}
-  chex.assert_trees_all_close({key: per_name(g) for key, g in grads.items()},
-                              {key: per_name(ref) for key in grads}, rtol=1e-4, atol=1e-4)
+  per_name = lambda g: {
+    f"d/d{n}": np.asarray(a, np.float64) / s for n, a, s in zip(names, g, scale)
+  }
+  chex.assert_trees_all_close(
+    {key: per_name(g) for key, g in grads.items()},
+    {key: per_name(ref) for key in grads},
+    rtol=1e-4,
+    atol=1e-4,
+  )
 
 
 def test_sequential_backward_matches_autodiff_through_the_last_state():
@@ -134,8 +165,19 @@ def test_sequential_backward_matches_autodiff_through_the_last_state():
 
   def loss(args, impl):
     u, delta, A, B, C, D, z, delta_bias = args
-    y, h = selective_scan(u, delta, A, B, C, D, z=z, delta_bias=delta_bias, delta_softplus=True,
-                          return_last_state=True, impl=impl)
+    y, h = selective_scan(
+      u,
+      delta,
+      A,
+      B,
+      C,
+      D,
+      z=z,
+      delta_bias=delta_bias,
+      delta_softplus=True,
+      return_last_state=True,
+      impl=impl,
+    )
     return jnp.sum(jnp.sin(y)) + jnp.sum(jnp.cos(3.0 * h))
 
   args = tuple(jnp.asarray(x[k]) for k in names)
@@ -143,8 +185,9 @@ def test_sequential_backward_matches_autodiff_through_the_last_state():
   expected = jax.grad(loss)(args, "associative")
   # Divided by each expected gradient's largest entry, so that one atol is 1e-5 of that scale.
   scale = [np.abs(np.asarray(b, np.float64)).max() for b in expected]
-  per_name = lambda g: {f"d/d{n}": np.asarray(a, np.float64) / s
-                        for n, a, s in zip(names, g, scale)}
+  per_name = lambda g: {
+    f"d/d{n}": np.asarray(a, np.float64) / s for n, a, s in zip(names, g, scale)
+  }
   chex.assert_trees_all_close(per_name(got), per_name(expected), rtol=1e-4, atol=1e-5)
 
 

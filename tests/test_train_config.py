@@ -8,8 +8,14 @@ import pytest
 
 from fdio_jax.cli import main as fdio_main
 from fdio_jax.errors import ConfigError
-from fdio_jax.train.config import (apply_overrides, default_config, from_dict, load_config,
-                                   read_config, save_config)
+from fdio_jax.train.config import (
+  apply_overrides,
+  default_config,
+  from_dict,
+  load_config,
+  read_config,
+  save_config,
+)
 from fdio_jax.train.workdir import check_workdir_config
 
 CONFIGS = pathlib.Path(__file__).resolve().parents[1] / "configs"
@@ -26,8 +32,10 @@ def test_preset_loads_and_documents_its_command(name):
   assert f"fdio train --config configs/{name}.py" in source and "Hardware:" in source
 
 
-@pytest.mark.parametrize("name, fmt", [("repro_oxiod", "oxiod"), ("repro_synthetic", "synthetic"),
-                                       ("paper_oxiod", "oxiod")])
+@pytest.mark.parametrize(
+  "name, fmt",
+  [("repro_oxiod", "oxiod"), ("repro_synthetic", "synthetic"), ("paper_oxiod", "oxiod")],
+)
 def test_reproduction_preset_loads_and_documents_its_command(name, fmt):
   path = CONFIGS / f"{name}.py"
   assert load_config(path).data.format == fmt
@@ -38,18 +46,31 @@ def test_reproduction_preset_loads_and_documents_its_command(name, fmt):
 def test_the_cpu_protocol_is_the_same_on_both_datasets():
   oxiod, synthetic = (load_config(CONFIGS / f"repro_{d}.py") for d in ("oxiod", "synthetic"))
   assert oxiod.optim == synthetic.optim and oxiod.train == synthetic.train
-  assert (oxiod.optim.lr, oxiod.optim.plateau_factor, oxiod.optim.plateau_patience) == (1e-3, 0.1, 2)
+  assert (oxiod.optim.lr, oxiod.optim.plateau_factor, oxiod.optim.plateau_patience) == (
+    1e-3,
+    0.1,
+    2,
+  )
   assert (oxiod.train.epochs, oxiod.train.batch_size, oxiod.data.stride) == (10, 128, 10)
   paper = load_config(CONFIGS / "paper_oxiod.py")
   assert (paper.optim.lr, paper.optim.min_lr, paper.train.epochs) == (1e-4, 1e-6, 40)
 
 
 def test_overrides_parse_literals_and_reach_every_section():
-  config = apply_overrides(default_config(), [
-      "--config.optim.lr=3e-4", "--config.train.epochs=2", "--config.data.rotate=False",
-      "--config.model.name=ronin_resnet18", "--config.data.root=some/dir",
-      "--config.model.fc_dim=256", "--config.optim.grad_clip=1",
-      "--config.train.max_steps_per_epoch=None", "--config.eval.placement=ronin"])
+  config = apply_overrides(
+    default_config(),
+    [
+      "--config.optim.lr=3e-4",
+      "--config.train.epochs=2",
+      "--config.data.rotate=False",
+      "--config.model.name=ronin_resnet18",
+      "--config.data.root=some/dir",
+      "--config.model.fc_dim=256",
+      "--config.optim.grad_clip=1",
+      "--config.train.max_steps_per_epoch=None",
+      "--config.eval.placement=ronin",
+    ],
+  )
   assert config.optim.lr == 3e-4 and config.train.epochs == 2 and config.data.rotate is False
   assert config.model.name == "ronin_resnet18" and config.data.root == "some/dir"
   assert config.model.fc_dim == 256 and config.model.dropout == 0.5  # ResNet's default
@@ -65,14 +86,19 @@ def test_model_fields_are_typed_and_a_new_name_keeps_the_changed_ones():
   assert (ablation.model.name, ablation.model.branches) == ("fdio_mamba_only", "mamba_only")
   assert ablation.model.widths == (16, 32, 64, 128)
   # The name applies first wherever it stands; a list becomes the declared tuple.
-  config = apply_overrides(default_config(), ["--config.model.widths=[8, 8, 16, 16]",
-                                              "--config.model.name=fdio_conv_only"])
+  config = apply_overrides(
+    default_config(), ["--config.model.widths=[8, 8, 16, 16]", "--config.model.name=fdio_conv_only"]
+  )
   assert config.model.widths == (8, 8, 16, 16) and config.model.branches == "conv_only"
-  with pytest.raises(ConfigError, match=r"model 'ronin_resnet18' has no config field\(s\) \['widths'\]"):
+  with pytest.raises(
+    ConfigError, match=r"model 'ronin_resnet18' has no config field\(s\) \['widths'\]"
+  ):
     apply_overrides(load_config(CONFIGS / "quickstart.py"), ["--config.model.name=ronin_resnet18"])
 
 
-@pytest.mark.parametrize("arg,message", [
+@pytest.mark.parametrize(
+  "arg,message",
+  [
     ("--config.optim.learning_rate=1", "has no field 'learning_rate'"),
     ("--config.optimizer.lr=1", "no section 'optimizer'"),
     ("--config.train.epochs=many", "expected int"),
@@ -91,15 +117,24 @@ def test_model_fields_are_typed_and_a_new_name_keeps_the_changed_ones():
     ("--config.data.window=100", "'data.window' is retired: use model.window"),
     ("--config.train.eval_batch_size=64", "eval.batch_size serves both"),
     ("--epochs=3", "unrecognised argument"),
-])
+  ],
+)
 def test_bad_overrides_are_clear_errors(arg, message):
   with pytest.raises(ConfigError, match=message):
     apply_overrides(default_config(), [arg])
 
 
 def test_a_bad_model_option_is_one_line_before_any_work(tmp_path, capsys):
-  code = fdio_main(["train", "--config", str(CONFIGS / "quickstart.py"), "--workdir",
-                    str(tmp_path / "run"), "--config.model.se_reduction=0"])
+  code = fdio_main(
+    [
+      "train",
+      "--config",
+      str(CONFIGS / "quickstart.py"),
+      "--workdir",
+      str(tmp_path / "run"),
+      "--config.model.se_reduction=0",
+    ]
+  )
   err = capsys.readouterr().err
   assert code == 2 and err.count("\n") == 1 and "'model.se_reduction': must be >= 1" in err
   assert not (tmp_path / "run").exists()
@@ -107,9 +142,10 @@ def test_a_bad_model_option_is_one_line_before_any_work(tmp_path, capsys):
 
 def test_a_preset_is_checked_when_it_loads(tmp_path):
   (tmp_path / "bad.py").write_text(
-      "from fdio_jax.train.config import default_config\n\n"
-      "def get_config():\n  config = default_config()\n  config.train.batch_size = -4\n"
-      "  return config\n")
+    "from fdio_jax.train.config import default_config\n\n"
+    "def get_config():\n  config = default_config()\n  config.train.batch_size = -4\n"
+    "  return config\n"
+  )
   with pytest.raises(ConfigError, match="'train.batch_size': must be >= 1"):
     load_config(tmp_path / "bad.py")
 
@@ -121,7 +157,10 @@ def test_config_json_of_older_versions_reads_and_resumes(tmp_path):
   assert "options" in old["model"] and "window" in old["data"]
   config = from_dict(old)
   assert (config.model.name, config.model.window, config.model.widths) == (
-      "fdio", 200, (64, 128, 256, 512))
+    "fdio",
+    200,
+    (64, 128, 256, 512),
+  )
   assert config.optim.lr == old["optim"]["lr"] and config.data.root == old["data"]["root"]
   # Resuming an old workdir with the config it was started with is not refused.
   (tmp_path / "config.json").write_text(json.dumps(old))

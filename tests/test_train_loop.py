@@ -12,11 +12,10 @@ import jax
 import numpy as np
 import orbax.checkpoint as ocp
 import pytest
+from train_helpers import run_train, tiny_config, train_command
 
 from fdio_jax.errors import FdioError
 from fdio_jax.train.loop import NonFiniteLoss, train_and_evaluate
-
-from train_helpers import run_train, tiny_config, train_command
 
 
 @pytest.fixture(scope="module")
@@ -25,8 +24,12 @@ def data_root(tmp_path_factory):
 
   root = tmp_path_factory.mktemp("data") / "synthetic"
   config = tiny_config(root)
-  ensure_synthetic(root, sequences=config.data.synthetic_walks,
-                   minutes=config.data.synthetic_minutes, seed=config.data.synthetic_seed)
+  ensure_synthetic(
+    root,
+    sequences=config.data.synthetic_walks,
+    minutes=config.data.synthetic_minutes,
+    seed=config.data.synthetic_seed,
+  )
   return root
 
 
@@ -39,7 +42,9 @@ def uninterrupted(tmp_path_factory, data_root):
 
 def saved_steps(workdir):
   folder = workdir / "checkpoints"
-  return sorted(int(p.name) for p in folder.iterdir() if p.name.isdigit()) if folder.is_dir() else []
+  return (
+    sorted(int(p.name) for p in folder.iterdir() if p.name.isdigit()) if folder.is_dir() else []
+  )
 
 
 def latest_tree(workdir):
@@ -49,8 +54,10 @@ def latest_tree(workdir):
   checkpointer = ocp.StandardCheckpointer()
   # A target on this process's devices: the run that saved it may have had other devices.
   local = jax.sharding.SingleDeviceSharding(jax.devices()[0])
-  target = jax.tree.map(lambda m: jax.ShapeDtypeStruct(m.shape, m.dtype, sharding=local),
-                        checkpointer.metadata(folder / "state").item_metadata)
+  target = jax.tree.map(
+    lambda m: jax.ShapeDtypeStruct(m.shape, m.dtype, sharding=local),
+    checkpointer.metadata(folder / "state").item_metadata,
+  )
   tree = checkpointer.restore(folder / "state", target)
   meta = json.loads((folder / "meta" / "metadata").read_text())
   return step, tree, meta
@@ -84,14 +91,19 @@ def test_rerun_of_a_finished_workdir_resumes_instead_of_restarting(uninterrupted
   assert "resuming" in out.stdout and len(metrics_rows(uninterrupted, "train")) == before
   record = json.loads((uninterrupted / "run.json").read_text())
   assert len(record["invocations"]) == invocations + 1
-  assert record["total_wall_s"] == pytest.approx(sum(e["wall_s"] for e in record["invocations"]),
-                                                 abs=0.2)
+  assert record["total_wall_s"] == pytest.approx(
+    sum(e["wall_s"] for e in record["invocations"]), abs=0.2
+  )
 
 
 def test_resume_after_sigkill_matches_the_uninterrupted_run(tmp_path, data_root, uninterrupted):
   workdir = tmp_path / "killed"
-  proc = subprocess.Popen(train_command(workdir, data_root), stdout=subprocess.DEVNULL,
-                          stderr=subprocess.DEVNULL, start_new_session=True)
+  proc = subprocess.Popen(
+    train_command(workdir, data_root),
+    stdout=subprocess.DEVNULL,
+    stderr=subprocess.DEVNULL,
+    start_new_session=True,
+  )
   deadline = time.time() + 300
   while not saved_steps(workdir) and time.time() < deadline and proc.poll() is None:
     time.sleep(0.05)
@@ -132,8 +144,9 @@ def test_corrupt_latest_checkpoint_falls_back_to_the_previous(tmp_path, uninterr
     np.testing.assert_array_equal(a, b)
 
 
-def test_nan_batch_stops_cleanly_and_keeps_the_last_good_checkpoint(tmp_path, data_root,
-                                                                    monkeypatch):
+def test_nan_batch_stops_cleanly_and_keeps_the_last_good_checkpoint(
+  tmp_path, data_root, monkeypatch
+):
   from fdio_jax.train import loop
 
   real = loop.pipeline.train_dataset
@@ -158,8 +171,13 @@ def test_training_stops_when_the_lr_reaches_min_lr(tmp_path, data_root):
   # rtol=1 makes every epoch a non-improvement for the plateau rule (it asks for val < 0). As in
   # PyTorch's ReduceLROnPlateau, the cut comes on the (patience + 1)-th bad epoch, the second one
   # here: one drop, 1e-5 -> 1e-6, after epoch 2, and the run stops.
-  config = tiny_config(data_root, "--config.optim.lr=1e-5", "--config.optim.plateau_patience=1",
-                       "--config.optim.plateau_rtol=1.0", "--config.train.epochs=40")
+  config = tiny_config(
+    data_root,
+    "--config.optim.lr=1e-5",
+    "--config.optim.plateau_patience=1",
+    "--config.optim.plateau_rtol=1.0",
+    "--config.train.epochs=40",
+  )
   summary = train_and_evaluate(config, tmp_path / "minlr")
   assert summary["epochs"] == 2 and summary["stopped"].startswith("learning rate reached 1.0e-06")
   assert [r["lr"] for r in metrics_rows(tmp_path / "minlr", "epoch")] == pytest.approx([1e-5, 1e-6])
@@ -175,20 +193,37 @@ def test_two_processes_agree_with_one(tmp_path, data_root):
   overrides = ("--config.train.epochs=1",)
   one_device = {"XLA_FLAGS": "--xla_force_host_platform_device_count=1"}
   port = free_port()
-  procs = [subprocess.Popen(
-      train_command(tmp_path / "two", data_root, *overrides), text=True,
-      stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-      env={**os.environ, **one_device, "FDIO_COORDINATOR_ADDRESS": f"localhost:{port}",
-           "FDIO_NUM_PROCESSES": "2", "FDIO_PROCESS_ID": str(i)}) for i in range(2)]
+  procs = [
+    subprocess.Popen(
+      train_command(tmp_path / "two", data_root, *overrides),
+      text=True,
+      stdout=subprocess.PIPE,
+      stderr=subprocess.STDOUT,
+      env={
+        **os.environ,
+        **one_device,
+        "FDIO_COORDINATOR_ADDRESS": f"localhost:{port}",
+        "FDIO_NUM_PROCESSES": "2",
+        "FDIO_PROCESS_ID": str(i),
+      },
+    )
+    for i in range(2)
+  ]
   outputs = [p.communicate(timeout=600)[0] for p in procs]
   assert all(p.returncode == 0 for p in procs), outputs
-  run_train(tmp_path / "one", data_root, *overrides,
-            env={"XLA_FLAGS": "--xla_force_host_platform_device_count=2"})
+  run_train(
+    tmp_path / "one",
+    data_root,
+    *overrides,
+    env={"XLA_FLAGS": "--xla_force_host_platform_device_count=2"},
+  )
   two, one = (metrics_rows(tmp_path / name, "train") for name in ("two", "one"))
   assert [r["step"] for r in two] == [r["step"] for r in one] == [1, 2, 3, 4]
   np.testing.assert_allclose([r["loss"] for r in two], [r["loss"] for r in one], rtol=1e-5)
-  for a, b in zip(jax.tree.leaves(latest_tree(tmp_path / "two")[1]["params"]),
-                  jax.tree.leaves(latest_tree(tmp_path / "one")[1]["params"])):
+  for a, b in zip(
+    jax.tree.leaves(latest_tree(tmp_path / "two")[1]["params"]),
+    jax.tree.leaves(latest_tree(tmp_path / "one")[1]["params"]),
+  ):
     np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
 
 

@@ -7,14 +7,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from train_helpers import TINY_MODEL
 
 from fdio_jax.data import pipeline, prepare
 from fdio_jax.models import build_model
 from fdio_jax.train.config import OptimConfig
 from fdio_jax.train.state import effective_lr, init_state
 from fdio_jax.train.step import build_steps, make_mesh
-
-from train_helpers import TINY_MODEL
 
 
 @pytest.fixture(scope="module")
@@ -103,15 +102,46 @@ def pytorch_plateau_lrs(losses, lr, factor, patience, threshold, cooldown, min_l
 
 # Improvements, stalls, and two improvements smaller than the 1e-4 relative threshold
 # (0.5 -> 0.49996 and 0.44 -> 0.43999), which count as bad epochs.
-VAL_LOSSES = [1.0, 0.5, 0.49996, 0.6, 0.7, 0.4999, 0.45, 0.46, 0.47, 0.48, 0.44, 0.44, 0.43999,
-              0.5, 0.5, 0.5, 0.3, 0.31, 0.32, 0.33, 0.34, 0.35, 0.36, 0.37]
+VAL_LOSSES = [
+  1.0,
+  0.5,
+  0.49996,
+  0.6,
+  0.7,
+  0.4999,
+  0.45,
+  0.46,
+  0.47,
+  0.48,
+  0.44,
+  0.44,
+  0.43999,
+  0.5,
+  0.5,
+  0.5,
+  0.3,
+  0.31,
+  0.32,
+  0.33,
+  0.34,
+  0.35,
+  0.36,
+  0.37,
+]
 
 
-@pytest.mark.parametrize("patience,cooldown,factor,min_lr",
-                         [(2, 0, 0.1, 1e-6), (1, 2, 0.5, 1e-6), (0, 1, 0.1, 3e-6)])
+@pytest.mark.parametrize(
+  "patience,cooldown,factor,min_lr", [(2, 0, 0.1, 1e-6), (1, 2, 0.5, 1e-6), (0, 1, 0.1, 3e-6)]
+)
 def test_plateau_follows_pytorch_reduce_lr_on_plateau(patience, cooldown, factor, min_lr):
-  optim = OptimConfig(lr=1e-4, plateau_factor=factor, plateau_patience=patience,
-                      plateau_rtol=1e-4, plateau_cooldown=cooldown, min_lr=min_lr)
+  optim = OptimConfig(
+    lr=1e-4,
+    plateau_factor=factor,
+    plateau_patience=patience,
+    plateau_rtol=1e-4,
+    plateau_cooldown=cooldown,
+    min_lr=min_lr,
+  )
   graphdef, state = init_state(build_model("fdio", **TINY_MODEL), optim)
   fns = build_steps(graphdef, state, optim, make_mesh(jax.devices()[:1]))
   lrs = []
@@ -126,8 +156,9 @@ def test_plateau_follows_pytorch_reduce_lr_on_plateau(patience, cooldown, factor
 def test_the_step_trains_with_the_model_own_loss(sequences):
   # TLIO's Gaussian NLL reaches the step through model.loss, its aux terms through the metrics.
   optim = OptimConfig(lr=1e-3)
-  model = build_model("tlio_resnet", base_plane=8, group_sizes=(1, 1, 1, 1), trans_planes=8,
-                      fc_dim=16)
+  model = build_model(
+    "tlio_resnet", base_plane=8, group_sizes=(1, 1, 1, 1), trans_planes=8, fc_dim=16
+  )
   graphdef, state = init_state(model, optim)
   fns = build_steps(graphdef, state, optim, make_mesh(jax.devices()[:2]))
   state, rng = fns.replicate((state, jax.random.key(0)))

@@ -7,6 +7,7 @@ import math
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from train_helpers import PRESET, tiny_config
 
 from fdio_jax.cli import main as fdio_main
 from fdio_jax.data import window_starts, window_targets
@@ -16,7 +17,6 @@ from fdio_jax.train.checkpoint import restore_best
 from fdio_jax.train.config import read_config
 from fdio_jax.train.loop import train_and_evaluate
 from fdio_jax.train.workdir import evaluate_workdir, load_mean_velocity, load_split
-from train_helpers import PRESET, tiny_config
 
 
 @pytest.fixture(scope="module")
@@ -30,7 +30,9 @@ def workdir(tmp_path_factory):
 def test_training_evaluates_selection_and_test_splits(workdir):
   for split, role in (("val", "selection"), ("test", "test")):
     metrics = json.loads((workdir / "eval" / split / "results.json").read_text())
-    assert metrics["split"] == split and metrics["role"] == role and metrics["orientation"] == "device"
+    assert (
+      metrics["split"] == split and metrics["role"] == role and metrics["orientation"] == "device"
+    )
   # The mean-velocity predictor's constant: every training window's target, averaged.
   config = read_config(workdir / "config.json")
   train = load_split(config, "train")
@@ -50,11 +52,14 @@ def test_evaluate_cli_writes_a_consistent_report(workdir, capsys):
     for name in ("start", "rigid"):
       for key in (*METRIC_FIELDS, "heading_err_deg"):
         assert row[name][key] is not None and math.isfinite(row[name][key]), (row["name"], key)
-      assert row[name]["ate_norm_m"] == pytest.approx(math.sqrt(2) * row[name]["ate_ronin_m"], rel=1e-5)
+      assert row[name]["ate_norm_m"] == pytest.approx(
+        math.sqrt(2) * row[name]["ate_ronin_m"], rel=1e-5
+      )
     assert row["rigid"]["ate_ronin_m"] <= row["start"]["ate_ronin_m"] * (1 + 1e-5)
   for key in METRIC_FIELDS:
-    assert metrics["mean"]["start"][key] == pytest.approx(np.mean([r["start"][key] for r in rows]),
-                                                          rel=1e-6)
+    assert metrics["mean"]["start"][key] == pytest.approx(
+      np.mean([r["start"][key] for r in rows]), rel=1e-6
+    )
   table = (outdir / "results.md").read_text()
   assert all(r["name"] in table for r in rows) and "test (held out" in table
   assert f"{metrics['mean']['start']['ate_ronin_m']:.3f}" in table
@@ -72,9 +77,15 @@ def test_evaluate_cli_writes_a_consistent_report(workdir, capsys):
     assert math.sqrt(np.mean(err**2)) == pytest.approx(row["start"]["ate_ronin_m"], rel=1e-3)
   out = capsys.readouterr().out
   mean = metrics["mean"]
-  for words in ("RoNIN convention", "orientation device", "frame n/a", "model/zero",
-                f"start {mean['start']['ate_ronin_m']:.3f} m", f"rigid {mean['rigid']['ate_ronin_m']:.3f} m",
-                f"heading error start {mean['start']['heading_err_deg']:.1f} deg"):
+  for words in (
+    "RoNIN convention",
+    "orientation device",
+    "frame n/a",
+    "model/zero",
+    f"start {mean['start']['ate_ronin_m']:.3f} m",
+    f"rigid {mean['rigid']['ate_ronin_m']:.3f} m",
+    f"heading error start {mean['start']['heading_err_deg']:.1f} deg",
+  ):
     assert words in out, words
   assert fdio_main(["evaluate", "--workdir", str(workdir.parent / "missing")]) == 2
 
@@ -89,9 +100,18 @@ def test_evaluate_workdir_defaults_to_the_validation_split(workdir):
 
 
 def test_reference_orientation_is_refused_where_the_truth_is_another_body(tmp_path, capsys):
-  code = fdio_main(["train", "--config", str(PRESET), "--workdir", str(tmp_path / "w"),
-                    f"--config.data.root={tmp_path}", "--config.data.format=ronin",
-                    "--config.data.orientation=reference"])
+  code = fdio_main(
+    [
+      "train",
+      "--config",
+      str(PRESET),
+      "--workdir",
+      str(tmp_path / "w"),
+      f"--config.data.root={tmp_path}",
+      "--config.data.format=ronin",
+      "--config.data.orientation=reference",
+    ]
+  )
   assert code == 2
   err = capsys.readouterr().err
   assert "data.orientation='reference'" in err and "Tango" in err and "Traceback" not in err
@@ -114,10 +134,16 @@ def test_weights_export_reloads_and_scores_as_the_workdir(workdir, tmp_path, cap
   assert f"| {val['mean']['start']['ate_ronin_m']:.3f} |" in card and "Known limits" in card
   # `fdio evaluate --weights` reproduces the workdir's evaluation, and writes into --out only.
   for flag, folder in (("--workdir", workdir), ("--weights", out)):
-    assert fdio_main(["evaluate", flag, str(folder), "--split", "val",
-                      "--out", str(tmp_path / flag.strip("-"))]) == 0
-  reports = [json.loads((tmp_path / name / "val" / "results.json").read_text())
-             for name in ("workdir", "weights")]
+    assert (
+      fdio_main(
+        ["evaluate", flag, str(folder), "--split", "val", "--out", str(tmp_path / flag.strip("-"))]
+      )
+      == 0
+    )
+  reports = [
+    json.loads((tmp_path / name / "val" / "results.json").read_text())
+    for name in ("workdir", "weights")
+  ]
   assert reports[0]["mean"] == reports[1]["mean"] and not (out / "eval").exists()
   capsys.readouterr()
   assert fdio_main(["evaluate", "--weights", str(out)]) == 2

@@ -16,10 +16,26 @@ def tiny_config(data_root: pathlib.Path, *overrides: str):
 
 
 def train_command(workdir: pathlib.Path, data_root: pathlib.Path, *overrides: str) -> list[str]:
-  return [sys.executable, "-m", "fdio_jax", "train", "--config", str(PRESET), "--workdir",
-          str(workdir), f"--config.data.root={data_root}", *overrides]
+  return [
+    sys.executable,
+    "-m",
+    "fdio_jax",
+    "train",
+    "--config",
+    str(PRESET),
+    "--workdir",
+    str(workdir),
+    f"--config.data.root={data_root}",
+    *overrides,
+  ]
 
 
 def run_train(workdir, data_root, *overrides, env=None, check=True) -> subprocess.CompletedProcess:
-  return subprocess.run(train_command(workdir, data_root, *overrides), capture_output=True,
-                        text=True, env={**os.environ, **(env or {})}, check=check, timeout=600)
+  return subprocess.run(
+    train_command(workdir, data_root, *overrides),
+    capture_output=True,
+    text=True,
+    env={**os.environ, **(env or {})},
+    check=check,
+    timeout=600,
+  )

@@ -16,13 +16,21 @@ from fdio_jax.errors import FdioError
 def register(subparsers) -> None:
   parser = subparsers.add_parser("compare", help="compare evaluated workdirs on one split")
   parser.add_argument("workdirs", nargs="*", help="workdirs already run through `fdio evaluate`")
-  parser.add_argument("--results", default=None,
-                      help="instead of workdirs: a folder of run folders (e.g. results/oxiod) for "
-                      "the reproduction table, models over seeds")
-  parser.add_argument("--split", default=None,
-                      help="the split folder under W/eval (default: the only one all runs have)")
+  parser.add_argument(
+    "--results",
+    default=None,
+    help="instead of workdirs: a folder of run folders (e.g. results/oxiod) for "
+    "the reproduction table, models over seeds",
+  )
+  parser.add_argument(
+    "--split",
+    default=None,
+    help="the split folder under W/eval (default: the only one all runs have)",
+  )
   parser.add_argument("--out", default=None, help="output folder (default: ./compare_<split>)")
-  parser.add_argument("--labels", nargs="+", default=None, help="names of the runs (default: folder names)")
+  parser.add_argument(
+    "--labels", nargs="+", default=None, help="names of the runs (default: folder names)"
+  )
   parser.set_defaults(func=_compare)
 
 
@@ -33,7 +41,9 @@ def _common_split(workdirs: list[pathlib.Path]) -> str:
       raise FdioError(f"{w}: no eval/<split>/results.json; run `fdio evaluate --workdir {w}` first")
   common = sorted(set.intersection(*sets))
   if len(common) != 1:
-    raise FdioError(f"the runs share the evaluated splits {common or 'none'}; choose one with --split")
+    raise FdioError(
+      f"the runs share the evaluated splits {common or 'none'}; choose one with --split"
+    )
   return common[0]
 
 
@@ -76,7 +86,9 @@ def _compare(args: argparse.Namespace) -> int:
   for label, w in zip(_labels(workdirs, args.labels), workdirs):
     folder = w / "eval" / split
     if not (folder / "results.json").exists():
-      raise FdioError(f"{folder}: no results.json; run `fdio evaluate --workdir {w} --split {split}`")
+      raise FdioError(
+        f"{folder}: no results.json; run `fdio evaluate --workdir {w} --split {split}`"
+      )
     runs[label] = load_report(folder)
   out = pathlib.Path(args.out) if args.out is not None else pathlib.Path(f"compare_{split}")
   print(compare_runs(runs, out), end="")

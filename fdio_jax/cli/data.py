@@ -10,14 +10,24 @@ import sys
 def register(subparsers) -> None:
   parser = subparsers.add_parser("data", help="inspect datasets")
   sub = parser.add_subparsers(dest="data_command", required=True)
-  check = sub.add_parser("check", help="read every sequence, print a summary and the floor (the "
-                         "true velocities' ATE per orientation source and alignment), exit 1 if "
-                         "any is bad")
+  check = sub.add_parser(
+    "check",
+    help="read every sequence, print a summary and the floor (the "
+    "true velocities' ATE per orientation source and alignment), exit 1 if "
+    "any is bad",
+  )
   check.add_argument("root", help="dataset root folder")
-  check.add_argument("--format", required=True, dest="fmt",
-                     help="ronin, ridi, oxiod, rnin, tlio, imunet or synthetic")
-  check.add_argument("--split", default=None,
-                     help="a split name (train/val/test) or a list file; default: every sequence")
+  check.add_argument(
+    "--format",
+    required=True,
+    dest="fmt",
+    help="ronin, ridi, oxiod, rnin, tlio, imunet or synthetic",
+  )
+  check.add_argument(
+    "--split",
+    default=None,
+    help="a split name (train/val/test) or a list file; default: every sequence",
+  )
   check.add_argument("--json", action="store_true", help="print JSON instead of a table")
   check.set_defaults(func=_check)
 
@@ -26,8 +36,12 @@ def _check(args: argparse.Namespace) -> int:
   from fdio_jax.data.check import format_table, summarise
   from fdio_jax.eval import sequence_floors
 
-  report = summarise(args.root, args.fmt, args.split, extra=lambda records: [
-      {"floor": f} for f in sequence_floors(records)])
+  report = summarise(
+    args.root,
+    args.fmt,
+    args.split,
+    extra=lambda records: [{"floor": f} for f in sequence_floors(records)],
+  )
   if args.json:
     print(json.dumps({"sequences": report.sequences, "errors": report.errors}, indent=1))
   else:

@@ -11,8 +11,15 @@ from __future__ import annotations
 import argparse
 import pathlib
 
+from fdio_jax.choices import (
+  DEFAULT_METHOD,
+  DEFAULT_PLACEMENT,
+  Branch,
+  Method,
+  Placement,
+  choices_of,
+)
 from fdio_jax.errors import FdioError
-from fdio_jax.choices import DEFAULT_METHOD, DEFAULT_PLACEMENT, Branch, Method, Placement, choices_of
 
 
 def register(subparsers) -> None:
@@ -20,22 +27,40 @@ def register(subparsers) -> None:
   source = parser.add_mutually_exclusive_group(required=True)
   source.add_argument("--workdir", help="training workdir (its best checkpoint)")
   source.add_argument("--weights", help="a weights folder (`fdio export-weights`); needs --out")
-  parser.add_argument("--out", default=None,
-                      help="report parent folder (default: WORKDIR/eval; required with --weights)")
+  parser.add_argument(
+    "--out",
+    default=None,
+    help="report parent folder (default: WORKDIR/eval; required with --weights)",
+  )
   parser.add_argument("--data", default=None, help="dataset root (default: the run's config)")
   parser.add_argument("--format", default=None, dest="fmt", help="dataset format (default: config)")
-  parser.add_argument("--split", default=None,
-                      help="train/val/test (the config's split of that role) or a list file "
-                      "(default: the config's validation split)")
-  parser.add_argument("--placement", default=DEFAULT_PLACEMENT, choices=choices_of(Placement),
-                      help="reconstruction: window centre (default) or RoNIN's, for peer numbers")
-  parser.add_argument("--method", default=DEFAULT_METHOD, choices=choices_of(Method),
-                      help="integration between window centres (centre placement)")
+  parser.add_argument(
+    "--split",
+    default=None,
+    help="train/val/test (the config's split of that role) or a list file "
+    "(default: the config's validation split)",
+  )
+  parser.add_argument(
+    "--placement",
+    default=DEFAULT_PLACEMENT,
+    choices=choices_of(Placement),
+    help="reconstruction: window centre (default) or RoNIN's, for peer numbers",
+  )
+  parser.add_argument(
+    "--method",
+    default=DEFAULT_METHOD,
+    choices=choices_of(Method),
+    help="integration between window centres (centre placement)",
+  )
   parser.add_argument("--batch-size", type=int, default=1024, help="windows per forward pass")
-  parser.add_argument("--silence-branch", default=None, choices=choices_of(Branch),
-                      help="FDIO only: zero that branch's output in every block and score what "
-                      "is left (report in eval/<split>-without-<branch>, with the relative change "
-                      "of the window velocities)")
+  parser.add_argument(
+    "--silence-branch",
+    default=None,
+    choices=choices_of(Branch),
+    help="FDIO only: zero that branch's output in every block and score what "
+    "is left (report in eval/<split>-without-<branch>, with the relative change "
+    "of the window velocities)",
+  )
   parser.set_defaults(func=_evaluate)
 
 
@@ -56,12 +81,23 @@ def _evaluate(args: argparse.Namespace) -> int:
     raise FdioError(f"--batch-size must be positive, got {args.batch_size}")
   model, config = restore_best(folder) if args.workdir else load_weights(folder)
   results, outdir = evaluate_model_on_split(
-      model, config, folder, root=args.data, fmt=args.fmt, split=args.split,
-      batch_size=args.batch_size, placement=args.placement, method=args.method,
-      silence_branch=args.silence_branch, out=args.out)
+    model,
+    config,
+    folder,
+    root=args.data,
+    fmt=args.fmt,
+    split=args.split,
+    batch_size=args.batch_size,
+    placement=args.placement,
+    method=args.method,
+    silence_branch=args.silence_branch,
+    out=args.out,
+  )
   silenced = results["metrics"].get("silenced_branch")
   if silenced is not None:
-    print(f"without the {silenced['branch']} branch the window velocities change by "
-          f"{100 * silenced['output_change_rel']:.1f} % (RMS, relative to the full model's)")
+    print(
+      f"without the {silenced['branch']} branch the window velocities change by "
+      f"{100 * silenced['output_change_rel']:.1f} % (RMS, relative to the full model's)"
+    )
   print(f"{summary_line(results['metrics'])}; report in {outdir}")
   return 0

@@ -14,8 +14,9 @@ from fdio_jax.errors import FdioError
 
 
 def register(subparsers) -> None:
-  parser = subparsers.add_parser("export-weights",
-                                 help="write a workdir's best model as a weights-only folder")
+  parser = subparsers.add_parser(
+    "export-weights", help="write a workdir's best model as a weights-only folder"
+  )
   parser.add_argument("--workdir", required=True, help="training workdir (its best checkpoint)")
   parser.add_argument("--out", required=True, help="the weights folder to write")
   parser.set_defaults(func=_export)

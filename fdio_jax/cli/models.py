@@ -25,7 +25,11 @@ def run(args) -> int:
     return 0
   print(f"{'model':<20} {'parameters':>12} {'MFLOPs/window':>14}  description")
   for row in rows:
-    print(f"{row['name']:<20} {row['params']:>12,} {row['mflops']:>14.1f}  "
-          f"{model_entry(row['name']).summary}")
-  print("(MFLOPs: XLA cost analysis of the jitted eval-mode forward on one (1, 200, 6) window, CPU)")
+    print(
+      f"{row['name']:<20} {row['params']:>12,} {row['mflops']:>14.1f}  "
+      f"{model_entry(row['name']).summary}"
+    )
+  print(
+    "(MFLOPs: XLA cost analysis of the jitted eval-mode forward on one (1, 200, 6) window, CPU)"
+  )
   return 0

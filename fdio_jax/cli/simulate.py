@@ -7,7 +7,8 @@ import argparse
 
 def register(subparsers) -> None:
   parser = subparsers.add_parser(
-      "simulate", help="write synthetic chest-fixed (FD) + freely carried (MD) walks, RoNIN layout")
+    "simulate", help="write synthetic chest-fixed (FD) + freely carried (MD) walks, RoNIN layout"
+  )
   parser.add_argument("--out", required=True, help="output folder (must not exist or be empty)")
   parser.add_argument("--sequences", type=int, default=10, help="walks (two devices each)")
   parser.add_argument("--minutes", type=float, default=2.0, help="duration of each walk")
@@ -19,6 +20,8 @@ def _simulate(args: argparse.Namespace) -> int:
   from fdio_jax.data.simulate import simulate
 
   out = simulate(args.out, sequences=args.sequences, minutes=args.minutes, seed=args.seed)
-  print(f"wrote {2 * args.sequences} sequences ({args.sequences} walks x FD/MD) and "
-        f"train/val/test.txt to {out}")
+  print(
+    f"wrote {2 * args.sequences} sequences ({args.sequences} walks x FD/MD) and "
+    f"train/val/test.txt to {out}"
+  )
   return 0

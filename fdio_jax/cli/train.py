@@ -7,12 +7,16 @@ import logging
 
 def register(subparsers) -> None:
   p = subparsers.add_parser(
-      "train", help="train a model (resumes whatever the workdir holds), then evaluate it",
-      description="Train with a preset from configs/, overriding any field with "
-                  "--config.section.field=value (e.g. --config.model.name=ronin_resnet18, "
-                  "--config.optim.lr=3e-4, --config.model.widths='(8, 8, 16, 16)').")
+    "train",
+    help="train a model (resumes whatever the workdir holds), then evaluate it",
+    description="Train with a preset from configs/, overriding any field with "
+    "--config.section.field=value (e.g. --config.model.name=ronin_resnet18, "
+    "--config.optim.lr=3e-4, --config.model.widths='(8, 8, 16, 16)').",
+  )
   p.add_argument("--config", required=True, help="a preset file, e.g. configs/quickstart.py")
-  p.add_argument("--workdir", required=True, help="checkpoints, metrics.jsonl, config.json, run.json, eval/")
+  p.add_argument(
+    "--workdir", required=True, help="checkpoints, metrics.jsonl, config.json, run.json, eval/"
+  )
   p.set_defaults(func=run, accepts_overrides=True)
 
 

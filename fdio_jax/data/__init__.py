@@ -13,25 +13,47 @@ import pathlib
 
 from fdio_jax.data.readers import FORMATS, reader, split_names
 from fdio_jax.data.record import SequenceRecord
-from fdio_jax.data.windows import (STRIDE, WINDOW, PreparedSequence, WindowGather, prepare,
-                                   window_index, window_starts, window_targets)
+from fdio_jax.data.windows import (
+  STRIDE,
+  WINDOW,
+  PreparedSequence,
+  WindowGather,
+  prepare,
+  window_index,
+  window_starts,
+  window_targets,
+)
 from fdio_jax.errors import DataError
 
-__all__ = ["FORMATS", "STRIDE", "WINDOW", "PreparedSequence", "SequenceRecord", "WindowGather",
-           "ensure_synthetic", "load_sequences", "prepare", "sequence_names", "window_index",
-           "window_starts", "window_targets"]
+__all__ = [
+  "FORMATS",
+  "STRIDE",
+  "WINDOW",
+  "PreparedSequence",
+  "SequenceRecord",
+  "WindowGather",
+  "ensure_synthetic",
+  "load_sequences",
+  "prepare",
+  "sequence_names",
+  "window_index",
+  "window_starts",
+  "window_targets",
+]
 
 
-def ensure_synthetic(root: str | os.PathLike, *, sequences: int = 10, minutes: float = 2.0,
-                     seed: int = 0) -> pathlib.Path:
+def ensure_synthetic(
+  root: str | os.PathLike, *, sequences: int = 10, minutes: float = 2.0, seed: int = 0
+) -> pathlib.Path:
   """Generate the synthetic dual-device dataset at root once (see `simulate.ensure_synthetic`)."""
   from fdio_jax.data import simulate  # imported on demand: only the simulator needs it
 
   return simulate.ensure_synthetic(root, sequences=sequences, minutes=minutes, seed=seed)
 
 
-def sequence_names(root: str | os.PathLike, fmt: str,
-                   split: str | os.PathLike | None = None) -> list[str]:
+def sequence_names(
+  root: str | os.PathLike, fmt: str, split: str | os.PathLike | None = None
+) -> list[str]:
   """Names of the sequences of a split (see `load_sequences`), without reading them."""
   mod = reader(fmt)
   root = pathlib.Path(root)
@@ -45,8 +67,9 @@ def sequence_names(root: str | os.PathLike, fmt: str,
   return names
 
 
-def load_sequences(root: str | os.PathLike, fmt: str,
-                   split: str | os.PathLike | None = None) -> list[SequenceRecord]:
+def load_sequences(
+  root: str | os.PathLike, fmt: str, split: str | os.PathLike | None = None
+) -> list[SequenceRecord]:
   """Read the sequences of a dataset, resampled to 200 Hz.
 
   Args:

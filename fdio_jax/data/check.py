@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import pathlib
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
@@ -33,8 +33,13 @@ class Report:
 _CHUNK = 16
 
 
-def summarise(root: str | os.PathLike, fmt: str, split: str | os.PathLike | None = None, *,
-              extra: Callable[[list[SequenceRecord]], list[dict]] | None = None) -> Report:
+def summarise(
+  root: str | os.PathLike,
+  fmt: str,
+  split: str | os.PathLike | None = None,
+  *,
+  extra: Callable[[list[SequenceRecord]], list[dict]] | None = None,
+) -> Report:
   """Read and prepare every sequence; a bad one is reported, never stops the others.
 
   Each summary: name, duration_s, rate_hz (after resampling), samples, path_length_m (of the
@@ -73,7 +78,9 @@ def summarise(root: str | os.PathLike, fmt: str, split: str | os.PathLike | None
     force = seq.features[:, 3:].astype(np.float64).mean(axis=0)
     warnings = []
     if not _GRAVITY_RANGE[0] <= force[2] <= _GRAVITY_RANGE[1]:
-      warnings.append(f"mean world specific force z = {force[2]:.2f} m/s^2 outside {_GRAVITY_RANGE}")
+      warnings.append(
+        f"mean world specific force z = {force[2]:.2f} m/s^2 outside {_GRAVITY_RANGE}"
+      )
     if np.hypot(force[0], force[1]) > _MAX_MEAN_HORIZONTAL_FORCE:
       warnings.append(f"mean horizontal specific force {np.hypot(force[0], force[1]):.2f} m/s^2")
     med = float(np.median(speed))
@@ -81,13 +88,20 @@ def summarise(root: str | os.PathLike, fmt: str, split: str | os.PathLike | None
       warnings.append(f"median speed {med:.2f} m/s outside {_SPEED_RANGE}")
     if record.meta.get("gaps_interpolated"):
       warnings.append(f"{record.meta['gaps_interpolated']} gaps interpolated")
-    summaries.append({
-        "name": name, "duration_s": float(seq.t[-1] - seq.t[0]),
-        "rate_hz": float(1.0 / np.median(np.diff(seq.t))), "samples": int(len(seq.t)),
-        "path_length_m": float(step.sum()), "median_speed_mps": med,
+    summaries.append(
+      {
+        "name": name,
+        "duration_s": float(seq.t[-1] - seq.t[0]),
+        "rate_hz": float(1.0 / np.median(np.diff(seq.t))),
+        "samples": int(len(seq.t)),
+        "path_length_m": float(step.sum()),
+        "median_speed_mps": med,
         "mean_world_specific_force": [float(v) for v in force],
         "alignment_residual": seq.alignment_residual,
-        "start_yaw_deg": float(np.degrees(seq.start_yaw)), "warnings": warnings})
+        "start_yaw_deg": float(np.degrees(seq.start_yaw)),
+        "warnings": warnings,
+      }
+    )
     pending.append((summaries[-1], record))
     if len(pending) == _CHUNK:
       flush()
@@ -96,14 +110,21 @@ def summarise(root: str | os.PathLike, fmt: str, split: str | os.PathLike | None
 
 
 # The floor's columns in the table: (orientation source, alignment, header).
-_FLOOR_COLUMNS = (("device", "start", "dev/start"), ("device", "rigid", "dev/rigid"),
-                  ("device", "frame", "dev/frame"), ("reference", "start", "ref/start"))
+_FLOOR_COLUMNS = (
+  ("device", "start", "dev/start"),
+  ("device", "rigid", "dev/rigid"),
+  ("device", "frame", "dev/frame"),
+  ("reference", "start", "ref/start"),
+)
 
 
 def _floor_cell(summary: dict, source: str, alignment: str) -> str:
   by_source = summary.get("floor", {}).get(source)
-  value = None if by_source is None or by_source[alignment] is None else \
-      by_source[alignment]["ate_ronin_m"]
+  value = (
+    None
+    if by_source is None or by_source[alignment] is None
+    else by_source[alignment]["ate_ronin_m"]
+  )
   return "-" if value is None else f"{value:.3f}"
 
 
@@ -112,25 +133,34 @@ def format_table(report: Report) -> str:
   listed after it."""
   with_floor = any("floor" in s for s in report.sequences)
   floor_head = "".join(f" {h:>9}" for _, _, h in _FLOOR_COLUMNS) if with_floor else ""
-  head = (f"{'sequence':<24} {'dur s':>7} {'Hz':>5} {'samples':>8} {'path m':>8} {'v50 m/s':>8} "
-          f"{'f_world xyz m/s^2':>21} {'align deg':>9} {'yaw0 deg':>8}{floor_head}  warnings")
+  head = (
+    f"{'sequence':<24} {'dur s':>7} {'Hz':>5} {'samples':>8} {'path m':>8} {'v50 m/s':>8} "
+    f"{'f_world xyz m/s^2':>21} {'align deg':>9} {'yaw0 deg':>8}{floor_head}  warnings"
+  )
   lines = [head, "-" * len(head)]
   for s in report.sequences:
     fx, fy, fz = s["mean_world_specific_force"]
     res = "-" if s["alignment_residual"] is None else f"{s['alignment_residual']:.2f}"
-    floor = "".join(f" {_floor_cell(s, src, a):>9}" for src, a, _ in _FLOOR_COLUMNS) \
-        if with_floor else ""
-    lines.append(f"{s['name']:<24} {s['duration_s']:>7.1f} {s['rate_hz']:>5.0f} {s['samples']:>8d} "
-                 f"{s['path_length_m']:>8.1f} {s['median_speed_mps']:>8.2f} "
-                 f"{fx:>6.2f} {fy:>6.2f} {fz:>7.2f} {res:>9} {s['start_yaw_deg']:>8.1f}{floor}  "
-                 f"{'; '.join(s['warnings'])}")
+    floor = (
+      "".join(f" {_floor_cell(s, src, a):>9}" for src, a, _ in _FLOOR_COLUMNS) if with_floor else ""
+    )
+    lines.append(
+      f"{s['name']:<24} {s['duration_s']:>7.1f} {s['rate_hz']:>5.0f} {s['samples']:>8d} "
+      f"{s['path_length_m']:>8.1f} {s['median_speed_mps']:>8.2f} "
+      f"{fx:>6.2f} {fy:>6.2f} {fz:>7.2f} {res:>9} {s['start_yaw_deg']:>8.1f}{floor}  "
+      f"{'; '.join(s['warnings'])}"
+    )
   lines.append(f"{len(report.sequences)} sequences read, {len(report.errors)} bad")
   if with_floor:
-    lines.append("floor: ATE (m, RoNIN convention) of the true window velocities, by orientation "
-                 "source (dev = the device's own estimate, ref = the ground-truth orientation) and "
-                 "alignment (start: rotated once at the start, what a user gets; rigid: one best "
-                 "fit; frame: network only); '-' where that track or source does not exist")
-    unavailable = {m for s in report.sequences for m in s.get("floor", {}).get("unavailable", {}).values()}
+    lines.append(
+      "floor: ATE (m, RoNIN convention) of the true window velocities, by orientation "
+      "source (dev = the device's own estimate, ref = the ground-truth orientation) and "
+      "alignment (start: rotated once at the start, what a user gets; rigid: one best "
+      "fit; frame: network only); '-' where that track or source does not exist"
+    )
+    unavailable = {
+      m for s in report.sequences for m in s.get("floor", {}).get("unavailable", {}).values()
+    }
     lines += [f"floor: {m}" for m in sorted(unavailable)]
   lines += [f"BAD {e}" for e in report.errors]
   return "\n".join(lines)

@@ -39,8 +39,9 @@ def to_world(orientation: np.ndarray, v_body: np.ndarray) -> np.ndarray:
 def world_features(record: SequenceRecord, orientation: Rotation) -> np.ndarray:
   """[gyro_world rad/s, acc_world m/s^2] (N, 6) float32: the record's IMU rotated by orientation
   (N rotations, body -> a z-up world)."""
-  return np.concatenate([orientation.apply(record.gyro), orientation.apply(record.acc)],
-                        axis=1).astype(np.float32)
+  return np.concatenate(
+    [orientation.apply(record.gyro), orientation.apply(record.acc)], axis=1
+  ).astype(np.float32)
 
 
 def rotate_z(xy: np.ndarray, angle: np.ndarray | float) -> np.ndarray:
@@ -111,8 +112,12 @@ def marker_to_imu(record: SequenceRecord) -> Rotation:
   a = np.concatenate([f_marker, w_marker])
   b = np.concatenate([f_imu, w_imu])
   n = len(p)
-  weights = np.concatenate([np.full(n, 1.0 / np.mean(np.sum(f_imu**2, 1))),
-                            np.full(n, 1.0 / max(np.mean(np.sum(w_imu**2, 1)), 1e-6))])
+  weights = np.concatenate(
+    [
+      np.full(n, 1.0 / np.mean(np.sum(f_imu**2, 1))),
+      np.full(n, 1.0 / max(np.mean(np.sum(w_imu**2, 1)), 1e-6)),
+    ]
+  )
   m, _ = Rotation.align_vectors(a, b, weights=weights)
   err = np.linalg.norm(a - m.apply(b), axis=1) * np.sqrt(weights)
   keep = err <= np.quantile(err, 0.95)
@@ -125,8 +130,9 @@ def yaw_of(r: Rotation) -> np.ndarray:
   return r.as_euler("ZYX")[..., 0]
 
 
-def start_yaw(orientation: Rotation, reference: Rotation, t: np.ndarray, *,
-              seconds: float = START_YAW_S) -> float:
+def start_yaw(
+  orientation: Rotation, reference: Rotation, t: np.ndarray, *, seconds: float = START_YAW_S
+) -> float:
   """The yaw (rad) taking the orientation's world frame onto the reference's, fixed at the start.
 
   The circular mean over t <= t[0] + seconds of the yaw of reference(t) orientation(t)^-1, where
@@ -143,8 +149,9 @@ def start_yaw(orientation: Rotation, reference: Rotation, t: np.ndarray, *,
   return float(np.arctan2(np.mean(np.sin(psi)), np.mean(np.cos(psi))))
 
 
-def align_vicon(record: SequenceRecord, marker: Rotation, *,
-                smoothing_s: float = YAW_SMOOTHING_S) -> ViconAlignment:
+def align_vicon(
+  record: SequenceRecord, marker: Rotation, *, smoothing_s: float = YAW_SMOOTHING_S
+) -> ViconAlignment:
   """Express a Vicon ground truth in the attitude frame of the record's orientation estimate.
 
   Method (why: the features' frame is the attitude frame, whose yaw drifts against Vicon's, so a
@@ -187,8 +194,10 @@ def align_vicon(record: SequenceRecord, marker: Rotation, *,
   mid_yaw = 0.5 * (yaw[1:] + yaw[:-1])
   xy = np.concatenate([rotate_z(p[:1, :2], yaw[0]), rotate_z(dp, mid_yaw)]).cumsum(axis=0)
   return ViconAlignment(
-      position_xy=xy, yaw=yaw,
-      residual_deg=float(np.sqrt(np.mean(angle[inlier] ** 2))),
-      yaw_residual_deg=float(np.sqrt(np.mean(yaw_err[inlier] ** 2))),
-      yaw_drift_deg=float(np.degrees(yaw.max() - yaw.min())),
-      outlier_fraction=float(1.0 - inlier.mean()))
+    position_xy=xy,
+    yaw=yaw,
+    residual_deg=float(np.sqrt(np.mean(angle[inlier] ** 2))),
+    yaw_residual_deg=float(np.sqrt(np.mean(yaw_err[inlier] ** 2))),
+    yaw_drift_deg=float(np.degrees(yaw.max() - yaw.min())),
+    outlier_fraction=float(1.0 - inlier.mean()),
+  )

@@ -17,28 +17,39 @@ is the same whatever the number of processes.
 
 from __future__ import annotations
 
-from typing import Iterator, Sequence
+from collections.abc import Iterator, Sequence
 
 import grain
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from fdio_jax.data.frames import rotate_z
-from fdio_jax.data.windows import (STRIDE, WINDOW, PreparedSequence, WindowGather, window_index,
-                                   window_starts)
+from fdio_jax.data.windows import (
+  STRIDE,
+  WINDOW,
+  PreparedSequence,
+  WindowGather,
+  window_index,
+  window_starts,
+)
 
 # TLIO's augmentation ranges in the ratio gyro : acc bias = 0.05 rad/s : 0.2 m/s^2.
 _GYRO_PER_ACC_BIAS = 0.25
 
 
-def _window_index(sequences: Sequence[PreparedSequence], window: int,
-                  stride: int) -> np.ndarray:
+def _window_index(sequences: Sequence[PreparedSequence], window: int, stride: int) -> np.ndarray:
   """(W, 2) int64 rows (sequence index, start) of every window of every sequence, in order."""
   return window_index([window_starts(len(s.t), window=window, stride=stride) for s in sequences])
 
 
-def steps_per_epoch(sequences: Sequence[PreparedSequence], *, batch_size: int, window: int = WINDOW,
-                    stride: int = STRIDE, process_count: int = 1) -> int:
+def steps_per_epoch(
+  sequences: Sequence[PreparedSequence],
+  *,
+  batch_size: int,
+  window: int = WINDOW,
+  stride: int = STRIDE,
+  process_count: int = 1,
+) -> int:
   """Training steps per epoch: windows // (batch_size * process_count), remainder dropped."""
   return len(_window_index(sequences, window, stride)) // (batch_size * process_count)
 
@@ -46,8 +57,23 @@ def steps_per_epoch(sequences: Sequence[PreparedSequence], *, batch_size: int, w
 class _TrainBatch:
   """Step index -> one augmented batch for this process (picklable for grain's worker processes)."""
 
-  def __init__(self, sequences, index, order, *, batch_size, window, max_shift, rotate, bias_noise,
-               gravity_tilt_noise, process_index, process_count, steps, seed):
+  def __init__(
+    self,
+    sequences,
+    index,
+    order,
+    *,
+    batch_size,
+    window,
+    max_shift,
+    rotate,
+    bias_noise,
+    gravity_tilt_noise,
+    process_index,
+    process_count,
+    steps,
+    seed,
+  ):
     self.arrays = WindowGather.of(sequences)
     self.index = index
     self.order = order
@@ -99,16 +125,28 @@ class _TrainBatch:
       # a quarter of it in rad/s.
       acc_bias = draw(lambda size: rng.uniform(-self.bias_noise, self.bias_noise, size=size), 1, 3)
       gyro_bias = _GYRO_PER_ACC_BIAS * draw(
-          lambda size: rng.uniform(-self.bias_noise, self.bias_noise, size=size), 1, 3)
+        lambda size: rng.uniform(-self.bias_noise, self.bias_noise, size=size), 1, 3
+      )
       features = features + np.concatenate([gyro_bias, acc_bias], axis=2).astype(np.float32)
     return {"features": np.ascontiguousarray(features, np.float32), "targets": targets}
 
 
-def train_dataset(sequences: Sequence[PreparedSequence], *, batch_size: int, seed: int,
-                  window: int = WINDOW, stride: int = STRIDE, max_shift: int = 5, rotate: bool = True,
-                  bias_noise: float = 0.0, gravity_tilt_noise: float = 0.0, process_index: int = 0,
-                  process_count: int = 1, num_epochs: int | None = None,
-                  worker_count: int = 0) -> grain.IterDataset:
+def train_dataset(
+  sequences: Sequence[PreparedSequence],
+  *,
+  batch_size: int,
+  seed: int,
+  window: int = WINDOW,
+  stride: int = STRIDE,
+  max_shift: int = 5,
+  rotate: bool = True,
+  bias_noise: float = 0.0,
+  gravity_tilt_noise: float = 0.0,
+  process_index: int = 0,
+  process_count: int = 1,
+  num_epochs: int | None = None,
+  worker_count: int = 0,
+) -> grain.IterDataset:
   """Shuffled, augmented training batches for this process (see the module docstring).
 
   Args:
@@ -133,17 +171,32 @@ def train_dataset(sequences: Sequence[PreparedSequence], *, batch_size: int, see
   if not 0 <= process_index < process_count:
     raise ValueError(f"process_index {process_index} outside [0, {process_count})")
   index = _window_index(sequences, window, stride)
-  steps = steps_per_epoch(sequences, batch_size=batch_size, window=window, stride=stride,
-                          process_count=process_count)
+  steps = steps_per_epoch(
+    sequences, batch_size=batch_size, window=window, stride=stride, process_count=process_count
+  )
   if steps == 0:
     raise ValueError(f"{len(index)} windows cannot fill one step of {process_count} x {batch_size}")
   order = grain.MapDataset.range(len(index)).shuffle(seed=seed).repeat(num_epochs)
-  make = _TrainBatch(sequences, index, order, batch_size=batch_size, window=window,
-                     max_shift=max_shift, rotate=rotate, bias_noise=bias_noise,
-                     gravity_tilt_noise=gravity_tilt_noise, process_index=process_index,
-                     process_count=process_count, steps=steps, seed=seed)
-  step_ids = (grain.MapDataset.range(steps).repeat(None) if num_epochs is None
-              else grain.MapDataset.range(steps * num_epochs))
+  make = _TrainBatch(
+    sequences,
+    index,
+    order,
+    batch_size=batch_size,
+    window=window,
+    max_shift=max_shift,
+    rotate=rotate,
+    bias_noise=bias_noise,
+    gravity_tilt_noise=gravity_tilt_noise,
+    process_index=process_index,
+    process_count=process_count,
+    steps=steps,
+    seed=seed,
+  )
+  step_ids = (
+    grain.MapDataset.range(steps).repeat(None)
+    if num_epochs is None
+    else grain.MapDataset.range(steps * num_epochs)
+  )
   # map_with_index sees the global step number, which is all a batch depends on.
   it = step_ids.map_with_index(make).to_iter_dataset()
   if worker_count > 0:
@@ -151,8 +204,13 @@ def train_dataset(sequences: Sequence[PreparedSequence], *, batch_size: int, see
   return it
 
 
-def eval_batches(sequences: Sequence[PreparedSequence], *, batch_size: int, window: int = WINDOW,
-                 stride: int = STRIDE) -> Iterator[dict[str, np.ndarray]]:
+def eval_batches(
+  sequences: Sequence[PreparedSequence],
+  *,
+  batch_size: int,
+  window: int = WINDOW,
+  stride: int = STRIDE,
+) -> Iterator[dict[str, np.ndarray]]:
   """Every window of every sequence in order, no augmentation, fixed shapes.
 
   Yields dicts {"features": (B, window, 6) float32, "targets": (B, 2) float32 m/s,
@@ -162,7 +220,7 @@ def eval_batches(sequences: Sequence[PreparedSequence], *, batch_size: int, wind
   index = _window_index(sequences, window, stride)
   arrays = WindowGather.of(sequences)
   for first in range(0, len(index), batch_size):
-    rows = index[first:first + batch_size]
+    rows = index[first : first + batch_size]
     n = len(rows)
     features = np.zeros((batch_size, window, 6), np.float32)
     targets = np.zeros((batch_size, 2), np.float32)
@@ -170,5 +228,10 @@ def eval_batches(sequences: Sequence[PreparedSequence], *, batch_size: int, wind
     targets[:n] = arrays.targets(rows[:, 0], rows[:, 1], window)
     pad = np.zeros((batch_size - n, 2), np.int64)
     rows = np.concatenate([rows, pad])
-    yield {"features": features, "targets": targets, "mask": np.arange(batch_size) < n,
-           "sequence": rows[:, 0].astype(np.int32), "start": rows[:, 1].astype(np.int32)}
+    yield {
+      "features": features,
+      "targets": targets,
+      "mask": np.arange(batch_size) < n,
+      "sequence": rows[:, 0].astype(np.int32),
+      "start": rows[:, 1].astype(np.int32),
+    }

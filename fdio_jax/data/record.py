@@ -10,7 +10,8 @@ from __future__ import annotations
 
 import dataclasses
 import os
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
@@ -55,7 +56,9 @@ def check_times(path: str | os.PathLike, field: str, t: np.ndarray) -> None:
     raise DataError(path, field, f"duplicated timestamp at row {i} (t={t[i]!r})")
   if (dt < 0).any():
     i = int(np.nonzero(dt < 0)[0][0]) + 1
-    raise DataError(path, field, f"timestamps not increasing at row {i} ({t[i - 1]!r} then {t[i]!r})")
+    raise DataError(
+      path, field, f"timestamps not increasing at row {i} ({t[i - 1]!r} then {t[i]!r})"
+    )
 
 
 def check_quaternions(path: str | os.PathLike, field: str, q: np.ndarray) -> np.ndarray:
@@ -65,8 +68,11 @@ def check_quaternions(path: str | os.PathLike, field: str, q: np.ndarray) -> np.
   bad = np.abs(norm - 1.0) > QUAT_NORM_TOL
   if bad.any():
     i = int(np.nonzero(bad)[0][0])
-    raise DataError(path, field, f"{int(bad.sum())} quaternions far from unit norm "
-                    f"(first at row {i}: |q| = {norm[i]:.3f})")
+    raise DataError(
+      path,
+      field,
+      f"{int(bad.sum())} quaternions far from unit norm (first at row {i}: |q| = {norm[i]:.3f})",
+    )
   return q / norm[:, None]
 
 
@@ -120,12 +126,21 @@ class SequenceRecord:
       raise DataError(src, "t", f"expected shape (N,), got {t.shape}")
     n = len(t)
     if n < MIN_SAMPLES:
-      raise DataError(src, "t", f"{n} samples ({n / RATE_HZ:.2f} s at 200 Hz) is shorter than one "
-                      f"window ({MIN_SAMPLES} samples needed)")
+      raise DataError(
+        src,
+        "t",
+        f"{n} samples ({n / RATE_HZ:.2f} s at 200 Hz) is shorter than one "
+        f"window ({MIN_SAMPLES} samples needed)",
+      )
     check_times(src, "t", t)
     fields = {"t": t}
-    for field, width in (("gyro", 3), ("acc", 3), ("orientation", 4),
-                         ("gt_position", 3), ("gt_orientation", 4)):
+    for field, width in (
+      ("gyro", 3),
+      ("acc", 3),
+      ("orientation", 4),
+      ("gt_position", 3),
+      ("gt_orientation", 4),
+    ):
       value = getattr(self, field)
       if value is None:
         if field in ("gyro", "acc", "orientation"):
@@ -146,9 +161,15 @@ class SequenceRecord:
     return len(self.t)
 
 
-def resample(path: str | os.PathLike, t: np.ndarray, vectors: Mapping[str, np.ndarray],
-             quaternions: Mapping[str, np.ndarray], *, rate: float = RATE_HZ,
-             max_gap: float = MAX_GAP_S) -> tuple[np.ndarray, dict[str, np.ndarray], dict]:
+def resample(
+  path: str | os.PathLike,
+  t: np.ndarray,
+  vectors: Mapping[str, np.ndarray],
+  quaternions: Mapping[str, np.ndarray],
+  *,
+  rate: float = RATE_HZ,
+  max_gap: float = MAX_GAP_S,
+) -> tuple[np.ndarray, dict[str, np.ndarray], dict]:
   """Resample one sequence onto a uniform grid: vectors linearly, quaternions by slerp.
 
   Args:
@@ -169,8 +190,11 @@ def resample(path: str | os.PathLike, t: np.ndarray, vectors: Mapping[str, np.nd
   step = float(np.median(dt))
   if dt.max() > max_gap:
     i = int(np.argmax(dt))
-    raise DataError(path, "time", f"gap of {dt[i]:.3f} s after row {i} (t={t[i]!r}); gaps over "
-                    f"{max_gap} s are refused")
+    raise DataError(
+      path,
+      "time",
+      f"gap of {dt[i]:.3f} s after row {i} (t={t[i]!r}); gaps over {max_gap} s are refused",
+    )
   info = {"source_rate_hz": 1.0 / step, "gaps_interpolated": int((dt > 1.5 * step).sum())}
   # Round the sample count so a 200 Hz source maps onto itself without losing its last sample.
   n = int(np.floor((t[-1] - t[0]) * rate + 1e-6)) + 1

@@ -99,8 +99,14 @@ class Walk:
     """Torso position (N, 3) m (bounce at the step frequency, sway at the stride) and yaw rotation."""
     phi, a = self.gait(t)
     psi = self._heading(t) + 0.04 * a * np.sin(phi / 2)
-    local = np.stack([0.015 * a * np.sin(phi), 0.02 * a * np.sin(phi / 2),
-                      1.3 + 0.025 * a * np.cos(phi) + 0.005 * a * np.cos(2 * phi)], axis=1)
+    local = np.stack(
+      [
+        0.015 * a * np.sin(phi),
+        0.02 * a * np.sin(phi / 2),
+        1.3 + 0.025 * a * np.cos(phi) + 0.005 * a * np.cos(2 * phi),
+      ],
+      axis=1,
+    )
     base = np.stack([self._x(t) + self.origin[0], self._y(t) + self.origin[1], np.zeros_like(t)], 1)
     return base + yaw_rotation(self._heading(t)).apply(local), yaw_rotation(psi)
 
@@ -110,8 +116,9 @@ class Walk:
     phi, a = self.gait(t)
     # Screen facing forward, device y up: body z -> world -x_heading, body y -> +z.
     mount = Rotation.from_euler("xz", [90, -90], degrees=True)
-    wobble = Rotation.from_euler("yx", np.stack([0.03 * a * np.sin(phi), 0.02 * a * np.sin(phi / 2)],
-                                                1))
+    wobble = Rotation.from_euler(
+      "yx", np.stack([0.03 * a * np.sin(phi), 0.02 * a * np.sin(phi / 2)], 1)
+    )
     return p + yaw.apply([0.12, 0.0, 0.15]), yaw * wobble * mount
 
   def _mode_pose(self, mode: str, t) -> tuple[np.ndarray, Rotation]:
@@ -119,30 +126,52 @@ class Walk:
     phi, a = self.gait(t)
     z = np.zeros_like(t)
     if mode == "swing":  # arm pendulum at the stride frequency, elbow/wrist at harmonics
-      th = a * (0.45 * np.sin(phi / 2) + 0.08 * np.sin(phi + 0.3) + 0.05 * np.sin(1.5 * phi)
-                + 0.04 * np.sin(2 * phi + 1.0))
+      th = a * (
+        0.45 * np.sin(phi / 2)
+        + 0.08 * np.sin(phi + 0.3)
+        + 0.05 * np.sin(1.5 * phi)
+        + 0.04 * np.sin(2 * phi + 1.0)
+      )
       off = np.stack([0.65 * np.sin(th), z - 0.25, 0.35 - 0.65 * np.cos(th)], 1)
       rot = Rotation.from_euler("y", th[:, None]) * Rotation.from_euler("x", [90], degrees=True)
     elif mode == "pocket":  # rides the thigh
-      th = a * (0.35 * np.sin(phi / 2) + 0.12 * np.sin(phi + 0.5) + 0.06 * np.sin(1.5 * phi)
-                + 0.05 * np.sin(2 * phi))
+      th = a * (
+        0.35 * np.sin(phi / 2)
+        + 0.12 * np.sin(phi + 0.5)
+        + 0.06 * np.sin(1.5 * phi)
+        + 0.05 * np.sin(2 * phi)
+      )
       off = np.stack([0.25 * np.sin(th), z - 0.15, -0.35 - 0.25 * np.cos(th)], 1)
-      rot = Rotation.from_euler("y", th[:, None]) * Rotation.from_euler("yz", [90, 90], degrees=True)
+      rot = Rotation.from_euler("y", th[:, None]) * Rotation.from_euler(
+        "yz", [90, 90], degrees=True
+      )
     elif mode == "bag":  # hangs from the shoulder, swinging and knocked at each step
       th = a * (0.15 * np.sin(phi / 2 + 1.0) + 0.06 * np.sin(2 * phi) + 0.03 * np.sin(3 * phi))
-      off = np.stack([0.05 + 0.02 * a * np.sin(phi), 0.3 * np.cos(th) - 0.3 - 0.25 + z,
-                      -0.2 + 0.3 * np.sin(th) * 0.3], 1)
-      rot = Rotation.from_euler("x", th[:, None]) * Rotation.from_euler("zx", [30, 80], degrees=True)
+      off = np.stack(
+        [
+          0.05 + 0.02 * a * np.sin(phi),
+          0.3 * np.cos(th) - 0.3 - 0.25 + z,
+          -0.2 + 0.3 * np.sin(th) * 0.3,
+        ],
+        1,
+      )
+      rot = Rotation.from_euler("x", th[:, None]) * Rotation.from_euler(
+        "zx", [30, 80], degrees=True
+      )
     elif mode == "front":  # held in front, screen up and tilted towards the face
       jitter = a * (0.03 * np.sin(phi) + 0.015 * np.sin(2 * phi + 0.4) + 0.01 * np.sin(3 * phi))
       off = np.stack([0.3 + 0.01 * a * np.sin(phi), z, -0.15 + 0.01 * a * np.cos(2 * phi)], 1)
-      rot = (Rotation.from_euler("xy", np.stack([jitter, -0.6 + jitter], 1))
-             * Rotation.from_euler("z", [-90], degrees=True))
+      rot = Rotation.from_euler("xy", np.stack([jitter, -0.6 + jitter], 1)) * Rotation.from_euler(
+        "z", [-90], degrees=True
+      )
     elif mode == "calling":  # at the ear
       jitter = a * (0.02 * np.sin(phi) + 0.015 * np.sin(2 * phi) + 0.01 * np.sin(3 * phi + 1))
-      off = np.stack([0.05 + 0.005 * np.sin(2 * phi), z - 0.12, 0.25 + 0.01 * a * np.cos(2 * phi)], 1)
-      rot = (Rotation.from_euler("yz", np.stack([jitter, jitter], 1))
-             * Rotation.from_euler("xz", [80, 180], degrees=True))
+      off = np.stack(
+        [0.05 + 0.005 * np.sin(2 * phi), z - 0.12, 0.25 + 0.01 * a * np.cos(2 * phi)], 1
+      )
+      rot = Rotation.from_euler("yz", np.stack([jitter, jitter], 1)) * Rotation.from_euler(
+        "xz", [80, 180], degrees=True
+      )
     else:
       raise ValueError(f"unknown mode {mode!r}")
     return off, rot
@@ -202,8 +231,14 @@ def _yaw_drift(rng: np.random.Generator, t: np.ndarray) -> np.ndarray:
   return rate * (t - t[0]) + np.radians(0.02) * (wander - wander[0])
 
 
-def _write_sequence(folder: pathlib.Path, rng: np.random.Generator, t: np.ndarray, kin: dict,
-                    torso: np.ndarray, info_extra: dict) -> None:
+def _write_sequence(
+  folder: pathlib.Path,
+  rng: np.random.Generator,
+  t: np.ndarray,
+  kin: dict,
+  torso: np.ndarray,
+  info_extra: dict,
+) -> None:
   """One device of one walk in RoNIN's layout, noise and calibration drawn from rng."""
   n = len(t)
   gyro_bias = rng.normal(0.0, 0.003, 3)
@@ -213,24 +248,40 @@ def _write_sequence(folder: pathlib.Path, rng: np.random.Generator, t: np.ndarra
   # Stored raw so that RoNIN's calibration, scale * (acce - bias), recovers the specific force.
   acce = (kin["acc"] + rng.normal(0.0, ACC_NOISE, (n, 3))) / acc_scale + acc_bias
   yaw0 = rng.uniform(-np.pi, np.pi)
-  game_rv = as_wxyz(yaw_rotation(yaw0 + _yaw_drift(rng, t)) * Rotation.from_quat(kin["orientation"],
-                                                                        scalar_first=True))
+  game_rv = as_wxyz(
+    yaw_rotation(yaw0 + _yaw_drift(rng, t))
+    * Rotation.from_quat(kin["orientation"], scalar_first=True)
+  )
   folder.mkdir(parents=True)
   with h5py.File(folder / "data.hdf5", "w", track_times=False) as f:
-    for key, value in (("synced/time", t), ("synced/gyro", gyro),
-                       ("synced/gyro_uncalib", gyro + gyro_bias), ("synced/acce", acce),
-                       ("synced/game_rv", game_rv), ("pose/tango_pos", kin["position"]),
-                       ("pose/tango_ori", kin["orientation"]), ("pose/torso_pos", torso)):
+    for key, value in (
+      ("synced/time", t),
+      ("synced/gyro", gyro),
+      ("synced/gyro_uncalib", gyro + gyro_bias),
+      ("synced/acce", acce),
+      ("synced/game_rv", game_rv),
+      ("pose/tango_pos", kin["position"]),
+      ("pose/tango_ori", kin["orientation"]),
+      ("pose/torso_pos", torso),
+    ):
       f.create_dataset(key, data=value, track_times=False)
-  info = {"imu_init_gyro_bias": gyro_bias.tolist(), "imu_acce_bias": acc_bias.tolist(),
-          "imu_acce_scale": acc_scale.tolist(), "start_calibration": [1.0, 0.0, 0.0, 0.0],
-          "start_frame": 0, "grv_ori_error": 0.0, "ekf_ori_error": 0.0,
-          "gyro_integration_error": 0.0, **info_extra}
+  info = {
+    "imu_init_gyro_bias": gyro_bias.tolist(),
+    "imu_acce_bias": acc_bias.tolist(),
+    "imu_acce_scale": acc_scale.tolist(),
+    "start_calibration": [1.0, 0.0, 0.0, 0.0],
+    "start_frame": 0,
+    "grv_ori_error": 0.0,
+    "ekf_ori_error": 0.0,
+    "gyro_integration_error": 0.0,
+    **info_extra,
+  }
   (folder / "info.json").write_text(json.dumps(info, indent=1, sort_keys=True) + "\n")
 
 
-def simulate(out: str | os.PathLike, *, sequences: int = 10, minutes: float = 2.0,
-             seed: int = 0) -> pathlib.Path:
+def simulate(
+  out: str | os.PathLike, *, sequences: int = 10, minutes: float = 2.0, seed: int = 0
+) -> pathlib.Path:
   """Write `sequences` walks of `minutes` each, two devices per walk, into the folder out.
 
   Args:
@@ -259,25 +310,40 @@ def simulate(out: str | os.PathLike, *, sequences: int = 10, minutes: float = 2.
     walk = Walk(rng, t[-1])
     torso = walk.torso(t)[0]
     name = f"walk{i:03d}"
-    _write_sequence(out / f"{name}_fd", rng, t, kinematics(walk.fd, t), torso,
-                    {"device": "fd", "walk": name})
-    _write_sequence(out / f"{name}_md", rng, t, kinematics(walk.md, t), torso,
-                    {"device": "md", "walk": name,
-                     "mode_schedule": [[round(s, 3), m] for s, m in walk.md_schedule]})
+    _write_sequence(
+      out / f"{name}_fd", rng, t, kinematics(walk.fd, t), torso, {"device": "fd", "walk": name}
+    )
+    _write_sequence(
+      out / f"{name}_md",
+      rng,
+      t,
+      kinematics(walk.md, t),
+      torso,
+      {
+        "device": "md",
+        "walk": name,
+        "mode_schedule": [[round(s, 3), m] for s, m in walk.md_schedule],
+      },
+    )
   order = root_rng.permutation(sequences)
   n_val = n_test = max(1, int(round(sequences / 10)))
-  parts = {"test": order[:n_test], "val": order[n_test:n_test + n_val],
-           "train": order[n_test + n_val:]}
+  parts = {
+    "test": order[:n_test],
+    "val": order[n_test : n_test + n_val],
+    "train": order[n_test + n_val :],
+  }
   for split, walks in parts.items():
     lines = [f"walk{w:03d}_{d}" for w in sorted(walks) for d in ("fd", "md")]
     synthetic_split_list(out, split).write_text("\n".join(lines) + "\n")
-  (out / "synthetic.json").write_text(json.dumps(
-      {"sequences": sequences, "minutes": minutes, "seed": seed}, sort_keys=True) + "\n")
+  (out / "synthetic.json").write_text(
+    json.dumps({"sequences": sequences, "minutes": minutes, "seed": seed}, sort_keys=True) + "\n"
+  )
   return out
 
 
-def ensure_synthetic(root: str | os.PathLike, *, sequences: int = 10, minutes: float = 2.0,
-                     seed: int = 0) -> pathlib.Path:
+def ensure_synthetic(
+  root: str | os.PathLike, *, sequences: int = 10, minutes: float = 2.0, seed: int = 0
+) -> pathlib.Path:
   """Generate the synthetic dataset at root unless it is already there with these arguments.
 
   Written into a temporary sibling folder and renamed, so an interrupted run leaves no half

@@ -9,7 +9,7 @@ so s + window must be a valid index: starts run 0, stride, ... up to N - 1 - win
 from __future__ import annotations
 
 import dataclasses
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -82,7 +82,9 @@ def prepare(record: SequenceRecord, *, orientation: str = "device") -> PreparedS
   """
   path = record.meta.get("path", record.name)
   if record.gt_position is None:
-    raise DataError(path, "gt_position", "missing: the sequence has no ground truth to make targets from")
+    raise DataError(
+      path, "gt_position", "missing: the sequence has no ground truth to make targets from"
+    )
   fmt = record.meta.get("format", "unknown")
   check_orientation_source(fmt, orientation)
   reference_xy = record.gt_position[:, :2].copy()
@@ -95,12 +97,20 @@ def prepare(record: SequenceRecord, *, orientation: str = "device") -> PreparedS
       imu_truth = imu_truth * marker
   if orientation == "reference":
     if imu_truth is None:
-      raise DataError(path, "gt_orientation", "missing: data.orientation='reference' needs the "
-                      "ground-truth orientation of the IMU")
+      raise DataError(
+        path,
+        "gt_orientation",
+        "missing: data.orientation='reference' needs the ground-truth orientation of the IMU",
+      )
     return PreparedSequence(
-        name=record.name, t=record.t, features=frames.world_features(record, imu_truth),
-        reference_position=reference_xy, frame_position=reference_xy, start_yaw=0.0,
-        orientation_source=orientation)
+      name=record.name,
+      t=record.t,
+      features=frames.world_features(record, imu_truth),
+      reference_position=reference_xy,
+      frame_position=reference_xy,
+      start_yaw=0.0,
+      orientation_source=orientation,
+    )
   device = rotations(record.orientation)
   frame_xy, residual = None, None
   if vicon:
@@ -108,9 +118,15 @@ def prepare(record: SequenceRecord, *, orientation: str = "device") -> PreparedS
     frame_xy, residual = alignment.position_xy, alignment.residual_deg
   yaw0 = 0.0 if imu_truth is None else frames.start_yaw(device, imu_truth, record.t)
   return PreparedSequence(
-      name=record.name, t=record.t, features=frames.world_features(record, device),
-      reference_position=reference_xy, frame_position=frame_xy, start_yaw=yaw0,
-      orientation_source=orientation, alignment_residual=residual)
+    name=record.name,
+    t=record.t,
+    features=frames.world_features(record, device),
+    reference_position=reference_xy,
+    frame_position=frame_xy,
+    start_yaw=yaw0,
+    orientation_source=orientation,
+    alignment_residual=residual,
+  )
 
 
 def window_starts(num_samples: int, *, window: int = WINDOW, stride: int = STRIDE) -> np.ndarray:
@@ -127,8 +143,9 @@ def window_index(starts: Sequence[np.ndarray]) -> np.ndarray:
   return np.concatenate(rows).astype(np.int64) if rows else np.zeros((0, 2), np.int64)
 
 
-def mean_velocity(position: np.ndarray, t: np.ndarray, first: np.ndarray,
-                  last: np.ndarray) -> np.ndarray:
+def mean_velocity(
+  position: np.ndarray, t: np.ndarray, first: np.ndarray, last: np.ndarray
+) -> np.ndarray:
   """(W, 2) float32 m/s: (position[last] - position[first]) / (t[last] - t[first]), row by row.
 
   position (N, 2) m and t (N,) s of one track; first, last (W,) int indices into them. The target
@@ -138,8 +155,13 @@ def mean_velocity(position: np.ndarray, t: np.ndarray, first: np.ndarray,
   return ((position[last] - position[first]) / dt[:, None]).astype(np.float32)
 
 
-def window_targets(seq: PreparedSequence, starts: np.ndarray, *, window: int = WINDOW,
-                   track: np.ndarray | None = None) -> np.ndarray:
+def window_targets(
+  seq: PreparedSequence,
+  starts: np.ndarray,
+  *,
+  window: int = WINDOW,
+  track: np.ndarray | None = None,
+) -> np.ndarray:
   """(W, 2) float32 m/s: (pos[s + window] - pos[s]) / (t[s + window] - t[s]) for each start s.
 
   pos is `track` (N, 2) m, by default the training targets' track `seq.position`.
@@ -148,8 +170,9 @@ def window_targets(seq: PreparedSequence, starts: np.ndarray, *, window: int = W
   pos = seq.position if track is None else track
   end = starts + window
   if len(starts) and (starts.min() < 0 or end.max() >= len(seq.t)):
-    raise ValueError(f"starts must lie in [0, {len(seq.t) - 1 - window}], got "
-                     f"[{starts.min()}, {starts.max()}]")
+    raise ValueError(
+      f"starts must lie in [0, {len(seq.t) - 1 - window}], got [{starts.min()}, {starts.max()}]"
+    )
   return mean_velocity(pos, seq.t, starts, end)
 
 
@@ -172,13 +195,15 @@ class WindowGather:
   length: np.ndarray
 
   @classmethod
-  def of(cls, sequences: Sequence[PreparedSequence]) -> "WindowGather":
+  def of(cls, sequences: Sequence[PreparedSequence]) -> WindowGather:
     length = np.array([len(s.t) for s in sequences], np.int64)
-    return cls(features=np.concatenate([s.features for s in sequences]).astype(np.float32),
-               position=np.concatenate([s.position for s in sequences]).astype(np.float64),
-               t=np.concatenate([s.t for s in sequences]).astype(np.float64),
-               offset=np.concatenate([[0], np.cumsum(length)[:-1]]).astype(np.int64),
-               length=length)
+    return cls(
+      features=np.concatenate([s.features for s in sequences]).astype(np.float32),
+      position=np.concatenate([s.position for s in sequences]).astype(np.float64),
+      t=np.concatenate([s.t for s in sequences]).astype(np.float64),
+      offset=np.concatenate([[0], np.cumsum(length)[:-1]]).astype(np.int64),
+      length=length,
+    )
 
   def window_features(self, seq: np.ndarray, start: np.ndarray, window: int = WINDOW) -> np.ndarray:
     """(B, window, 6) float32 features of the windows (seq[i], start[i]), (B,) int arrays each."""

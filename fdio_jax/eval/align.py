@@ -47,8 +47,9 @@ def align_start(est: Track, reference: Track, start_yaw: Yaw) -> Track:
 
 
 @typed
-def align_rigid(est: Track, reference: Track, mask: SampleMask | None = None
-                ) -> tuple[Track, Scalar]:
+def align_rigid(
+  est: Track, reference: Track, mask: SampleMask | None = None
+) -> tuple[Track, Scalar]:
   """The "rigid" alignment: the rotation about z and translation that best fit est to reference.
 
   Args:

@@ -19,19 +19,29 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from fdio_jax.data.record import STRIDE, WINDOW
 from fdio_jax.array_types import (
-    AnyArray, BatchCounts, BatchTimestamps, BatchTracks, BatchWindowVelocities, BatchYaws, Float,
-    Int, Shaped, typed)
+  AnyArray,
+  BatchCounts,
+  BatchTimestamps,
+  BatchTracks,
+  BatchWindowVelocities,
+  BatchYaws,
+  Float,
+  Int,
+  Shaped,
+  typed,
+)
 from fdio_jax.choices import DEFAULT_METHOD, DEFAULT_PLACEMENT, Method, Placement
+from fdio_jax.data.record import STRIDE, WINDOW
 from fdio_jax.eval.align import align_frame, align_rigid, align_start
 from fdio_jax.eval.integrate import positions_batch, window_tables_batch
 from fdio_jax.eval.metrics import metrics_from_columns
 
 
 @typed
-def pad_batch(arrays: Sequence[Shaped[AnyArray, "_ ..."]], multiple: int = 1
-              ) -> tuple[Shaped[np.ndarray, "batch _ ..."], Int[np.ndarray, "batch"]]:
+def pad_batch(
+  arrays: Sequence[Shaped[AnyArray, "_ ..."]], multiple: int = 1
+) -> tuple[Shaped[np.ndarray, "batch _ ..."], Int[np.ndarray, batch]]:
   """Stacks arrays of different lengths along a new first axis, padding with each one's last row.
 
   Args:
@@ -44,10 +54,13 @@ def pad_batch(arrays: Sequence[Shaped[AnyArray, "_ ..."]], multiple: int = 1
   """
   lengths = np.array([len(a) for a in arrays], np.int32)
   if len(arrays) == 0 or lengths.min() < 1:
-    raise ValueError(f"pad_batch needs at least one non-empty array, got lengths {lengths.tolist()}")
+    raise ValueError(
+      f"pad_batch needs at least one non-empty array, got lengths {lengths.tolist()}"
+    )
   size = int(-(-lengths.max() // multiple) * multiple)
-  out = np.stack([
-      np.concatenate([a, np.repeat(a[-1:], size - len(a), axis=0)]) for a in map(np.asarray, arrays)])
+  out = np.stack(
+    [np.concatenate([a, np.repeat(a[-1:], size - len(a), axis=0)]) for a in map(np.asarray, arrays)]
+  )
   return out, lengths
 
 
@@ -73,41 +86,50 @@ def _aligned(est, reference, frame, start_yaw, num_samples):
   fit's angle (rad)."""
   mask = jnp.arange(est.shape[0]) < num_samples
   rigid, rigid_yaw = align_rigid(est, reference, mask)
-  return {"start": align_start(est, reference, start_yaw), "rigid": rigid,
-          "frame": align_frame(est, frame)}, rigid_yaw
+  return {
+    "start": align_start(est, reference, start_yaw),
+    "rigid": rigid,
+    "frame": align_frame(est, frame),
+  }, rigid_yaw
 
 
 @functools.partial(jax.jit, static_argnames=("offset", "stride", "placement", "rte_delta"))
-def _positions_and_metrics(tables, t, reference, frame, start_yaw, num_samples, *, offset, stride,
-                           placement, rte_delta):
+def _positions_and_metrics(
+  tables, t, reference, frame, start_yaw, num_samples, *, offset, stride, placement, rte_delta
+):
   est = positions_batch(tables, t, offset=offset, stride=stride, placement=placement)
   reference, frame = reference.astype(est.dtype), frame.astype(est.dtype)
-  aligned, rigid_yaw = jax.vmap(_aligned)(est, reference, frame, start_yaw.astype(est.dtype),
-                                          num_samples)
+  aligned, rigid_yaw = jax.vmap(_aligned)(
+    est, reference, frame, start_yaw.astype(est.dtype), num_samples
+  )
   one = jax.vmap(functools.partial(metrics_from_columns, rte_delta=rte_delta))
-  metrics = {name: one(e[..., 0], e[..., 1], g[..., 0], g[..., 1], num_samples)
-             for name, e, g in (("start", aligned["start"], reference),
-                                ("rigid", aligned["rigid"], reference),
-                                ("frame", aligned["frame"], frame))}
+  metrics = {
+    name: one(e[..., 0], e[..., 1], g[..., 0], g[..., 1], num_samples)
+    for name, e, g in (
+      ("start", aligned["start"], reference),
+      ("rigid", aligned["rigid"], reference),
+      ("frame", aligned["frame"], frame),
+    )
+  }
   return aligned, metrics, rigid_yaw
 
 
 @typed
 def evaluate_batch(
-    vel: BatchWindowVelocities,
-    t: BatchTimestamps,
-    num_windows: BatchCounts,
-    reference: BatchTracks,
-    num_samples: BatchCounts,
-    *,
-    frame: BatchTracks | None = None,
-    start_yaw: BatchYaws | None = None,
-    stride: int = STRIDE,
-    window: int = WINDOW,
-    placement: Placement = DEFAULT_PLACEMENT,
-    method: Method = DEFAULT_METHOD,
-    rte_delta: int = 12000,
-) -> tuple[dict[str, BatchTracks], dict[str, dict[str, Float[AnyArray, "batch"]]], BatchYaws]:
+  vel: BatchWindowVelocities,
+  t: BatchTimestamps,
+  num_windows: BatchCounts,
+  reference: BatchTracks,
+  num_samples: BatchCounts,
+  *,
+  frame: BatchTracks | None = None,
+  start_yaw: BatchYaws | None = None,
+  stride: int = STRIDE,
+  window: int = WINDOW,
+  placement: Placement = DEFAULT_PLACEMENT,
+  method: Method = DEFAULT_METHOD,
+  rte_delta: int = 12000,
+) -> tuple[dict[str, BatchTracks], dict[str, dict[str, Float[AnyArray, batch]]], BatchYaws]:
   """Reconstructs every trajectory of a padded batch, aligns it every way and scores it.
 
   Two jitted calls: the per-window tables (`window_tables_batch`), then one fused pass over the
@@ -132,8 +154,18 @@ def evaluate_batch(
   frame = reference if frame is None else frame
   start_yaw = jnp.zeros(reference.shape[:1]) if start_yaw is None else start_yaw
   origin = jnp.zeros(reference.shape[:1] + (2,), reference.dtype)
-  tables, offset = window_tables_batch(vel, t, origin, num_windows, stride=stride,
-                                       window=window, placement=placement, method=method)
-  return _positions_and_metrics(tables, t, reference, frame, start_yaw, num_samples,
-                                offset=offset, stride=stride, placement=placement,
-                                rte_delta=rte_delta)
+  tables, offset = window_tables_batch(
+    vel, t, origin, num_windows, stride=stride, window=window, placement=placement, method=method
+  )
+  return _positions_and_metrics(
+    tables,
+    t,
+    reference,
+    frame,
+    start_yaw,
+    num_samples,
+    offset=offset,
+    stride=stride,
+    placement=placement,
+    rte_delta=rte_delta,
+  )

@@ -9,7 +9,7 @@ as `batch.evaluate_batch` on a few batches of sequences of similar length (`batc
 from __future__ import annotations
 
 import math
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -29,43 +29,45 @@ Forward = Callable[[jax.Array], jax.Array]
 # Per-sequence metrics of each alignment as written to results.json:
 # key -> (key in `trajectory_metrics`, meaning).
 METRIC_FIELDS = {
-    "ate_ronin_m": ("ate_ronin", "ATE, RoNIN convention (RMS over x and y), m"),
-    "rte_ronin_m": ("rte_ronin", "RTE over 1 minute, RoNIN convention and short-sequence rule, m"),
-    "ate_norm_m": ("ate_norm", "ATE, vector-norm convention (evo APE RMSE), m"),
-    "rte_norm_m": ("rte_norm", "RTE over 1 minute, vector-norm convention, m"),
-    "pde": ("pde", "end-point drift / true path length (unitless)"),
+  "ate_ronin_m": ("ate_ronin", "ATE, RoNIN convention (RMS over x and y), m"),
+  "rte_ronin_m": ("rte_ronin", "RTE over 1 minute, RoNIN convention and short-sequence rule, m"),
+  "ate_norm_m": ("ate_norm", "ATE, vector-norm convention (evo APE RMSE), m"),
+  "rte_norm_m": ("rte_norm", "RTE over 1 minute, vector-norm convention, m"),
+  "pde": ("pde", "end-point drift / true path length (unitless)"),
 }
 # Where the person moves faster than this (m/s over the 1 s window), the heading and speed errors
 # are taken: standing still scores nothing there.
 MOVING_SPEED_MPS = 0.3
 # Fields beside METRIC_FIELDS: per alignment (heading) and per sequence (the others).
 EXTRA_FIELDS = {
-    "heading_err_deg": "median |heading error| (deg) of the 1 s displacement over windows where the "
-                       f"true speed exceeds {MOVING_SPEED_MPS} m/s, under the alignment's rotation; "
-                       "an estimate that does not move counts 180",
-    "vel_rmse_mps": "RMS over windows and axes of predicted - true window velocity, m/s, in the "
-                    "features' frame (network only)",
-    "speed_err_mps": "median |predicted speed - true speed| (m/s) over windows where the true speed "
-                     f"exceeds {MOVING_SPEED_MPS} m/s",
+  "heading_err_deg": "median |heading error| (deg) of the 1 s displacement over windows where the "
+  f"true speed exceeds {MOVING_SPEED_MPS} m/s, under the alignment's rotation; "
+  "an estimate that does not move counts 180",
+  "vel_rmse_mps": "RMS over windows and axes of predicted - true window velocity, m/s, in the "
+  "features' frame (network only)",
+  "speed_err_mps": "median |predicted speed - true speed| (m/s) over windows where the true speed "
+  f"exceeds {MOVING_SPEED_MPS} m/s",
 }
 ALIGNMENT_MEANINGS = {
-    "start": "estimate started at the reference's start, rotated once by the orientation-to-"
-             "reference yaw of the first 2 s, never corrected: what a user gets",
-    "rigid": "one rotation about z + translation fitted over the whole sequence (Umeyama), the FDIO "
-             "paper's 'after global alignment'",
-    "frame": "network only: against the ground truth expressed in the orientation estimate's own "
-             "frame (its yaw drift removed); not a trajectory error",
+  "start": "estimate started at the reference's start, rotated once by the orientation-to-"
+  "reference yaw of the first 2 s, never corrected: what a user gets",
+  "rigid": "one rotation about z + translation fitted over the whole sequence (Umeyama), the FDIO "
+  "paper's 'after global alignment'",
+  "frame": "network only: against the ground truth expressed in the orientation estimate's own "
+  "frame (its yaw drift removed); not a trajectory error",
 }
-NO_FRAME_NOTE = ("'frame' is null: this dataset's reader has no ground-truth track in the "
-                 "orientation estimate's own frame (it aligns the orientation to the ground truth "
-                 "at the start only)")
+NO_FRAME_NOTE = (
+  "'frame' is null: this dataset's reader has no ground-truth track in the "
+  "orientation estimate's own frame (it aligns the orientation to the ground truth "
+  "at the start only)"
+)
 ORIENTATION_MEANINGS = {
-    "device": "the phone's own orientation estimate (its yaw drifts against the ground truth)",
-    "reference": "the ground-truth orientation of the IMU device (no drift)",
+  "device": "the phone's own orientation estimate (its yaw drifts against the ground truth)",
+  "reference": "the ground-truth orientation of the IMU device (no drift)",
 }
 BASELINES = {
-    "zero_velocity": "predicts 0 m/s: holds the start position",
-    "mean_velocity": "predicts the mean training-window velocity (features' frame) everywhere",
+  "zero_velocity": "predicts 0 m/s: holds the start position",
+  "mean_velocity": "predicts the mean training-window velocity (features' frame) everywhere",
 }
 
 # Padded lengths are rounded up to these, so that splits of similar size share compilations (the
@@ -76,8 +78,14 @@ _WINDOW_MULTIPLE = 512
 _BUCKETS = 4
 
 
-def predict_windows(forward: Forward, sequences: Sequence, starts: Sequence[np.ndarray], *,
-                    batch_size: int = 1024, window: int = WINDOW) -> list[np.ndarray]:
+def predict_windows(
+  forward: Forward,
+  sequences: Sequence,
+  starts: Sequence[np.ndarray],
+  *,
+  batch_size: int = 1024,
+  window: int = WINDOW,
+) -> list[np.ndarray]:
   """`forward`'s velocity for every window: one (W_i, 2) float32 array (m/s) per sequence.
 
   forward: (batch_size, window, 6) float32 windows -> (batch_size, 2) m/s, e.g.
@@ -89,7 +97,7 @@ def predict_windows(forward: Forward, sequences: Sequence, starts: Sequence[np.n
   windows = WindowGather.of(sequences)
   preds = []
   for lo in range(0, len(index), batch_size):
-    chunk = index[lo:lo + batch_size]
+    chunk = index[lo : lo + batch_size]
     real = len(chunk)
     chunk = np.concatenate([chunk, np.repeat(chunk[-1:], batch_size - real, axis=0)])
     x = windows.window_features(chunk[:, 0], chunk[:, 1], window)
@@ -107,16 +115,24 @@ def _heading_error_deg(pred: np.ndarray, true: np.ndarray, moving: np.ndarray) -
   if not moving.any():
     return None
   p, q = pred[moving], true[moving]
-  angle = np.degrees(np.abs(np.arctan2(p[:, 0] * q[:, 1] - p[:, 1] * q[:, 0],
-                                       np.sum(p * q, axis=1))))
+  angle = np.degrees(
+    np.abs(np.arctan2(p[:, 0] * q[:, 1] - p[:, 1] * q[:, 0], np.sum(p * q, axis=1)))
+  )
   still = np.hypot(p[:, 0], p[:, 1]) < 1e-6
   return float(np.median(np.where(still, 180.0, angle)))
 
 
-def score_velocities(sequences: Sequence, velocities: Sequence[np.ndarray], *, window: int = WINDOW,
-                     stride: int = STRIDE, placement: Placement = DEFAULT_PLACEMENT,
-                     method: Method = DEFAULT_METHOD, rate_hz: float = RATE_HZ,
-                     rte_seconds: float = 60.0) -> tuple[list[dict], dict[str, dict]]:
+def score_velocities(
+  sequences: Sequence,
+  velocities: Sequence[np.ndarray],
+  *,
+  window: int = WINDOW,
+  stride: int = STRIDE,
+  placement: Placement = DEFAULT_PLACEMENT,
+  method: Method = DEFAULT_METHOD,
+  rate_hz: float = RATE_HZ,
+  rte_seconds: float = 60.0,
+) -> tuple[list[dict], dict[str, dict]]:
   """Integrates window velocities and scores them against each sequence's tracks, every alignment.
 
   Args:
@@ -145,16 +161,24 @@ def score_velocities(sequences: Sequence, velocities: Sequence[np.ndarray], *, w
     frame, _ = pad_batch([s.position for s in seqs], multiple=_SAMPLE_MULTIPLE)
     vel, num_windows = pad_batch([velocities[b] for b in group], multiple=_WINDOW_MULTIPLE)
     est_g, metrics_g, yaw_g = evaluate_batch(
-        jnp.asarray(vel, jnp.float32), jnp.asarray(t, jnp.float32), jnp.asarray(num_windows),
-        jnp.asarray(ref, jnp.float32), jnp.asarray(n_samples),
-        frame=jnp.asarray(frame, jnp.float32),
-        start_yaw=jnp.asarray([s.start_yaw for s in seqs], jnp.float32), stride=stride,
-        window=window, placement=placement, method=method, rte_delta=rte_delta)
+      jnp.asarray(vel, jnp.float32),
+      jnp.asarray(t, jnp.float32),
+      jnp.asarray(num_windows),
+      jnp.asarray(ref, jnp.float32),
+      jnp.asarray(n_samples),
+      frame=jnp.asarray(frame, jnp.float32),
+      start_yaw=jnp.asarray([s.start_yaw for s in seqs], jnp.float32),
+      stride=stride,
+      window=window,
+      placement=placement,
+      method=method,
+      rte_delta=rte_delta,
+    )
     est_g = {k: np.asarray(v) for k, v in est_g.items()}
     rigid_yaw[group] = np.asarray(yaw_g)
     for j, b in enumerate(group):
       num_samples[b] = n_samples[j]
-      est[b] = {k: v[j, :n_samples[j]] for k, v in est_g.items()}
+      est[b] = {k: v[j, : n_samples[j]] for k, v in est_g.items()}
     for name, values in metrics_g.items():
       for key, value in values.items():
         metrics.setdefault(name, {}).setdefault(key, np.zeros(len(sequences)))[group] = value
@@ -162,34 +186,44 @@ def score_velocities(sequences: Sequence, velocities: Sequence[np.ndarray], *, w
   rows, trajectories = [], {}
   for b, seq in enumerate(sequences):
     pred = np.asarray(velocities[b], np.float64)
-    true = {"reference": window_targets(seq, starts[b], window=window,
-                                        track=seq.reference_position).astype(np.float64),
-            "frame": window_targets(seq, starts[b], window=window).astype(np.float64)}
+    true = {
+      "reference": window_targets(
+        seq, starts[b], window=window, track=seq.reference_position
+      ).astype(np.float64),
+      "frame": window_targets(seq, starts[b], window=window).astype(np.float64),
+    }
     has_frame = seq.frame_position is not None
-    row = {"length_m": float(metrics["start"]["length_m"][b]),
-           "rigid_yaw_deg": float(np.degrees(rigid_yaw[b]))}
+    row = {
+      "length_m": float(metrics["start"]["length_m"][b]),
+      "rigid_yaw_deg": float(np.degrees(rigid_yaw[b])),
+    }
     for name, angle in (("start", seq.start_yaw), ("rigid", rigid_yaw[b]), ("frame", 0.0)):
       if name == "frame" and not has_frame:
         row[name] = None
         continue
       target = true["frame" if name == "frame" else "reference"]
       moving = np.hypot(target[:, 0], target[:, 1]) > MOVING_SPEED_MPS
-      row[name] = {key: _finite_or_none(metrics[name][src][b])
-                   for key, (src, _) in METRIC_FIELDS.items()}
+      row[name] = {
+        key: _finite_or_none(metrics[name][src][b]) for key, (src, _) in METRIC_FIELDS.items()
+      }
       row[name]["heading_err_deg"] = _heading_error_deg(rotate_z(pred, angle), target, moving)
     target = true["frame"]
     speed = np.hypot(target[:, 0], target[:, 1])
     moving = speed > MOVING_SPEED_MPS
     row["vel_rmse_mps"] = float(np.sqrt(mse(pred, target)))
-    row["speed_err_mps"] = (float(np.median(np.abs(np.hypot(pred[:, 0], pred[:, 1]) - speed)[moving]))
-                            if moving.any() else None)
+    row["speed_err_mps"] = (
+      float(np.median(np.abs(np.hypot(pred[:, 0], pred[:, 1]) - speed)[moving]))
+      if moving.any()
+      else None
+    )
     rows.append(row)
     n = int(num_samples[b])
     trajectories[seq.name] = {
-        "t": (seq.t - seq.t[0]).astype(np.float32),
-        "reference": seq.reference_position.astype(np.float32),
-        "frame": seq.frame_position.astype(np.float32) if has_frame else None,
-        **{f"est_{k}": (v[:n] if k != "frame" or has_frame else None) for k, v in est[b].items()}}
+      "t": (seq.t - seq.t[0]).astype(np.float32),
+      "reference": seq.reference_position.astype(np.float32),
+      "frame": seq.frame_position.astype(np.float32) if has_frame else None,
+      **{f"est_{k}": (v[:n] if k != "frame" or has_frame else None) for k, v in est[b].items()},
+    }
   return rows, trajectories
 
 
@@ -206,8 +240,11 @@ def _mean_row(rows: list[dict]) -> dict:
   out = {}
   for name in ALIGNMENTS:
     present = [r[name] for r in rows]
-    out[name] = (None if any(p is None for p in present) else
-                 {k: _mean([p[k] for p in present]) for k in present[0]})
+    out[name] = (
+      None
+      if any(p is None for p in present)
+      else {k: _mean([p[k] for p in present]) for k in present[0]}
+    )
   for key in ("vel_rmse_mps", "speed_err_mps"):
     out[key] = _mean([r[key] for r in rows])
   return out
@@ -223,10 +260,18 @@ def _scored(row: dict) -> dict:
   return {k: row[k] for k in (*ALIGNMENTS, "vel_rmse_mps", "speed_err_mps")}
 
 
-def evaluate_predictions(sequences: Sequence, predictions: Sequence[np.ndarray], *,
-                         mean_velocity: np.ndarray, window: int = WINDOW, stride: int = STRIDE,
-                         placement: Placement = DEFAULT_PLACEMENT, method: Method = DEFAULT_METHOD,
-                         rate_hz: float = RATE_HZ, rte_seconds: float = 60.0) -> dict:
+def evaluate_predictions(
+  sequences: Sequence,
+  predictions: Sequence[np.ndarray],
+  *,
+  mean_velocity: np.ndarray,
+  window: int = WINDOW,
+  stride: int = STRIDE,
+  placement: Placement = DEFAULT_PLACEMENT,
+  method: Method = DEFAULT_METHOD,
+  rate_hz: float = RATE_HZ,
+  rte_seconds: float = 60.0,
+) -> dict:
   """Scores a model's window velocities beside the trivial predictors (`BASELINES`).
 
   Args:
@@ -243,53 +288,90 @@ def evaluate_predictions(sequences: Sequence, predictions: Sequence[np.ndarray],
   sources = sorted({s.orientation_source for s in sequences})
   if len(sources) != 1:
     raise ValueError(f"sequences mix orientation sources {sources}")
-  opts = dict(window=window, stride=stride, placement=placement, method=method, rate_hz=rate_hz,
-              rte_seconds=rte_seconds)
+  opts = dict(
+    window=window,
+    stride=stride,
+    placement=placement,
+    method=method,
+    rate_hz=rate_hz,
+    rte_seconds=rte_seconds,
+  )
   mean_velocity = np.asarray(mean_velocity, np.float32).reshape(2)
   rows, trajectories = score_velocities(sequences, predictions, **opts)
   baselines = {
-      "zero_velocity": score_velocities(sequences, [np.zeros_like(p) for p in predictions],
-                                        **opts)[0],
-      "mean_velocity": score_velocities(sequences, [np.broadcast_to(mean_velocity, p.shape)
-                                                    for p in predictions], **opts)[0]}
+    "zero_velocity": score_velocities(sequences, [np.zeros_like(p) for p in predictions], **opts)[
+      0
+    ],
+    "mean_velocity": score_velocities(
+      sequences, [np.broadcast_to(mean_velocity, p.shape) for p in predictions], **opts
+    )[0],
+  }
   out_rows = []
   for b, (seq, row) in enumerate(zip(sequences, rows)):
     zero = baselines["zero_velocity"][b]
-    out_rows.append({
-        "name": seq.name, "num_samples": len(seq.t), "num_windows": len(predictions[b]),
-        "duration_s": float(seq.t[-1] - seq.t[0]), "length_m": row["length_m"],
-        "start_yaw_deg": float(np.degrees(seq.start_yaw)), "rigid_yaw_deg": row["rigid_yaw_deg"],
+    out_rows.append(
+      {
+        "name": seq.name,
+        "num_samples": len(seq.t),
+        "num_windows": len(predictions[b]),
+        "duration_s": float(seq.t[-1] - seq.t[0]),
+        "length_m": row["length_m"],
+        "start_yaw_deg": float(np.degrees(seq.start_yaw)),
+        "rigid_yaw_deg": row["rigid_yaw_deg"],
         **_scored(row),
         "ate_ratio_to_zero": {k: _ratio(row[k], zero[k]) for k in ALIGNMENTS},
-        "baselines": {name: _scored(r[b]) for name, r in baselines.items()}})
+        "baselines": {name: _scored(r[b]) for name, r in baselines.items()},
+      }
+    )
   mean = _mean_row(out_rows)
   mean["baselines"] = {name: _mean_row(r) for name, r in baselines.items()}
-  mean["ate_ratio_to_zero"] = {k: _ratio(mean[k], mean["baselines"]["zero_velocity"][k])
-                               for k in ALIGNMENTS}
+  mean["ate_ratio_to_zero"] = {
+    k: _ratio(mean[k], mean["baselines"]["zero_velocity"][k]) for k in ALIGNMENTS
+  }
   fields = {k: meaning for k, (_, meaning) in METRIC_FIELDS.items()}
   fields.update(EXTRA_FIELDS)
-  fields["ate_ratio_to_zero"] = ("model ATE (RoNIN convention) / the zero-velocity predictor's, per "
-                                 "alignment; in the mean, the ratio of the mean ATEs")
+  fields["ate_ratio_to_zero"] = (
+    "model ATE (RoNIN convention) / the zero-velocity predictor's, per "
+    "alignment; in the mean, the ratio of the mean ATEs"
+  )
   has_frame = all(s.frame_position is not None for s in sequences)
   return {
-      "metrics": {
-          "orientation": sources[0], "orientation_meaning": ORIENTATION_MEANINGS[sources[0]],
-          "placement": placement, "method": method, "window": window, "stride": stride,
-          "rate_hz": rate_hz, "rte_delta_samples": int(round(rte_seconds * rate_hz)),
-          "num_sequences": len(out_rows), "alignments": dict(ALIGNMENT_MEANINGS),
-          "frame_note": None if has_frame else NO_FRAME_NOTE,
-          "baselines": dict(BASELINES), "mean_velocity_mps": [float(v) for v in mean_velocity],
-          "fields": fields, "mean": mean, "sequences": out_rows,
-      },
-      "trajectories": trajectories,
-      "velocities": {seq.name: pred for seq, pred in zip(sequences, predictions)},
+    "metrics": {
+      "orientation": sources[0],
+      "orientation_meaning": ORIENTATION_MEANINGS[sources[0]],
+      "placement": placement,
+      "method": method,
+      "window": window,
+      "stride": stride,
+      "rate_hz": rate_hz,
+      "rte_delta_samples": int(round(rte_seconds * rate_hz)),
+      "num_sequences": len(out_rows),
+      "alignments": dict(ALIGNMENT_MEANINGS),
+      "frame_note": None if has_frame else NO_FRAME_NOTE,
+      "baselines": dict(BASELINES),
+      "mean_velocity_mps": [float(v) for v in mean_velocity],
+      "fields": fields,
+      "mean": mean,
+      "sequences": out_rows,
+    },
+    "trajectories": trajectories,
+    "velocities": {seq.name: pred for seq, pred in zip(sequences, predictions)},
   }
 
 
-def evaluate_sequences(forward: Forward, sequences: Sequence, *, mean_velocity: np.ndarray,
-                       batch_size: int = 1024, window: int = WINDOW, stride: int = STRIDE,
-                       placement: Placement = DEFAULT_PLACEMENT, method: Method = DEFAULT_METHOD,
-                       rate_hz: float = RATE_HZ, rte_seconds: float = 60.0) -> dict:
+def evaluate_sequences(
+  forward: Forward,
+  sequences: Sequence,
+  *,
+  mean_velocity: np.ndarray,
+  batch_size: int = 1024,
+  window: int = WINDOW,
+  stride: int = STRIDE,
+  placement: Placement = DEFAULT_PLACEMENT,
+  method: Method = DEFAULT_METHOD,
+  rate_hz: float = RATE_HZ,
+  rte_seconds: float = 60.0,
+) -> dict:
   """Evaluates a velocity model on prepared sequences, beside the trivial predictors.
 
   Args:
@@ -319,9 +401,19 @@ def evaluate_sequences(forward: Forward, sequences: Sequence, *, mean_velocity: 
   starts = [window_starts(len(s.t), window=window, stride=stride) for s in sequences]
   for s, st in zip(sequences, starts):
     if len(st) < 2:
-      raise ValueError(f"sequence {s.name!r} has {len(s.t)} samples: fewer than 2 windows of "
-                       f"{window} at stride {stride}")
+      raise ValueError(
+        f"sequence {s.name!r} has {len(s.t)} samples: fewer than 2 windows of "
+        f"{window} at stride {stride}"
+      )
   preds = predict_windows(forward, sequences, starts, batch_size=batch_size, window=window)
-  return evaluate_predictions(sequences, preds, mean_velocity=mean_velocity, window=window,
-                              stride=stride, placement=placement, method=method, rate_hz=rate_hz,
-                              rte_seconds=rte_seconds)
+  return evaluate_predictions(
+    sequences,
+    preds,
+    mean_velocity=mean_velocity,
+    window=window,
+    stride=stride,
+    placement=placement,
+    method=method,
+    rate_hz=rate_hz,
+    rte_seconds=rte_seconds,
+  )

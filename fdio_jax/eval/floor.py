@@ -7,18 +7,19 @@ remove, and how much of it is the orientation estimate's (docs/evaluation.md).
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
-from fdio_jax.data.record import STRIDE, WINDOW
 from fdio_jax.data import SequenceRecord, prepare, window_starts, window_targets
 from fdio_jax.data.readers import ORIENTATION_SOURCES, check_orientation_source
+from fdio_jax.data.record import STRIDE, WINDOW
 from fdio_jax.errors import ConfigError
 from fdio_jax.eval.align import ALIGNMENTS
 from fdio_jax.eval.evaluate import score_velocities
 
 
-def sequence_floors(records: Sequence[SequenceRecord], *, window: int = WINDOW, stride: int = STRIDE
-                    ) -> list[dict]:
+def sequence_floors(
+  records: Sequence[SequenceRecord], *, window: int = WINDOW, stride: int = STRIDE
+) -> list[dict]:
   """The floor of each record: {source: {alignment: metrics or None} or None, "unavailable": ...}.
 
   Args:
@@ -44,8 +45,10 @@ def sequence_floors(records: Sequence[SequenceRecord], *, window: int = WINDOW, 
         f["unavailable"][source] = str(e)
       continue
     seqs = [prepare(r, orientation=source) for r in records]
-    true = [window_targets(s, window_starts(len(s.t), window=window, stride=stride), window=window)
-            for s in seqs]
+    true = [
+      window_targets(s, window_starts(len(s.t), window=window, stride=stride), window=window)
+      for s in seqs
+    ]
     rows, _ = score_velocities(seqs, true, window=window, stride=stride)
     for f, row in zip(floors, rows):
       f[source] = {name: row[name] for name in ALIGNMENTS}

@@ -42,11 +42,21 @@ import functools
 import jax
 import jax.numpy as jnp
 
-from fdio_jax.data.record import STRIDE, WINDOW
 from fdio_jax.array_types import (
-    BatchCounts, BatchPositions, BatchTimestamps, BatchTracks, BatchWindowVelocities, Count,
-    Position, Timestamps, Track, WindowVelocities, typed)
+  BatchCounts,
+  BatchPositions,
+  BatchTimestamps,
+  BatchTracks,
+  BatchWindowVelocities,
+  Count,
+  Position,
+  Timestamps,
+  Track,
+  WindowVelocities,
+  typed,
+)
 from fdio_jax.choices import DEFAULT_METHOD, DEFAULT_PLACEMENT, Method, Placement, choices_of
+from fdio_jax.data.record import STRIDE, WINDOW
 
 PLACEMENTS = choices_of(Placement)
 METHODS = choices_of(Method)
@@ -63,9 +73,11 @@ def _edge_slice(x: jax.Array, start: int, size: int) -> jax.Array:
   """x[clip(start + m, 0, len(x) - 1)] for m in range(size): a window of x, edges repeated."""
   num = x.shape[0]
   front, back = max(0, -start), max(0, start + size - num)
-  parts = [jnp.broadcast_to(x[:1], (front,) + x.shape[1:]),
-           x[max(0, start):max(0, min(num, start + size))],
-           jnp.broadcast_to(x[-1:], (back,) + x.shape[1:])]
+  parts = [
+    jnp.broadcast_to(x[:1], (front,) + x.shape[1:]),
+    x[max(0, start) : max(0, min(num, start + size))],
+    jnp.broadcast_to(x[-1:], (back,) + x.shape[1:]),
+  ]
   return jnp.concatenate(parts, axis=0)[:size]
 
 
@@ -109,15 +121,15 @@ def _safe_div(num: jax.Array, den: jax.Array) -> jax.Array:
 
 @typed
 def integrate_velocities(
-    vel: WindowVelocities,
-    t: Timestamps,
-    origin: Position,
-    *,
-    stride: int = STRIDE,
-    window: int = WINDOW,
-    num_windows: Count | None = None,
-    placement: Placement = DEFAULT_PLACEMENT,
-    method: Method = DEFAULT_METHOD,
+  vel: WindowVelocities,
+  t: Timestamps,
+  origin: Position,
+  *,
+  stride: int = STRIDE,
+  window: int = WINDOW,
+  num_windows: Count | None = None,
+  placement: Placement = DEFAULT_PLACEMENT,
+  method: Method = DEFAULT_METHOD,
 ) -> Track:
   """Integrates one sequence's window velocities into positions at its timestamps.
 
@@ -138,14 +150,23 @@ def integrate_velocities(
     caller to mask.
   """
   _check_options(placement, method)
-  terms, offset = _window_terms(vel, t, origin, stride=stride, window=window,
-                                num_windows=num_windows, placement=placement, method=method)
+  terms, offset = _window_terms(
+    vel,
+    t,
+    origin,
+    stride=stride,
+    window=window,
+    num_windows=num_windows,
+    placement=placement,
+    method=method,
+  )
   tables = [_blocks(x, offset, stride, t.shape[0]) for x in terms]
   return _positions(tables, t, offset=offset, stride=stride, placement=placement)
 
 
-def _window_terms(vel, t, origin, *, stride, window, num_windows, placement, method
-                  ) -> tuple[tuple[jax.Array, ...], int]:
+def _window_terms(
+  vel, t, origin, *, stride, window, num_windows, placement, method
+) -> tuple[tuple[jax.Array, ...], int]:
   """Per-window terms of the reconstruction (args as `integrate_velocities`), and their offset.
 
   Returns (terms, offset): sample i uses row clip((i - offset) // stride, 0, W - 1) of each
@@ -160,8 +181,10 @@ def _window_terms(vel, t, origin, *, stride, window, num_windows, placement, met
   if origin.shape != (2,):
     raise ValueError(f"origin must be (2,), got shape {origin.shape}")
   if num_windows is None and (vel.shape[0] - 1) * stride + window >= t.shape[0]:
-    raise ValueError(f"{vel.shape[0]} windows of {window} at stride {stride} need more than "
-                     f"{(vel.shape[0] - 1) * stride + window} samples, t has {t.shape[0]}")
+    raise ValueError(
+      f"{vel.shape[0]} windows of {window} at stride {stride} need more than "
+      f"{(vel.shape[0] - 1) * stride + window} samples, t has {t.shape[0]}"
+    )
   dtype = jnp.result_type(vel.dtype, t.dtype, jnp.float32)
   num = vel.shape[0]
   rel_t = (t - t[0]).astype(dtype)
@@ -183,8 +206,9 @@ def _window_terms(vel, t, origin, *, stride, window, num_windows, placement, met
 
   # Centres at the middle sample(s); samples from index k * stride + ceil(window / 2) on are at or
   # after centre k, so the centre a sample follows is known from its index.
-  centre_t = 0.5 * (_every(rel_t, window // 2, stride, num)
-                    + _every(rel_t, (window + 1) // 2, stride, num))
+  centre_t = 0.5 * (
+    _every(rel_t, window // 2, stride, num) + _every(rel_t, (window + 1) // 2, stride, num)
+  )
   gap = jnp.concatenate([jnp.diff(centre_t), jnp.zeros((1,), dtype)])
   next_v = jnp.concatenate([vel[1:], vel[-1:]])
   if method == "trapezoid":
@@ -199,7 +223,9 @@ def _window_terms(vel, t, origin, *, stride, window, num_windows, placement, met
   return (knot_p, vel, slope, centre_t, gap), (window + 1) // 2
 
 
-def _positions(tables, t: jax.Array, *, offset: int, stride: int, placement: Placement) -> jax.Array:
+def _positions(
+  tables, t: jax.Array, *, offset: int, stride: int, placement: Placement
+) -> jax.Array:
   """(N, 2) positions, m, at the timestamps t (N,) s, from `_blocks` of the `_window_terms`."""
   n_samples = t.shape[0]
   per = [_expand(x, offset, stride, n_samples) for x in tables]
@@ -214,23 +240,35 @@ def _positions(tables, t: jax.Array, *, offset: int, stride: int, placement: Pla
   return knot_p + vel * tau[:, None] + 0.5 * slope * jnp.square(tau_in)
 
 
-@functools.partial(jax.jit, static_argnames=("stride", "window", "num_samples", "placement",
-                                             "method"))
-def _window_tables_batch(vel, t, origin, num_windows, *, stride, window, num_samples, placement,
-                         method):
+@functools.partial(
+  jax.jit, static_argnames=("stride", "window", "num_samples", "placement", "method")
+)
+def _window_tables_batch(
+  vel, t, origin, num_windows, *, stride, window, num_samples, placement, method
+):
   """Stage 1 of the batched reconstruction: (B, ceil(N / stride), ...) per-block tables."""
+
   def one(v, tt, o, n):
-    terms, offset = _window_terms(v, tt, o, stride=stride, window=window, num_windows=n,
-                                  placement=placement, method=method)
+    terms, offset = _window_terms(
+      v, tt, o, stride=stride, window=window, num_windows=n, placement=placement, method=method
+    )
     return [_blocks(x, offset, stride, num_samples) for x in terms]
+
   return jax.vmap(one)(vel, t, origin, num_windows)
 
 
 @typed
-def window_tables_batch(vel: BatchWindowVelocities, t: BatchTimestamps, origin: BatchPositions,
-                        num_windows: BatchCounts, *, stride: int = STRIDE, window: int = WINDOW,
-                        placement: Placement = DEFAULT_PLACEMENT, method: Method = DEFAULT_METHOD
-                        ) -> tuple[list[tuple[jax.Array, ...]], int]:
+def window_tables_batch(
+  vel: BatchWindowVelocities,
+  t: BatchTimestamps,
+  origin: BatchPositions,
+  num_windows: BatchCounts,
+  *,
+  stride: int = STRIDE,
+  window: int = WINDOW,
+  placement: Placement = DEFAULT_PLACEMENT,
+  method: Method = DEFAULT_METHOD,
+) -> tuple[list[tuple[jax.Array, ...]], int]:
   """The per-window part of `integrate_velocities_batch`, in its own jitted call.
 
   Its own call because XLA (CPU) would otherwise fuse the tables' concatenations and arithmetic
@@ -244,16 +282,32 @@ def window_tables_batch(vel: BatchWindowVelocities, t: BatchTimestamps, origin: 
   """
   _check_options(placement, method)
   offset = (window + 1) // 2 if placement == "centre" else 0
-  return _window_tables_batch(vel, t, origin, num_windows, stride=stride, window=window,
-                              num_samples=t.shape[1], placement=placement, method=method), offset
+  return _window_tables_batch(
+    vel,
+    t,
+    origin,
+    num_windows,
+    stride=stride,
+    window=window,
+    num_samples=t.shape[1],
+    placement=placement,
+    method=method,
+  ), offset
 
 
 @typed
-def positions_batch(tables: list[tuple[jax.Array, ...]], t: BatchTimestamps, *, offset: int,
-                    stride: int, placement: Placement) -> BatchTracks:
+def positions_batch(
+  tables: list[tuple[jax.Array, ...]],
+  t: BatchTimestamps,
+  *,
+  offset: int,
+  stride: int,
+  placement: Placement,
+) -> BatchTracks:
   """Stage 2 (traceable, vmapped): `window_tables_batch`' tables and (B, N) t, s -> (B, N, 2), m."""
-  return jax.vmap(functools.partial(_positions, offset=offset, stride=stride, placement=placement)
-                  )(tables, t)
+  return jax.vmap(functools.partial(_positions, offset=offset, stride=stride, placement=placement))(
+    tables, t
+  )
 
 
 _positions_batch = jax.jit(positions_batch, static_argnames=("offset", "stride", "placement"))
@@ -261,15 +315,15 @@ _positions_batch = jax.jit(positions_batch, static_argnames=("offset", "stride",
 
 @typed
 def integrate_velocities_batch(
-    vel: BatchWindowVelocities,
-    t: BatchTimestamps,
-    origin: BatchPositions,
-    num_windows: BatchCounts,
-    *,
-    stride: int = STRIDE,
-    window: int = WINDOW,
-    placement: Placement = DEFAULT_PLACEMENT,
-    method: Method = DEFAULT_METHOD,
+  vel: BatchWindowVelocities,
+  t: BatchTimestamps,
+  origin: BatchPositions,
+  num_windows: BatchCounts,
+  *,
+  stride: int = STRIDE,
+  window: int = WINDOW,
+  placement: Placement = DEFAULT_PLACEMENT,
+  method: Method = DEFAULT_METHOD,
 ) -> BatchTracks:
   """`integrate_velocities` over a padded batch: (B, W, 2), (B, N), (B, 2), (B,) -> (B, N, 2).
 
@@ -277,6 +331,7 @@ def integrate_velocities_batch(
   unmasked (mask them with the sample counts, as the metrics do). Two jitted calls
   (`window_tables_batch`, then the per-sample positions).
   """
-  tables, offset = window_tables_batch(vel, t, origin, num_windows, stride=stride, window=window,
-                                       placement=placement, method=method)
+  tables, offset = window_tables_batch(
+    vel, t, origin, num_windows, stride=stride, window=window, placement=placement, method=method
+  )
   return _positions_batch(tables, t, offset=offset, stride=stride, placement=placement)

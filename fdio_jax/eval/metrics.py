@@ -20,8 +20,19 @@ import jax
 import jax.numpy as jnp
 
 from fdio_jax.array_types import (
-    AnyArray, BatchSampleMasks, BatchTracks, Count, Float, Position, Rotation2D, SampleColumn,
-    SampleMask, Scalar, Track, typed)
+  AnyArray,
+  BatchSampleMasks,
+  BatchTracks,
+  Count,
+  Float,
+  Position,
+  Rotation2D,
+  SampleColumn,
+  SampleMask,
+  Scalar,
+  Track,
+  typed,
+)
 
 CONVENTIONS = ("ronin", "norm")
 # Fits `ate` can apply before the error (evo's --align / --correct_scale).
@@ -61,8 +72,9 @@ def _path_length(gt: jax.Array, mask: jax.Array) -> jax.Array:
 
 
 @typed
-def umeyama_2d(est: Track, gt: Track, *, with_scale: bool = False,
-               mask: SampleMask | None = None) -> tuple[Rotation2D, Position, Scalar]:
+def umeyama_2d(
+  est: Track, gt: Track, *, with_scale: bool = False, mask: SampleMask | None = None
+) -> tuple[Rotation2D, Position, Scalar]:
   """Least-squares similarity transform taking est onto gt: gt ~ c R est + t.
 
   Umeyama, "Least-squares estimation of transformation parameters between two point patterns",
@@ -93,14 +105,23 @@ def umeyama_2d(est: Track, gt: Track, *, with_scale: bool = False,
   angle = jnp.arctan2(cross, dot)
   cos, sin = jnp.cos(angle), jnp.sin(angle)
   rot = jnp.stack([jnp.stack([cos, -sin]), jnp.stack([sin, cos])])
-  scale = (jnp.hypot(dot, cross) / jnp.sum(jnp.square(cx) + jnp.square(cy)) if with_scale
-           else jnp.ones((), est.dtype))
+  scale = (
+    jnp.hypot(dot, cross) / jnp.sum(jnp.square(cx) + jnp.square(cy))
+    if with_scale
+    else jnp.ones((), est.dtype)
+  )
   return rot, mu_g - scale * rot @ mu_e, scale
 
 
 @typed
-def ate(est: Track, gt: Track, *, convention: str = "ronin", align: str | None = None,
-        mask: SampleMask | None = None) -> Scalar:
+def ate(
+  est: Track,
+  gt: Track,
+  *,
+  convention: str = "ronin",
+  align: str | None = None,
+  mask: SampleMask | None = None,
+) -> Scalar:
   """Absolute trajectory error, m: RMS of est - gt over the trajectory.
 
   Args:
@@ -120,14 +141,17 @@ def ate(est: Track, gt: Track, *, convention: str = "ronin", align: str | None =
   ex, ey = est[:, 0], est[:, 1]
   if align is not None:
     rot, trans, scale = umeyama_2d(est, gt, with_scale=align == "umeyama_scale", mask=mask)
-    ex, ey = (scale * (rot[0, 0] * ex + rot[0, 1] * ey) + trans[0],
-              scale * (rot[1, 0] * ex + rot[1, 1] * ey) + trans[1])
+    ex, ey = (
+      scale * (rot[0, 0] * ex + rot[0, 1] * ey) + trans[0],
+      scale * (rot[1, 0] * ex + rot[1, 1] * ey) + trans[1],
+    )
   return _rms(ex - gt[:, 0], ey - gt[:, 1], mask, convention)
 
 
 @typed
-def rte(est: Track, gt: Track, *, delta: int, convention: str = "ronin",
-        mask: SampleMask | None = None) -> Scalar:
+def rte(
+  est: Track, gt: Track, *, delta: int, convention: str = "ronin", mask: SampleMask | None = None
+) -> Scalar:
   """Relative trajectory error over `delta` samples, m (RoNIN's definition).
 
   RMS over every start i of (est[i + delta] - est[i]) - (gt[i + delta] - gt[i]). RoNIN's rule for
@@ -192,16 +216,19 @@ def _masked_sums(*terms: tuple[jax.Array, jax.Array], block: int = 128) -> tuple
   """
   zero = jnp.zeros((), terms[0][0].dtype)
   pad = -terms[0][0].shape[0] % block
-  masked = tuple(jnp.pad(jnp.where(mask, x, zero), (0, pad)).reshape(-1, block)
-                 for x, mask in terms)
-  partial = jax.lax.reduce(masked, (zero,) * len(terms),
-                           lambda a, b: tuple(x + y for x, y in zip(a, b)), (1,))
+  masked = tuple(
+    jnp.pad(jnp.where(mask, x, zero), (0, pad)).reshape(-1, block) for x, mask in terms
+  )
+  partial = jax.lax.reduce(
+    masked, (zero,) * len(terms), lambda a, b: tuple(x + y for x, y in zip(a, b)), (1,)
+  )
   return tuple(jnp.sum(p) for p in partial)
 
 
 @typed
-def trajectory_metrics(est: Track, gt: Track, mask: SampleMask, *, rte_delta: int
-                       ) -> dict[str, Scalar]:
+def trajectory_metrics(
+  est: Track, gt: Track, mask: SampleMask, *, rte_delta: int
+) -> dict[str, Scalar]:
   """Every metric the reports show, for one trajectory: a dict of scalars.
 
   Keys name the convention: ate_ronin, ate_norm, rte_ronin, rte_norm (over rte_delta samples,
@@ -210,13 +237,21 @@ def trajectory_metrics(est: Track, gt: Track, mask: SampleMask, *, rte_delta: in
   Same values as `ate`, `rte`, `pde` and the path length (see `metrics_from_columns`).
   """
   mask = _check_pair(est, gt, mask)
-  return metrics_from_columns(est[:, 0], est[:, 1], gt[:, 0], gt[:, 1], jnp.sum(mask),
-                              rte_delta=rte_delta)
+  return metrics_from_columns(
+    est[:, 0], est[:, 1], gt[:, 0], gt[:, 1], jnp.sum(mask), rte_delta=rte_delta
+  )
 
 
 @typed
-def metrics_from_columns(ex: SampleColumn, ey: SampleColumn, gx: SampleColumn, gy: SampleColumn,
-                         count: Count, *, rte_delta: int) -> dict[str, Scalar]:
+def metrics_from_columns(
+  ex: SampleColumn,
+  ey: SampleColumn,
+  gx: SampleColumn,
+  gy: SampleColumn,
+  count: Count,
+  *,
+  rte_delta: int,
+) -> dict[str, Scalar]:
   """`trajectory_metrics` from (N,) x and y columns of est and gt (m), the first `count` real.
 
   Everything comes from one pass of sums over the samples (one variadic reduction) instead of one
@@ -244,8 +279,12 @@ def metrics_from_columns(ex: SampleColumn, ey: SampleColumn, gx: SampleColumn, g
   rel_x, rel_y = ahead(dx, delta) - dx, ahead(dy, delta) - dy
   step = jnp.sqrt(jnp.square(ahead(gx, 1) - gx) + jnp.square(ahead(gy, 1) - gy))
   sd_x, sd_y, sdd, rte_sq, length = _masked_sums(
-      (dcx, mask), (dcy, mask), (jnp.square(dcx) + jnp.square(dcy), mask),
-      (jnp.square(rel_x) + jnp.square(rel_y), index + delta < n), (step, index + 1 < n))
+    (dcx, mask),
+    (dcy, mask),
+    (jnp.square(dcx) + jnp.square(dcy), mask),
+    (jnp.square(rel_x) + jnp.square(rel_y), index + delta < n),
+    (step, index + 1 < n),
+  )
   # Unaligned error about zero: d = dc + shift.
   err_sq = sdd + 2 * (dsx * sd_x + dsy * sd_y) + count * (dsx * dsx + dsy * dsy)
 
@@ -259,18 +298,19 @@ def metrics_from_columns(ex: SampleColumn, ey: SampleColumn, gx: SampleColumn, g
   rte_sq = jnp.where(short, short_sq, rte_sq)
   rte_scale = jnp.where(short, rte_delta / count, 1.0)
   return {
-      "ate_ronin": jnp.sqrt(err_sq / (2 * count)),
-      "ate_norm": jnp.sqrt(err_sq / count),
-      "rte_ronin": jnp.sqrt(rte_sq / (2 * pairs)) * rte_scale,
-      "rte_norm": jnp.sqrt(rte_sq / pairs) * rte_scale,
-      "pde": jnp.hypot(end_x, end_y) / length,
-      "length_m": length,
+    "ate_ronin": jnp.sqrt(err_sq / (2 * count)),
+    "ate_norm": jnp.sqrt(err_sq / count),
+    "rte_ronin": jnp.sqrt(rte_sq / (2 * pairs)) * rte_scale,
+    "rte_norm": jnp.sqrt(rte_sq / pairs) * rte_scale,
+    "pde": jnp.hypot(end_x, end_y) / length,
+    "length_m": length,
   }
 
 
 @functools.partial(jax.jit, static_argnames=("rte_delta",))
 @typed
-def trajectory_metrics_batch(est: BatchTracks, gt: BatchTracks, mask: BatchSampleMasks, *,
-                             rte_delta: int) -> dict[str, Float[AnyArray, "batch"]]:
+def trajectory_metrics_batch(
+  est: BatchTracks, gt: BatchTracks, mask: BatchSampleMasks, *, rte_delta: int
+) -> dict[str, Float[AnyArray, batch]]:
   """`trajectory_metrics` over a padded batch: (B, N, 2), (B, N, 2), (B, N) -> dict of (B,)."""
   return jax.vmap(functools.partial(trajectory_metrics, rte_delta=rte_delta))(est, gt, mask)

@@ -11,7 +11,7 @@ import json
 import os
 import pathlib
 import re
-from typing import Mapping
+from collections.abc import Mapping
 
 import numpy as np
 from matplotlib.figure import Figure
@@ -23,22 +23,30 @@ TRAJECTORIES_NPZ = "trajectories.npz"
 
 # The headline table's columns: (alignment or None for a per-sequence field, key, header, decimals).
 _COLUMNS = (
-    ("start", "ate_ronin_m", "ATE start (m)", 3), ("start", "rte_ronin_m", "RTE start (m)", 3),
-    ("start", "pde", "PDE start (%)", 2), ("start", "heading_err_deg", "heading err start (deg)", 1),
-    ("rigid", "ate_ronin_m", "ATE rigid (m)", 3), ("frame", "ate_ronin_m", "ATE frame (m)", 3),
-    (None, "vel_rmse_mps", "vel RMSE (m/s)", 3), (None, "speed_err_mps", "speed err (m/s)", 3),
+  ("start", "ate_ronin_m", "ATE start (m)", 3),
+  ("start", "rte_ronin_m", "RTE start (m)", 3),
+  ("start", "pde", "PDE start (%)", 2),
+  ("start", "heading_err_deg", "heading err start (deg)", 1),
+  ("rigid", "ate_ronin_m", "ATE rigid (m)", 3),
+  ("frame", "ate_ronin_m", "ATE frame (m)", 3),
+  (None, "vel_rmse_mps", "vel RMSE (m/s)", 3),
+  (None, "speed_err_mps", "speed err (m/s)", 3),
 )
-_PREDICTOR_LABELS = {"model": "model", "zero_velocity": "zero velocity (stands still)",
-                     "mean_velocity": "mean training velocity"}
+_PREDICTOR_LABELS = {
+  "model": "model",
+  "zero_velocity": "zero velocity (stands still)",
+  "mean_velocity": "mean training velocity",
+}
 _CONVENTION_NOTE = (
-    "ATE, RTE: RoNIN's convention (RMS over x and y; RTE over 1 minute with RoNIN's rule for "
-    "shorter sequences); \"norm\": the vector-norm convention (evo's APE/RPE RMSE) = RoNIN's x "
-    "sqrt(2), in results.json. PDE: end-point drift over true path length, in %. Alignments: "
-    "**start** = the estimate started at the true start and rotated once by the orientation-to-"
-    "reference yaw of the first 2 s (what a user gets, the headline); **rigid** = one rotation + "
-    "translation fitted over the whole sequence (the FDIO paper's \"after global alignment\"); "
-    "**frame** = network only, against the ground truth in the orientation estimate's own frame "
-    "(its drift removed): not a trajectory error.")
+  "ATE, RTE: RoNIN's convention (RMS over x and y; RTE over 1 minute with RoNIN's rule for "
+  "shorter sequences); \"norm\": the vector-norm convention (evo's APE/RPE RMSE) = RoNIN's x "
+  "sqrt(2), in results.json. PDE: end-point drift over true path length, in %. Alignments: "
+  "**start** = the estimate started at the true start and rotated once by the orientation-to-"
+  "reference yaw of the first 2 s (what a user gets, the headline); **rigid** = one rotation + "
+  'translation fitted over the whole sequence (the FDIO paper\'s "after global alignment"); '
+  "**frame** = network only, against the ground truth in the orientation estimate's own frame "
+  "(its drift removed): not a trajectory error."
+)
 
 
 def _fmt(value, key: str, decimals: int) -> str:
@@ -67,16 +75,21 @@ def _split_words(metrics: Mapping) -> str:
   if split is None:
     return ""
   role = metrics.get("role", "other")
-  words = {"selection": "validation: selection (it picked the checkpoint)",
-           "test": "test (held out from training and selection)", "other": "not used in training"}
+  words = {
+    "selection": "validation: selection (it picked the checkpoint)",
+    "test": "test (held out from training and selection)",
+    "other": "not used in training",
+  }
   return f"Split: {split} ({words[role]}). "
 
 
 def _settings_line(metrics: Mapping) -> str:
-  return (f"{_split_words(metrics)}Orientation source: {metrics['orientation']} "
-          f"({metrics['orientation_meaning']}). Reconstruction: {_reconstruction(metrics)}; window "
-          f"{metrics['window']}, stride {metrics['stride']} at {metrics['rate_hz']:g} Hz; "
-          f"{metrics['num_sequences']} sequences.")
+  return (
+    f"{_split_words(metrics)}Orientation source: {metrics['orientation']} "
+    f"({metrics['orientation_meaning']}). Reconstruction: {_reconstruction(metrics)}; window "
+    f"{metrics['window']}, stride {metrics['stride']} at {metrics['rate_hz']:g} Hz; "
+    f"{metrics['num_sequences']} sequences."
+  )
 
 
 def summary_line(metrics: Mapping) -> str:
@@ -91,23 +104,32 @@ def summary_line(metrics: Mapping) -> str:
     else:
       parts.append(f"{name} {_fmt(mean[name]['ate_ronin_m'], 'ate', 3)} m")
   ratio = mean["ate_ratio_to_zero"]["start"]
-  return (f"{metrics.get('split', 'split')} ({metrics.get('role', 'other')}, {metrics['num_sequences']} "
-          f"sequences, orientation {metrics['orientation']}): mean ATE (RoNIN convention) "
-          f"{', '.join(parts)}; zero-velocity ATE start {_fmt(zero['start']['ate_ronin_m'], 'ate', 3)} m "
-          f"(model/zero {_fmt(ratio, 'ratio', 2)}); RTE start {_fmt(mean['start']['rte_ronin_m'], 'rte', 3)} m, "
-          f"PDE start {_fmt(mean['start']['pde'], 'pde', 2)} %, heading error start "
-          f"{_fmt(mean['start']['heading_err_deg'], 'deg', 1)} deg")
+  return (
+    f"{metrics.get('split', 'split')} ({metrics.get('role', 'other')}, {metrics['num_sequences']} "
+    f"sequences, orientation {metrics['orientation']}): mean ATE (RoNIN convention) "
+    f"{', '.join(parts)}; zero-velocity ATE start {_fmt(zero['start']['ate_ronin_m'], 'ate', 3)} m "
+    f"(model/zero {_fmt(ratio, 'ratio', 2)}); RTE start {_fmt(mean['start']['rte_ronin_m'], 'rte', 3)} m, "
+    f"PDE start {_fmt(mean['start']['pde'], 'pde', 2)} %, heading error start "
+    f"{_fmt(mean['start']['heading_err_deg'], 'deg', 1)} deg"
+  )
 
 
 def _predictor_table(mean: Mapping) -> list[str]:
   """Mean ATE / RTE / PDE of the model and the trivial predictors under every alignment."""
-  header = ["predictor", *(f"{h} {a}" for a in ALIGNMENTS for h in ("ATE (m)", "RTE (m)")),
-            "PDE start (%)", "heading err start (deg)"]
+  header = [
+    "predictor",
+    *(f"{h} {a}" for a in ALIGNMENTS for h in ("ATE (m)", "RTE (m)")),
+    "PDE start (%)",
+    "heading err start (deg)",
+  ]
   lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
   for name, row in (("model", mean), *mean["baselines"].items()):
-    cells = [_PREDICTOR_LABELS[name],
-             *(_cell(row, a, k, 3) for a in ALIGNMENTS for k in ("ate_ronin_m", "rte_ronin_m")),
-             _cell(row, "start", "pde", 2), _cell(row, "start", "heading_err_deg", 1)]
+    cells = [
+      _PREDICTOR_LABELS[name],
+      *(_cell(row, a, k, 3) for a in ALIGNMENTS for k in ("ate_ronin_m", "rte_ronin_m")),
+      _cell(row, "start", "pde", 2),
+      _cell(row, "start", "heading_err_deg", 1),
+    ]
     lines.append("| " + " | ".join(cells) + " |")
   return lines
 
@@ -119,19 +141,33 @@ def markdown_table(metrics: Mapping, title: str) -> str:
   lines = [f"# {title}", "", _settings_line(metrics), "", _CONVENTION_NOTE, ""]
   if metrics.get("frame_note"):
     lines += [metrics["frame_note"] + ".", ""]
-  lines += ["Mean over sequences, beside predictors a model must beat (model ATE / zero-velocity "
-            f"ATE: start {_fmt(ratio['start'], 'r', 2)}, rigid {_fmt(ratio['rigid'], 'r', 2)}, "
-            f"frame {_fmt(ratio['frame'], 'r', 2)}):", "", *_predictor_table(mean), "",
-            "Per sequence:", ""]
+  lines += [
+    "Mean over sequences, beside predictors a model must beat (model ATE / zero-velocity "
+    f"ATE: start {_fmt(ratio['start'], 'r', 2)}, rigid {_fmt(ratio['rigid'], 'r', 2)}, "
+    f"frame {_fmt(ratio['frame'], 'r', 2)}):",
+    "",
+    *_predictor_table(mean),
+    "",
+    "Per sequence:",
+    "",
+  ]
   header = ["sequence", "length (m)", *(h for _, _, h, _ in _COLUMNS), "ATE start / zero"]
   lines += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
   for row in metrics["sequences"]:
-    cells = [row["name"], f"{row['length_m']:.1f}", *(_cell(row, a, k, d) for a, k, _, d in _COLUMNS),
-             _fmt(row["ate_ratio_to_zero"]["start"], "r", 2)]
+    cells = [
+      row["name"],
+      f"{row['length_m']:.1f}",
+      *(_cell(row, a, k, d) for a, k, _, d in _COLUMNS),
+      _fmt(row["ate_ratio_to_zero"]["start"], "r", 2),
+    ]
     lines.append("| " + " | ".join(cells) + " |")
   total = sum(r["length_m"] for r in metrics["sequences"])
-  cells = ["**mean**", f"{total:.1f} (total)", *(_cell(mean, a, k, d) for a, k, _, d in _COLUMNS),
-           _fmt(ratio["start"], "r", 2)]
+  cells = [
+    "**mean**",
+    f"{total:.1f} (total)",
+    *(_cell(mean, a, k, d) for a, k, _, d in _COLUMNS),
+    _fmt(ratio["start"], "r", 2),
+  ]
   lines.append("| " + " | ".join(cells) + " |")
   return "\n".join(lines) + "\n"
 
@@ -140,8 +176,9 @@ def save_figure(fig: Figure, path: pathlib.Path) -> None:
   fig.savefig(path, dpi=120, bbox_inches="tight")
 
 
-def plot_trajectory(path: pathlib.Path, name: str, gt: np.ndarray,
-                    estimates: Mapping[str, tuple[np.ndarray, str]]) -> None:
+def plot_trajectory(
+  path: pathlib.Path, name: str, gt: np.ndarray, estimates: Mapping[str, tuple[np.ndarray, str]]
+) -> None:
   """Top view of the true path and each estimate ({label: (est (N, 2) m, legend suffix)})."""
   fig = Figure(figsize=(6.4, 6.0))
   ax = fig.add_subplot()
@@ -163,7 +200,9 @@ def plot_cdf(path: pathlib.Path, values: Mapping[str, np.ndarray], xlabel: str, 
   for label, v in values.items():
     v = np.sort(np.asarray([x for x in v if x is not None], float))
     if len(v):
-      ax.step(np.r_[0.0, v], np.r_[0.0, np.arange(1, len(v) + 1) / len(v)], where="post", label=label)
+      ax.step(
+        np.r_[0.0, v], np.r_[0.0, np.arange(1, len(v) + 1) / len(v)], where="post", label=label
+      )
   ax.set(xlabel=xlabel, ylabel="fraction of sequences", title=title, ylim=(0, 1.02))
   ax.set_xlim(left=0)
   ax.grid(alpha=0.3)
@@ -184,14 +223,28 @@ def plot_box(path: pathlib.Path, values: Mapping[str, np.ndarray], ylabel: str, 
 
 def _summary_figures(outdir: pathlib.Path, runs: Mapping[str, Mapping]) -> None:
   """CDFs of ATE and RTE and the PDE boxplot for {label: metrics}, "start" alignment."""
-  column = lambda key: {label: [r["start"][key] for r in m["sequences"]] for label, m in runs.items()}
-  plot_cdf(outdir / "ate_cdf.png", column("ate_ronin_m"),
-           "ATE (m), RoNIN convention, start alignment", "ATE over sequences")
-  plot_cdf(outdir / "rte_cdf.png", column("rte_ronin_m"),
-           "RTE over 1 min (m), RoNIN convention, start alignment", "RTE over sequences")
+  column = lambda key: {
+    label: [r["start"][key] for r in m["sequences"]] for label, m in runs.items()
+  }
+  plot_cdf(
+    outdir / "ate_cdf.png",
+    column("ate_ronin_m"),
+    "ATE (m), RoNIN convention, start alignment",
+    "ATE over sequences",
+  )
+  plot_cdf(
+    outdir / "rte_cdf.png",
+    column("rte_ronin_m"),
+    "RTE over 1 min (m), RoNIN convention, start alignment",
+    "RTE over sequences",
+  )
   pde_percent = {k: [None if x is None else 100 * x for x in v] for k, v in column("pde").items()}
-  plot_box(outdir / "pde_box.png", pde_percent, "PDE (% of path length), start alignment",
-           "Position drift error")
+  plot_box(
+    outdir / "pde_box.png",
+    pde_percent,
+    "PDE (% of path length), start alignment",
+    "Position drift error",
+  )
 
 
 def _to_json(metrics: Mapping) -> str:
@@ -219,9 +272,21 @@ def write_report(results: Mapping, outdir: str | os.PathLike, *, title: str = "E
   for i, row in enumerate(metrics["sequences"]):
     tr = trajectories[row["name"]]
     arrays.update({f"{k}_{i}": tr[k] for k in _TRACKS if tr[k] is not None})
-    plot_trajectory(outdir / f"traj_{_file_stem(row['name'])}.png", row["name"], tr["reference"], {
-        "start-aligned": (tr["est_start"], f"(ATE {_fmt(row['start']['ate_ronin_m'], 'ate', 2)} m)"),
-        "rigid-aligned": (tr["est_rigid"], f"(ATE {_fmt(row['rigid']['ate_ronin_m'], 'ate', 2)} m)")})
+    plot_trajectory(
+      outdir / f"traj_{_file_stem(row['name'])}.png",
+      row["name"],
+      tr["reference"],
+      {
+        "start-aligned": (
+          tr["est_start"],
+          f"(ATE {_fmt(row['start']['ate_ronin_m'], 'ate', 2)} m)",
+        ),
+        "rigid-aligned": (
+          tr["est_rigid"],
+          f"(ATE {_fmt(row['rigid']['ate_ronin_m'], 'ate', 2)} m)",
+        ),
+      },
+    )
   np.savez_compressed(outdir / TRAJECTORIES_NPZ, **arrays)
   _summary_figures(outdir, {title: metrics})
 
@@ -234,12 +299,16 @@ def load_report(outdir: str | os.PathLike) -> tuple[dict, dict | None]:
   if not npz_path.exists():
     return metrics, None
   with np.load(npz_path) as npz:
-    trajectories = {str(name): {k: npz[f"{k}_{i}"] if f"{k}_{i}" in npz else None for k in _TRACKS}
-                    for i, name in enumerate(npz["names"])}
+    trajectories = {
+      str(name): {k: npz[f"{k}_{i}"] if f"{k}_{i}" in npz else None for k in _TRACKS}
+      for i, name in enumerate(npz["names"])
+    }
   return metrics, trajectories
 
 
-def compare_runs(runs: Mapping[str, tuple[Mapping, Mapping | None]], outdir: str | os.PathLike) -> str:
+def compare_runs(
+  runs: Mapping[str, tuple[Mapping, Mapping | None]], outdir: str | os.PathLike
+) -> str:
   """One table and one set of figures for several evaluated runs of the same split.
 
   Args:
@@ -253,42 +322,85 @@ def compare_runs(runs: Mapping[str, tuple[Mapping, Mapping | None]], outdir: str
   """
   outdir = pathlib.Path(outdir)
   outdir.mkdir(parents=True, exist_ok=True)
-  header = ["run", "orientation", "split", "reconstruction", "sequences", "mean ATE start (m)",
-            "ATE start / zero", "mean RTE start (m)", "mean PDE start (%)",
-            "heading err start (deg)", "mean ATE rigid (m)", "mean ATE frame (m)"]
-  lines = ["# Comparison", "", _CONVENTION_NOTE + " Means are over each run's sequences.", "",
-           "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+  header = [
+    "run",
+    "orientation",
+    "split",
+    "reconstruction",
+    "sequences",
+    "mean ATE start (m)",
+    "ATE start / zero",
+    "mean RTE start (m)",
+    "mean PDE start (%)",
+    "heading err start (deg)",
+    "mean ATE rigid (m)",
+    "mean ATE frame (m)",
+  ]
+  lines = [
+    "# Comparison",
+    "",
+    _CONVENTION_NOTE + " Means are over each run's sequences.",
+    "",
+    "| " + " | ".join(header) + " |",
+    "|" + "---|" * len(header),
+  ]
 
   def cells(label, m, mean):
-    return [label, m["orientation"], f"{m.get('split', '?')} ({m.get('role', 'other')})",
-            _reconstruction(m), str(m["num_sequences"]), _cell(mean, "start", "ate_ronin_m", 3),
-            _fmt(mean["ate_ratio_to_zero"]["start"] if "ate_ratio_to_zero" in mean else 1.0, "r", 2),
-            _cell(mean, "start", "rte_ronin_m", 3), _cell(mean, "start", "pde", 2),
-            _cell(mean, "start", "heading_err_deg", 1), _cell(mean, "rigid", "ate_ronin_m", 3),
-            _cell(mean, "frame", "ate_ronin_m", 3)]
+    return [
+      label,
+      m["orientation"],
+      f"{m.get('split', '?')} ({m.get('role', 'other')})",
+      _reconstruction(m),
+      str(m["num_sequences"]),
+      _cell(mean, "start", "ate_ronin_m", 3),
+      _fmt(mean["ate_ratio_to_zero"]["start"] if "ate_ratio_to_zero" in mean else 1.0, "r", 2),
+      _cell(mean, "start", "rte_ronin_m", 3),
+      _cell(mean, "start", "pde", 2),
+      _cell(mean, "start", "heading_err_deg", 1),
+      _cell(mean, "rigid", "ate_ronin_m", 3),
+      _cell(mean, "frame", "ate_ronin_m", 3),
+    ]
 
   for label, (m, _) in runs.items():
     lines.append("| " + " | ".join(cells(label, m, m["mean"])) + " |")
   first = next(iter(runs.values()))[0]
-  lines.append("| " + " | ".join(cells(_PREDICTOR_LABELS["zero_velocity"], first,
-                                       first["mean"]["baselines"]["zero_velocity"])) + " |")
+  lines.append(
+    "| "
+    + " | ".join(
+      cells(_PREDICTOR_LABELS["zero_velocity"], first, first["mean"]["baselines"]["zero_velocity"])
+    )
+    + " |"
+  )
   names = [r["name"] for r in first["sequences"]]
-  common = [n for n in names if all(n in {r["name"] for r in m["sequences"]} for m, _ in runs.values())]
+  common = [
+    n for n in names if all(n in {r["name"] for r in m["sequences"]} for m, _ in runs.values())
+  ]
   if common:
-    lines += ["", "ATE (m, RoNIN convention, start alignment) per sequence:", "",
-              "| sequence | " + " | ".join(runs) + " | zero velocity |",
-              "|" + "---|" * (len(runs) + 2)]
+    lines += [
+      "",
+      "ATE (m, RoNIN convention, start alignment) per sequence:",
+      "",
+      "| sequence | " + " | ".join(runs) + " | zero velocity |",
+      "|" + "---|" * (len(runs) + 2),
+    ]
     for name in common:
       rows = [next(r for r in m["sequences"] if r["name"] == name) for m, _ in runs.values()]
       zero = rows[0]["baselines"]["zero_velocity"]
-      lines.append(f"| {name} | " + " | ".join(_cell(r, "start", "ate_ronin_m", 3) for r in rows)
-                   + f" | {_cell(zero, 'start', 'ate_ronin_m', 3)} |")
+      lines.append(
+        f"| {name} | "
+        + " | ".join(_cell(r, "start", "ate_ronin_m", 3) for r in rows)
+        + f" | {_cell(zero, 'start', 'ate_ronin_m', 3)} |"
+      )
   table = "\n".join(lines) + "\n"
   (outdir / "compare.md").write_text(table)
   _summary_figures(outdir, {label: m for label, (m, _) in runs.items()})
   for name in common:
     if all(tr is not None and name in tr for _, tr in runs.values()):
       first_tr = next(iter(runs.values()))[1][name]
-      plot_trajectory(outdir / f"traj_{_file_stem(name)}.png", name, first_tr["reference"],
-                      {label: (tr[name]["est_start"], "(start)") for label, (_, tr) in runs.items()})
+      plot_trajectory(
+        outdir / f"traj_{_file_stem(name)}.png",
+        name,
+        first_tr["reference"],
+        {label: (tr[name]["est_start"], "(start)") for label, (_, tr) in runs.items()},
+      )
   return table

@@ -12,7 +12,7 @@ from __future__ import annotations
 import json
 import os
 import pathlib
-from typing import Mapping
+from collections.abc import Mapping
 
 import numpy as np
 from matplotlib.figure import Figure
@@ -22,17 +22,23 @@ from fdio_jax.eval.report import save_figure
 
 # (ATE, RTE) in metres on OxIOD from the FDIO paper's table (Zhang et al.): scored after a global
 # alignment of each trajectory, the nearest of our alignments being `rigid`.
-PAPER_OXIOD = {"fdio": (1.568, 0.980), "ronin_resnet18": (3.498, 1.305),
-               "fdio_conv_only": (1.844, 1.020), "fdio_mamba_only": (2.723, 1.167)}
+PAPER_OXIOD = {
+  "fdio": (1.568, 0.980),
+  "ronin_resnet18": (3.498, 1.305),
+  "fdio_conv_only": (1.844, 1.020),
+  "fdio_mamba_only": (2.723, 1.167),
+}
 PAPER = {"oxiod": PAPER_OXIOD}
 # (header, alignment, field, decimals) of the score columns.
-_COLUMNS = (("ATE start (m)", "start", "ate_ronin_m", 3),
-            ("ATE rigid (m)", "rigid", "ate_ronin_m", 3),
-            ("ATE frame (m)", "frame", "ate_ronin_m", 3),
-            ("RTE start (m)", "start", "rte_ronin_m", 3),
-            ("RTE rigid (m)", "rigid", "rte_ronin_m", 3),
-            ("PDE start (%)", "start", "pde", 2),
-            ("heading err start (deg)", "start", "heading_err_deg", 1))
+_COLUMNS = (
+  ("ATE start (m)", "start", "ate_ronin_m", 3),
+  ("ATE rigid (m)", "rigid", "ate_ronin_m", 3),
+  ("ATE frame (m)", "frame", "ate_ronin_m", 3),
+  ("RTE start (m)", "start", "rte_ronin_m", 3),
+  ("RTE rigid (m)", "rigid", "rte_ronin_m", 3),
+  ("PDE start (%)", "start", "pde", 2),
+  ("heading err start (deg)", "start", "heading_err_deg", 1),
+)
 _BASE, _CHALLENGER = "ronin_resnet18", "fdio"
 
 
@@ -61,12 +67,19 @@ def load_runs(results_dir: str | os.PathLike, split: str = "val") -> list[dict]:
     log = folder / "metrics.jsonl"
     rows = list(map(json.loads, log.read_text().splitlines())) if log.is_file() else []
     epochs = [row for row in rows if row.get("type") == "epoch"]
-    runs.append({"folder": folder.name, "model": config["model"]["name"],
-                 "seed": int(config["train"]["seed"]), "dataset": config["data"]["format"],
-                 "command": first.get("command"), "commit": first.get("commit"),
-                 "metrics": json.loads(results.read_text()),
-                 "val_mse": [(row["epoch"], row["val_mse"]) for row in epochs],
-                 "grad_norms": _median_grad_norms([r for r in rows if r.get("type") == "train"])})
+    runs.append(
+      {
+        "folder": folder.name,
+        "model": config["model"]["name"],
+        "seed": int(config["train"]["seed"]),
+        "dataset": config["data"]["format"],
+        "command": first.get("command"),
+        "commit": first.get("commit"),
+        "metrics": json.loads(results.read_text()),
+        "val_mse": [(row["epoch"], row["val_mse"]) for row in epochs],
+        "grad_norms": _median_grad_norms([r for r in rows if r.get("type") == "train"]),
+      }
+    )
   if not runs:
     raise FdioError(f"{root}: no <run>/eval/{split}/results.json")
   return sorted(runs, key=lambda r: (r["model"], r["seed"]))
@@ -90,11 +103,21 @@ def gradient_table(runs: list[dict]) -> str:
     if not groups:
       continue
     header = ["epoch", "grad_norm", *groups]
-    lines += ["", f"`{r['folder']}`: median gradient norm per epoch, whole model and per group", "",
-              "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += [
+      "",
+      f"`{r['folder']}`: median gradient norm per epoch, whole model and per group",
+      "",
+      "| " + " | ".join(header) + " |",
+      "|" + "---|" * len(header),
+    ]
     for epoch, norms in r["grad_norms"].items():
-      lines.append("| " + " | ".join([str(epoch), *[f"{norms[k]:.4f}" if k in norms else "n/a"
-                                                     for k in header[1:]]]) + " |")
+      lines.append(
+        "| "
+        + " | ".join(
+          [str(epoch), *[f"{norms[k]:.4f}" if k in norms else "n/a" for k in header[1:]]]
+        )
+        + " |"
+      )
   return "\n".join(lines) + "\n" if lines else ""
 
 
@@ -144,36 +167,63 @@ def reproduction_table(runs: list[dict]) -> str:
   dataset = datasets[0]
   first = runs[0]["metrics"]
   header = ["model", "seeds", *[c[0] for c in _COLUMNS], "ATE start / zero"]
-  lines = [f"Dataset {dataset}, split {first.get('split', '?')} ({first.get('role', 'other')}), "
-           f"orientation {first['orientation']}, {first['num_sequences']} sequences; mean ± half "
-           "the range over seeds; RoNIN convention.", "",
-           "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+  lines = [
+    f"Dataset {dataset}, split {first.get('split', '?')} ({first.get('role', 'other')}), "
+    f"orientation {first['orientation']}, {first['num_sequences']} sequences; mean ± half "
+    "the range over seeds; RoNIN convention.",
+    "",
+    "| " + " | ".join(header) + " |",
+    "|" + "---|" * len(header),
+  ]
   for model in dict.fromkeys(r["model"] for r in runs):
     mine = [r for r in runs if r["model"] == model]
     means = [r["metrics"]["mean"] for r in mine]
     ratios = [m.get("ate_ratio_to_zero", {}).get("start") for m in means]
-    lines.append("| " + " | ".join([
-        model, ", ".join(str(r["seed"]) for r in mine),
-        *[_mean_spread([_value(m, a, f) for m in means], d) for _, a, f, d in _COLUMNS],
-        _mean_spread([np.nan if v is None else v for v in ratios], 2)]) + " |")
+    lines.append(
+      "| "
+      + " | ".join(
+        [
+          model,
+          ", ".join(str(r["seed"]) for r in mine),
+          *[_mean_spread([_value(m, a, f) for m in means], d) for _, a, f, d in _COLUMNS],
+          _mean_spread([np.nan if v is None else v for v in ratios], 2),
+        ]
+      )
+      + " |"
+    )
   zero = first["mean"]["baselines"]["zero_velocity"]
-  lines.append("| zero velocity (stands still) | | " + " | ".join(
-      _mean_spread([_value(zero, a, f)], d) for _, a, f, d in _COLUMNS) + " | 1.00 |")
+  lines.append(
+    "| zero velocity (stands still) | | "
+    + " | ".join(_mean_spread([_value(zero, a, f)], d) for _, a, f, d in _COLUMNS)
+    + " | 1.00 |"
+  )
   means = model_means(runs)
   if _BASE in means and _CHALLENGER in means:
-    gains = [100 * (means[_BASE][(a, f)] - means[_CHALLENGER][(a, f)]) / means[_BASE][(a, f)]
-             for _, a, f, _ in _COLUMNS]
-    lines.append("| FDIO vs RoNIN ResNet (% lower) | | " + " | ".join(
-        "n/a" if np.isnan(g) else f"{g:+.0f} %" for g in gains) + " | |")
+    gains = [
+      100 * (means[_BASE][(a, f)] - means[_CHALLENGER][(a, f)]) / means[_BASE][(a, f)]
+      for _, a, f, _ in _COLUMNS
+    ]
+    lines.append(
+      "| FDIO vs RoNIN ResNet (% lower) | | "
+      + " | ".join("n/a" if np.isnan(g) else f"{g:+.0f} %" for g in gains)
+      + " | |"
+    )
   paper = PAPER.get(dataset)
   if paper:
-    lines += ["", f"The paper's {dataset} numbers (after a global alignment; nearest here: rigid):",
-              "", "| model | paper ATE (m) | paper RTE (m) | ours ATE rigid (m) | ours RTE rigid "
-              "(m) |", "|---|---|---|---|---|"]
+    lines += [
+      "",
+      f"The paper's {dataset} numbers (after a global alignment; nearest here: rigid):",
+      "",
+      "| model | paper ATE (m) | paper RTE (m) | ours ATE rigid (m) | ours RTE rigid (m) |",
+      "|---|---|---|---|---|",
+    ]
     for model, (ate, rte) in paper.items():
       ours = means.get(model)
-      cells = (["n/a", "n/a"] if ours is None else
-               [f"{ours[('rigid', 'ate_ronin_m')]:.3f}", f"{ours[('rigid', 'rte_ronin_m')]:.3f}"])
+      cells = (
+        ["n/a", "n/a"]
+        if ours is None
+        else [f"{ours[('rigid', 'ate_ronin_m')]:.3f}", f"{ours[('rigid', 'rte_ronin_m')]:.3f}"]
+      )
       lines.append(f"| {model} | {ate:.3f} | {rte:.3f} | {cells[0]} | {cells[1]} |")
   gradients = gradient_table(runs)
   if gradients:
@@ -193,8 +243,12 @@ def plot_validation_curves(path: str | os.PathLike, runs: list[dict]) -> None:
     if r["val_mse"]:
       epochs, mse = zip(*r["val_mse"])
       ax.plot(epochs, mse, marker="o", ms=3, lw=1.2, label=r["folder"])
-  ax.set(xlabel="epoch", ylabel="validation MSE ((m/s)$^2$)", yscale="log",
-         title="validation (selection) MSE per epoch")
+  ax.set(
+    xlabel="epoch",
+    ylabel="validation MSE ((m/s)$^2$)",
+    yscale="log",
+    title="validation (selection) MSE per epoch",
+  )
   ax.grid(alpha=0.3, which="both")
   ax.legend(loc="best", fontsize="small")
   save_figure(fig, pathlib.Path(path))

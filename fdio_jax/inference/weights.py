@@ -23,8 +23,7 @@ import os
 import pathlib
 import shutil
 
-from flax import nnx
-from flax import serialization
+from flax import nnx, serialization
 
 from fdio_jax.errors import FdioError
 from fdio_jax.models.summary import count_params
@@ -67,13 +66,15 @@ def export_weights(workdir: str | os.PathLike, out: str | os.PathLike) -> pathli
   epochs = [r for r in _metrics_rows(workdir) if r.get("type") == "epoch"]
   best = min(epochs, key=lambda r: r["val_mse"]) if epochs else None
   manifest = {
-      "model": config.model.name, "params": count_params(model),
-      "sha256": hashlib.sha256(blob).hexdigest(), "bytes": len(blob),
-      "source_workdir": workdir.name,
-      "source_commit": (run.get("invocations") or [{}])[0].get("commit"),
-      "best_epoch": best["epoch"] if best else None,
-      "best_val_mse": best["val_mse"] if best else None,
-      "epochs_trained": len(epochs),
+    "model": config.model.name,
+    "params": count_params(model),
+    "sha256": hashlib.sha256(blob).hexdigest(),
+    "bytes": len(blob),
+    "source_workdir": workdir.name,
+    "source_commit": (run.get("invocations") or [{}])[0].get("commit"),
+    "best_epoch": best["epoch"] if best else None,
+    "best_val_mse": best["val_mse"] if best else None,
+    "epochs_trained": len(epochs),
   }
   (out / MANIFEST_FILE).write_text(json.dumps(manifest, indent=2) + "\n")
   (out / CARD_FILE).write_text(model_card(config, manifest, run, _reports(workdir)))
@@ -103,8 +104,10 @@ def load_weights(folder: str | os.PathLike) -> tuple[nnx.Module, ExperimentConfi
   found = _flat_shapes(saved)
   if expected != found:
     diff = sorted(set(expected.items()) ^ set(found.items()))
-    raise FdioError(f"{folder / WEIGHTS_FILE}: does not fit the {config.model.name} network of "
-                    f"{folder / 'config.json'} (first mismatch: {diff[0][0]})")
+    raise FdioError(
+      f"{folder / WEIGHTS_FILE}: does not fit the {config.model.name} network of "
+      f"{folder / 'config.json'} (first mismatch: {diff[0][0]})"
+    )
   template.replace_by_pure_dict(saved)
   nnx.update(model, template)
   return model, config
@@ -116,69 +119,86 @@ def model_card(config: ExperimentConfig, manifest: dict, run: dict, reports: dic
   invocations = run.get("invocations") or [{}]
   machine = invocations[-1].get("machine") or {}
   lines = [
-      f"# {manifest['model']} on {data.format} ({manifest['source_workdir']})", "",
-      f"{manifest['params']:,} parameters; `{WEIGHTS_FILE}` {manifest['bytes'] / 1e6:.1f} MB, "
-      f"SHA-256 `{manifest['sha256'][:16]}...`.", "",
-      "## Training data and protocol", "",
-      f"- Data: format `{data.format}`, train split `{data.train_split}`, validation split "
-      f"`{data.val_split}` (it picked the checkpoint and drove the schedule), test split "
-      f"`{data.test_split}`.",
-      f"- Input: {config.model.window}-sample windows (200 Hz) every {data.stride} samples, gyro "
-      f"(rad/s) and accelerometer (m/s^2) rotated by the `{data.orientation}` orientation into a "
-      "gravity-aligned frame; output: the window's mean horizontal velocity (m/s) in that frame.",
-      f"- Augmentation: random shift up to {data.max_shift} samples, random yaw "
-      f"{'on' if data.rotate else 'off'}.",
-      f"- Optimiser: Adam at {optim.lr:g}, reduce-on-plateau factor {optim.plateau_factor:g} "
-      f"(patience {optim.plateau_patience}) on validation MSE, at most {train.epochs} epochs, "
-      f"batch {train.batch_size}, seed {train.seed}.",
-      f"- Trained {manifest['epochs_trained']} epochs; best validation MSE "
-      + (f"{manifest['best_val_mse']:.5f} (m/s)^2 at epoch {manifest['best_epoch']}."
-         if manifest["best_val_mse"] is not None else "not recorded."),
-      f"- Source: commit `{(manifest['source_commit'] or 'unknown')[:10]}`, command "
-      f"`{invocations[0].get('command', 'not recorded')}`, on {machine.get('cpu', 'unknown')} "
-      f"({machine.get('backend', 'unknown')}), {run.get('total_wall_s', 0) / 60:.0f} min.", "",
-      "## Scores of the source run", "",
-      "ATE and RTE in m (RoNIN convention: RMS over x and y; RTE over 1 minute), PDE in % of the "
-      "true path length. "
-      "`start`: started at the true start, rotated once by the first 2 s heading, never corrected "
-      "(what a user gets); `rigid`: one rotation and translation fitted over the whole sequence "
-      "(the FDIO paper's global alignment); `frame`: against the ground truth in the orientation "
-      "estimate's own frame (network error alone).", "",
-      "| split (role) | sequences | orientation | ATE start | ATE rigid | ATE frame | RTE start | "
-      "PDE start (%) | zero-velocity ATE start | ratio to zero |",
-      "|---|---|---|---|---|---|---|---|---|---|",
+    f"# {manifest['model']} on {data.format} ({manifest['source_workdir']})",
+    "",
+    f"{manifest['params']:,} parameters; `{WEIGHTS_FILE}` {manifest['bytes'] / 1e6:.1f} MB, "
+    f"SHA-256 `{manifest['sha256'][:16]}...`.",
+    "",
+    "## Training data and protocol",
+    "",
+    f"- Data: format `{data.format}`, train split `{data.train_split}`, validation split "
+    f"`{data.val_split}` (it picked the checkpoint and drove the schedule), test split "
+    f"`{data.test_split}`.",
+    f"- Input: {config.model.window}-sample windows (200 Hz) every {data.stride} samples, gyro "
+    f"(rad/s) and accelerometer (m/s^2) rotated by the `{data.orientation}` orientation into a "
+    "gravity-aligned frame; output: the window's mean horizontal velocity (m/s) in that frame.",
+    f"- Augmentation: random shift up to {data.max_shift} samples, random yaw "
+    f"{'on' if data.rotate else 'off'}.",
+    f"- Optimiser: Adam at {optim.lr:g}, reduce-on-plateau factor {optim.plateau_factor:g} "
+    f"(patience {optim.plateau_patience}) on validation MSE, at most {train.epochs} epochs, "
+    f"batch {train.batch_size}, seed {train.seed}.",
+    f"- Trained {manifest['epochs_trained']} epochs; best validation MSE "
+    + (
+      f"{manifest['best_val_mse']:.5f} (m/s)^2 at epoch {manifest['best_epoch']}."
+      if manifest["best_val_mse"] is not None
+      else "not recorded."
+    ),
+    f"- Source: commit `{(manifest['source_commit'] or 'unknown')[:10]}`, command "
+    f"`{invocations[0].get('command', 'not recorded')}`, on {machine.get('cpu', 'unknown')} "
+    f"({machine.get('backend', 'unknown')}), {run.get('total_wall_s', 0) / 60:.0f} min.",
+    "",
+    "## Scores of the source run",
+    "",
+    "ATE and RTE in m (RoNIN convention: RMS over x and y; RTE over 1 minute), PDE in % of the "
+    "true path length. "
+    "`start`: started at the true start, rotated once by the first 2 s heading, never corrected "
+    "(what a user gets); `rigid`: one rotation and translation fitted over the whole sequence "
+    "(the FDIO paper's global alignment); `frame`: against the ground truth in the orientation "
+    "estimate's own frame (network error alone).",
+    "",
+    "| split (role) | sequences | orientation | ATE start | ATE rigid | ATE frame | RTE start | "
+    "PDE start (%) | zero-velocity ATE start | ratio to zero |",
+    "|---|---|---|---|---|---|---|---|---|---|",
   ]
   for label, report in sorted(reports.items()):
     mean = report["mean"]
     zero = mean["baselines"]["zero_velocity"]
     cell = lambda row, key="ate_ronin_m", scale=1.0: (
-        "-" if row is None else f"{scale * row[key]:.{2 if scale != 1 else 3}f}")
+      "-" if row is None else f"{scale * row[key]:.{2 if scale != 1 else 3}f}"
+    )
     lines.append(
-        f"| {label} ({report.get('role', '?')}) | {report['num_sequences']} | "
-        f"{report['orientation']} | {cell(mean['start'])} | {cell(mean['rigid'])} | "
-        f"{cell(mean['frame'])} | {cell(mean['start'], 'rte_ronin_m')} | "
-        f"{cell(mean['start'], 'pde', 100.0)} | {cell(zero['start'])} | "
-        f"{mean['ate_ratio_to_zero']['start']:.2f} |")
+      f"| {label} ({report.get('role', '?')}) | {report['num_sequences']} | "
+      f"{report['orientation']} | {cell(mean['start'])} | {cell(mean['rigid'])} | "
+      f"{cell(mean['frame'])} | {cell(mean['start'], 'rte_ronin_m')} | "
+      f"{cell(mean['start'], 'pde', 100.0)} | {cell(zero['start'])} | "
+      f"{mean['ate_ratio_to_zero']['start']:.2f} |"
+    )
   if not reports:
     lines.append("| (no evaluation report in the source workdir) | | | | | | | | | |")
   lines += [
-      "", "## Known limits", "",
-      f"- Trained on one dataset (`{data.format}`) with one seed; scores over a few sequences "
-      "(the table's count) are noisy, and the validation split's are selection numbers (it "
-      "picked the checkpoint), not a held-out test.",
-      f"- The `{data.orientation}` orientation: "
-      + ("the phone's own attitude estimate, whose yaw drifts; the `start` score includes that "
-         "drift." if data.orientation == "device" else
-         "the ground-truth orientation, which a user does not have."),
-      "- The network assumes 200 Hz input and the window and frame above; other rates must be "
-      "resampled, other placements of the phone than in the training data are untested.", "",
-      "## Use", "",
-      "```",
-      "fdio evaluate --weights THIS_FOLDER --data ROOT --format FORMAT --split SPLIT --out REPORT_DIR",
-      "```",
-      "",
-      "In Python: `model, config = fdio_jax.inference.load_weights(folder)`; `model(x)` maps "
-      f"(b, {config.model.window}, 6) windows to (b, 2) velocities in m/s.",
+    "",
+    "## Known limits",
+    "",
+    f"- Trained on one dataset (`{data.format}`) with one seed; scores over a few sequences "
+    "(the table's count) are noisy, and the validation split's are selection numbers (it "
+    "picked the checkpoint), not a held-out test.",
+    f"- The `{data.orientation}` orientation: "
+    + (
+      "the phone's own attitude estimate, whose yaw drifts; the `start` score includes that drift."
+      if data.orientation == "device"
+      else "the ground-truth orientation, which a user does not have."
+    ),
+    "- The network assumes 200 Hz input and the window and frame above; other rates must be "
+    "resampled, other placements of the phone than in the training data are untested.",
+    "",
+    "## Use",
+    "",
+    "```",
+    "fdio evaluate --weights THIS_FOLDER --data ROOT --format FORMAT --split SPLIT --out REPORT_DIR",
+    "```",
+    "",
+    "In Python: `model, config = fdio_jax.inference.load_weights(folder)`; `model(x)` maps "
+    f"(b, {config.model.window}, 6) windows to (b, 2) velocities in m/s.",
   ]
   return "\n".join(lines) + "\n"
 
@@ -187,8 +207,11 @@ def _flat_shapes(tree: dict, prefix: str = "") -> dict[str, tuple]:
   out = {}
   for key, value in tree.items():
     path = f"{prefix}/{key}"
-    out.update(_flat_shapes(value, path) if isinstance(value, dict) else
-               {path: tuple(getattr(value, "shape", ()))})
+    out.update(
+      _flat_shapes(value, path)
+      if isinstance(value, dict)
+      else {path: tuple(getattr(value, "shape", ()))}
+    )
   return out
 
 
@@ -198,7 +221,9 @@ def _read_json(path: pathlib.Path) -> dict | None:
 
 def _metrics_rows(workdir: pathlib.Path) -> list[dict]:
   path = workdir / "metrics.jsonl"
-  return [json.loads(line) for line in path.read_text().splitlines() if line] if path.is_file() else []
+  return (
+    [json.loads(line) for line in path.read_text().splitlines() if line] if path.is_file() else []
+  )
 
 
 def _reports(workdir: pathlib.Path) -> dict[str, dict]:

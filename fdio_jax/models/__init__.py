@@ -7,9 +7,23 @@ frozen config dataclass extends `ModelConfig`; `model_config(name, **fields)` ma
 
 from fdio_jax.models.base import ModelConfig, VelocityModel
 from fdio_jax.models.registry import (
-    MODEL_NAMES, build_model, build_model_from_config, model_config, model_entry,
-    renamed_model_config)
+  MODEL_NAMES,
+  build_model,
+  build_model_from_config,
+  model_config,
+  model_entry,
+  renamed_model_config,
+)
 from fdio_jax.models.torch_interop import import_torch_state_dict
 
-__all__ = ["MODEL_NAMES", "ModelConfig", "VelocityModel", "build_model", "build_model_from_config",
-           "import_torch_state_dict", "model_config", "model_entry", "renamed_model_config"]
+__all__ = [
+  "MODEL_NAMES",
+  "ModelConfig",
+  "VelocityModel",
+  "build_model",
+  "build_model_from_config",
+  "import_torch_state_dict",
+  "model_config",
+  "model_entry",
+  "renamed_model_config",
+]

@@ -16,7 +16,8 @@ Contract (checked by the tests of every registered model):
 from __future__ import annotations
 
 import dataclasses
-from typing import Callable, ClassVar, Mapping
+from collections.abc import Callable, Mapping
+from typing import ClassVar
 
 import jax
 import jax.numpy as jnp
@@ -56,8 +57,11 @@ class ModelConfig:
   def check(self) -> None:
     """Range checks; raises `ConfigError` naming the field (``fdio_jax.fields.require``)."""
     require(self.window >= 1, "model.window", "must be >= 1 sample")
-    require(self.in_channels >= 1 and self.out_dim >= 1, "model.in_channels",
-            "in_channels and out_dim must be >= 1")
+    require(
+      self.in_channels >= 1 and self.out_dim >= 1,
+      "model.in_channels",
+      "in_channels and out_dim must be >= 1",
+    )
 
 
 class VelocityModel(nnx.Module):

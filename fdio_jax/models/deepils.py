@@ -45,10 +45,12 @@ from fdio_jax.models.torch_style import batch_norm
 class SeparableConv(nnx.Module):
   """Depthwise conv (k, stride) followed by a pointwise 1x1 conv, no biases: the source's conv_dw."""
 
-  def __init__(self, in_planes: int, out_planes: int, kernel_size: int, *, stride: int = 1,
-               rngs: nnx.Rngs):
-    self.depthwise = ronin_conv1d(in_planes, in_planes, kernel_size, stride=stride, groups=in_planes,
-                                  rngs=rngs)
+  def __init__(
+    self, in_planes: int, out_planes: int, kernel_size: int, *, stride: int = 1, rngs: nnx.Rngs
+  ):
+    self.depthwise = ronin_conv1d(
+      in_planes, in_planes, kernel_size, stride=stride, groups=in_planes, rngs=rngs
+    )
     self.pointwise = ronin_conv1d(in_planes, out_planes, 1, rngs=rngs)
 
   def __call__(self, x: jax.Array) -> jax.Array:
@@ -64,7 +66,9 @@ class ChannelAttention(nnx.Module):
 
   def __call__(self, x: jax.Array) -> jax.Array:
     mlp = lambda v: self.fc2(nnx.relu(self.fc1(v)))
-    return jax.nn.sigmoid(mlp(jnp.mean(x, axis=1, keepdims=True)) + mlp(jnp.max(x, axis=1, keepdims=True)))
+    return jax.nn.sigmoid(
+      mlp(jnp.mean(x, axis=1, keepdims=True)) + mlp(jnp.max(x, axis=1, keepdims=True))
+    )
 
 
 class SpatialAttention(nnx.Module):
@@ -74,15 +78,18 @@ class SpatialAttention(nnx.Module):
     self.conv = ronin_conv1d(2, 1, kernel_size, rngs=rngs)
 
   def __call__(self, x: jax.Array) -> jax.Array:
-    pooled = jnp.concatenate([jnp.mean(x, axis=-1, keepdims=True), jnp.max(x, axis=-1, keepdims=True)], axis=-1)
+    pooled = jnp.concatenate(
+      [jnp.mean(x, axis=-1, keepdims=True), jnp.max(x, axis=-1, keepdims=True)], axis=-1
+    )
     return jax.nn.sigmoid(self.conv(pooled))
 
 
 class AttentionBlock(nnx.Module):
   """DeepILS's residual block (see the module docstring). (b, t, in) -> (b, ceil(t/stride), out)."""
 
-  def __init__(self, in_planes: int, planes: int, *, stride: int = 1, kernel_size: int = 3,
-               rngs: nnx.Rngs):
+  def __init__(
+    self, in_planes: int, planes: int, *, stride: int = 1, kernel_size: int = 3, rngs: nnx.Rngs
+  ):
     self.conv1 = SeparableConv(in_planes, planes, kernel_size, stride=stride, rngs=rngs)
     self.bn1 = batch_norm(planes, rngs=rngs)
     self.conv2 = SeparableConv(planes, planes, kernel_size, rngs=rngs)
@@ -90,7 +97,9 @@ class AttentionBlock(nnx.Module):
     self.channel_attention = ChannelAttention(planes, rngs=rngs)
     self.spatial_attention = SpatialAttention(rngs=rngs)
     needs_projection = stride != 1 or in_planes != planes
-    self.downsample = ConvBN(in_planes, planes, 1, stride=stride, rngs=rngs) if needs_projection else None
+    self.downsample = (
+      ConvBN(in_planes, planes, 1, stride=stride, rngs=rngs) if needs_projection else None
+    )
 
   def __call__(self, x: jax.Array) -> jax.Array:
     out = nnx.relu(self.bn1(self.conv1(x)))
@@ -123,13 +132,25 @@ class DeepILS(VelocityModel):
 
   def __init__(self, config: DeepILSConfig, *, rngs: nnx.Rngs):
     self.config = config
-    self.trunk = ResNet1DTrunk(config.in_channels, base_plane=config.base_plane,
-                               group_sizes=config.group_sizes, stem_pool=True, stem_kernel=5,
-                               stem_padding=3, block=AttentionBlock, rngs=rngs)
-    self.head = TransitionFCHead(self.trunk.out_channels, config.out_dim,
-                                 length=self.trunk.output_length(config.window),
-                                 trans_planes=config.trans_planes, fc_dim=config.fc_dim,
-                                 dropout=config.dropout, rngs=rngs)
+    self.trunk = ResNet1DTrunk(
+      config.in_channels,
+      base_plane=config.base_plane,
+      group_sizes=config.group_sizes,
+      stem_pool=True,
+      stem_kernel=5,
+      stem_padding=3,
+      block=AttentionBlock,
+      rngs=rngs,
+    )
+    self.head = TransitionFCHead(
+      self.trunk.out_channels,
+      config.out_dim,
+      length=self.trunk.output_length(config.window),
+      trans_planes=config.trans_planes,
+      fc_dim=config.fc_dim,
+      dropout=config.dropout,
+      rngs=rngs,
+    )
 
   def __call__(self, x: jax.Array) -> jax.Array:
     self.check_windows(x, self.config.window, self.config.in_channels)

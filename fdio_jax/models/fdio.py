@@ -20,6 +20,7 @@ from fdio_jax.models.base import ModelConfig, VelocityModel
 from fdio_jax.models.layers import Conv1d, DepthwiseConv1d, Mlp, make_norm
 from fdio_jax.models.mamba import MambaVisionMixer
 
+
 @dataclasses.dataclass(frozen=True, kw_only=True)
 class FDIOConfig(ModelConfig):
   """FDIO's architecture. Fixed by the paper: the LP (averaging kernel k=5, stride 2, nearest
@@ -92,16 +93,39 @@ class FDIOConfig(ModelConfig):
 
   def check(self) -> None:
     super().check()
-    require(len(self.widths) == len(self.depths) >= 1, "model.widths",
-            f"widths {self.widths} and depths {self.depths} must be non-empty and of one length")
-    require(all(w >= 1 for w in self.widths) and all(d >= 1 for d in self.depths), "model.widths",
-            "widths and depths must be >= 1 each")
-    require(all(self.expand * w % 2 == 0 for w in self.widths), "model.expand",
-            "expand x every width must be even (the mixer splits it into x and z)")
-    require(all(k >= 1 for k in self.msc_kernels) and self.msc_kernels, "model.msc_kernels",
-            "must be >= 1 each")
-    for name in ("stem_kernel", "stem_stride", "downsample_kernel", "se_reduction", "lp_kernel",
-                 "lp_stride", "fusion_kernel", "d_state", "d_conv", "expand", "scan_chunk"):
+    require(
+      len(self.widths) == len(self.depths) >= 1,
+      "model.widths",
+      f"widths {self.widths} and depths {self.depths} must be non-empty and of one length",
+    )
+    require(
+      all(w >= 1 for w in self.widths) and all(d >= 1 for d in self.depths),
+      "model.widths",
+      "widths and depths must be >= 1 each",
+    )
+    require(
+      all(self.expand * w % 2 == 0 for w in self.widths),
+      "model.expand",
+      "expand x every width must be even (the mixer splits it into x and z)",
+    )
+    require(
+      all(k >= 1 for k in self.msc_kernels) and self.msc_kernels,
+      "model.msc_kernels",
+      "must be >= 1 each",
+    )
+    for name in (
+      "stem_kernel",
+      "stem_stride",
+      "downsample_kernel",
+      "se_reduction",
+      "lp_kernel",
+      "lp_stride",
+      "fusion_kernel",
+      "d_state",
+      "d_conv",
+      "expand",
+      "scan_chunk",
+    ):
       require(getattr(self, name) >= 1, f"model.{name}", "must be >= 1")
     require(self.mlp_ratio >= 0, "model.mlp_ratio", "must be >= 0 (0: no MLP)")
     require(0 <= self.dropout < 1, "model.dropout", "must be in [0, 1)")
@@ -123,9 +147,15 @@ class MultiScaleConv(nnx.Module):
 
   def __call__(self, x: jax.Array) -> jax.Array:
     y = ops.multiscale_depthwise_conv1d(
-        x, [c.kernel[...] for c in self.convs], [c.bias[...] for c in self.convs])
-    y = ops.squeeze_excitation(y, self.se_reduce.kernel[...], self.se_reduce.bias[...],
-                               self.se_expand.kernel[...], self.se_expand.bias[...])
+      x, [c.kernel[...] for c in self.convs], [c.bias[...] for c in self.convs]
+    )
+    y = ops.squeeze_excitation(
+      y,
+      self.se_reduce.kernel[...],
+      self.se_reduce.bias[...],
+      self.se_expand.kernel[...],
+      self.se_expand.bias[...],
+    )
     return self.pointwise(y)
 
 
@@ -139,15 +169,31 @@ class FDE(nnx.Module):
   def __init__(self, channels: int, config: FDIOConfig, *, rngs: nnx.Rngs):
     self.branches = config.branches
     self.lp_kernel, self.lp_stride = config.lp_kernel, config.lp_stride
-    self.msc = (MultiScaleConv(channels, config.msc_kernels, config.se_reduction, rngs=rngs)
-                if config.branches != "mamba_only" else None)
-    self.mixer = (MambaVisionMixer(
-        channels, d_state=config.d_state, d_conv=config.d_conv, expand=config.expand,
-        scan_impl=config.scan_impl, scan_chunk=config.scan_chunk, scan_unroll=config.scan_unroll,
-        mambavision_quirks=config.mambavision_quirks, rngs=rngs)
-                  if config.branches != "conv_only" else None)
-    self.mixer_norm = (make_norm("layer", channels, rngs=rngs)
-                       if self.mixer is not None and config.mixer_norm == "layer" else None)
+    self.msc = (
+      MultiScaleConv(channels, config.msc_kernels, config.se_reduction, rngs=rngs)
+      if config.branches != "mamba_only"
+      else None
+    )
+    self.mixer = (
+      MambaVisionMixer(
+        channels,
+        d_state=config.d_state,
+        d_conv=config.d_conv,
+        expand=config.expand,
+        scan_impl=config.scan_impl,
+        scan_chunk=config.scan_chunk,
+        scan_unroll=config.scan_unroll,
+        mambavision_quirks=config.mambavision_quirks,
+        rngs=rngs,
+      )
+      if config.branches != "conv_only"
+      else None
+    )
+    self.mixer_norm = (
+      make_norm("layer", channels, rngs=rngs)
+      if self.mixer is not None and config.mixer_norm == "layer"
+      else None
+    )
     fused_in = channels * (2 if config.branches == "both" else 1)
     self.fusion = Conv1d(fused_in, channels, config.fusion_kernel, rngs=rngs)
 
@@ -202,16 +248,30 @@ class FDIO(VelocityModel):
   def __init__(self, config: FDIOConfig, *, rngs: nnx.Rngs):
     self.config = config
     w = config.widths
-    self.stem = Conv1d(config.in_channels, w[0], config.stem_kernel, stride=config.stem_stride,
-                       use_bias=False, rngs=rngs)
+    self.stem = Conv1d(
+      config.in_channels,
+      w[0],
+      config.stem_kernel,
+      stride=config.stem_stride,
+      use_bias=False,
+      rngs=rngs,
+    )
     self.stem_norm = make_norm(config.norm, w[0], rngs=rngs)
-    self.downsamples = nnx.List([
-        nnx.Sequential(Conv1d(w[i - 1], w[i], config.downsample_kernel, stride=2, use_bias=False,
-                              rngs=rngs), make_norm(config.norm, w[i], rngs=rngs))
-        for i in range(1, len(w))])
-    self.stages = nnx.List([
+    self.downsamples = nnx.List(
+      [
+        nnx.Sequential(
+          Conv1d(w[i - 1], w[i], config.downsample_kernel, stride=2, use_bias=False, rngs=rngs),
+          make_norm(config.norm, w[i], rngs=rngs),
+        )
+        for i in range(1, len(w))
+      ]
+    )
+    self.stages = nnx.List(
+      [
         nnx.Sequential(*[FDEBlock(w[i], config, rngs=rngs) for _ in range(config.depths[i])])
-        for i in range(len(w))])
+        for i in range(len(w))
+      ]
+    )
     self.head_norm = make_norm(config.norm, w[-1], rngs=rngs)
     self.dropout = nnx.Dropout(config.dropout, rngs=rngs)
     self.head = nnx.Linear(w[-1], config.out_dim, rngs=rngs)
@@ -254,7 +314,8 @@ def silence_branch(model: FDIO, branch: Branch) -> FDIO:
     raise ConfigError(f"branch must be one of {BRANCH_NAMES}, got {branch!r}")
   if not isinstance(model, FDIO):
     raise ConfigError(
-        f"only FDIO-family models have branches to silence, got {type(model).__name__}")
+      f"only FDIO-family models have branches to silence, got {type(model).__name__}"
+    )
   quiet = nnx.clone(model)
   layers = []
   for stage in quiet.stages:

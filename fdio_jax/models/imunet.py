@@ -41,8 +41,12 @@ from flax import nnx
 from fdio_jax.fields import require
 from fdio_jax.models.base import ModelConfig, VelocityModel
 from fdio_jax.models.resnet1d import conv_out_length, flatten_channel_major, max_pool_3_2
-from fdio_jax.models.torch_style import (batch_norm, conv1d, torch_default_bias_init,
-                                         torch_default_kernel_init)
+from fdio_jax.models.torch_style import (
+  batch_norm,
+  conv1d,
+  torch_default_bias_init,
+  torch_default_kernel_init,
+)
 
 
 class DSBlock(nnx.Module):
@@ -52,12 +56,17 @@ class DSBlock(nnx.Module):
   identity, which needs in_channels == out_channels and stride 1.
   """
 
-  def __init__(self, in_channels: int, out_channels: int, *, stride: int = 1, project: bool,
-               rngs: nnx.Rngs):
+  def __init__(
+    self, in_channels: int, out_channels: int, *, stride: int = 1, project: bool, rngs: nnx.Rngs
+  ):
     if not project and (in_channels != out_channels or stride != 1):
-      raise ValueError(f"an identity shortcut needs equal widths and stride 1, got {in_channels}->"
-                       f"{out_channels}, stride {stride}")
-    self.depthwise = conv1d(in_channels, in_channels, 3, stride=stride, groups=in_channels, rngs=rngs)
+      raise ValueError(
+        f"an identity shortcut needs equal widths and stride 1, got {in_channels}->"
+        f"{out_channels}, stride {stride}"
+      )
+    self.depthwise = conv1d(
+      in_channels, in_channels, 3, stride=stride, groups=in_channels, rngs=rngs
+    )
     self.bn1 = batch_norm(in_channels, rngs=rngs)
     self.pointwise = conv1d(in_channels, out_channels, 1, rngs=rngs)
     self.bn2 = batch_norm(out_channels, rngs=rngs)
@@ -98,12 +107,18 @@ class IMUNetConfig(ModelConfig):
 
   def check(self) -> None:
     super().check()
-    require(len(self.widths) == len(self.strides), "model.widths",
-            f"{len(self.widths)} widths but {len(self.strides)} strides")
+    require(
+      len(self.widths) == len(self.strides),
+      "model.widths",
+      f"{len(self.widths)} widths but {len(self.strides)} strides",
+    )
     features = self.head_channels * self.head_length()
-    require(features == self.in_channels * self.window, "model.head_channels",
-            f"the input skip needs head_channels x head output length ({features}) to equal "
-            f"in_channels x window ({self.in_channels * self.window})")
+    require(
+      features == self.in_channels * self.window,
+      "model.head_channels",
+      f"the input skip needs head_channels x head output length ({features}) to equal "
+      f"in_channels x window ({self.in_channels * self.window})",
+    )
 
 
 class IMUNet(VelocityModel):
@@ -113,20 +128,29 @@ class IMUNet(VelocityModel):
     self.config = config
     self.stem_conv = conv1d(config.in_channels, config.stem_width, 7, stride=2, rngs=rngs)
     self.stem_bn = batch_norm(config.stem_width, rngs=rngs)
-    blocks = [DSBlock(config.stem_width, config.stem_width, project=False, rngs=rngs) for _ in range(2)]
+    blocks = [
+      DSBlock(config.stem_width, config.stem_width, project=False, rngs=rngs) for _ in range(2)
+    ]
     width = config.stem_width
     for out_width, stride in zip(config.widths, config.strides):
       blocks.append(DSBlock(width, out_width, stride=stride, project=True, rngs=rngs))
       blocks.append(DSBlock(out_width, out_width, project=False, rngs=rngs))
       width = out_width
     self.blocks = nnx.List(blocks)
-    self.head_conv = conv1d(width, config.head_channels, config.head_kernel, use_bias=True, rngs=rngs)
+    self.head_conv = conv1d(
+      width, config.head_channels, config.head_kernel, use_bias=True, rngs=rngs
+    )
     self.head_bn = batch_norm(config.head_channels, rngs=rngs)
     features = config.in_channels * config.window  # = head_channels x head_length(), checked
     self.skip_scale = nnx.Param(jax.random.normal(rngs.params(), (features,)))
     self.skip_bias = nnx.Param(jnp.zeros((features,)))
-    self.fc = nnx.Linear(features, config.out_dim, kernel_init=torch_default_kernel_init,
-                         bias_init=torch_default_bias_init(features), rngs=rngs)
+    self.fc = nnx.Linear(
+      features,
+      config.out_dim,
+      kernel_init=torch_default_kernel_init,
+      bias_init=torch_default_bias_init(features),
+      rngs=rngs,
+    )
 
   def __call__(self, x: jax.Array) -> jax.Array:
     self.check_windows(x, self.config.window, self.config.in_channels)
@@ -134,5 +158,7 @@ class IMUNet(VelocityModel):
     for block in self.blocks:
       y = block(y)
     out = flatten_channel_major(self.head_bn(self.head_conv(y)))
-    out = out - self.skip_scale[...][None, :] * flatten_channel_major(x) + self.skip_bias[...][None, :]
+    out = (
+      out - self.skip_scale[...][None, :] * flatten_channel_major(x) + self.skip_bias[...][None, :]
+    )
     return self.fc(nnx.elu(out))

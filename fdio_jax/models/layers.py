@@ -8,15 +8,21 @@ from flax import nnx
 
 from fdio_jax import ops
 from fdio_jax.choices import Norm
-from fdio_jax.models.torch_style import (NORM_EPSILON, batch_norm, conv1d, symmetric_padding,
-                                         torch_default_bias_init)
+from fdio_jax.models.torch_style import (
+  NORM_EPSILON,
+  batch_norm,
+  conv1d,
+  symmetric_padding,
+  torch_default_bias_init,
+)
 
 
 class DepthwiseConv1d(nnx.Module):
   """Per-channel conv, (b, t, c) -> (b, t_out, c), PyTorch initialisation and padding."""
 
-  def __init__(self, channels: int, kernel_size: int, *, stride: int = 1, use_bias: bool = True,
-               rngs: nnx.Rngs):
+  def __init__(
+    self, channels: int, kernel_size: int, *, stride: int = 1, use_bias: bool = True, rngs: nnx.Rngs
+  ):
     # PyTorch's default Conv1d init, U(+-1/sqrt(fan_in)) with fan_in = k for a depthwise filter.
     uniform = lambda shape: torch_default_bias_init(kernel_size)(rngs.params(), shape)
     self.kernel = nnx.Param(uniform((kernel_size, channels)))
@@ -34,12 +40,27 @@ class Conv1d(nnx.Module):
   Initialised as Flax's `nnx.Conv` (LeCun-normal kernel, zero bias), not as PyTorch's.
   """
 
-  def __init__(self, in_channels: int, out_channels: int, kernel_size: int, *, stride: int = 1,
-               use_bias: bool = True, rngs: nnx.Rngs):
-    self.conv = conv1d(in_channels, out_channels, kernel_size, stride=stride, use_bias=use_bias,
-                       padding=symmetric_padding(kernel_size),
-                       kernel_init=nnx.initializers.lecun_normal(),
-                       bias_init=nnx.initializers.zeros_init(), rngs=rngs)
+  def __init__(
+    self,
+    in_channels: int,
+    out_channels: int,
+    kernel_size: int,
+    *,
+    stride: int = 1,
+    use_bias: bool = True,
+    rngs: nnx.Rngs,
+  ):
+    self.conv = conv1d(
+      in_channels,
+      out_channels,
+      kernel_size,
+      stride=stride,
+      use_bias=use_bias,
+      padding=symmetric_padding(kernel_size),
+      kernel_init=nnx.initializers.lecun_normal(),
+      bias_init=nnx.initializers.zeros_init(),
+      rngs=rngs,
+    )
 
   def __call__(self, x: jax.Array) -> jax.Array:
     return self.conv(x)

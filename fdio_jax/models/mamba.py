@@ -29,20 +29,20 @@ class MambaVisionMixer(nnx.Module):
   """
 
   def __init__(
-      self,
-      d_model: int,
-      *,
-      d_state: int = 8,
-      d_conv: int = 3,
-      expand: int = 1,
-      dt_min: float = 1e-3,
-      dt_max: float = 0.1,
-      dt_init_floor: float = 1e-4,
-      scan_impl: str = "auto",
-      scan_chunk: int = 32,
-      scan_unroll: int | bool = 1,
-      mambavision_quirks: bool = False,
-      rngs: nnx.Rngs,
+    self,
+    d_model: int,
+    *,
+    d_state: int = 8,
+    d_conv: int = 3,
+    expand: int = 1,
+    dt_min: float = 1e-3,
+    dt_max: float = 0.1,
+    dt_init_floor: float = 1e-4,
+    scan_impl: str = "auto",
+    scan_chunk: int = 32,
+    scan_unroll: int | bool = 1,
+    mambavision_quirks: bool = False,
+    rngs: nnx.Rngs,
   ):
     d_inner = expand * d_model
     if d_inner % 2:
@@ -59,9 +59,11 @@ class MambaVisionMixer(nnx.Module):
     self.x_proj = nnx.Linear(half, self.dt_rank + 2 * d_state, use_bias=False, rngs=rngs)
     # Mamba's dt initialisation: weights U(+-dt_rank^-0.5); bias = softplus^-1(dt) with dt
     # log-uniform in [dt_min, dt_max], so that softplus(dt_proj(.)) starts in that range.
-    std = self.dt_rank ** -0.5
-    dt = jnp.exp(jax.random.uniform(rngs.params(), (half,)) * (math.log(dt_max) - math.log(dt_min))
-                 + math.log(dt_min))
+    std = self.dt_rank**-0.5
+    dt = jnp.exp(
+      jax.random.uniform(rngs.params(), (half,)) * (math.log(dt_max) - math.log(dt_min))
+      + math.log(dt_min)
+    )
     dt = jnp.maximum(dt, dt_init_floor)
     if mambavision_quirks:
       # The public model's init pass later sets every Linear to trunc_normal(0.02) weights and zero
@@ -71,11 +73,13 @@ class MambaVisionMixer(nnx.Module):
     else:
       kernel_init = lambda key, shape, dtype: jax.random.uniform(key, shape, dtype, -std, std)
       bias_init = lambda key, shape, dtype: (dt + jnp.log(-jnp.expm1(-dt))).astype(dtype)
-    self.dt_proj = nnx.Linear(self.dt_rank, half, kernel_init=kernel_init, bias_init=bias_init,
-                              rngs=rngs)
+    self.dt_proj = nnx.Linear(
+      self.dt_rank, half, kernel_init=kernel_init, bias_init=bias_init, rngs=rngs
+    )
     # S4D-real initialisation: A = -(1, 2, ..., d_state) for every channel.
-    self.A_log = nnx.Param(jnp.log(jnp.tile(jnp.arange(1, d_state + 1, dtype=jnp.float32),
-                                            (half, 1))))
+    self.A_log = nnx.Param(
+      jnp.log(jnp.tile(jnp.arange(1, d_state + 1, dtype=jnp.float32), (half, 1)))
+    )
     self.D = nnx.Param(jnp.ones((half,), jnp.float32))
     self.out_proj = nnx.Linear(d_inner, d_model, use_bias=False, rngs=rngs)
 
@@ -88,7 +92,17 @@ class MambaVisionMixer(nnx.Module):
     A = -jnp.exp(self.A_log[...])
     # The public code passes dt_proj's bias to the scan as delta_bias too: added a second time.
     delta_bias = self.dt_proj.bias[...] if self.quirks else None
-    y = ops.selective_scan(x, dt, A, B, C, self.D[...], delta_bias=delta_bias, delta_softplus=True,
-                           impl=self.scan_impl, chunk_size=self.scan_chunk,
-                           unroll=self.scan_unroll)
+    y = ops.selective_scan(
+      x,
+      dt,
+      A,
+      B,
+      C,
+      self.D[...],
+      delta_bias=delta_bias,
+      delta_softplus=True,
+      impl=self.scan_impl,
+      chunk_size=self.scan_chunk,
+      unroll=self.scan_unroll,
+    )
     return self.out_proj(jnp.concatenate([y, z], axis=-1))

@@ -8,7 +8,8 @@ from __future__ import annotations
 
 import dataclasses
 import types
-from typing import Any, Callable, NamedTuple
+from collections.abc import Callable
+from typing import Any, NamedTuple
 
 from flax import nnx
 
@@ -23,30 +24,46 @@ class ModelEntry(NamedTuple):
   summary: str
 
 
-_ENTRIES: types.MappingProxyType[str, ModelEntry] = types.MappingProxyType({
-    "fdio": ModelEntry(fdio.FDIO, fdio.FDIOConfig(name="fdio"),
-                       "FDIO: LP -> (MSC on high, Mamba on low) -> fusion"),
+_ENTRIES: types.MappingProxyType[str, ModelEntry] = types.MappingProxyType(
+  {
+    "fdio": ModelEntry(
+      fdio.FDIO, fdio.FDIOConfig(name="fdio"), "FDIO: LP -> (MSC on high, Mamba on low) -> fusion"
+    ),
     "fdio_conv_only": ModelEntry(
-        fdio.FDIO, fdio.FDIOConfig(name="fdio_conv_only", branches="conv_only"),
-        "FDIO ablation: MSC on raw features, no LP"),
+      fdio.FDIO,
+      fdio.FDIOConfig(name="fdio_conv_only", branches="conv_only"),
+      "FDIO ablation: MSC on raw features, no LP",
+    ),
     "fdio_mamba_only": ModelEntry(
-        fdio.FDIO, fdio.FDIOConfig(name="fdio_mamba_only", branches="mamba_only"),
-        "FDIO ablation: Mamba on raw features, no LP"),
+      fdio.FDIO,
+      fdio.FDIOConfig(name="fdio_mamba_only", branches="mamba_only"),
+      "FDIO ablation: Mamba on raw features, no LP",
+    ),
     "ronin_resnet18": ModelEntry(
-        ronin_resnet.RoninResNet, ronin_resnet.RoninResNetConfig(name="ronin_resnet18"),
-        "RoNIN ResNet-18 (1D), MSE on velocity"),
+      ronin_resnet.RoninResNet,
+      ronin_resnet.RoninResNetConfig(name="ronin_resnet18"),
+      "RoNIN ResNet-18 (1D), MSE on velocity",
+    ),
     "tlio_resnet": ModelEntry(
-        tlio.TLIOResNet, tlio.TLIOConfig(name="tlio_resnet"),
-        "TLIO: RoNIN trunk, mean + log-std heads, Gaussian NLL"),
+      tlio.TLIOResNet,
+      tlio.TLIOConfig(name="tlio_resnet"),
+      "TLIO: RoNIN trunk, mean + log-std heads, Gaussian NLL",
+    ),
     "rnin": ModelEntry(
-        rnin.RNIN, rnin.RNINConfig(name="rnin"),
-        "RNIN-VIO: ResNet per sub-window, LSTM over the sub-windows"),
-    "imunet": ModelEntry(imunet.IMUNet, imunet.IMUNetConfig(name="imunet"),
-                         "IMUNet: depthwise separable 1D ResNet"),
+      rnin.RNIN,
+      rnin.RNINConfig(name="rnin"),
+      "RNIN-VIO: ResNet per sub-window, LSTM over the sub-windows",
+    ),
+    "imunet": ModelEntry(
+      imunet.IMUNet, imunet.IMUNetConfig(name="imunet"), "IMUNet: depthwise separable 1D ResNet"
+    ),
     "deepils": ModelEntry(
-        deepils.DeepILS, deepils.DeepILSConfig(name="deepils"),
-        "DeepILS: separable-conv ResNet with CBAM, MSE + MAE"),
-})
+      deepils.DeepILS,
+      deepils.DeepILSConfig(name="deepils"),
+      "DeepILS: separable-conv ResNet with CBAM, MSE + MAE",
+    ),
+  }
+)
 
 MODEL_NAMES: tuple[str, ...] = tuple(_ENTRIES)
 
@@ -80,8 +97,11 @@ def renamed_model_config(config: ModelConfig, name: str) -> ModelConfig:
     ConfigError: as `model_config`, e.g. a changed field that the new model does not have.
   """
   defaults = model_config(config.name)
-  changed = {f.name: getattr(config, f.name) for f in dataclasses.fields(config)
-             if f.name != "name" and getattr(config, f.name) != getattr(defaults, f.name)}
+  changed = {
+    f.name: getattr(config, f.name)
+    for f in dataclasses.fields(config)
+    if f.name != "name" and getattr(config, f.name) != getattr(defaults, f.name)
+  }
   return model_config(name, **changed)
 
 

@@ -13,7 +13,7 @@ Convolutions, batch norm and PyTorch's default initialisers are `fdio_jax.models
 
 from __future__ import annotations
 
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -34,8 +34,13 @@ def ronin_conv1d(in_channels: int, out_channels: int, kernel_size: int, **kwargs
 
 def linear(in_features: int, out_features: int, *, rngs: nnx.Rngs) -> nnx.Linear:
   """Linear layer with RoNIN's initialisation: weight N(0, 0.01^2), bias 0."""
-  return nnx.Linear(in_features, out_features, kernel_init=ronin_linear_init,
-                    bias_init=nnx.initializers.zeros_init(), rngs=rngs)
+  return nnx.Linear(
+    in_features,
+    out_features,
+    kernel_init=ronin_linear_init,
+    bias_init=nnx.initializers.zeros_init(),
+    rngs=rngs,
+  )
 
 
 def max_pool_3_2(x: jax.Array) -> jax.Array:
@@ -56,10 +61,19 @@ def conv_out_length(length: int, kernel_size: int, stride: int, pad: int) -> int
 class ConvBN(nnx.Module):
   """Conv1d (no bias) followed by BatchNorm1d: RoNIN's shortcut and transition layers."""
 
-  def __init__(self, in_channels: int, out_channels: int, kernel_size: int = 1, *, stride: int = 1,
-               kernel_init=ronin_conv_init, rngs: nnx.Rngs):
-    self.conv = conv1d(in_channels, out_channels, kernel_size, stride=stride,
-                       kernel_init=kernel_init, rngs=rngs)
+  def __init__(
+    self,
+    in_channels: int,
+    out_channels: int,
+    kernel_size: int = 1,
+    *,
+    stride: int = 1,
+    kernel_init=ronin_conv_init,
+    rngs: nnx.Rngs,
+  ):
+    self.conv = conv1d(
+      in_channels, out_channels, kernel_size, stride=stride, kernel_init=kernel_init, rngs=rngs
+    )
     self.bn = batch_norm(out_channels, rngs=rngs)
 
   def __call__(self, x: jax.Array) -> jax.Array:
@@ -73,14 +87,17 @@ class BasicBlock1D(nnx.Module):
   1x1 conv + BN (RoNIN / TLIO / RNIN-VIO all do this). (b, t, in_planes) -> (b, ceil(t/stride), planes).
   """
 
-  def __init__(self, in_planes: int, planes: int, *, stride: int = 1, kernel_size: int = 3,
-               rngs: nnx.Rngs):
+  def __init__(
+    self, in_planes: int, planes: int, *, stride: int = 1, kernel_size: int = 3, rngs: nnx.Rngs
+  ):
     self.conv1 = ronin_conv1d(in_planes, planes, kernel_size, stride=stride, rngs=rngs)
     self.bn1 = batch_norm(planes, rngs=rngs)
     self.conv2 = ronin_conv1d(planes, planes, kernel_size, rngs=rngs)
     self.bn2 = batch_norm(planes, rngs=rngs)
     needs_projection = stride != 1 or in_planes != planes
-    self.downsample = ConvBN(in_planes, planes, 1, stride=stride, rngs=rngs) if needs_projection else None
+    self.downsample = (
+      ConvBN(in_planes, planes, 1, stride=stride, rngs=rngs) if needs_projection else None
+    )
 
   def __call__(self, x: jax.Array) -> jax.Array:
     out = nnx.relu(self.bn1(self.conv1(x)))
@@ -100,23 +117,35 @@ class ResNet1DTrunk(nnx.Module):
   (b, t, in_channels) -> (b, `output_length(t)`, base * 2^(len(group_sizes)-1)).
   """
 
-  def __init__(self, in_channels: int, *, base_plane: int = 64,
-               group_sizes: Sequence[int] = (2, 2, 2, 2), kernel_size: int = 3,
-               stem_pool: bool = True, stem_kernel: int = 7, stem_padding: int = 3,
-               block: Callable[..., nnx.Module] | None = None, rngs: nnx.Rngs):
+  def __init__(
+    self,
+    in_channels: int,
+    *,
+    base_plane: int = 64,
+    group_sizes: Sequence[int] = (2, 2, 2, 2),
+    kernel_size: int = 3,
+    stem_pool: bool = True,
+    stem_kernel: int = 7,
+    stem_padding: int = 3,
+    block: Callable[..., nnx.Module] | None = None,
+    rngs: nnx.Rngs,
+  ):
     block = BasicBlock1D if block is None else block
     self.stem_pool = stem_pool
     self.stem_kernel, self.stem_padding = stem_kernel, stem_padding
-    self.stem_conv = ronin_conv1d(in_channels, base_plane, stem_kernel, stride=2, padding=stem_padding,
-                                  rngs=rngs)
+    self.stem_conv = ronin_conv1d(
+      in_channels, base_plane, stem_kernel, stride=2, padding=stem_padding, rngs=rngs
+    )
     self.stem_bn = batch_norm(base_plane, rngs=rngs)
-    self.planes = tuple(base_plane * 2 ** i for i in range(len(group_sizes)))
+    self.planes = tuple(base_plane * 2**i for i in range(len(group_sizes)))
     self.strides = tuple([1] + [2] * (len(group_sizes) - 1))
     groups = []
     in_planes = base_plane
     for planes, stride, size in zip(self.planes, self.strides, group_sizes):
       blocks = [block(in_planes, planes, stride=stride, kernel_size=kernel_size, rngs=rngs)]
-      blocks += [block(planes, planes, stride=1, kernel_size=kernel_size, rngs=rngs) for _ in range(size - 1)]
+      blocks += [
+        block(planes, planes, stride=1, kernel_size=kernel_size, rngs=rngs) for _ in range(size - 1)
+      ]
       groups.append(nnx.List(blocks))
       in_planes = planes
     self.groups = nnx.List(groups)
@@ -150,8 +179,9 @@ class MLPHead(nnx.Module):
   (b, in_features) -> (b, out_features).
   """
 
-  def __init__(self, in_features: int, hidden: int, out_features: int, *, dropout: float,
-               rngs: nnx.Rngs):
+  def __init__(
+    self, in_features: int, hidden: int, out_features: int, *, dropout: float, rngs: nnx.Rngs
+  ):
     self.fc1 = linear(in_features, hidden, rngs=rngs)
     self.fc2 = linear(hidden, hidden, rngs=rngs)
     self.fc3 = linear(hidden, out_features, rngs=rngs)
@@ -169,8 +199,17 @@ class TransitionFCHead(nnx.Module):
   (b, length, in_planes) -> (b, out_features).
   """
 
-  def __init__(self, in_planes: int, out_features: int, *, length: int, trans_planes: int = 128,
-               fc_dim: int = 512, dropout: float = 0.5, rngs: nnx.Rngs):
+  def __init__(
+    self,
+    in_planes: int,
+    out_features: int,
+    *,
+    length: int,
+    trans_planes: int = 128,
+    fc_dim: int = 512,
+    dropout: float = 0.5,
+    rngs: nnx.Rngs,
+  ):
     self.transition = ConvBN(in_planes, trans_planes, 1, rngs=rngs)
     self.mlp = MLPHead(trans_planes * length, fc_dim, out_features, dropout=dropout, rngs=rngs)
 

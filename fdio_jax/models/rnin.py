@@ -80,8 +80,11 @@ class RNINConfig(ModelConfig):
 
   def check(self) -> None:
     super().check()
-    require(self.num_sub_windows >= 1 and self.window % self.num_sub_windows == 0,
-            "model.num_sub_windows", f"must divide model.window={self.window}")
+    require(
+      self.num_sub_windows >= 1 and self.window % self.num_sub_windows == 0,
+      "model.num_sub_windows",
+      f"must divide model.window={self.window}",
+    )
     require(0 <= self.dropout < 1, "model.dropout", "must be in [0, 1)")
 
 
@@ -118,7 +121,7 @@ class LSTM(nnx.Module):
     self.w_hh = nnx.Param(orthogonal(rngs.params(), (hidden, 4 * hidden)))
     self.b_ih = nnx.Param(jnp.zeros((4 * hidden,)))
     # Forget-gate bias 1 ("remember" at the start of training), as the source sets it.
-    self.b_hh = nnx.Param(jnp.zeros((4 * hidden,)).at[hidden:2 * hidden].set(1.0))
+    self.b_hh = nnx.Param(jnp.zeros((4 * hidden,)).at[hidden : 2 * hidden].set(1.0))
 
   def __call__(self, x: jax.Array) -> jax.Array:
     xw = x @ self.w_ih[...] + (self.b_ih[...] + self.b_hh[...])[None, None, :]
@@ -131,21 +134,31 @@ class RNIN(VelocityModel):
   def __init__(self, config: RNINConfig, *, rngs: nnx.Rngs):
     self.config = config
     self.sub_window = config.window // config.num_sub_windows
-    self.trunk = ResNet1DTrunk(config.in_channels, base_plane=config.base_plane,
-                               group_sizes=config.group_sizes, stem_pool=False, rngs=rngs)
+    self.trunk = ResNet1DTrunk(
+      config.in_channels,
+      base_plane=config.base_plane,
+      group_sizes=config.group_sizes,
+      stem_pool=False,
+      rngs=rngs,
+    )
     self.post = ConvBN(self.trunk.out_channels, config.code_planes, 1, rngs=rngs)
     code = config.code_planes * self.trunk.output_length(self.sub_window)
     self.lstm = LSTM(code, config.lstm_size, rngs=rngs)
-    self.mean_head = MLPHead(config.lstm_size, config.fc_dim, config.out_dim, dropout=config.dropout, rngs=rngs)
-    self.log_std_head = MLPHead(config.lstm_size, config.fc_dim, config.out_dim, dropout=config.dropout,
-                                rngs=rngs)
+    self.mean_head = MLPHead(
+      config.lstm_size, config.fc_dim, config.out_dim, dropout=config.dropout, rngs=rngs
+    )
+    self.log_std_head = MLPHead(
+      config.lstm_size, config.fc_dim, config.out_dim, dropout=config.dropout, rngs=rngs
+    )
 
   def predict_sequence(self, xs: jax.Array) -> tuple[jax.Array, jax.Array]:
     """The source's sequence form: (b, s, sub_window, 6) consecutive windows -> per-step
     (mean velocity (b, s, 2) in m/s, log sigma (b, s, 2))."""
     b, s, t, c = xs.shape
     if (t, c) != (self.sub_window, self.config.in_channels):
-      raise ValueError(f"expected (b, s, {self.sub_window}, {self.config.in_channels}) sequences, got {xs.shape}")
+      raise ValueError(
+        f"expected (b, s, {self.sub_window}, {self.config.in_channels}) sequences, got {xs.shape}"
+      )
     codes = flatten_channel_major(self.post(self.trunk(xs.reshape(b * s, t, c))))
     hidden = self.lstm(codes.reshape(b, s, -1))
     return self.mean_head(hidden), self.log_std_head(hidden)
@@ -153,7 +166,9 @@ class RNIN(VelocityModel):
   def predict(self, x: jax.Array) -> tuple[jax.Array, jax.Array]:
     """(b, window, 6) -> per-sub-window (mean velocity (b, S, 2) in m/s, log sigma (b, S, 2))."""
     self.check_windows(x, self.config.window, self.config.in_channels)
-    return self.predict_sequence(x.reshape(x.shape[0], self.config.num_sub_windows, self.sub_window, -1))
+    return self.predict_sequence(
+      x.reshape(x.shape[0], self.config.num_sub_windows, self.sub_window, -1)
+    )
 
   def __call__(self, x: jax.Array) -> jax.Array:
     return jnp.mean(self.predict(x)[0], axis=1)
@@ -165,7 +180,9 @@ class RNIN(VelocityModel):
     target = target.astype(jnp.float32)
     mean = jnp.mean(means, axis=1)
     # log of the window mean's variance, sum_i sigma_i^2 / S^2, computed stably in log space.
-    log_var = jax.nn.logsumexp(2.0 * log_stds, axis=1) - 2.0 * jnp.log(float(self.config.num_sub_windows))
+    log_var = jax.nn.logsumexp(2.0 * log_stds, axis=1) - 2.0 * jnp.log(
+      float(self.config.num_sub_windows)
+    )
     squared = mse(mean, target)
     nll = jnp.mean(gaussian_nll(mean, target, log_var=log_var))
     aux = {"mse": squared, "nll": nll, "sigma_mean": jnp.mean(jnp.exp(0.5 * log_var))}

@@ -59,13 +59,23 @@ class RoninResNet(VelocityModel):
 
   def __init__(self, config: RoninResNetConfig, *, rngs: nnx.Rngs):
     self.config = config
-    self.trunk = ResNet1DTrunk(config.in_channels, base_plane=config.base_plane,
-                               group_sizes=config.group_sizes, kernel_size=config.kernel_size,
-                               stem_pool=True, rngs=rngs)
-    self.head = TransitionFCHead(self.trunk.out_channels, config.out_dim,
-                                 length=self.trunk.output_length(config.window),
-                                 trans_planes=config.trans_planes, fc_dim=config.fc_dim,
-                                 dropout=config.dropout, rngs=rngs)
+    self.trunk = ResNet1DTrunk(
+      config.in_channels,
+      base_plane=config.base_plane,
+      group_sizes=config.group_sizes,
+      kernel_size=config.kernel_size,
+      stem_pool=True,
+      rngs=rngs,
+    )
+    self.head = TransitionFCHead(
+      self.trunk.out_channels,
+      config.out_dim,
+      length=self.trunk.output_length(config.window),
+      trans_planes=config.trans_planes,
+      fc_dim=config.fc_dim,
+      dropout=config.dropout,
+      rngs=rngs,
+    )
 
   def __call__(self, x: jax.Array) -> jax.Array:
     self.check_windows(x, self.config.window, self.config.in_channels)

@@ -40,5 +40,7 @@ def mflops_per_window(name: str, **overrides) -> float:
 
 def model_table(names: tuple[str, ...] = MODEL_NAMES) -> list[dict]:
   """One row per model: name, trainable parameters, MFLOPs per (1, 200, 6) window."""
-  return [{"name": n, "params": count_params(build_model(n)), "mflops": mflops_per_window(n)}
-          for n in names]
+  return [
+    {"name": n, "params": count_params(build_model(n)), "mflops": mflops_per_window(n)}
+    for n in names
+  ]

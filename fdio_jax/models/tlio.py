@@ -69,10 +69,20 @@ class TLIOResNet(VelocityModel):
 
   def __init__(self, config: TLIOConfig, *, rngs: nnx.Rngs):
     self.config = config
-    self.trunk = ResNet1DTrunk(config.in_channels, base_plane=config.base_plane,
-                               group_sizes=config.group_sizes, stem_pool=True, rngs=rngs)
-    head = dict(length=self.trunk.output_length(config.window), trans_planes=config.trans_planes,
-                fc_dim=config.fc_dim, dropout=config.dropout, rngs=rngs)
+    self.trunk = ResNet1DTrunk(
+      config.in_channels,
+      base_plane=config.base_plane,
+      group_sizes=config.group_sizes,
+      stem_pool=True,
+      rngs=rngs,
+    )
+    head = dict(
+      length=self.trunk.output_length(config.window),
+      trans_planes=config.trans_planes,
+      fc_dim=config.fc_dim,
+      dropout=config.dropout,
+      rngs=rngs,
+    )
     self.mean_head = TransitionFCHead(self.trunk.out_channels, config.out_dim, **head)
     self.log_std_head = TransitionFCHead(self.trunk.out_channels, config.out_dim, **head)
 

@@ -16,7 +16,8 @@ Layout conversions (PyTorch -> Flax, channels-last):
 from __future__ import annotations
 
 import os
-from typing import Any, Callable, Mapping
+from collections.abc import Callable, Mapping
+from typing import Any
 
 import jax.numpy as jnp
 import numpy as np
@@ -50,14 +51,18 @@ class _Reader:
     return array
 
   def check_all_used(self) -> None:
-    unused = sorted(k for k in self._arrays if k not in self._used and not k.endswith("num_batches_tracked"))
+    unused = sorted(
+      k for k in self._arrays if k not in self._used and not k.endswith("num_batches_tracked")
+    )
     if unused:
       raise ValueError(f"state dict keys not used by the model: {unused}")
 
 
 def _load_conv(conv: nnx.Conv, reader: _Reader, key: str) -> None:
   k, in_per_group, out = conv.kernel[...].shape
-  conv.kernel[...] = jnp.asarray(np.transpose(reader.take(f"{key}.weight", (out, in_per_group, k)), (2, 1, 0)))
+  conv.kernel[...] = jnp.asarray(
+    np.transpose(reader.take(f"{key}.weight", (out, in_per_group, k)), (2, 1, 0))
+  )
   if conv.bias is not None:
     conv.bias[...] = jnp.asarray(reader.take(f"{key}.bias", (out,)))
 
@@ -114,11 +119,13 @@ def _load_ronin_resnet(model: RoninResNet, reader: _Reader) -> None:
 
 # Model name -> (module class, loader). One row per baseline with a PyTorch counterpart.
 _LOADERS: dict[str, tuple[type, Callable[[Any, _Reader], None]]] = {
-    "ronin_resnet18": (RoninResNet, _load_ronin_resnet),
+  "ronin_resnet18": (RoninResNet, _load_ronin_resnet),
 }
 
 
-def load_torch_state_dict(name: str, model: nnx.Module, state_dict: Mapping[str, Any]) -> nnx.Module:
+def load_torch_state_dict(
+  name: str, model: nnx.Module, state_dict: Mapping[str, Any]
+) -> nnx.Module:
   """Copies a PyTorch state dict into an already built `model` of registry name `name`, in place.
 
   Returns the same model, switched to eval mode. Raises ValueError as `import_torch_state_dict`.
@@ -127,7 +134,9 @@ def load_torch_state_dict(name: str, model: nnx.Module, state_dict: Mapping[str,
     raise ValueError(f"no PyTorch importer for model {name!r}; available: {sorted(_LOADERS)}")
   module_class, loader = _LOADERS[name]
   if not isinstance(model, module_class):
-    raise ValueError(f"model {name!r} must be a {module_class.__name__}, got {type(model).__name__}")
+    raise ValueError(
+      f"model {name!r} must be a {module_class.__name__}, got {type(model).__name__}"
+    )
   reader = _Reader(state_dict)
   loader(model, reader)
   reader.check_all_used()
@@ -135,8 +144,9 @@ def load_torch_state_dict(name: str, model: nnx.Module, state_dict: Mapping[str,
   return model
 
 
-def import_torch_state_dict(name: str, state_dict: Mapping[str, Any], *, seed: int = 0,
-                            **overrides: Any) -> nnx.Module:
+def import_torch_state_dict(
+  name: str, state_dict: Mapping[str, Any], *, seed: int = 0, **overrides: Any
+) -> nnx.Module:
   """Builds model `name` and loads a PyTorch state dict into it, BN running statistics included.
 
   Args:

@@ -50,10 +50,19 @@ def symmetric_padding(kernel_size: int) -> int:
   return (kernel_size - 1) // 2
 
 
-def conv1d(in_channels: int, out_channels: int, kernel_size: int, *, stride: int = 1,
-           groups: int = 1, use_bias: bool = False, padding: int | None = None,
-           kernel_init: nnx.initializers.Initializer = torch_default_kernel_init,
-           bias_init: nnx.initializers.Initializer | None = None, rngs: nnx.Rngs) -> nnx.Conv:
+def conv1d(
+  in_channels: int,
+  out_channels: int,
+  kernel_size: int,
+  *,
+  stride: int = 1,
+  groups: int = 1,
+  use_bias: bool = False,
+  padding: int | None = None,
+  kernel_init: nnx.initializers.Initializer = torch_default_kernel_init,
+  bias_init: nnx.initializers.Initializer | None = None,
+  rngs: nnx.Rngs,
+) -> nnx.Conv:
   """A PyTorch-style Conv1d on (b, t, c_in) -> (b, t_out, c_out) with `padding` zeros at each end.
 
   Default padding: `symmetric_padding(kernel_size)` for odd kernels, 0 for even ones (IMUNet's
@@ -65,9 +74,18 @@ def conv1d(in_channels: int, out_channels: int, kernel_size: int, *, stride: int
   if use_bias and bias_init is None:
     bias_init = torch_default_bias_init(in_channels // groups * kernel_size)
   extra = {} if bias_init is None else {"bias_init": bias_init}
-  return nnx.Conv(in_channels, out_channels, kernel_size=(kernel_size,), strides=(stride,),
-                  padding=((padding, padding),), feature_group_count=groups, use_bias=use_bias,
-                  kernel_init=kernel_init, rngs=rngs, **extra)
+  return nnx.Conv(
+    in_channels,
+    out_channels,
+    kernel_size=(kernel_size,),
+    strides=(stride,),
+    padding=((padding, padding),),
+    feature_group_count=groups,
+    use_bias=use_bias,
+    kernel_init=kernel_init,
+    rngs=rngs,
+    **extra,
+  )
 
 
 def batch_norm(num_features: int, *, rngs: nnx.Rngs) -> nnx.BatchNorm:

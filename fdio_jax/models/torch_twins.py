@@ -48,8 +48,9 @@ class _BasicBlock1D(nn.Module):
     self.bn2 = nn.BatchNorm1d(cout)
     self.downsample = None
     if stride != 1 or cin != cout:
-      self.downsample = nn.Sequential(nn.Conv1d(cin, cout, 1, stride, bias=False),
-                                      nn.BatchNorm1d(cout))
+      self.downsample = nn.Sequential(
+        nn.Conv1d(cin, cout, 1, stride, bias=False), nn.BatchNorm1d(cout)
+      )
 
   def forward(self, x: torch.Tensor) -> torch.Tensor:
     out = self.bn2(self.conv2(torch.relu(self.bn1(self.conv1(x)))))
@@ -62,8 +63,15 @@ class _FCOutputModule(nn.Module):
   def __init__(self):
     super().__init__()
     self.transition = nn.Sequential(nn.Conv1d(512, 128, 1, bias=False), nn.BatchNorm1d(128))
-    self.fc = nn.Sequential(nn.Linear(128 * 7, 512), nn.ReLU(), nn.Dropout(0.5),
-                            nn.Linear(512, 512), nn.ReLU(), nn.Dropout(0.5), nn.Linear(512, 2))
+    self.fc = nn.Sequential(
+      nn.Linear(128 * 7, 512),
+      nn.ReLU(),
+      nn.Dropout(0.5),
+      nn.Linear(512, 512),
+      nn.ReLU(),
+      nn.Dropout(0.5),
+      nn.Linear(512, 2),
+    )
 
   def forward(self, x: torch.Tensor) -> torch.Tensor:
     return self.fc(self.transition(x).flatten(1))
@@ -74,12 +82,14 @@ class _ResNet1D(nn.Module):
 
   def __init__(self):
     super().__init__()
-    self.input_block = nn.Sequential(nn.Conv1d(6, 64, 7, 2, 3, bias=False), nn.BatchNorm1d(64),
-                                     nn.ReLU(), nn.MaxPool1d(3, 2, 1))
+    self.input_block = nn.Sequential(
+      nn.Conv1d(6, 64, 7, 2, 3, bias=False), nn.BatchNorm1d(64), nn.ReLU(), nn.MaxPool1d(3, 2, 1)
+    )
     groups, cin = [], 64
     for planes, stride in zip((64, 128, 256, 512), (1, 2, 2, 2)):
-      groups.append(nn.Sequential(_BasicBlock1D(cin, planes, stride),
-                                  _BasicBlock1D(planes, planes, 1)))
+      groups.append(
+        nn.Sequential(_BasicBlock1D(cin, planes, stride), _BasicBlock1D(planes, planes, 1))
+      )
       cin = planes
     self.residual_groups = nn.Sequential(*groups)
     self.output_block = _FCOutputModule()
@@ -113,17 +123,17 @@ def ronin_resnet1d(seed: int = 0) -> nn.Module:
 
 
 def selective_scan(
-    u: torch.Tensor,
-    delta: torch.Tensor,
-    A: torch.Tensor,
-    B: torch.Tensor,
-    C: torch.Tensor,
-    D: torch.Tensor | None = None,
-    *,
-    z: torch.Tensor | None = None,
-    delta_bias: torch.Tensor | None = None,
-    delta_softplus: bool = False,
-    return_last_state: bool = False,
+  u: torch.Tensor,
+  delta: torch.Tensor,
+  A: torch.Tensor,
+  B: torch.Tensor,
+  C: torch.Tensor,
+  D: torch.Tensor | None = None,
+  *,
+  z: torch.Tensor | None = None,
+  delta_bias: torch.Tensor | None = None,
+  delta_softplus: bool = False,
+  return_last_state: bool = False,
 ) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
   """Mamba's selective scan (``selective_scan_ref`` semantics), channels-last, an eager loop.
 
@@ -186,8 +196,15 @@ class MambaVisionMixer(nn.Module):
   values: parameters come from our JAX mixer through `copy_mixer_params` either way.)
   """
 
-  def __init__(self, d_model: int, *, d_state: int = 8, d_conv: int = 3, expand: int = 1,
-               mambavision_quirks: bool = False):
+  def __init__(
+    self,
+    d_model: int,
+    *,
+    d_state: int = 8,
+    d_conv: int = 3,
+    expand: int = 1,
+    mambavision_quirks: bool = False,
+  ):
     super().__init__()
     d_inner = expand * d_model
     half = d_inner // 2
@@ -195,14 +212,17 @@ class MambaVisionMixer(nn.Module):
     self.d_state = d_state
     self.quirks = mambavision_quirks
     self.in_proj = nn.Linear(d_model, d_inner, bias=False)
-    self.conv1d_x = nn.Conv1d(half, half, d_conv, padding="same", groups=half,
-                              bias=not mambavision_quirks)
-    self.conv1d_z = nn.Conv1d(half, half, d_conv, padding="same", groups=half,
-                              bias=not mambavision_quirks)
+    self.conv1d_x = nn.Conv1d(
+      half, half, d_conv, padding="same", groups=half, bias=not mambavision_quirks
+    )
+    self.conv1d_z = nn.Conv1d(
+      half, half, d_conv, padding="same", groups=half, bias=not mambavision_quirks
+    )
     self.x_proj = nn.Linear(half, self.dt_rank + 2 * d_state, bias=False)
     self.dt_proj = nn.Linear(self.dt_rank, half, bias=True)
-    self.A_log = nn.Parameter(torch.log(torch.arange(1, d_state + 1, dtype=torch.float32)
-                                        ).repeat(half, 1))
+    self.A_log = nn.Parameter(
+      torch.log(torch.arange(1, d_state + 1, dtype=torch.float32)).repeat(half, 1)
+    )
     self.D = nn.Parameter(torch.ones(half))
     self.out_proj = nn.Linear(d_inner, d_model, bias=False)
 
@@ -241,16 +261,20 @@ class _Copier:
     value = self._arrays.get(path)
     if (target is None) != (value is None):
       have, lack = ("torch", "JAX") if value is None else ("JAX", "torch")
-      raise ValueError(f"JAX {path} / torch {name}: the {have} model has it and the {lack} model "
-                       "not (different configs? mambavision_quirks differ?)")
+      raise ValueError(
+        f"JAX {path} / torch {name}: the {have} model has it and the {lack} model "
+        "not (different configs? mambavision_quirks differ?)"
+      )
     if target is None:
       return
     if path in self._taken or name in self._written:
       raise ValueError(f"JAX {path} / torch {name}: copied twice")
     value = torch.from_numpy(np.array(layout(value), np.float32))  # a writable copy
     if tuple(target.shape) != tuple(value.shape):
-      raise ValueError(f"JAX {path} / torch {name}: twin shape {tuple(target.shape)}, "
-                       f"JAX gives {tuple(value.shape)}")
+      raise ValueError(
+        f"JAX {path} / torch {name}: twin shape {tuple(target.shape)}, "
+        f"JAX gives {tuple(value.shape)}"
+      )
     with torch.no_grad():
       target.copy_(value)
     self._taken.add(path)
@@ -292,8 +316,9 @@ class _Copier:
     untaken = sorted(set(self._arrays) - self._taken)
     if untaken:
       raise ValueError(f"JAX variables with no place in the twin: {untaken}")
-    unwritten = sorted(n for n in set(self._names.values()) - self._written
-                       if not n.endswith("num_batches_tracked"))
+    unwritten = sorted(
+      n for n in set(self._names.values()) - self._written if not n.endswith("num_batches_tracked")
+    )
     if unwritten:
       raise ValueError(f"twin tensors that no JAX variable filled: {unwritten}")
 
@@ -356,8 +381,9 @@ def _make_norm(kind: str, channels: int) -> nn.Module:
   raise ValueError(f"norm must be 'batch' or 'layer', got {kind!r}")
 
 
-def _laplacian_split(x: torch.Tensor, kernel_size: int, stride: int
-                     ) -> tuple[torch.Tensor, torch.Tensor]:
+def _laplacian_split(
+  x: torch.Tensor, kernel_size: int, stride: int
+) -> tuple[torch.Tensor, torch.Tensor]:
   """(low, high) of channels-last (b, t, c), ``low + high == x``, as `fdio_jax.ops.laplacian_split`.
 
   The paper's code is a Conv1d(k, stride, padding=(k-1)//2, groups=c) of fixed weights 1/k, i.e.
@@ -379,8 +405,9 @@ class _MultiScaleConv(nn.Module):
 
   def __init__(self, channels: int, kernels: tuple[int, ...], se_reduction: int):
     super().__init__()
-    self.convs = nn.ModuleList([nn.Conv1d(channels, channels, k, padding="same", groups=channels)
-                                for k in kernels])
+    self.convs = nn.ModuleList(
+      [nn.Conv1d(channels, channels, k, padding="same", groups=channels) for k in kernels]
+    )
     total = channels * len(kernels)
     hidden = max(total // se_reduction, 1)
     self.se_reduce = nn.Linear(total, hidden)
@@ -402,14 +429,27 @@ class _FDE(nn.Module):
     super().__init__()
     self.branches = config.branches
     self.lp_kernel, self.lp_stride = config.lp_kernel, config.lp_stride
-    self.msc = (_MultiScaleConv(channels, config.msc_kernels, config.se_reduction)
-                if config.branches != "mamba_only" else None)
-    self.mixer = (MambaVisionMixer(channels, d_state=config.d_state, d_conv=config.d_conv,
-                                   expand=config.expand,
-                                   mambavision_quirks=config.mambavision_quirks)
-                  if config.branches != "conv_only" else None)
-    self.mixer_norm = (_make_norm("layer", channels)
-                       if self.mixer is not None and config.mixer_norm == "layer" else None)
+    self.msc = (
+      _MultiScaleConv(channels, config.msc_kernels, config.se_reduction)
+      if config.branches != "mamba_only"
+      else None
+    )
+    self.mixer = (
+      MambaVisionMixer(
+        channels,
+        d_state=config.d_state,
+        d_conv=config.d_conv,
+        expand=config.expand,
+        mambavision_quirks=config.mambavision_quirks,
+      )
+      if config.branches != "conv_only"
+      else None
+    )
+    self.mixer_norm = (
+      _make_norm("layer", channels)
+      if self.mixer is not None and config.mixer_norm == "layer"
+      else None
+    )
     fused_in = channels * (2 if config.branches == "both" else 1)
     self.fusion = _ConvCL(fused_in, channels, config.fusion_kernel)
 
@@ -461,24 +501,34 @@ class _FDIO(nn.Module):
     super().__init__()
     self.config = config
     w = config.widths
-    self.stem = _ConvCL(config.in_channels, w[0], config.stem_kernel, stride=config.stem_stride,
-                        bias=False)
+    self.stem = _ConvCL(
+      config.in_channels, w[0], config.stem_kernel, stride=config.stem_stride, bias=False
+    )
     self.stem_norm = _make_norm(config.norm, w[0])
-    self.downsamples = nn.ModuleList([
-        nn.Sequential(_ConvCL(w[i - 1], w[i], config.downsample_kernel, stride=2, bias=False),
-                      _make_norm(config.norm, w[i]))
-        for i in range(1, len(w))])
-    self.stages = nn.ModuleList([
+    self.downsamples = nn.ModuleList(
+      [
+        nn.Sequential(
+          _ConvCL(w[i - 1], w[i], config.downsample_kernel, stride=2, bias=False),
+          _make_norm(config.norm, w[i]),
+        )
+        for i in range(1, len(w))
+      ]
+    )
+    self.stages = nn.ModuleList(
+      [
         nn.Sequential(*[_FDEBlock(w[i], config) for _ in range(config.depths[i])])
-        for i in range(len(w))])
+        for i in range(len(w))
+      ]
+    )
     self.head_norm = _make_norm(config.norm, w[-1])
     self.dropout = nn.Dropout(config.dropout)
     self.head = nn.Linear(w[-1], config.out_dim)
 
   def forward(self, x: torch.Tensor) -> torch.Tensor:
     if x.ndim != 3 or x.shape[-1] != self.config.in_channels:
-      raise ValueError(f"FDIO twin expects (b, t, {self.config.in_channels}) windows, got "
-                       f"{tuple(x.shape)}")
+      raise ValueError(
+        f"FDIO twin expects (b, t, {self.config.in_channels}) windows, got {tuple(x.shape)}"
+      )
     h = F.gelu(self.stem_norm(self.stem(x)), approximate="tanh")
     for i, stage in enumerate(self.stages):
       if i > 0:
@@ -523,8 +573,11 @@ def copy_fdio_params(source: nnx.Module, twin: nn.Module) -> nn.Module:
       has a bias on one side only, a JAX variable has no place in the twin, or a twin tensor is
       left unfilled.
   """
-  mine = {f.name: getattr(twin.config, f.name) for f in dataclasses.fields(twin.config)
-          if f.name not in _FDIO_HOW_FIELDS}
+  mine = {
+    f.name: getattr(twin.config, f.name)
+    for f in dataclasses.fields(twin.config)
+    if f.name not in _FDIO_HOW_FIELDS
+  }
   theirs = {name: getattr(source.config, name, None) for name in mine}
   if mine != theirs:
     diff = {k: (theirs[k], mine[k]) for k in mine if mine[k] != theirs[k]}

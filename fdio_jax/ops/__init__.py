@@ -9,11 +9,11 @@ from fdio_jax.ops.pyramid import laplacian_split
 from fdio_jax.ops.scan import SCAN_IMPLS, resolve_impl, selective_scan
 
 __all__ = [
-    "SCAN_IMPLS",
-    "depthwise_conv1d",
-    "laplacian_split",
-    "multiscale_depthwise_conv1d",
-    "resolve_impl",
-    "selective_scan",
-    "squeeze_excitation",
+  "SCAN_IMPLS",
+  "depthwise_conv1d",
+  "laplacian_split",
+  "multiscale_depthwise_conv1d",
+  "resolve_impl",
+  "selective_scan",
+  "squeeze_excitation",
 ]

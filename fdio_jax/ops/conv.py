@@ -32,12 +32,12 @@ def _resolve_padding(padding: Padding, kernel_size: int) -> tuple[int, int]:
 
 @typed
 def depthwise_conv1d(
-    x: Features,
-    kernel: FilterKernel,
-    bias: Bias | None = None,
-    *,
-    stride: int = 1,
-    padding: Padding = "same",
+  x: Features,
+  kernel: FilterKernel,
+  bias: Bias | None = None,
+  *,
+  stride: int = 1,
+  padding: Padding = "same",
 ) -> Float[AnyArray, "*batch _ channels"]:
   """Per-channel 1D convolution (cross-correlation, as in PyTorch), zero padded.
 
@@ -63,8 +63,9 @@ def depthwise_conv1d(
   left, right = _resolve_padding(padding, k)
   t_out = (x.shape[-2] + left + right - k) // stride + 1
   if t_out < 1:
-    raise ValueError(f"{x.shape[-2]} samples with padding ({left}, {right}) are shorter than the "
-                     f"kernel ({k})")
+    raise ValueError(
+      f"{x.shape[-2]} samples with padding ({left}, {right}) are shorter than the kernel ({k})"
+    )
   pad = [(0, 0)] * x.ndim
   pad[-2] = (left, right)
   xp = jnp.pad(x, pad)
@@ -76,8 +77,7 @@ def depthwise_conv1d(
   # two forms cost about the same.
   span = stride * (t_out - 1) + 1
   with jax.named_scope("depthwise_conv"):  # for profiles (benchmarks/profile_train_step.py)
-    out = sum(jax.lax.slice_in_dim(xp, j, j + span, stride, axis=-2) * kernel[j]
-              for j in range(k))
+    out = sum(jax.lax.slice_in_dim(xp, j, j + span, stride, axis=-2) * kernel[j] for j in range(k))
   if bias is not None:
     out = out + bias.astype(out.dtype).reshape((1,) * (x.ndim - 1) + bias.shape)
   return out
@@ -85,9 +85,9 @@ def depthwise_conv1d(
 
 @typed
 def multiscale_depthwise_conv1d(
-    x: Features,
-    kernels: Sequence[Float[AnyArray, "_ channels"]],
-    biases: Sequence[Bias | None] | None = None,
+  x: Features,
+  kernels: Sequence[Float[AnyArray, "_ channels"]],
+  biases: Sequence[Bias | None] | None = None,
 ) -> Float[AnyArray, "*batch time _"]:
   """Parallel stride-1 "same" depthwise convs of several sizes, concatenated along channels.
 
@@ -106,16 +106,17 @@ def multiscale_depthwise_conv1d(
   if len(biases) != len(kernels):
     raise ValueError(f"got {len(kernels)} kernels and {len(biases)} biases")
   return jnp.concatenate(
-      [depthwise_conv1d(x, k, b, padding="same") for k, b in zip(kernels, biases)], axis=-1)
+    [depthwise_conv1d(x, k, b, padding="same") for k, b in zip(kernels, biases)], axis=-1
+  )
 
 
 @typed
 def squeeze_excitation(
-    x: Features,
-    w_reduce: Float[AnyArray, "channels hidden"],
-    b_reduce: Float[AnyArray, "hidden"],
-    w_expand: Float[AnyArray, "hidden channels"],
-    b_expand: Bias,
+  x: Features,
+  w_reduce: Float[AnyArray, "channels hidden"],
+  b_reduce: Float[AnyArray, hidden],
+  w_expand: Float[AnyArray, "hidden channels"],
+  b_expand: Bias,
 ) -> Features:
   """Squeeze-and-excitation (Hu et al., 2018) over time: channel gates from the temporal mean.
 

@@ -10,7 +10,7 @@ from fdio_jax.ops.conv import depthwise_conv1d
 
 @typed
 def laplacian_split(
-    x: Features, *, kernel_size: int = 5, stride: int = 2
+  x: Features, *, kernel_size: int = 5, stride: int = 2
 ) -> tuple[Features, Features]:
   """Splits `x` into a low band and a high band with ``low + high == x``.
 

@@ -21,8 +21,7 @@ import functools
 import jax
 import jax.numpy as jnp
 
-from fdio_jax.array_types import (
-    Bias, ScanInputs, ScanProjections, ScanState, StateMatrix, typed)
+from fdio_jax.array_types import Bias, ScanInputs, ScanProjections, ScanState, StateMatrix, typed
 from fdio_jax.choices import ScanImpl, choices_of
 
 # The concrete forms ("auto" picks one of them per backend).
@@ -109,8 +108,9 @@ def _scan_sequential_bwd(unroll, residuals, cotangents):
     return (dh * a_t, dA_sum + d_log_a * delta_t[:, None]), (du_t, ddelta_t, dB_t, dC_t)
 
   init = (dh_last, jnp.zeros_like(A))
-  (_, dA), (du, ddelta, dB, dC) = jax.lax.scan(step, init, (u, delta, B, C, dy, h, h_prev),
-                                               reverse=True, unroll=unroll)
+  (_, dA), (du, ddelta, dB, dC) = jax.lax.scan(
+    step, init, (u, delta, B, C, dy, h, h_prev), reverse=True, unroll=unroll
+  )
   return du, ddelta, dA, dB, dC
 
 
@@ -142,12 +142,14 @@ def _scan_chunked(u, delta, A, B, C, chunk_size, unroll):
 
   h0 = jnp.zeros((d, n), jnp.float32)
   h_last, y = jax.lax.scan(
-      step, h0, (chunked(u), chunked(delta), chunked(B), chunked(C)), unroll=unroll)
+    step, h0, (chunked(u), chunked(delta), chunked(B), chunked(C)), unroll=unroll
+  )
   return y.reshape(num_chunks * chunk_size, d)[:l], h_last
 
 
-def _selective_scan_one(u, delta, A, B, C, D, z, delta_bias, *, delta_softplus, impl, chunk_size,
-                        unroll):
+def _selective_scan_one(
+  u, delta, A, B, C, D, z, delta_bias, *, delta_softplus, impl, chunk_size, unroll
+):
   """One sequence: u, delta, z (l, d); B, C (l, n). Returns y (l, d) float32, h_last (d, n)."""
   if delta_bias is not None:
     delta = delta + delta_bias[None]
@@ -168,20 +170,20 @@ def _selective_scan_one(u, delta, A, B, C, D, z, delta_bias, *, delta_softplus, 
 
 @typed
 def selective_scan(
-    u: ScanInputs,
-    delta: ScanInputs,
-    A: StateMatrix,
-    B: ScanProjections,
-    C: ScanProjections,
-    D: Bias | None = None,
-    *,
-    z: ScanInputs | None = None,
-    delta_bias: Bias | None = None,
-    delta_softplus: bool = False,
-    return_last_state: bool = False,
-    impl: ScanImpl = "auto",
-    chunk_size: int = 32,
-    unroll: int | bool = 1,
+  u: ScanInputs,
+  delta: ScanInputs,
+  A: StateMatrix,
+  B: ScanProjections,
+  C: ScanProjections,
+  D: Bias | None = None,
+  *,
+  z: ScanInputs | None = None,
+  delta_bias: Bias | None = None,
+  delta_softplus: bool = False,
+  return_last_state: bool = False,
+  impl: ScanImpl = "auto",
+  chunk_size: int = 32,
+  unroll: int | bool = 1,
 ) -> ScanInputs | tuple[ScanInputs, ScanState]:
   """Mamba's selective scan (``selective_scan_ref`` semantics), channels-last.
 
@@ -212,20 +214,37 @@ def selective_scan(
   if u.ndim == 2:
     add_b = lambda a: None if a is None else a[None]
     out = selective_scan(
-        u[None], delta[None], A, B[None], C[None], D, z=add_b(z), delta_bias=delta_bias,
-        delta_softplus=delta_softplus, return_last_state=return_last_state, impl=impl,
-        chunk_size=chunk_size, unroll=unroll)
+      u[None],
+      delta[None],
+      A,
+      B[None],
+      C[None],
+      D,
+      z=add_b(z),
+      delta_bias=delta_bias,
+      delta_softplus=delta_softplus,
+      return_last_state=return_last_state,
+      impl=impl,
+      chunk_size=chunk_size,
+      unroll=unroll,
+    )
     return tuple(o[0] for o in out) if return_last_state else out[0]
   _check_shapes(u, delta, A, B, C, D, z, delta_bias)
   impl = resolve_impl(impl)
   f32 = lambda a: None if a is None else a.astype(jnp.float32)
-  one = functools.partial(_selective_scan_one, delta_softplus=delta_softplus, impl=impl,
-                          chunk_size=chunk_size, unroll=unroll)
+  one = functools.partial(
+    _selective_scan_one,
+    delta_softplus=delta_softplus,
+    impl=impl,
+    chunk_size=chunk_size,
+    unroll=unroll,
+  )
   batch_axes = (0, 0, None, 0, 0, None, None if z is None else 0, None)
   # Named so that profiles (benchmarks/profile_train_step.py) can attribute time to the scan.
   with jax.named_scope("selective_scan"):
     y, h_last = jax.vmap(one, in_axes=batch_axes)(
-        f32(u), f32(delta), f32(A), f32(B), f32(C), f32(D), f32(z), f32(delta_bias))
+      f32(u), f32(delta), f32(A), f32(B), f32(C), f32(D), f32(z), f32(delta_bias)
+    )
   y = y.astype(u.dtype)
   return (y, h_last) if return_last_state else y
 
@@ -237,9 +256,16 @@ def _check_shapes(u, delta, A, B, C, D, z, delta_bias):
   if A.ndim != 2 or A.shape[0] != d:
     raise ValueError(f"A must be (d={d}, n), got {A.shape}")
   n = A.shape[1]
-  expected = {"delta": (delta, (b, l, d)), "B": (B, (b, l, n)), "C": (C, (b, l, n)),
-              "D": (D, (d,)), "z": (z, (b, l, d)), "delta_bias": (delta_bias, (d,))}
+  expected = {
+    "delta": (delta, (b, l, d)),
+    "B": (B, (b, l, n)),
+    "C": (C, (b, l, n)),
+    "D": (D, (d,)),
+    "z": (z, (b, l, d)),
+    "delta_bias": (delta_bias, (d,)),
+  }
   for name, (array, shape) in expected.items():
     if array is not None and array.shape != shape:
-      raise ValueError(f"{name} must have shape {shape} (u is {u.shape}, A is {A.shape}), "
-                       f"got {array.shape}")
+      raise ValueError(
+        f"{name} must have shape {shape} (u is {u.shape}, A is {A.shape}), got {array.shape}"
+      )

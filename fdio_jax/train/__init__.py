@@ -7,25 +7,35 @@ Modules bottom up: `config` -> `state` -> `step` / `checkpoint` / `distributed` 
 
 from fdio_jax.train.checkpoint import restore_best
 from fdio_jax.train.config import (
-    DataConfig, DistributedConfig, EvalConfig, ExperimentConfig, ModelConfig, OptimConfig,
-    TrainConfig, apply_overrides, default_config, load_config, read_config)
+  DataConfig,
+  DistributedConfig,
+  EvalConfig,
+  ExperimentConfig,
+  ModelConfig,
+  OptimConfig,
+  TrainConfig,
+  apply_overrides,
+  default_config,
+  load_config,
+  read_config,
+)
 from fdio_jax.train.loop import train_and_evaluate
 from fdio_jax.train.workdir import evaluate_model_on_split, evaluate_workdir
 
 __all__ = [
-    "DataConfig",
-    "DistributedConfig",
-    "EvalConfig",
-    "ExperimentConfig",
-    "ModelConfig",
-    "OptimConfig",
-    "TrainConfig",
-    "apply_overrides",
-    "default_config",
-    "evaluate_model_on_split",
-    "evaluate_workdir",
-    "load_config",
-    "read_config",
-    "restore_best",
-    "train_and_evaluate",
+  "DataConfig",
+  "DistributedConfig",
+  "EvalConfig",
+  "ExperimentConfig",
+  "ModelConfig",
+  "OptimConfig",
+  "TrainConfig",
+  "apply_overrides",
+  "default_config",
+  "evaluate_model_on_split",
+  "evaluate_workdir",
+  "load_config",
+  "read_config",
+  "restore_best",
+  "train_and_evaluate",
 ]

@@ -17,9 +17,9 @@ from typing import Any
 
 import grain
 import jax
-from jax.experimental import multihost_utils
 import orbax.checkpoint as ocp
 from flax import nnx
+from jax.experimental import multihost_utils
 
 from fdio_jax.errors import FdioError
 from fdio_jax.train.config import read_config
@@ -29,14 +29,25 @@ log = logging.getLogger(__name__)
 
 
 def _saved_tree(state: TrainState, rng: jax.Array) -> dict:
-  return {"params": state.params, "stats": state.stats, "opt_state": state.opt_state,
-          "plateau": state.plateau, "step": state.step, "rng": jax.random.key_data(rng)}
+  return {
+    "params": state.params,
+    "stats": state.stats,
+    "opt_state": state.opt_state,
+    "plateau": state.plateau,
+    "step": state.step,
+    "rng": jax.random.key_data(rng),
+  }
 
 
 def _restored_state(tree: dict, template: TrainState) -> tuple[TrainState, jax.Array]:
-  state = dataclasses.replace(template, params=tree["params"], stats=tree["stats"],
-                              opt_state=tree["opt_state"], plateau=tree["plateau"],
-                              step=tree["step"])
+  state = dataclasses.replace(
+    template,
+    params=tree["params"],
+    stats=tree["stats"],
+    opt_state=tree["opt_state"],
+    plateau=tree["plateau"],
+    step=tree["step"],
+  )
   return state, jax.random.wrap_key_data(tree["rng"])
 
 
@@ -54,21 +65,32 @@ class Checkpoints:
       # Distinct barrier prefixes: both managers save the same step at an epoch's end, and
       # orbax's multi-process barriers are otherwise keyed by the step alone.
       return ocp.CheckpointManagerOptions(
-          max_to_keep=keep, create=True, enable_async_checkpointing=True,
-          multiprocessing_options=ocp.options.MultiprocessingOptions(barrier_sync_key_prefix=name))
+        max_to_keep=keep,
+        create=True,
+        enable_async_checkpointing=True,
+        multiprocessing_options=ocp.options.MultiprocessingOptions(barrier_sync_key_prefix=name),
+      )
 
-    self.latest = ocp.CheckpointManager(workdir / "checkpoints", options=options(keep, "latest"),
-                                        item_names=("state", "data", "meta"))
-    self.best = ocp.CheckpointManager(workdir / "best", options=options(1, "best"),
-                                      item_names=("state", "meta"))
+    self.latest = ocp.CheckpointManager(
+      workdir / "checkpoints", options=options(keep, "latest"), item_names=("state", "data", "meta")
+    )
+    self.best = ocp.CheckpointManager(
+      workdir / "best", options=options(1, "best"), item_names=("state", "meta")
+    )
 
-  def save(self, state: TrainState, rng: jax.Array, data_iter: grain.DatasetIterator,
-           meta: dict) -> None:
+  def save(
+    self, state: TrainState, rng: jax.Array, data_iter: grain.DatasetIterator, meta: dict
+  ) -> None:
     step = int(state.step)
-    self.latest.save(step, args=ocp.args.Composite(
+    self.latest.save(
+      step,
+      args=ocp.args.Composite(
         state=ocp.args.StandardSave(_saved_tree(state, rng)),
         data=grain.checkpoint.CheckpointSave(data_iter),
-        meta=ocp.args.JsonSave(meta)), force=True)
+        meta=ocp.args.JsonSave(meta),
+      ),
+      force=True,
+    )
 
   def save_best(self, state: TrainState, rng: jax.Array, meta: dict) -> None:
     step = int(state.step)
@@ -77,12 +99,17 @@ class Checkpoints:
       # the best state it saved at this step then belongs to the abandoned attempt: replaced.
       self.best.wait_until_finished()
       self.best.delete(step)
-    self.best.save(step, args=ocp.args.Composite(
-        state=ocp.args.StandardSave(_saved_tree(state, rng)), meta=ocp.args.JsonSave(meta)),
-        force=True)
+    self.best.save(
+      step,
+      args=ocp.args.Composite(
+        state=ocp.args.StandardSave(_saved_tree(state, rng)), meta=ocp.args.JsonSave(meta)
+      ),
+      force=True,
+    )
 
-  def restore_latest(self, template: TrainState, rng: jax.Array,
-                     data_iter: grain.DatasetIterator) -> tuple[TrainState, jax.Array, dict] | None:
+  def restore_latest(
+    self, template: TrainState, rng: jax.Array, data_iter: grain.DatasetIterator
+  ) -> tuple[TrainState, jax.Array, dict] | None:
     """The newest readable checkpoint (restoring `data_iter` in place), or None if there is none.
 
     An incomplete or unreadable checkpoint is reported, moved aside to
@@ -100,13 +127,22 @@ class Checkpoints:
   def _restore_newest_readable(self, target, template, data_iter, unreadable):
     for step in sorted(self.latest.all_steps(), reverse=True):
       try:
-        restored = self.latest.restore(step, args=ocp.args.Composite(
+        restored = self.latest.restore(
+          step,
+          args=ocp.args.Composite(
             state=ocp.args.StandardRestore(target),
             data=grain.checkpoint.CheckpointRestore(data_iter),
-            meta=ocp.args.JsonRestore()))
+            meta=ocp.args.JsonRestore(),
+          ),
+        )
       except Exception as e:  # orbax raises many types for truncated or missing files
-        log.warning("checkpoint at step %d in %s is unreadable (%s: %s); trying the previous one",
-                    step, self.latest.directory, type(e).__name__, str(e).splitlines()[0][:200])
+        log.warning(
+          "checkpoint at step %d in %s is unreadable (%s: %s); trying the previous one",
+          step,
+          self.latest.directory,
+          type(e).__name__,
+          str(e).splitlines()[0][:200],
+        )
         unreadable.append(step)
         continue
       state, rng = _restored_state(restored["state"], template)
@@ -118,10 +154,13 @@ class Checkpoints:
     step = self.best.latest_step()
     if step is None:
       raise FdioError(f"{self.best.directory}: no best checkpoint")
-    target = jax.tree.map(lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=sharding),
-                          _saved_tree(template, jax.random.key(0)))
-    restored = self.best.restore(step, args=ocp.args.Composite(
-        state=ocp.args.StandardRestore(target)))
+    target = jax.tree.map(
+      lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=sharding),
+      _saved_tree(template, jax.random.key(0)),
+    )
+    restored = self.best.restore(
+      step, args=ocp.args.Composite(state=ocp.args.StandardRestore(target))
+    )
     return _restored_state(restored["state"], template)[0]
 
   def _move_aside(self, steps: list[int]) -> None:
@@ -165,16 +204,19 @@ def restore_best(workdir: str | os.PathLike):
   model = build_experiment_model(config)
   graphdef, template = init_state(model, config.optim)
   best_dir = workdir / "best"
-  manager = ocp.CheckpointManager(best_dir, item_names=("state", "meta")) if best_dir.is_dir() else None
+  manager = (
+    ocp.CheckpointManager(best_dir, item_names=("state", "meta")) if best_dir.is_dir() else None
+  )
   step = manager.latest_step() if manager else None
   if step is None:
     raise FdioError(f"{workdir}: no best checkpoint yet (train first, or wait for an epoch to end)")
   rng = jax.random.key(0)
-  restored = manager.restore(step, args=ocp.args.Composite(
-      state=ocp.args.StandardRestore(_abstract(_saved_tree(template, rng)))))
+  restored = manager.restore(
+    step,
+    args=ocp.args.Composite(state=ocp.args.StandardRestore(_abstract(_saved_tree(template, rng)))),
+  )
   manager.close()
   state, _ = _restored_state(restored["state"], template)
   model = nnx.merge(graphdef, state.params, state.rngs, state.stats)
   model.eval()
   return model, config
-

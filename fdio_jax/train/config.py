@@ -26,10 +26,10 @@ import pathlib
 import typing
 from typing import Any
 
-from fdio_jax.data.readers import FORMATS
-from fdio_jax.errors import ConfigError
 from fdio_jax.choices import DEFAULT_METHOD, DEFAULT_PLACEMENT, Method, OrientationSource, Placement
+from fdio_jax.data.readers import FORMATS
 from fdio_jax.data.record import STRIDE
+from fdio_jax.errors import ConfigError
 from fdio_jax.fields import check_fields, coerce, require
 from fdio_jax.models import ModelConfig, model_config, renamed_model_config
 
@@ -75,11 +75,17 @@ class DataConfig:
     require(self.format in FORMATS, "data.format", f"expected one of {list(FORMATS)}")
     require(self.stride >= 1, "data.stride", "must be >= 1 sample")
     require(self.max_shift >= 0, "data.max_shift", "must be >= 0 samples")
-    require(self.bias_noise >= 0 and self.gravity_tilt_noise >= 0, "data.bias_noise",
-            "augmentation ranges must be >= 0")
+    require(
+      self.bias_noise >= 0 and self.gravity_tilt_noise >= 0,
+      "data.bias_noise",
+      "augmentation ranges must be >= 0",
+    )
     require(self.worker_count >= 0, "data.worker_count", "must be >= 0")
-    require(self.synthetic_walks >= 3 and self.synthetic_minutes > 0, "data.synthetic_walks",
-            "the simulator needs >= 3 walks (train, val, test) of a positive duration")
+    require(
+      self.synthetic_walks >= 3 and self.synthetic_minutes > 0,
+      "data.synthetic_walks",
+      "the simulator needs >= 3 walks (train, val, test) of a positive duration",
+    )
 
 
 @dataclasses.dataclass
@@ -106,8 +112,11 @@ class OptimConfig:
   def check(self) -> None:
     require(self.lr > 0, "optim.lr", "must be > 0")
     require(0 < self.plateau_factor < 1, "optim.plateau_factor", "must be in (0, 1)")
-    require(self.plateau_patience >= 0 and self.plateau_cooldown >= 0, "optim.plateau_patience",
-            "patience and cooldown must be >= 0 epochs")
+    require(
+      self.plateau_patience >= 0 and self.plateau_cooldown >= 0,
+      "optim.plateau_patience",
+      "patience and cooldown must be >= 0 epochs",
+    )
     require(self.plateau_rtol >= 0, "optim.plateau_rtol", "must be >= 0")
     require(0 <= self.min_lr <= self.lr, "optim.min_lr", f"must be in [0, lr={self.lr}]")
     require(self.grad_clip is None or self.grad_clip > 0, "optim.grad_clip", "must be > 0 or None")
@@ -131,8 +140,11 @@ class TrainConfig:
   def check(self) -> None:
     for name in ("batch_size", "epochs", "log_every", "checkpoint_every", "keep_checkpoints"):
       require(getattr(self, name) >= 1, f"train.{name}", "must be >= 1")
-    require(self.max_steps_per_epoch is None or self.max_steps_per_epoch >= 1,
-            "train.max_steps_per_epoch", "must be >= 1 or None")
+    require(
+      self.max_steps_per_epoch is None or self.max_steps_per_epoch >= 1,
+      "train.max_steps_per_epoch",
+      "must be >= 1 or None",
+    )
 
 
 @dataclasses.dataclass
@@ -162,8 +174,11 @@ class DistributedConfig:
   process_id: int | None = None
 
   def check(self) -> None:
-    require(self.num_processes is None or self.num_processes >= 1, "distributed.num_processes",
-            "must be >= 1 or None")
+    require(
+      self.num_processes is None or self.num_processes >= 1,
+      "distributed.num_processes",
+      "must be >= 1 or None",
+    )
 
 
 @dataclasses.dataclass
@@ -194,8 +209,10 @@ def check_config(config: ExperimentConfig) -> ExperimentConfig:
     ConfigError: naming the first bad field, its expected type or range and the value.
   """
   if not isinstance(config.model, ModelConfig):
-    raise ConfigError(f"config.model must be a model config (fdio_jax.models.model_config(name, "
-                      f"...)), got {type(config.model).__name__}")
+    raise ConfigError(
+      f"config.model must be a model config (fdio_jax.models.model_config(name, "
+      f"...)), got {type(config.model).__name__}"
+    )
   for field in dataclasses.fields(config):
     if field.name != "model":
       section = getattr(config, field.name)
@@ -242,8 +259,9 @@ def load_config(path: str | os.PathLike) -> ExperimentConfig:
     raise ConfigError(f"--config {path}: defines no get_config()")
   config = module.get_config()
   if not isinstance(config, ExperimentConfig):
-    raise ConfigError(f"--config {path}: get_config() returned {type(config).__name__}, "
-                      "not an ExperimentConfig")
+    raise ConfigError(
+      f"--config {path}: get_config() returned {type(config).__name__}, not an ExperimentConfig"
+    )
   return check_config(config)
 
 
@@ -256,9 +274,10 @@ def apply_overrides(config: ExperimentConfig, overrides: list[str]) -> Experimen
   parsed = []
   for arg in overrides:
     if not arg.startswith("--config.") or "=" not in arg:
-      raise ConfigError(f"unrecognised argument {arg!r}; overrides look like "
-                        "--config.section.field=value")
-    key, raw = arg[len("--config."):].split("=", 1)
+      raise ConfigError(
+        f"unrecognised argument {arg!r}; overrides look like --config.section.field=value"
+      )
+    key, raw = arg[len("--config.") :].split("=", 1)
     parsed.append((key, _parse_literal(raw)))
   for key, value in sorted(parsed, key=lambda kv: kv[0] != "model.name"):
     _set(config, key, value)
@@ -275,21 +294,34 @@ def _parse_literal(raw: str) -> Any:
 def _set(config: ExperimentConfig, key: str, value: Any) -> None:
   parts = key.split(".")
   if len(parts) != 2:
-    hint = (f"; model fields are set directly, as --config.model.{parts[2]}=..."
-            if parts[:2] == ["model", "options"] and len(parts) == 3 else "")
+    hint = (
+      f"; model fields are set directly, as --config.model.{parts[2]}=..."
+      if parts[:2] == ["model", "options"] and len(parts) == 3
+      else ""
+    )
     raise ConfigError(f"config key {key!r}: expected section.field{hint}")
   section_name, field = parts
   if key in _RETIRED_KEYS:
     moved = _RETIRED_KEYS[key]
-    raise ConfigError(f"config key {key!r} is retired: "
-                      + (f"use {moved}" if moved else "eval.batch_size serves both passes"))
+    raise ConfigError(
+      f"config key {key!r} is retired: "
+      + (f"use {moved}" if moved else "eval.batch_size serves both passes")
+    )
   if section_name == "model":
     if field == "name":
       config.model = renamed_model_config(config.model, value)
     else:
-      config.model = model_config(config.model.name, **{
-          **{f.name: getattr(config.model, f.name) for f in dataclasses.fields(config.model)
-             if f.name != "name"}, field: value})
+      config.model = model_config(
+        config.model.name,
+        **{
+          **{
+            f.name: getattr(config.model, f.name)
+            for f in dataclasses.fields(config.model)
+            if f.name != "name"
+          },
+          field: value,
+        },
+      )
     return
   section = getattr(config, section_name, None)
   if not dataclasses.is_dataclass(section):
@@ -297,8 +329,10 @@ def _set(config: ExperimentConfig, key: str, value: Any) -> None:
     raise ConfigError(f"config key {key!r}: no section {section_name!r} (sections: {sections})")
   types_ = typing.get_type_hints(type(section))
   if field not in types_:
-    raise ConfigError(f"config key {key!r}: section {section_name!r} has no field {field!r} "
-                      f"(fields: {sorted(types_)})")
+    raise ConfigError(
+      f"config key {key!r}: section {section_name!r} has no field {field!r} "
+      f"(fields: {sorted(types_)})"
+    )
   setattr(section, field, coerce(key, value, types_[field]))
 
 

@@ -22,8 +22,10 @@ def initialize(config: DistributedConfig) -> None:
   if address is None and num in (None, 1):
     return
   if address is None or num is None or pid is None:
-    raise ConfigError("multi-process training needs a coordinator address, the number of "
-                      f"processes and this process's id (got {address!r}, {num!r}, {pid!r})")
+    raise ConfigError(
+      "multi-process training needs a coordinator address, the number of "
+      f"processes and this process's id (got {address!r}, {num!r}, {pid!r})"
+    )
   if not 0 <= pid < num:
     raise ConfigError(f"process id {pid} is outside [0, {num})")
   if jax.config.jax_platforms in (None, "", "cpu"):

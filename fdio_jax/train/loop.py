@@ -20,7 +20,6 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 from jax.experimental import multihost_utils
 from tqdm import tqdm
 
@@ -35,7 +34,13 @@ from fdio_jax.train.config import ExperimentConfig, save_config
 from fdio_jax.train.state import TrainState, build_experiment_model, effective_lr, init_state
 from fdio_jax.train.step import StepFns, build_steps, make_mesh
 from fdio_jax.train.workdir import (
-    check_workdir_config, evaluate_model_on_split, load_split, mean_window_velocity, missing_sequences, save_mean_velocity)
+  check_workdir_config,
+  evaluate_model_on_split,
+  load_split,
+  mean_window_velocity,
+  missing_sequences,
+  save_mean_velocity,
+)
 
 log = logging.getLogger(__name__)
 
@@ -49,8 +54,12 @@ def _prepare_data_root(config: ExperimentConfig) -> None:
   data = config.data
   if data.format == "synthetic":
     if jax.process_index() == 0:
-      fdio_data.ensure_synthetic(data.root, sequences=data.synthetic_walks,
-                                 minutes=data.synthetic_minutes, seed=data.synthetic_seed)
+      fdio_data.ensure_synthetic(
+        data.root,
+        sequences=data.synthetic_walks,
+        minutes=data.synthetic_minutes,
+        seed=data.synthetic_seed,
+      )
     if jax.process_count() > 1:
       multihost_utils.sync_global_devices("fdio_synthetic_data")
 
@@ -95,9 +104,13 @@ def _validate(fns, state, sequences, config: ExperimentConfig) -> float:
   per_process = config.eval.batch_size // jax.process_count()
   lo = jax.process_index() * per_process
   total_sq, total_n = 0.0, 0.0
-  for batch in pipeline.eval_batches(sequences, batch_size=config.eval.batch_size,
-                                     window=config.model.window, stride=config.data.stride):
-    local = {k: batch[k][lo:lo + per_process] for k in ("features", "targets", "mask")}
+  for batch in pipeline.eval_batches(
+    sequences,
+    batch_size=config.eval.batch_size,
+    window=config.model.window,
+    stride=config.data.stride,
+  ):
+    local = {k: batch[k][lo : lo + per_process] for k in ("features", "targets", "mask")}
     out = fns.eval_step(state, fns.shard_batch(local))
     total_sq += float(out["sq_error_sum"])
     total_n += float(out["count"])
@@ -105,11 +118,15 @@ def _validate(fns, state, sequences, config: ExperimentConfig) -> float:
 
 
 def _check_batch_sizes(config: ExperimentConfig) -> None:
-  for key, size in (("train.batch_size", config.train.batch_size),
-                    ("eval.batch_size", config.eval.batch_size)):
+  for key, size in (
+    ("train.batch_size", config.train.batch_size),
+    ("eval.batch_size", config.eval.batch_size),
+  ):
     if size % jax.device_count():
-      raise ConfigError(f"{key}={size} must be a multiple of the {jax.device_count()} "
-                        "devices (the batch is split evenly over the data axis)")
+      raise ConfigError(
+        f"{key}={size} must be a multiple of the {jax.device_count()} "
+        "devices (the batch is split evenly over the data axis)"
+      )
 
 
 @dataclasses.dataclass
@@ -144,23 +161,39 @@ def _set_up(config: ExperimentConfig, workdir: pathlib.Path) -> _Run:
   train_seqs = load_split(config, "train")
   val_seqs = load_split(config, "val")
   if is_main:
-    save_mean_velocity(workdir, mean_window_velocity(train_seqs, window=config.model.window,
-                                                     stride=config.data.stride))
+    save_mean_velocity(
+      workdir,
+      mean_window_velocity(train_seqs, window=config.model.window, stride=config.data.stride),
+    )
 
   tc, dc = config.train, config.data
   num_proc = jax.process_count()
-  steps_per_epoch = pipeline.steps_per_epoch(train_seqs, batch_size=tc.batch_size // num_proc,
-                                             window=config.model.window, stride=dc.stride,
-                                             process_count=num_proc)
+  steps_per_epoch = pipeline.steps_per_epoch(
+    train_seqs,
+    batch_size=tc.batch_size // num_proc,
+    window=config.model.window,
+    stride=dc.stride,
+    process_count=num_proc,
+  )
   if tc.max_steps_per_epoch is not None:
     steps_per_epoch = min(steps_per_epoch, tc.max_steps_per_epoch)
   if steps_per_epoch < 1:
     raise ConfigError(f"the training split has too few windows for one batch of {tc.batch_size}")
   dataset = pipeline.train_dataset(
-      train_seqs, batch_size=tc.batch_size // num_proc, seed=tc.seed, window=config.model.window,
-      stride=dc.stride, max_shift=dc.max_shift, rotate=dc.rotate, bias_noise=dc.bias_noise,
-      gravity_tilt_noise=dc.gravity_tilt_noise, process_index=jax.process_index(),
-      process_count=num_proc, num_epochs=None, worker_count=dc.worker_count)
+    train_seqs,
+    batch_size=tc.batch_size // num_proc,
+    seed=tc.seed,
+    window=config.model.window,
+    stride=dc.stride,
+    max_shift=dc.max_shift,
+    rotate=dc.rotate,
+    bias_noise=dc.bias_noise,
+    gravity_tilt_noise=dc.gravity_tilt_noise,
+    process_index=jax.process_index(),
+    process_count=num_proc,
+    num_epochs=None,
+    worker_count=dc.worker_count,
+  )
   data_iter = iter(dataset)
 
   graphdef, state = init_state(build_experiment_model(config), config.optim)
@@ -174,8 +207,18 @@ def _set_up(config: ExperimentConfig, workdir: pathlib.Path) -> _Run:
     if is_main:
       print(f"resuming {workdir} from step {int(state.step)} (epoch {meta['epoch']})", flush=True)
   state, rng = fns.replicate((state, rng))
-  return _Run(config=config, workdir=workdir, fns=fns, ckpt=ckpt, data_iter=data_iter,
-              val_seqs=val_seqs, steps_per_epoch=steps_per_epoch, state=state, rng=rng, meta=meta)
+  return _Run(
+    config=config,
+    workdir=workdir,
+    fns=fns,
+    ckpt=ckpt,
+    data_iter=data_iter,
+    val_seqs=val_seqs,
+    steps_per_epoch=steps_per_epoch,
+    state=state,
+    rng=rng,
+    meta=meta,
+  )
 
 
 def _train_epoch(run: _Run, out: _Log) -> None:
@@ -194,23 +237,33 @@ def _train_epoch(run: _Run, out: _Log) -> None:
     if not bool(metrics["finite"]):
       run.ckpt.wait()
       raise NonFiniteLoss(
-          f"non-finite loss or gradient at step {step} (epoch {epoch}): loss "
-          f"{float(metrics['loss'])}, gradient norm {float(metrics['grad_norm'])}; the update "
-          f"was not applied and the last good checkpoint in {run.workdir / 'checkpoints'} is "
-          "intact. Check the data (`fdio data check`) or lower optim.lr.")
+        f"non-finite loss or gradient at step {step} (epoch {epoch}): loss "
+        f"{float(metrics['loss'])}, gradient norm {float(metrics['grad_norm'])}; the update "
+        f"was not applied and the last good checkpoint in {run.workdir / 'checkpoints'} is "
+        "intact. Check the data (`fdio data check`) or lower optim.lr."
+      )
     windows += tc.batch_size
     done = step + 1
     if done % tc.log_every == 0 or done % run.steps_per_epoch == 0:
       rate = windows / (time.perf_counter() - window_start)
-      row = {"type": "train", "step": done, "epoch": epoch, "windows_per_s": rate,
-             **{k: float(v) for k, v in metrics.items() if k != "finite"}}
+      row = {
+        "type": "train",
+        "step": done,
+        "epoch": epoch,
+        "windows_per_s": rate,
+        **{k: float(v) for k, v in metrics.items() if k != "finite"},
+      }
       out.record(row)
-      out.progress(done - (out.bar.n if out.bar else 0),
-                   f"loss {row['loss']:.4f} lr {row['lr']:.1e} {rate:,.0f} win/s")
+      out.progress(
+        done - (out.bar.n if out.bar else 0),
+        f"loss {row['loss']:.4f} lr {row['lr']:.1e} {rate:,.0f} win/s",
+      )
       if out.bar is None:
-        out.line(f"step {done}/{total} epoch {epoch} "
-                 f"loss {row['loss']:.5f} grad_norm {row['grad_norm']:.3f} "
-                 f"lr {row['lr']:.1e} {rate:,.0f} windows/s")
+        out.line(
+          f"step {done}/{total} epoch {epoch} "
+          f"loss {row['loss']:.5f} grad_norm {row['grad_norm']:.3f} "
+          f"lr {row['lr']:.1e} {rate:,.0f} windows/s"
+        )
       window_start, windows = time.perf_counter(), 0
     if done % tc.checkpoint_every == 0 and done % run.steps_per_epoch:
       run.ckpt.save(run.state, run.rng, run.data_iter, run.meta)
@@ -236,12 +289,21 @@ def _end_epoch(run: _Run, out: _Log, epoch_start: float) -> None:
   if improved:
     run.ckpt.save_best(run.state, run.rng, meta)
   run.ckpt.save(run.state, run.rng, run.data_iter, meta)
-  row = {"type": "epoch", "epoch": epoch, "step": int(run.state.step), "val_mse": val_mse,
-         "lr": lr, "best_val_mse": meta["best_val_mse"], "best_epoch": meta["best_epoch"],
-         "epoch_time_s": time.perf_counter() - epoch_start}
+  row = {
+    "type": "epoch",
+    "epoch": epoch,
+    "step": int(run.state.step),
+    "val_mse": val_mse,
+    "lr": lr,
+    "best_val_mse": meta["best_val_mse"],
+    "best_epoch": meta["best_epoch"],
+    "epoch_time_s": time.perf_counter() - epoch_start,
+  }
   out.record(row)
-  out.line(f"epoch {epoch}: val MSE {val_mse:.5f} (best {meta['best_val_mse']:.5f} at epoch "
-           f"{meta['best_epoch']}), lr {lr:.1e}, {row['epoch_time_s']:.1f} s")
+  out.line(
+    f"epoch {epoch}: val MSE {val_mse:.5f} (best {meta['best_val_mse']:.5f} at epoch "
+    f"{meta['best_epoch']}), lr {lr:.1e}, {row['epoch_time_s']:.1f} s"
+  )
 
 
 def train_and_evaluate(config: ExperimentConfig, workdir: str | pathlib.Path) -> dict:
@@ -269,8 +331,13 @@ def train_and_evaluate(config: ExperimentConfig, workdir: str | pathlib.Path) ->
   meta = run.meta
   if is_main:
     print(f"training stopped: {meta['stopped']}", flush=True)
-  summary = {"epochs": meta["epoch"], "best_val_mse": meta["best_val_mse"],
-             "best_epoch": meta["best_epoch"], "stopped": meta["stopped"], "eval": None}
+  summary = {
+    "epochs": meta["epoch"],
+    "best_val_mse": meta["best_val_mse"],
+    "best_epoch": meta["best_epoch"],
+    "stopped": meta["stopped"],
+    "eval": None,
+  }
   if is_main:
     summary["eval"] = final_evaluation(config, run.workdir, run.fns.eval_model(best))
   if jax.process_count() > 1:
@@ -291,12 +358,21 @@ def final_evaluation(config: ExperimentConfig, workdir: pathlib.Path, model) -> 
     if role == "test":
       missing = missing_sequences(data.root, data.format, data.test_split)
       if missing:
-        print(f"test split {data.test_split!r} not evaluated: {len(missing)} of its sequences are "
-              f"not under {data.root} (first: {', '.join(missing[:3])})", flush=True)
+        print(
+          f"test split {data.test_split!r} not evaluated: {len(missing)} of its sequences are "
+          f"not under {data.root} (first: {', '.join(missing[:3])})",
+          flush=True,
+        )
         continue
     results, outdir = evaluate_model_on_split(
-        model, config, workdir, split=split, batch_size=ev.batch_size, placement=ev.placement,
-        method=ev.method)
+      model,
+      config,
+      workdir,
+      split=split,
+      batch_size=ev.batch_size,
+      placement=ev.placement,
+      method=ev.method,
+    )
     print(summary_line(results["metrics"]) + f"; report in {outdir}", flush=True)
     out[role] = results["metrics"]["mean"]
   return out

@@ -19,7 +19,7 @@ import shlex
 import subprocess
 import sys
 import time
-from typing import Iterator
+from collections.abc import Iterator
 
 import jax
 
@@ -33,8 +33,9 @@ def source_commit() -> dict:
 
   def git(*args: str) -> str | None:
     try:
-      done = subprocess.run(["git", "-C", str(here), *args], capture_output=True, text=True,
-                            timeout=30)
+      done = subprocess.run(
+        ["git", "-C", str(here), *args], capture_output=True, text=True, timeout=30
+      )
     except (OSError, subprocess.TimeoutExpired):
       return None
     return done.stdout.strip() if done.returncode == 0 else None
@@ -53,14 +54,20 @@ def machine() -> dict:
         cpu = line.split(":", 1)[1].strip()
         break
   devices = jax.devices()
-  return {"cpu": cpu, "cpu_count": os.cpu_count(), "system": platform.system(),
-          "backend": jax.default_backend(),
-          "devices": sorted({d.device_kind for d in devices}), "device_count": len(devices),
-          "process_count": jax.process_count(), "jax": jax.__version__}
+  return {
+    "cpu": cpu,
+    "cpu_count": os.cpu_count(),
+    "system": platform.system(),
+    "backend": jax.default_backend(),
+    "devices": sorted({d.device_kind for d in devices}),
+    "device_count": len(devices),
+    "process_count": jax.process_count(),
+    "jax": jax.__version__,
+  }
 
 
 def _now() -> str:
-  return datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+  return datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
 
 
 @contextlib.contextmanager
@@ -72,8 +79,12 @@ def recorded_invocation(workdir: str | os.PathLike, argv: list[str]) -> Iterator
   has ended, since a multi-process body must call `jax.distributed.initialize` before anything
   touches the backend.
   """
-  entry = {"command": shlex.join(["fdio", *argv]), **source_commit(), "started": _now(),
-           "python": sys.version.split()[0]}
+  entry = {
+    "command": shlex.join(["fdio", *argv]),
+    **source_commit(),
+    "started": _now(),
+    "python": sys.version.split()[0],
+  }
   start = time.perf_counter()
   outcome = "interrupted"
   try:
@@ -84,8 +95,16 @@ def recorded_invocation(workdir: str | os.PathLike, argv: list[str]) -> Iterator
     raise
   finally:
     if jax.process_index() == 0:
-      _append(workdir, {**entry, "finished": _now(), "outcome": outcome, "machine": machine(),
-                        "wall_s": round(time.perf_counter() - start, 1)})
+      _append(
+        workdir,
+        {
+          **entry,
+          "finished": _now(),
+          "outcome": outcome,
+          "machine": machine(),
+          "wall_s": round(time.perf_counter() - start, 1),
+        },
+      )
 
 
 def _append(workdir: str | os.PathLike, entry: dict) -> None:

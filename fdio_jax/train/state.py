@@ -65,8 +65,13 @@ def make_plateau(optim: OptimConfig) -> optax.GradientTransformationExtraArgs:
   1e-8 or within 1e-8 of `min_lr`.
   """
   return optax.contrib.reduce_on_plateau(
-      factor=optim.plateau_factor, patience=optim.plateau_patience + 1, rtol=optim.plateau_rtol,
-      cooldown=optim.plateau_cooldown, accumulation_size=1, min_scale=optim.min_lr / optim.lr)
+    factor=optim.plateau_factor,
+    patience=optim.plateau_patience + 1,
+    rtol=optim.plateau_rtol,
+    cooldown=optim.plateau_cooldown,
+    accumulation_size=1,
+    min_scale=optim.min_lr / optim.lr,
+  )
 
 
 def effective_lr(state: TrainState) -> jax.Array:
@@ -76,9 +81,12 @@ def effective_lr(state: TrainState) -> jax.Array:
 def init_state(model: nnx.Module, optim: OptimConfig) -> tuple[nnx.GraphDef, TrainState]:
   """Splits `model` into its static graphdef and a step-0 `TrainState` (fresh Adam and plateau)."""
   graphdef, params, rngs, stats = nnx.split(model, nnx.Param, nnx.RngState, ...)
-  state = TrainState(params=params, stats=stats, rngs=rngs,
-                     opt_state=make_optimizer(optim).init(params),
-                     plateau=make_plateau(optim).init(jnp.zeros(())),
-                     step=jnp.zeros((), jnp.int32))
+  state = TrainState(
+    params=params,
+    stats=stats,
+    rngs=rngs,
+    opt_state=make_optimizer(optim).init(params),
+    plateau=make_plateau(optim).init(jnp.zeros(())),
+    step=jnp.zeros((), jnp.int32),
+  )
   return graphdef, state
-

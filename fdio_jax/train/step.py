@@ -9,7 +9,8 @@ the global batch: 1 device and N devices compute the same step).
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -40,8 +41,9 @@ class StepFns:
 
   def shard_batch(self, local: dict[str, np.ndarray]) -> Batch:
     """This process's rows of a global batch -> global arrays sharded over the data axis."""
-    return {k: jax.make_array_from_process_local_data(self.batch_sharding, v)
-            for k, v in local.items()}
+    return {
+      k: jax.make_array_from_process_local_data(self.batch_sharding, v) for k, v in local.items()
+    }
 
   def replicate(self, tree: Any) -> Any:
     """A pytree with the same value on every process -> global arrays replicated on the mesh.
@@ -51,8 +53,9 @@ class StepFns:
 
     def one(leaf):
       if jnp.issubdtype(leaf.dtype, jax.dtypes.prng_key):
-        return jax.random.wrap_key_data(one(jax.random.key_data(leaf)),
-                                        impl=jax.random.key_impl(leaf))
+        return jax.random.wrap_key_data(
+          one(jax.random.key_data(leaf)), impl=jax.random.key_impl(leaf)
+        )
       value = np.asarray(leaf)
       return jax.make_array_from_callback(value.shape, self.replicated, lambda index: value[index])
 
@@ -63,8 +66,9 @@ class StepFns:
 
     def local(leaf):
       if jnp.issubdtype(leaf.dtype, jax.dtypes.prng_key):
-        return jax.random.wrap_key_data(local(jax.random.key_data(leaf)),
-                                        impl=jax.random.key_impl(leaf))
+        return jax.random.wrap_key_data(
+          local(jax.random.key_data(leaf)), impl=jax.random.key_impl(leaf)
+        )
       return jnp.asarray(np.asarray(leaf.addressable_data(0)))
 
     model = nnx.merge(self.graphdef, *jax.tree.map(local, (state.params, state.rngs, state.stats)))
@@ -75,8 +79,9 @@ class StepFns:
 def make_mesh(devices: list[jax.Device] | None = None) -> jax.sharding.Mesh:
   """A ("data",) mesh over `devices` (default: every device of every process)."""
   devices = jax.devices() if devices is None else devices
-  return jax.make_mesh((len(devices),), ("data",), axis_types=(jax.sharding.AxisType.Auto,),
-                       devices=devices)
+  return jax.make_mesh(
+    (len(devices),), ("data",), axis_types=(jax.sharding.AxisType.Auto,), devices=devices
+  )
 
 
 def _group_norms(grads: nnx.State, groups) -> dict[str, jax.Array]:
@@ -91,8 +96,9 @@ def _group_norms(grads: nnx.State, groups) -> dict[str, jax.Array]:
   return norms
 
 
-def build_steps(graphdef: nnx.GraphDef, state: TrainState, optim: OptimConfig,
-                mesh: jax.sharding.Mesh) -> StepFns:
+def build_steps(
+  graphdef: nnx.GraphDef, state: TrainState, optim: OptimConfig, mesh: jax.sharding.Mesh
+) -> StepFns:
   """Compiles (lazily, once per shape) the train, eval and plateau steps of an experiment.
 
   `state` is only read for the model's structure (its eval-mode graphdef).
@@ -125,13 +131,21 @@ def build_steps(graphdef: nnx.GraphDef, state: TrainState, optim: OptimConfig,
     grad_norm = optax.tree.norm(grads)
     group_norms = _group_norms(grads, gradient_groups)
     finite = jnp.isfinite(loss) & jnp.isfinite(grad_norm)
-    candidate = dataclasses.replace(state, params=params, stats=stats, rngs=rngs,
-                                    opt_state=opt_state, step=state.step + 1)
+    candidate = dataclasses.replace(
+      state, params=params, stats=stats, rngs=rngs, opt_state=opt_state, step=state.step + 1
+    )
     # A non-finite step leaves the state untouched (the host stops the run on `finite`), so no NaN
     # ever reaches a parameter, a statistic or a checkpoint.
     new_state = jax.tree.map(lambda new, old: jnp.where(finite, new, old), candidate, state)
-    metrics = {"loss": loss, "grad_norm": grad_norm, "param_norm": optax.tree.norm(params),
-               "lr": effective_lr(state), "finite": finite, **group_norms, **aux}
+    metrics = {
+      "loss": loss,
+      "grad_norm": grad_norm,
+      "param_norm": optax.tree.norm(params),
+      "lr": effective_lr(state),
+      "finite": finite,
+      **group_norms,
+      **aux,
+    }
     return new_state, metrics
 
   def eval_step(state: TrainState, batch: Batch) -> dict:
@@ -145,16 +159,29 @@ def build_steps(graphdef: nnx.GraphDef, state: TrainState, optim: OptimConfig,
     _, plateau_state = plateau.update(jnp.zeros(()), state.plateau, value=val_loss)
     opt_state = state.opt_state
     hyperparams = dict(opt_state.hyperparams, learning_rate=optim.lr * plateau_state.scale)
-    return dataclasses.replace(state, plateau=plateau_state,
-                               opt_state=opt_state._replace(hyperparams=hyperparams))
+    return dataclasses.replace(
+      state, plateau=plateau_state, opt_state=opt_state._replace(hyperparams=hyperparams)
+    )
 
   return StepFns(
-      mesh=mesh, graphdef=graphdef, eval_graphdef=eval_graphdef,
-      train_step=jax.jit(train_step, in_shardings=(replicated, batch_sharding, replicated),
-                         out_shardings=(replicated, replicated), donate_argnums=(0,)),
-      eval_step=jax.jit(eval_step, in_shardings=(replicated, batch_sharding),
-                        out_shardings=replicated),
-      apply_plateau=jax.jit(apply_plateau, in_shardings=(replicated, replicated),
-                            out_shardings=replicated, donate_argnums=(0,)),
-      replicated=replicated, batch_sharding=batch_sharding)
-
+    mesh=mesh,
+    graphdef=graphdef,
+    eval_graphdef=eval_graphdef,
+    train_step=jax.jit(
+      train_step,
+      in_shardings=(replicated, batch_sharding, replicated),
+      out_shardings=(replicated, replicated),
+      donate_argnums=(0,),
+    ),
+    eval_step=jax.jit(
+      eval_step, in_shardings=(replicated, batch_sharding), out_shardings=replicated
+    ),
+    apply_plateau=jax.jit(
+      apply_plateau,
+      in_shardings=(replicated, replicated),
+      out_shardings=replicated,
+      donate_argnums=(0,),
+    ),
+    replicated=replicated,
+    batch_sharding=batch_sharding,
+  )

@@ -6,20 +6,20 @@ from __future__ import annotations
 import json
 import os
 import pathlib
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
-from fdio_jax.data.record import STRIDE, WINDOW
 from fdio_jax.choices import DEFAULT_METHOD, DEFAULT_PLACEMENT, Branch, Method, Placement
 from fdio_jax.data import load_sequences, prepare, sequence_names, window_starts, window_targets
 from fdio_jax.data.readers import reader
+from fdio_jax.data.record import STRIDE, WINDOW
+from fdio_jax.errors import ConfigError
 from fdio_jax.eval.evaluate import evaluate_sequences, predict_windows
 from fdio_jax.eval.report import write_report
 from fdio_jax.models.base import eval_forward
-from fdio_jax.models.losses import mse
 from fdio_jax.models.fdio import silence_branch as silenced_copy
-from fdio_jax.errors import ConfigError
+from fdio_jax.models.losses import mse
 from fdio_jax.train.checkpoint import restore_best
 from fdio_jax.train.config import ExperimentConfig, from_dict, read_config
 
@@ -35,17 +35,22 @@ def split_label(split: str) -> str:
   return path.stem if path.suffix or len(path.parts) > 1 else split
 
 
-def mean_window_velocity(sequences: Sequence, *, window: int = WINDOW, stride: int = STRIDE) -> np.ndarray:
+def mean_window_velocity(
+  sequences: Sequence, *, window: int = WINDOW, stride: int = STRIDE
+) -> np.ndarray:
   """(2,) float64 m/s: the mean target velocity over every window of `PreparedSequence`s, in their
   features' frames and without augmentation (the constant that fits them best in MSE)."""
-  targets = [window_targets(s, window_starts(len(s.t), window=window, stride=stride), window=window)
-             for s in sequences]
+  targets = [
+    window_targets(s, window_starts(len(s.t), window=window, stride=stride), window=window)
+    for s in sequences
+  ]
   return np.concatenate(targets).astype(np.float64).mean(axis=0)
 
 
 def save_mean_velocity(workdir: str | os.PathLike, velocity: np.ndarray) -> None:
   (pathlib.Path(workdir) / MEAN_VELOCITY_JSON).write_text(
-      json.dumps({"mean_velocity_mps": [float(v) for v in velocity]}) + "\n")
+    json.dumps({"mean_velocity_mps": [float(v) for v in velocity]}) + "\n"
+  )
 
 
 def check_workdir_config(config: ExperimentConfig, workdir: str | os.PathLike) -> None:
@@ -63,18 +68,26 @@ def check_workdir_config(config: ExperimentConfig, workdir: str | os.PathLike) -
     return
   saved = read_config(path).to_dict()
   new = from_dict(json.loads(json.dumps(config.to_dict()))).to_dict()
-  diff = [f"{s}.{k}: {saved[s].get(k, '(absent)')!r} -> {new[s][k]!r}"
-          for s in new for k in new[s] if saved[s].get(k, "(absent)") != new[s][k]]
+  diff = [
+    f"{s}.{k}: {saved[s].get(k, '(absent)')!r} -> {new[s][k]!r}"
+    for s in new
+    for k in new[s]
+    if saved[s].get(k, "(absent)") != new[s][k]
+  ]
   if diff:
-    raise ConfigError(f"{workdir} holds a run with another config ({'; '.join(diff)}); "
-                      "use a new --workdir, or the same config to resume")
+    raise ConfigError(
+      f"{workdir} holds a run with another config ({'; '.join(diff)}); "
+      "use a new --workdir, or the same config to resume"
+    )
 
 
 def resolve_split(config, split: str) -> str:
   """The split a role names ("train", "val", "test": the config's splits of that role); any other
   name or list file is returned as it is."""
   data = config.data
-  return {"train": data.train_split, "val": data.val_split, "test": data.test_split}.get(split, split)
+  return {"train": data.train_split, "val": data.val_split, "test": data.test_split}.get(
+    split, split
+  )
 
 
 def load_split(config, split: str, *, root: str | None = None, fmt: str | None = None) -> list:
@@ -83,9 +96,14 @@ def load_split(config, split: str, *, root: str | None = None, fmt: str | None =
   root, fmt: dataset root and reader format; default the config's.
   """
   data = config.data
-  return [prepare(r, orientation=data.orientation)
-          for r in load_sequences(data.root if root is None else root,
-                                  data.format if fmt is None else fmt, resolve_split(config, split))]
+  return [
+    prepare(r, orientation=data.orientation)
+    for r in load_sequences(
+      data.root if root is None else root,
+      data.format if fmt is None else fmt,
+      resolve_split(config, split),
+    )
+  ]
 
 
 def load_mean_velocity(config, workdir: str | os.PathLike) -> np.ndarray:
@@ -95,8 +113,9 @@ def load_mean_velocity(config, workdir: str | os.PathLike) -> np.ndarray:
   if path.is_file():
     return np.asarray(json.loads(path.read_text())["mean_velocity_mps"], np.float64)
   data = config.data
-  velocity = mean_window_velocity(load_split(config, "train"), window=config.model.window,
-                                  stride=data.stride)
+  velocity = mean_window_velocity(
+    load_split(config, "train"), window=config.model.window, stride=data.stride
+  )
   save_mean_velocity(workdir, velocity)
   return velocity
 
@@ -108,7 +127,7 @@ def missing_sequences(root: str | os.PathLike, fmt: str, split: str) -> list[str
 
 
 def split_role(config, split: str) -> str:
-  """"selection" for the split that picked the checkpoint (validation), "test" for the test
+  """ "selection" for the split that picked the checkpoint (validation), "test" for the test
   split, "other" for anything else (`ROLES`)."""
   data = config.data
   resolved = resolve_split(config, split)
@@ -117,10 +136,17 @@ def split_role(config, split: str) -> str:
   return "test" if resolved == data.test_split else "other"
 
 
-def evaluate_workdir(workdir: str | os.PathLike, *, root: str | None = None,
-                     fmt: str | None = None, split: str | None = None, batch_size: int = 1024,
-                     placement: Placement = DEFAULT_PLACEMENT, method: Method = DEFAULT_METHOD,
-                     silence_branch: Branch | None = None) -> tuple[dict, pathlib.Path]:
+def evaluate_workdir(
+  workdir: str | os.PathLike,
+  *,
+  root: str | None = None,
+  fmt: str | None = None,
+  split: str | None = None,
+  batch_size: int = 1024,
+  placement: Placement = DEFAULT_PLACEMENT,
+  method: Method = DEFAULT_METHOD,
+  silence_branch: Branch | None = None,
+) -> tuple[dict, pathlib.Path]:
   """Evaluates a workdir's best checkpoint on a split and writes the report (single process).
 
   Args:
@@ -135,16 +161,34 @@ def evaluate_workdir(workdir: str | os.PathLike, *, root: str | None = None,
     (`evaluate_sequences`' results, the report folder WORKDIR/eval/<split label>).
   """
   model, config = restore_best(workdir)
-  return evaluate_model_on_split(model, config, workdir, root=root, fmt=fmt, split=split,
-                                 batch_size=batch_size, placement=placement, method=method,
-                                 silence_branch=silence_branch)
+  return evaluate_model_on_split(
+    model,
+    config,
+    workdir,
+    root=root,
+    fmt=fmt,
+    split=split,
+    batch_size=batch_size,
+    placement=placement,
+    method=method,
+    silence_branch=silence_branch,
+  )
 
 
-def evaluate_model_on_split(model, config, workdir: str | os.PathLike, *, root: str | None = None,
-                            fmt: str | None = None, split: str | None = None,
-                            batch_size: int = 1024, placement: Placement = DEFAULT_PLACEMENT,
-                            method: Method = DEFAULT_METHOD, silence_branch: Branch | None = None,
-                            out: str | os.PathLike | None = None) -> tuple[dict, pathlib.Path]:
+def evaluate_model_on_split(
+  model,
+  config,
+  workdir: str | os.PathLike,
+  *,
+  root: str | None = None,
+  fmt: str | None = None,
+  split: str | None = None,
+  batch_size: int = 1024,
+  placement: Placement = DEFAULT_PLACEMENT,
+  method: Method = DEFAULT_METHOD,
+  silence_branch: Branch | None = None,
+  out: str | os.PathLike | None = None,
+) -> tuple[dict, pathlib.Path]:
   """Evaluates `model` (trained under `config`, an `ExperimentConfig`) on a split; writes the report.
 
   The sequences are prepared with the run's orientation source (``config.data.orientation``) and
@@ -177,21 +221,38 @@ def evaluate_model_on_split(model, config, workdir: str | os.PathLike, *, root: 
   mean_velocity = load_mean_velocity(config, workdir)
   window, stride = config.model.window, data.stride
   scored = model if silence_branch is None else silenced_copy(model, silence_branch)
-  results = evaluate_sequences(eval_forward(scored), sequences, mean_velocity=mean_velocity,
-                               batch_size=batch_size, window=window, stride=stride,
-                               placement=placement, method=method)
+  results = evaluate_sequences(
+    eval_forward(scored),
+    sequences,
+    mean_velocity=mean_velocity,
+    batch_size=batch_size,
+    window=window,
+    stride=stride,
+    placement=placement,
+    method=method,
+  )
   if silence_branch is not None:
-    full = np.concatenate(predict_windows(
-        eval_forward(model), sequences,
+    full = np.concatenate(
+      predict_windows(
+        eval_forward(model),
+        sequences,
         [window_starts(len(s.t), window=window, stride=stride) for s in sequences],
-        batch_size=batch_size, window=window))
+        batch_size=batch_size,
+        window=window,
+      )
+    )
     quiet = np.concatenate([results["velocities"][s.name] for s in sequences])
     change = np.sqrt(mse(quiet, full) / mse(full, np.zeros_like(full)))
-    results["metrics"]["silenced_branch"] = {"branch": silence_branch,
-                                             "output_change_rel": float(change)}
+    results["metrics"]["silenced_branch"] = {
+      "branch": silence_branch,
+      "output_change_rel": float(change),
+    }
     label = f"{label}-without-{silence_branch}"
   results["metrics"].update(split=label, split_list=str(resolved), role=role)
   outdir = (pathlib.Path(workdir) / "eval" if out is None else pathlib.Path(out)) / label
-  write_report(results, outdir, title=f"{pathlib.Path(workdir).name}: {config.model.name} on "
-               f"{fmt} {label} ({role})")
+  write_report(
+    results,
+    outdir,
+    title=f"{pathlib.Path(workdir).name}: {config.model.name} on {fmt} {label} ({role})",
+  )
   return results, outdir

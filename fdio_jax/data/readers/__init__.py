@@ -18,8 +18,15 @@ from fdio_jax.choices import OrientationSource, choices_of
 from fdio_jax.data.readers import imunet, oxiod, ridi, rnin, ronin, tlio
 from fdio_jax.errors import ConfigError, DataError
 
-READERS = {"ronin": ronin, "ridi": ridi, "oxiod": oxiod, "rnin": rnin, "tlio": tlio,
-           "imunet": imunet, "synthetic": ronin}
+READERS = {
+  "ronin": ronin,
+  "ridi": ridi,
+  "oxiod": oxiod,
+  "rnin": rnin,
+  "tlio": tlio,
+  "imunet": imunet,
+  "synthetic": ronin,
+}
 FORMATS: tuple[str, ...] = ("ronin", "ridi", "oxiod", "rnin", "tlio", "imunet", "synthetic")
 SPLIT_NAMES = ("train", "val", "test")
 
@@ -32,12 +39,12 @@ ORIENTATION_SOURCES = choices_of(OrientationSource)
 # solves; the simulator writes the device's own pose; TLIO's and RNIN's orientation is the one
 # they rotate the IMU with.)
 NO_REFERENCE_ORIENTATION = {
-    "ronin": "RoNIN's ground-truth pose is that of the body-mounted Tango phone, not of the IMU "
-             "phone, which moves freely against it",
-    "ridi": "RIDI's ground-truth orientation is the Tango device's; this reader cannot establish "
-            "that it is the IMU's own body at a known rotation",
-    "imunet": "IMUNet's ground-truth orientation is ARCore's; this reader cannot establish that it "
-              "is the IMU's own body at a known rotation",
+  "ronin": "RoNIN's ground-truth pose is that of the body-mounted Tango phone, not of the IMU "
+  "phone, which moves freely against it",
+  "ridi": "RIDI's ground-truth orientation is the Tango device's; this reader cannot establish "
+  "that it is the IMU's own body at a known rotation",
+  "imunet": "IMUNet's ground-truth orientation is ARCore's; this reader cannot establish that it "
+  "is the IMU's own body at a known rotation",
 }
 
 
@@ -53,8 +60,10 @@ def check_orientation_source(fmt: str, source: str) -> None:
   if source not in ORIENTATION_SOURCES:
     raise ConfigError(f"data.orientation={source!r}: expected one of {ORIENTATION_SOURCES}")
   if source == "reference" and fmt in NO_REFERENCE_ORIENTATION:
-    raise ConfigError(f"data.orientation='reference' is not available for format {fmt!r}: "
-                      f"{NO_REFERENCE_ORIENTATION[fmt]}; use 'device'")
+    raise ConfigError(
+      f"data.orientation='reference' is not available for format {fmt!r}: "
+      f"{NO_REFERENCE_ORIENTATION[fmt]}; use 'device'"
+    )
 
 
 def read_list(path: str | os.PathLike) -> list[str]:

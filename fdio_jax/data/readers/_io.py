@@ -50,8 +50,9 @@ def h5_dataset(path: pathlib.Path, f: h5py.File, key: str, width: int | None) ->
   value = np.asarray(f[key][()], np.float64)
   expected_ndim = 1 if width is None else 2
   if value.ndim != expected_ndim or (width is not None and value.shape[1] != width):
-    raise DataError(path, key, f"expected shape (N,{'' if width is None else f' {width}'}), "
-                    f"got {value.shape}")
+    raise DataError(
+      path, key, f"expected shape (N,{'' if width is None else f' {width}'}), got {value.shape}"
+    )
   return value
 
 
@@ -88,8 +89,9 @@ def read_csv(path: pathlib.Path, *, header: bool) -> tuple[list[str] | None, np.
   return names, data
 
 
-def csv_columns(path: pathlib.Path, names: list[str], data: np.ndarray,
-                wanted: list[str]) -> np.ndarray:
+def csv_columns(
+  path: pathlib.Path, names: list[str], data: np.ndarray, wanted: list[str]
+) -> np.ndarray:
   """The named columns of a headed CSV, (rows, len(wanted)); missing ones raise `DataError`."""
   index = {n: i for i, n in enumerate(names)}
   missing = [w for w in wanted if w not in index]

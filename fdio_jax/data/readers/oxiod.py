@@ -21,8 +21,8 @@ import pathlib
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from fdio_jax.data.record import GRAVITY, SequenceRecord, as_wxyz, check_quaternions, resample
 from fdio_jax.data.readers._io import read_csv, require_file
+from fdio_jax.data.record import GRAVITY, SequenceRecord, as_wxyz, check_quaternions, resample
 from fdio_jax.errors import DataError
 
 FORMAT = "oxiod"
@@ -68,24 +68,42 @@ def read(root: pathlib.Path, name: str, *, fmt: str = FORMAT) -> SequenceRecord:
   if len(imu) != len(vi):
     raise DataError(vi_path, "rows", f"{len(vi)} rows but {imu_path.name} has {len(imu)}")
   t = np.arange(len(imu)) / SOURCE_RATE_HZ
-  for field, cols, data, path in (("attitude", slice(1, 4), imu, imu_path),
-                                  ("rotation_rate", slice(4, 7), imu, imu_path),
-                                  ("gravity+user_acc", slice(7, 13), imu, imu_path),
-                                  ("vicon_translation", slice(2, 5), vi, vi_path),
-                                  ("vicon_rotation", slice(5, 9), vi, vi_path)):
+  for field, cols, data, path in (
+    ("attitude", slice(1, 4), imu, imu_path),
+    ("rotation_rate", slice(4, 7), imu, imu_path),
+    ("gravity+user_acc", slice(7, 13), imu, imu_path),
+    ("vicon_translation", slice(2, 5), vi, vi_path),
+    ("vicon_rotation", slice(5, 9), vi, vi_path),
+  ):
     bad = ~np.isfinite(data[:, cols]).all(axis=1)
     if bad.any():
-      raise DataError(path, field, f"{int(bad.sum())} non-finite rows (first at line "
-                      f"{int(np.argmax(bad)) + 1})")
+      raise DataError(
+        path, field, f"{int(bad.sum())} non-finite rows (first at line {int(np.argmax(bad)) + 1})"
+      )
   roll, pitch, yaw = imu[:, 1], imu[:, 2], imu[:, 3]
   attitude = as_wxyz(Rotation.from_euler("ZXY", np.stack([yaw, pitch, roll], axis=1)))
   acc = -GRAVITY * (imu[:, 7:10] + imu[:, 10:13])
   vicon_q = check_quaternions(vi_path, "vicon_rotation", vi[:, [8, 5, 6, 7]])  # xyzw -> wxyz
   t_new, out, info = resample(
-      imu_path, t, {"rotation_rate": imu[:, 4:7], "acc": acc, "vicon_translation": vi[:, 2:5]},
-      {"attitude": attitude, "vicon_rotation": vicon_q})
+    imu_path,
+    t,
+    {"rotation_rate": imu[:, 4:7], "acc": acc, "vicon_translation": vi[:, 2:5]},
+    {"attitude": attitude, "vicon_rotation": vicon_q},
+  )
   return SequenceRecord(
-      name=name, t=t_new, gyro=out["rotation_rate"], acc=out["acc"], orientation=out["attitude"],
-      gt_position=out["vicon_translation"], gt_orientation=out["vicon_rotation"],
-      meta={"path": str(imu_path), "gt_path": str(vi_path), "format": fmt, "gt_frame": "vicon",
-            "gt_orientation_body": "vicon marker (fixed unknown rotation from the IMU axes)", **info})
+    name=name,
+    t=t_new,
+    gyro=out["rotation_rate"],
+    acc=out["acc"],
+    orientation=out["attitude"],
+    gt_position=out["vicon_translation"],
+    gt_orientation=out["vicon_rotation"],
+    meta={
+      "path": str(imu_path),
+      "gt_path": str(vi_path),
+      "format": fmt,
+      "gt_frame": "vicon",
+      "gt_orientation_body": "vicon marker (fixed unknown rotation from the IMU axes)",
+      **info,
+    },
+  )

@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import pathlib
 
-from fdio_jax.data.record import SequenceRecord, as_wxyz, check_quaternions, resample, rotations
 from fdio_jax.data.readers._io import csv_columns, read_csv
+from fdio_jax.data.record import SequenceRecord, as_wxyz, check_quaternions, resample, rotations
 
 FORMAT = "ridi"
 DATA_FILE = "processed/data.csv"
@@ -38,9 +38,19 @@ def read(root: pathlib.Path, name: str, *, fmt: str = FORMAT) -> SequenceRecord:
   ori = check_quaternions(path, "ori", csv_columns(path, names, data, _cols("ori", "wxyz")))
   rv = check_quaternions(path, "rv", csv_columns(path, names, data, _cols("rv", "wxyz")))
   init = rotations(ori[:1]) * rotations(rv[:1]).inv()
-  t_new, out, info = resample(path, t, {"gyro": gyro, "acce": acc, "pos": pos},
-                              {"rv": as_wxyz(init * rotations(rv)), "ori": ori})
+  t_new, out, info = resample(
+    path,
+    t,
+    {"gyro": gyro, "acce": acc, "pos": pos},
+    {"rv": as_wxyz(init * rotations(rv)), "ori": ori},
+  )
   return SequenceRecord(
-      name=name, t=t_new, gyro=out["gyro"], acc=out["acce"], orientation=out["rv"],
-      gt_position=out["pos"], gt_orientation=out["ori"],
-      meta={"path": str(path), "format": fmt, "gt_frame": "orientation", **info})
+    name=name,
+    t=t_new,
+    gyro=out["gyro"],
+    acc=out["acce"],
+    orientation=out["rv"],
+    gt_position=out["pos"],
+    gt_orientation=out["ori"],
+    meta={"path": str(path), "format": fmt, "gt_frame": "orientation", **info},
+  )

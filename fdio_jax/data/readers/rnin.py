@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import pathlib
 
-from fdio_jax.data.record import SequenceRecord, check_quaternions, resample
 from fdio_jax.data.readers._io import csv_columns, read_csv
+from fdio_jax.data.record import SequenceRecord, check_quaternions, resample
 from fdio_jax.errors import DataError
 
 FORMAT = "rnin"
@@ -38,6 +38,12 @@ def read(root: pathlib.Path, name: str, *, fmt: str = FORMAT) -> SequenceRecord:
   pos = csv_columns(path, names, data, [f"gt_p_{a}" for a in "xyz"])
   t_new, out, info = resample(path, t, {"gyro": gyro, "acce": acc, "gt_p": pos}, {"gt_q": q})
   return SequenceRecord(
-      name=name, t=t_new, gyro=out["gyro"], acc=out["acce"], orientation=out["gt_q"],
-      gt_position=out["gt_p"], gt_orientation=out["gt_q"],
-      meta={"path": str(path), "format": fmt, "gt_frame": "orientation", **info})
+    name=name,
+    t=t_new,
+    gyro=out["gyro"],
+    acc=out["acce"],
+    orientation=out["gt_q"],
+    gt_position=out["gt_p"],
+    gt_orientation=out["gt_q"],
+    meta={"path": str(path), "format": fmt, "gt_frame": "orientation", **info},
+  )

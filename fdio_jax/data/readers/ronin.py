@@ -12,10 +12,9 @@ from __future__ import annotations
 import pathlib
 
 import h5py
-import numpy as np
 
-from fdio_jax.data.record import SequenceRecord, check_quaternions, resample, rotations, as_wxyz
 from fdio_jax.data.readers._io import h5_dataset, json_field, read_json, require_file
+from fdio_jax.data.record import SequenceRecord, as_wxyz, check_quaternions, resample, rotations
 from fdio_jax.errors import DataError
 
 FORMAT = "ronin"
@@ -72,9 +71,20 @@ def read(root: pathlib.Path, name: str, *, fmt: str = FORMAT) -> SequenceRecord:
   else:
     quats["synced/game_rv"] = game_rv
   t_new, out, rinfo = resample(h5_path, t[start:], vectors, quats)
-  meta = {"path": str(h5_path), "format": fmt, "gt_frame": "orientation", **rinfo,
-          **{k: info[k] for k in ("device", "walk", "mode_schedule") if k in info}}
+  meta = {
+    "path": str(h5_path),
+    "format": fmt,
+    "gt_frame": "orientation",
+    **rinfo,
+    **{k: info[k] for k in ("device", "walk", "mode_schedule") if k in info},
+  }
   return SequenceRecord(
-      name=name, t=t_new, gyro=out["synced/gyro_uncalib"], acc=out["synced/acce"],
-      orientation=out["synced/game_rv"], gt_position=out.get("pose/tango_pos"),
-      gt_orientation=out.get("pose/tango_ori"), meta=meta)
+    name=name,
+    t=t_new,
+    gyro=out["synced/gyro_uncalib"],
+    acc=out["synced/acce"],
+    orientation=out["synced/game_rv"],
+    gt_position=out.get("pose/tango_pos"),
+    gt_orientation=out.get("pose/tango_ori"),
+    meta=meta,
+  )

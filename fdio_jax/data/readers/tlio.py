@@ -13,8 +13,8 @@ import pathlib
 
 import numpy as np
 
-from fdio_jax.data.record import SequenceRecord, check_quaternions, resample
 from fdio_jax.data.readers._io import read_json, require_file
+from fdio_jax.data.record import SequenceRecord, check_quaternions, resample
 from fdio_jax.errors import DataError
 
 FORMAT = "tlio"
@@ -43,10 +43,19 @@ def read(root: pathlib.Path, name: str, *, fmt: str = FORMAT) -> SequenceRecord:
     raise DataError(desc_path, "num_rows", f"{desc['num_rows']} but the array has {len(data)} rows")
   data = data.astype(np.float64)
   q = check_quaternions(path, "q", data[:, [10, 7, 8, 9]])  # xyzw -> wxyz
-  t_new, out, info = resample(path, data[:, 0] * 1e-6,
-                              {"gyr": data[:, 1:4], "acc": data[:, 4:7], "t": data[:, 11:14]},
-                              {"q": q})
+  t_new, out, info = resample(
+    path,
+    data[:, 0] * 1e-6,
+    {"gyr": data[:, 1:4], "acc": data[:, 4:7], "t": data[:, 11:14]},
+    {"q": q},
+  )
   return SequenceRecord(
-      name=name, t=t_new, gyro=out["gyr"], acc=out["acc"], orientation=out["q"],
-      gt_position=out["t"], gt_orientation=out["q"],
-      meta={"path": str(path), "format": fmt, "gt_frame": "orientation", **info})
+    name=name,
+    t=t_new,
+    gyro=out["gyr"],
+    acc=out["acc"],
+    orientation=out["q"],
+    gt_position=out["t"],
+    gt_orientation=out["q"],
+    meta={"path": str(path), "format": fmt, "gt_frame": "orientation", **info},
+  )
