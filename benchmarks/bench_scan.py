@@ -302,10 +302,12 @@ def bench_shape(shape, forms, args, bandwidth, section, stage=None):
       reference_label,
     )
     t_fwd, r_fwd = budgeted_median(
-      lambda: jax.block_until_ready(c_fwd(*scan_args)), args.repeats, args.budget_s
+      lambda c_fwd=c_fwd: jax.block_until_ready(c_fwd(*scan_args)), args.repeats, args.budget_s
     )
     t_bwd, r_bwd = budgeted_median(
-      lambda: jax.block_until_ready(c_bwd(*scan_args, device_x["g"])), args.repeats, args.budget_s
+      lambda c_bwd=c_bwd: jax.block_until_ready(c_bwd(*scan_args, device_x["g"])),
+      args.repeats,
+      args.budget_s,
     )
     row.update(
       fwd_ms=1e3 * t_fwd, fwdbwd_ms=1e3 * t_bwd, repeats=[r_fwd, r_bwd], **traffic(t_fwd, t_bwd)

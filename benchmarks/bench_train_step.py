@@ -451,7 +451,7 @@ def _markdown(result: dict) -> str:
       # Speed ratios (>1: the first is faster): rates divide one way, latencies the other.
       speed = (lambda a, b: a / b) if key != "latency_ms" else (lambda a, b: b / a)
 
-      def gflops(v):
+      def gflops(v, m=m, flop_factor=flop_factor):
         if flop_factor is None:  # one window per call
           g = m["mflops"] / v  # MFLOP per ms = GFLOP/s
         else:
@@ -470,11 +470,11 @@ def _markdown(result: dict) -> str:
     + " | check: max abs diff |",
     "|---|---|---|" + ("---|" if has_base else "") + "---|",
   ]
+  # First call less a steady one: under load a small compile can come out at or below 0.
+  sec = lambda x: f"{x:.1f}" if x >= 0.05 else "~0"
+  compile_cells = lambda c: f"{sec(c['train'])} / {sec(c['infer'])} / {sec(c['latency'])}"
   for name, m in result["models"].items():
     c = m["jax"]["compile_s"]
-    # First call less a steady one: under load a small compile can come out at or below 0.
-    sec = lambda x: f"{x:.1f}" if x >= 0.05 else "~0"
-    compile_cells = lambda c: f"{sec(c['train'])} / {sec(c['infer'])} / {sec(c['latency'])}"
     row = [name, f"{m['mflops']:.1f}", compile_cells(c)]
     if has_base:
       row.append(compile_cells(m["baseline"]["compile_s"]))

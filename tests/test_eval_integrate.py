@@ -139,7 +139,11 @@ def test_gradient_through_integration_and_ate():
     vel = jnp.asarray(rng.normal(size=(len(starts_for(n, 10)), 2)))
     gt = jnp.asarray(np.cumsum(rng.normal(0, 0.01, size=(n, 2)), axis=0))
     for placement in ("centre", "ronin"):
-      loss = jax.jit(lambda v: ate(integrate_velocities(v, t, gt[0], placement=placement), gt))
+      loss = jax.jit(
+        lambda v, placement=placement: ate(
+          integrate_velocities(v, t, gt[0], placement=placement), gt
+        )
+      )
       check_grads(loss, (vel,), order=1, modes=("rev",))
 
 

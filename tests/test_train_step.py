@@ -29,7 +29,10 @@ def batches(sequences, n, batch_size=16):
   return [next(it) for _ in range(n)]
 
 
-def run_steps(devices, data, optim=OptimConfig(lr=1e-3), **model_options):
+OPTIM = OptimConfig(lr=1e-3)
+
+
+def run_steps(devices, data, optim=OPTIM, **model_options):
   model = build_model("fdio", seed=0, **{**TINY_MODEL, **model_options})
   graphdef, state = init_state(model, optim)
   fns = build_steps(graphdef, state, optim, make_mesh(devices))

@@ -41,7 +41,7 @@ from fdio_jax.eval.metrics import metrics_from_columns
 @typed
 def pad_batch(
   arrays: Sequence[Shaped[AnyArray, "_ ..."]], multiple: int = 1
-) -> tuple[Shaped[np.ndarray, "batch _ ..."], Int[np.ndarray, batch]]:
+) -> tuple[Shaped[np.ndarray, "batch _ ..."], Int[np.ndarray, " batch"]]:
   """Stacks arrays of different lengths along a new first axis, padding with each one's last row.
 
   Args:
@@ -129,7 +129,7 @@ def evaluate_batch(
   placement: Placement = DEFAULT_PLACEMENT,
   method: Method = DEFAULT_METHOD,
   rte_delta: int = 12000,
-) -> tuple[dict[str, BatchTracks], dict[str, dict[str, Float[AnyArray, batch]]], BatchYaws]:
+) -> tuple[dict[str, BatchTracks], dict[str, dict[str, Float[AnyArray, " batch"]]], BatchYaws]:
   """Reconstructs every trajectory of a padded batch, aligns it every way and scores it.
 
   Two jitted calls: the per-window tables (`window_tables_batch`), then one fused pass over the

@@ -311,6 +311,6 @@ def metrics_from_columns(
 @typed
 def trajectory_metrics_batch(
   est: BatchTracks, gt: BatchTracks, mask: BatchSampleMasks, *, rte_delta: int
-) -> dict[str, Float[AnyArray, batch]]:
+) -> dict[str, Float[AnyArray, " batch"]]:
   """`trajectory_metrics` over a padded batch: (B, N, 2), (B, N, 2), (B, N) -> dict of (B,)."""
   return jax.vmap(functools.partial(trajectory_metrics, rte_delta=rte_delta))(est, gt, mask)

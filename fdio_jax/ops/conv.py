@@ -114,7 +114,7 @@ def multiscale_depthwise_conv1d(
 def squeeze_excitation(
   x: Features,
   w_reduce: Float[AnyArray, "channels hidden"],
-  b_reduce: Float[AnyArray, hidden],
+  b_reduce: Float[AnyArray, " hidden"],
   w_expand: Float[AnyArray, "hidden channels"],
   b_expand: Bias,
 ) -> Features:
