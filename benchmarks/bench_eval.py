@@ -1,15 +1,16 @@
 """Evaluation of a split: batched jitted calls vs a per-sequence NumPy loop doing the same work.
 
-Work per sequence, in both: place the window velocities at the windows' middle samples, interpolate them
-linearly to the 200 Hz timestamps, integrate with the trapezoid rule, place the trajectory under the
-three alignments (start: rotated once by a start yaw from the reference's start; rigid: Umeyama
-rotation + translation onto the reference; frame: from the start of a second track in the features'
-frame), and for each: ATE (RoNIN convention and vector norm), RTE over 1 minute (both conventions,
-RoNIN's rule for short sequences), PDE and the path length. The NumPy loop is the
-natural vectorised-per-sequence code (np.interp, np.cumsum, slicing); its results are checked against
-the batched call before timing. The batched side evaluates the split as a few padded batches of
-sequences of similar length (`length_buckets`, as `evaluate_sequences` does). Synthetic walks stand
-in for a test split (the cost does not depend on where the numbers came from). Compilation is timed on its own; then the median of repeats.
+Work per sequence, in both: place the window velocities at the windows' middle samples, interpolate
+them linearly to the 200 Hz timestamps, integrate with the trapezoid rule, place the trajectory
+under the three alignments (start: rotated once by a start yaw from the reference's start; rigid:
+Umeyama rotation + translation onto the reference; frame: from the start of a second track in the
+features' frame), and for each: ATE (RoNIN convention and vector norm), RTE over 1 minute (both
+conventions, RoNIN's rule for short sequences), PDE and the path length. The NumPy loop is the
+natural vectorised-per-sequence code (np.interp, np.cumsum, slicing); its results are checked
+against the batched call before timing. The batched side evaluates the split as a few padded batches
+of sequences of similar length (`length_buckets`, as `evaluate_sequences` does). Synthetic walks
+stand in for a test split (the cost does not depend on where the numbers came from). Compilation is
+timed on its own; then the median of repeats.
 
   python benchmarks/bench_eval.py [--sequences 100] [--minutes-min 2] [--minutes-max 10] \
       [--repeats 7] [--buckets 4]
@@ -84,7 +85,7 @@ def _numpy_metrics(est, gt) -> dict[str, float]:
 
 
 def numpy_one_sequence(t, starts, vel, ref, frame, yaw0) -> dict[str, dict[str, float]]:
-  """The same reconstruction, alignments and metrics as `evaluate_batch`, for one sequence, in NumPy."""
+  """`evaluate_batch`'s reconstruction, alignments and metrics for one sequence, in NumPy."""
   centre = t[starts + WINDOW // 2]  # the middle sample of each window's target interval
   u = np.stack([np.interp(t, centre, vel[:, a]) for a in range(2)], axis=-1)
   steps = 0.5 * (u[1:] + u[:-1]) * np.diff(t)[:, None]

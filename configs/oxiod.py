@@ -1,4 +1,4 @@
-"""FDIO on OxIOD (Chen et al., 2018): the 12 sequences of ../shared/data/oxiod, resampled 100 -> 200 Hz.
+"""FDIO on OxIOD (Chen et al., 2018): 12 sequences of ../shared/data/oxiod, resampled 100 -> 200 Hz.
 
 Command:   fdio train --config configs/oxiod.py --workdir runs/oxiod
            (from the repository root; another location: --config.data.root=DIR)

@@ -1,7 +1,8 @@
 """FDIO on TLIO-format data (Liu et al., 2020): imu0_resampled.npy + description json.
 
 Command:   fdio train --config configs/tlio.py --workdir runs/tlio --config.data.root=DIR \
-             --config.data.train_split=LIST --config.data.val_split=LIST --config.data.test_split=LIST
+             --config.data.train_split=LIST --config.data.val_split=LIST \
+             --config.data.test_split=LIST
 Hardware:  written for one GPU (the paper's protocol: 40 epochs at most); runs anywhere JAX does.
 Data:      no split lists are packaged for TLIO: pass list files (one sequence folder per line).
            TLIO's own network is --config.model.name=tlio_resnet (Gaussian NLL loss).

@@ -12,8 +12,11 @@ from flax import nnx
 def synthetic_batch(
   batch: int = 16, window: int = 200, seed: int = 0
 ) -> tuple[jax.Array, jax.Array]:
-  """Random windows (b, window, 6) with a per-window offset on every channel; the target (b, 2) is the
-  offset of the acc x / acc y channels, i.e. (up to noise) their mean over the window: learnable."""
+  """Random windows (b, window, 6) with a per-window offset on every channel, and their targets.
+
+  The target (b, 2) is the offset of the acc x / acc y channels, i.e. (up to noise) their mean over
+  the window: learnable.
+  """
   rng = np.random.default_rng(seed)
   offset = rng.normal(size=(batch, 1, 6)).astype(np.float32)
   x = offset + 0.5 * rng.normal(size=(batch, window, 6)).astype(np.float32)

@@ -1,4 +1,4 @@
-"""TLIO, RNIN-VIO and IMUNet baselines: parameter counts, contract, losses, training on synthetic data."""
+"""TLIO, RNIN-VIO, IMUNet baselines: parameter counts, contract, losses, synthetic-data training."""
 
 import jax
 import jax.numpy as jnp

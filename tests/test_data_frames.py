@@ -1,4 +1,4 @@
-"""Frames: rotation into the world keeps norms and sends gravity to +z; yaw augmentation is consistent."""
+"""Frames: world rotation keeps norms and sends gravity to +z; yaw augmentation is consistent."""
 
 import numpy as np
 

@@ -1,4 +1,4 @@
-"""Round trip per format: a simulated walk written in each peer's exact layout reads back the same."""
+"""Round trip per format: a simulated walk in each peer's exact layout reads back the same."""
 
 import json
 import pathlib
@@ -116,7 +116,10 @@ MARKER = Rotation.from_euler("xyz", [0.3, -0.2, 1.0])
 
 
 def write_oxiod(root, name, t, k, attitude_drift=None):
-  """OxIOD's layout; the attitude is the truth turned by attitude_drift (N,) rad about z, if given."""
+  """OxIOD's layout.
+
+  The attitude is the truth turned by attitude_drift (N,) rad about z, if given.
+  """
   group, _, num = name.rpartition("/")
   syn = root / "Oxford Inertial Tracking Dataset" / group / "syn"
   r = _rot(k["orientation"])

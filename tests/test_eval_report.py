@@ -1,4 +1,4 @@
-"""evaluate_sequences -> write_report -> compare, on synthetic prepared sequences and a tiny model."""
+"""evaluate_sequences -> write_report -> compare: synthetic prepared sequences, a tiny model."""
 
 import dataclasses
 import json
@@ -25,7 +25,7 @@ from fdio_jax.models.base import eval_forward
 
 
 class TinyModel(nnx.Module):
-  """(b, 200, 6) -> (b, 2): a linear map of the window mean, with dropout to tell train from eval."""
+  """(b, 200, 6) -> (b, 2): linear map of the window mean, with dropout to tell train from eval."""
 
   def __init__(self, seed: int = 0):
     rngs = nnx.Rngs(seed)

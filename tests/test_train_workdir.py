@@ -1,4 +1,4 @@
-"""A real (tiny) training workdir evaluated end to end (`fdio evaluate`): checkpoint -> report files."""
+"""`fdio evaluate` end to end on a real (tiny) training workdir: checkpoint -> report files."""
 
 import hashlib
 import json

@@ -1,4 +1,4 @@
-"""IMU sequences: readers for the peers' datasets, frames, windows, the grain pipeline, the simulator.
+"""IMU sequences: the peers' dataset readers, frames, windows, the grain pipeline, the simulator.
 
 Layers, bottom up: `record` (one validated 200 Hz sequence, the resampler) -> `readers` (one module
 per dataset layout) -> `frames` (body -> world rotation, OxIOD's Vicon alignment) -> `windows`

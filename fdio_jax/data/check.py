@@ -1,4 +1,4 @@
-"""`fdio data check`: read every sequence of a dataset and summarise it, collecting every failure."""
+"""`fdio data check`: read every sequence of a dataset, summarise it, collect every failure."""
 
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
-"""Frames: body -> world rotation of the IMU, yaw rotations, and OxIOD's Vicon-to-attitude alignment.
+"""Frames: body -> world rotation of the IMU, yaw rotations and OxIOD's Vicon-to-attitude alignment.
 
-Quaternions are (w, x, y, z), body -> world; a vector rotates as v_world = q (0, v_body) q*, which is
-scipy's ``Rotation.apply``. "Attitude frame" = the world frame of the device's own orientation
+Quaternions are (w, x, y, z), body -> world; a vector rotates as v_world = q (0, v_body) q*, which
+is scipy's ``Rotation.apply``. "Attitude frame" = the world frame of the device's own orientation
 estimate (z up, yaw its own). Features and training targets are both expressed in the frame of the
 chosen orientation source (`fdio_jax.data.windows.prepare`); the ground-truth track stays in its own
 world frame for scoring (docs/evaluation.md).
@@ -63,8 +63,8 @@ class ViconAlignment:
     position_xy: (N, 2) float64 m, the Vicon track expressed in the attitude frame.
     yaw: (N,) float64 rad, smoothed yaw of the Vicon -> attitude rotation.
     residual_deg: RMS angle (deg) between the attitude and the aligned Vicon orientation of the IMU,
-      over inlier samples: what the smoothed-yaw model does not explain (attitude tilt and yaw error,
-      yaw wander faster than the smoothing, marker calibration error).
+      over inlier samples: what the smoothed-yaw model does not explain (attitude tilt and yaw
+      error, yaw wander faster than the smoothing, marker calibration error).
     yaw_residual_deg: RMS of the yaw part alone (deg).
     yaw_drift_deg: max - min of the smoothed yaw over the sequence (deg).
     outlier_fraction: fraction of samples excluded as Vicon glitches.

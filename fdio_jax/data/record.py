@@ -29,9 +29,9 @@ GRAVITY = 9.81
 MIN_SAMPLES = WINDOW + 1
 # Quaternions further than this from unit norm are refused as corrupt rather than renormalised.
 QUAT_NORM_TOL = 0.05
-# Gap policy: a step up to MAX_GAP_S between samples is interpolated over (and counted); a larger one
-# refuses the sequence. Refusing (not splitting) keeps one file = one sequence, which is what every
-# split list names; the peers' sequences have no gaps that large.
+# Gap policy: a step up to MAX_GAP_S between samples is interpolated over (and counted); a larger
+# one refuses the sequence. Refusing (not splitting) keeps one file = one sequence, which is what
+# every split list names; the peers' sequences have no gaps that large.
 MAX_GAP_S = 0.5
 
 
@@ -48,7 +48,10 @@ def check_finite(path: str | os.PathLike, field: str, values: np.ndarray) -> Non
 
 
 def check_times(path: str | os.PathLike, field: str, t: np.ndarray) -> None:
-  """Raise `DataError` unless t (N,) s is finite and strictly increasing (names the first bad row)."""
+  """Raise `DataError` unless t (N,) s is finite and strictly increasing.
+
+  The error names the first bad row.
+  """
   check_finite(path, field, t)
   dt = np.diff(t)
   if (dt == 0).any():
@@ -82,7 +85,10 @@ def rotations(q_wxyz: np.ndarray) -> Rotation:
 
 
 def as_wxyz(r: Rotation) -> np.ndarray:
-  """Quaternions (N, 4) (w, x, y, z) of a scipy Rotation, sign fixed to w >= 0 for reproducibility."""
+  """Quaternions (N, 4) (w, x, y, z) of a scipy Rotation, sign fixed to w >= 0.
+
+  The sign is fixed for reproducibility.
+  """
   q = r.as_quat(scalar_first=True)
   return np.where(q[..., :1] < 0, -q, q)
 
@@ -99,7 +105,8 @@ class SequenceRecord:
       (a device at rest reads +9.81 along world up).
     orientation: (N, 4) float64 unit quaternions (w, x, y, z), body -> world of the device's own
       attitude estimate (game-rotation-vector-like: z up, yaw drifts).
-    gt_position: (N, 3) float64 m in the ground-truth world frame, or None where the dataset has none.
+    gt_position: (N, 3) float64 m in the ground-truth world frame, or None where the dataset has
+      none.
     gt_orientation: (N, 4) float64 (w, x, y, z) ground-truth body -> world, or None.
     meta: free-form facts (``path``: the file read; ``format``; ``source_rate_hz``;
       ``gaps_interpolated``; ``gt_frame``: ``"orientation"`` when gt_position is already in the

@@ -1,4 +1,4 @@
-"""Synthetic dual-device walks: a chest-fixed device (FD) and a freely carried one (MD) on one torso.
+"""Synthetic dual-device walks: a chest-fixed (FD) and a freely carried device (MD) on one torso.
 
 The torso walks at 0.5-1.8 m/s with turns and stops, bouncing at the step frequency. FD rides the
 chest; MD switches between carrying modes (hand swing, pocket, bag, held in front, calling), each
@@ -96,7 +96,7 @@ class Walk:
     return self._phase(t), np.clip(self._speed(t) / 1.2, 0.0, 1.5)
 
   def torso(self, t) -> tuple[np.ndarray, Rotation]:
-    """Torso position (N, 3) m (bounce at the step frequency, sway at the stride) and yaw rotation."""
+    """Torso position (N, 3) m (bounce at the step frequency, sway at the stride), yaw rotation."""
     phi, a = self.gait(t)
     psi = self._heading(t) + 0.04 * a * np.sin(phi / 2)
     local = np.stack(

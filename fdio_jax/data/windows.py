@@ -130,7 +130,10 @@ def prepare(record: SequenceRecord, *, orientation: str = "device") -> PreparedS
 
 
 def window_starts(num_samples: int, *, window: int = WINDOW, stride: int = STRIDE) -> np.ndarray:
-  """(W,) int64 starts 0, stride, ... <= num_samples - 1 - window (so s + window indexes a sample)."""
+  """(W,) int64 starts 0, stride, ... <= num_samples - 1 - window.
+
+  So s + window indexes a sample.
+  """
   return np.arange(0, max(num_samples - window, 0), stride, dtype=np.int64)
 
 

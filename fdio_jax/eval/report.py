@@ -2,7 +2,8 @@
 
 Figures follow the paper's: estimated vs true trajectory per sequence, CDFs over sequences of ATE
 and RTE, a boxplot of PDE. Every axis names its unit and every ATE/RTE its convention. Plots use
-matplotlib's object API (`Figure`, no pyplot), so nothing global is touched and no display is needed.
+matplotlib's object API (`Figure`, no pyplot), so nothing global is touched and no display is
+needed.
 """
 
 from __future__ import annotations
@@ -108,7 +109,8 @@ def summary_line(metrics: Mapping) -> str:
     f"{metrics.get('split', 'split')} ({metrics.get('role', 'other')}, {metrics['num_sequences']} "
     f"sequences, orientation {metrics['orientation']}): mean ATE (RoNIN convention) "
     f"{', '.join(parts)}; zero-velocity ATE start {_fmt(zero['start']['ate_ronin_m'], 'ate', 3)} m "
-    f"(model/zero {_fmt(ratio, 'ratio', 2)}); RTE start {_fmt(mean['start']['rte_ronin_m'], 'rte', 3)} m, "
+    f"(model/zero {_fmt(ratio, 'ratio', 2)}); "
+    f"RTE start {_fmt(mean['start']['rte_ronin_m'], 'rte', 3)} m, "
     f"PDE start {_fmt(mean['start']['pde'], 'pde', 2)} %, heading error start "
     f"{_fmt(mean['start']['heading_err_deg'], 'deg', 1)} deg"
   )

@@ -1,4 +1,4 @@
-"""Weights-only exports of a trained model: what a user takes to run it without the training workdir.
+"""Weights-only exports of a trained model: all a user needs to run it without the training workdir.
 
 A weights folder holds
 - ``weights.msgpack``: the eval-mode model state (parameters and BatchNorm statistics; no optimizer
@@ -194,7 +194,8 @@ def model_card(config: ExperimentConfig, manifest: dict, run: dict, reports: dic
     "## Use",
     "",
     "```",
-    "fdio evaluate --weights THIS_FOLDER --data ROOT --format FORMAT --split SPLIT --out REPORT_DIR",
+    "fdio evaluate --weights THIS_FOLDER --data ROOT --format FORMAT --split SPLIT "
+    "--out REPORT_DIR",
     "```",
     "",
     "In Python: `model, config = fdio_jax.inference.load_weights(folder)`; `model(x)` maps "

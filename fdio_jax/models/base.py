@@ -4,8 +4,8 @@ Contract (checked by the tests of every registered model):
 - ``model(x)``: x (b, t, 6) float, channels [gyro xyz (rad/s), acc xyz (m/s^2)] in the
   heading-agnostic world frame (z up, arbitrary yaw), t = 200 samples at 200 Hz by default;
   returns (b, 2) float32, the mean horizontal velocity over the window in m/s, same frame.
-- ``model.loss(x, target) -> (loss, aux)``: the training objective on a batch, a float32 scalar and a
-  dict of float32 scalars to log. The default is the MSE on velocity (FDIO, RoNIN); methods with
+- ``model.loss(x, target) -> (loss, aux)``: the training objective on a batch, a float32 scalar and
+  a dict of float32 scalars to log. The default is the MSE on velocity (FDIO, RoNIN); methods with
   their own objective (TLIO's Gaussian NLL) override it, and the training step calls it as is.
 - ``model.train()`` / ``model.eval()`` switch dropout and batch statistics; `eval_copy` gives an
   eval-mode model without touching the caller's.

@@ -43,7 +43,7 @@ from fdio_jax.models.torch_style import batch_norm
 
 
 class SeparableConv(nnx.Module):
-  """Depthwise conv (k, stride) followed by a pointwise 1x1 conv, no biases: the source's conv_dw."""
+  """Depthwise conv (k, stride), then a pointwise 1x1 conv, no biases: the source's conv_dw."""
 
   def __init__(
     self, in_planes: int, out_planes: int, kernel_size: int, *, stride: int = 1, rngs: nnx.Rngs

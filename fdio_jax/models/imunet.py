@@ -4,26 +4,27 @@ Source: B. Zeinali, H. Zanddizari, M. J. Chang, "IMUNet: Efficient Regression Ar
 Inertial IMU Navigation and Positioning", IEEE Transactions on Instrumentation and Measurement, 2024
 (arXiv 2208.00068); public code BehnamZeinali/IMUNet, ``RONIN_torch/IMUNet.py``, its last complete
 PyTorch version (commit e8a329a; a later stored version of the file holds only its header). Earlier
-commits held other variants (a RoNIN ResNet1D with DSConv blocks and RoNIN's FC head; a Keras network with
-SeparableConv1D): this module follows the final PyTorch network, the one with the 1024-filter stage,
-the 400-filter output convolution and the input skip described below.
+commits held other variants (a RoNIN ResNet1D with DSConv blocks and RoNIN's FC head; a Keras
+network with SeparableConv1D): this module follows the final PyTorch network, the one with the
+1024-filter stage, the 400-filter output convolution and the input skip described below.
 
 Architecture, on (b, 200, 6):
-  Conv(6->64, k7, s2, p3, no bias) + BN + ReLU + MaxPool(k3, s2, p1)                    -> (b, 50, 64)
+  Conv(6->64, k7, s2, p3, no bias) + BN + ReLU + MaxPool(k3, s2, p1)                 -> (b, 50, 64)
   DS block = depthwise Conv(k3, stride s, p1, no bias) + BN + ELU + pointwise Conv 1x1 (no bias)
              + BN + ELU, plus the input (or a 1x1 stride-s conv + BN projection of it), then ELU.
   stage 1: 2 DS blocks 64->64 (identity shortcut)
   stages 3-7: DS block with projection (widths 64/128/256/512/1024, strides 1/2/2/2/2) followed by a
-             DS block with identity shortcut                                            -> (b, 4, 1024)
-  output block: Conv(1024->400, k2, s1, no padding, with bias) + BN                     -> (b, 3, 400)
+             DS block with identity shortcut                                         -> (b, 4, 1024)
+  output block: Conv(1024->400, k2, s1, no padding, with bias) + BN                  -> (b, 3, 400)
   flatten (1200, PyTorch's channel-major order), then the source's learnable input skip
   ``out - W * flatten(input) + b`` (W, b: (1200,), the raw (6 x 200) window flattened channel-major;
   1200 = 400 x 3 = 6 x 200, which ties the network to 200-sample windows), ELU, FC 1200->2.
 Activations are ELU (alpha 1) everywhere except the ReLU of the input block, as in the source.
 Initialisation: the source sets none, so PyTorch's defaults (conv / linear weights and biases
-U(+-1/sqrt(fan_in)), BN (1, 0)); W of the input skip N(0, 1), b zeros, as the source's randn / zeros.
-3,661,618 trainable parameters (counted from the source's layer list; the paper's text gives none
-that could be checked here). Trained with MSE on velocity, as the source (``torch.nn.MSELoss``).
+U(+-1/sqrt(fan_in)), BN (1, 0)); W of the input skip N(0, 1), b zeros, as the source's
+randn / zeros. 3,661,618 trainable parameters (counted from the source's layer list; the paper's
+text gives none that could be checked here). Trained with MSE on velocity, as the source
+(``torch.nn.MSELoss``).
 
 Choices where the source is silent: channels-last layout; flattening in PyTorch's order so that the
 elementwise input skip pairs the same elements as the source; batch norm as in

@@ -35,9 +35,10 @@ class DepthwiseConv1d(nnx.Module):
 
 
 class Conv1d(nnx.Module):
-  """Dense 1D conv with PyTorch's symmetric padding ((k-1)//2 each side), (b, t, c_in) -> (b, t', c_out).
+  """Dense 1D conv with PyTorch's symmetric padding ((k-1)//2 each side).
 
-  Initialised as Flax's `nnx.Conv` (LeCun-normal kernel, zero bias), not as PyTorch's.
+  (b, t, c_in) -> (b, t', c_out). Initialised as Flax's `nnx.Conv` (LeCun-normal kernel, zero
+  bias), not as PyTorch's.
   """
 
   def __init__(
@@ -67,7 +68,10 @@ class Conv1d(nnx.Module):
 
 
 def make_norm(kind: Norm, channels: int, *, rngs: nnx.Rngs) -> nnx.Module:
-  """'batch': BatchNorm over (b, t) per channel, PyTorch's momentum 0.1; 'layer': LayerNorm over c."""
+  """Norm layer `kind` over `channels` channels.
+
+  'batch': BatchNorm over (b, t) per channel, PyTorch's momentum 0.1; 'layer': LayerNorm over c.
+  """
   if kind == "batch":
     return batch_norm(channels, rngs=rngs)
   if kind == "layer":

@@ -27,7 +27,9 @@ def mse(pred, target):
 
 
 def gaussian_nll(mean, target, *, log_std=None, log_var=None):
-  """Per-element Gaussian negative log-likelihood, constant dropped: (y - mu)^2 / (2 sigma^2) + log sigma.
+  """Per-element Gaussian negative log-likelihood, constant dropped.
+
+  (y - mu)^2 / (2 sigma^2) + log sigma.
 
   JAX arrays of one shape, in the target's unit. Sigma is given as exactly one of `log_std`
   (log sigma: TLIO's head, its ``loss_distribution_diag``) or `log_var` (log sigma^2: RNIN-VIO's

@@ -1,8 +1,8 @@
-"""Shared 1D building blocks of the ResNet-family baselines (RoNIN, TLIO, RNIN-VIO, IMUNet, DeepILS).
+"""Shared 1D building blocks of ResNet-family baselines (RoNIN, TLIO, RNIN-VIO, IMUNet, DeepILS).
 
-All modules are channels-last: activations are (b, t, c). Where a source flattens a (b, c, t) PyTorch
-tensor into a fully connected layer, `flatten_channel_major` reproduces PyTorch's element order so
-that the weights of the fully connected layer are a plain transpose of PyTorch's (see
+All modules are channels-last: activations are (b, t, c). Where a source flattens a (b, c, t)
+PyTorch tensor into a fully connected layer, `flatten_channel_major` reproduces PyTorch's element
+order so that the weights of the fully connected layer are a plain transpose of PyTorch's (see
 `fdio_jax.models.torch_interop`).
 
 Initialisers follow the sources: RoNIN, TLIO, RNIN-VIO and DeepILS re-initialise every layer after
@@ -83,8 +83,9 @@ class ConvBN(nnx.Module):
 class BasicBlock1D(nnx.Module):
   """ResNet basic block: conv-BN-ReLU-conv-BN plus the (projected) input, then ReLU.
 
-  The first conv carries the stride; when stride != 1 or the width changes, the shortcut is a strided
-  1x1 conv + BN (RoNIN / TLIO / RNIN-VIO all do this). (b, t, in_planes) -> (b, ceil(t/stride), planes).
+  The first conv carries the stride; when stride != 1 or the width changes, the shortcut is a
+  strided 1x1 conv + BN (RoNIN / TLIO / RNIN-VIO all do this).
+  (b, t, in_planes) -> (b, ceil(t/stride), planes).
   """
 
   def __init__(
@@ -155,7 +156,10 @@ class ResNet1DTrunk(nnx.Module):
     return self.planes[-1]
 
   def output_length(self, length: int) -> int:
-    """Time length after the trunk: 200 -> 7 with the stem pool (RoNIN's in_dim), 200 -> 13 without."""
+    """Time length after the trunk.
+
+    200 -> 7 with the stem pool (RoNIN's in_dim), 200 -> 13 without.
+    """
     length = conv_out_length(length, self.stem_kernel, 2, self.stem_padding)
     if self.stem_pool:
       length = conv_out_length(length, 3, 2, 1)

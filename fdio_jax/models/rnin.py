@@ -14,11 +14,11 @@ Architecture of the source, per window of t samples (t = 100 there):
   LSTM (1 layer, 256 units, zero initial state) over the sequence of windows
   per step: mean head and log-sigma head, each FC 256 + ReLU + Dropout 0.2, FC 256 + ReLU +
   Dropout 0.2, FC out_dim; the mean is the displacement of that window.
-Initialisation as the source's ``initialize``: convs Kaiming-normal (fan_out, ReLU), BN (1, 0), linear
-N(0, 0.01^2) / 0, LSTM weights orthogonal, biases 0 except the forget-gate part of the hidden bias = 1.
-The LSTM keeps PyTorch's layout (gate order i, f, g, o; separate input and hidden biases), so the
-parameter count is PyTorch's. Defaults: 5,357,828 trainable parameters (the source's network at
-100 samples per window with 3 outputs: 5,358,342).
+Initialisation as the source's ``initialize``: convs Kaiming-normal (fan_out, ReLU), BN (1, 0),
+linear N(0, 0.01^2) / 0, LSTM weights orthogonal, biases 0 except the forget-gate part of the hidden
+bias = 1. The LSTM keeps PyTorch's layout (gate order i, f, g, o; separate input and hidden biases),
+so the parameter count is PyTorch's. Defaults: 5,357,828 trainable parameters (the source's network
+at 100 samples per window with 3 outputs: 5,358,342).
 
 How the LSTM sees a sequence inside this project's (b, 200, 6) -> (b, 2) contract (the choice asked
 for; the source's LSTM runs over consecutive 1 s windows, which one window cannot supply):
@@ -113,7 +113,10 @@ def lstm_sequence(xw: jax.Array, w_hh: jax.Array) -> jax.Array:
 
 
 class LSTM(nnx.Module):
-  """Single-layer LSTM with PyTorch's parameters and RNIN-VIO's initialisation. (b, s, in) -> (b, s, h)."""
+  """Single-layer LSTM with PyTorch's parameters and RNIN-VIO's initialisation.
+
+  (b, s, in) -> (b, s, h).
+  """
 
   def __init__(self, in_features: int, hidden: int, *, rngs: nnx.Rngs):
     orthogonal = nnx.initializers.orthogonal()

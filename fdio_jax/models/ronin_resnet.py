@@ -11,9 +11,9 @@ Architecture (from the two source files above), on (b, 200, 6):
   BasicBlock x2 per group, planes 64/128/256/512, strides 1/2/2/2            -> (b, 7, 512)
   Conv 1x1 512->128 (no bias) + BN, flatten (128 x 7, PyTorch's channel-major order)
   FC 896->512 + ReLU + Dropout 0.5, FC 512->512 + ReLU + Dropout 0.5, FC 512->2.
-4,634,882 trainable parameters. Initialisation as RoNIN's ``_initialize`` (zero_init_residual False):
-convs Kaiming-normal (fan_out, ReLU), BN (1, 0), linear N(0, 0.01^2) and zero bias.
-Trained with MSE on velocity (the base class's `loss`).
+4,634,882 trainable parameters. Initialisation as RoNIN's ``_initialize`` (zero_init_residual
+False): convs Kaiming-normal (fan_out, ReLU), BN (1, 0), linear N(0, 0.01^2) and zero bias. Trained
+with MSE on velocity (the base class's `loss`).
 
 Choices where the source is silent or cannot be matched exactly:
 - Channels-last layout (b, t, c); the flatten before the first FC uses PyTorch's channel-major order

@@ -18,9 +18,9 @@ Loss (TLIO's ``loss_distribution_diag``): mean over batch and axes of
 (mu - v)^2 / (2 sigma^2) + log sigma.
 
 Choices where the source differs from this project's contract or is silent:
-- Output: TLIO regresses the 3D displacement over the 1 s window (m) in a gravity-aligned frame; here
-  the 2D mean velocity (m/s) over the same 1 s, i.e. the horizontal displacement divided by 1 s (the
-  same numbers for a 1 s window); the vertical axis is dropped as everywhere in this project.
+- Output: TLIO regresses the 3D displacement over the 1 s window (m) in a gravity-aligned frame;
+  here the 2D mean velocity (m/s) over the same 1 s, i.e. the horizontal displacement divided by 1 s
+  (the same numbers for a 1 s window); the vertical axis is dropped as everywhere in this project.
 - Loss schedule: TLIO trains with MSE for the first 10 epochs, then with the NLL. The training step
   of this project calls ``model.loss(x, target)`` with no epoch, so the schedule is a config field:
   ``objective="nll"`` (default: TLIO's loss after its warm-up) or ``"mse"`` (the warm-up loss);

@@ -1,14 +1,15 @@
 """Loading PyTorch weights into the NNX baselines (RoNIN's released checkpoints are state dicts).
 
 `import_torch_state_dict(name, state_dict)` builds model `name` and copies every parameter and
-batch-norm running statistic of `state_dict` into it. The state dict's values may be torch tensors or
-NumPy arrays: this module never imports torch itself; only `load_torch_checkpoint`, which reads a
+batch-norm running statistic of `state_dict` into it. The state dict's values may be torch tensors
+or NumPy arrays: this module never imports torch itself; only `load_torch_checkpoint`, which reads a
 ``.pt`` file, does (lazily: torch is the optional ``[torch]`` extra).
 
 Layout conversions (PyTorch -> Flax, channels-last):
 - Conv1d weight (out, in/groups, k) -> kernel (k, in/groups, out).
 - Linear weight (out, in) -> kernel (in, out). The flatten before RoNIN's first FC keeps PyTorch's
-  channel-major order in the JAX model (`resnet1d.flatten_channel_major`), so no permutation is needed.
+  channel-major order in the JAX model (`resnet1d.flatten_channel_major`), so no permutation is
+  needed.
 - BatchNorm1d weight / bias / running_mean / running_var -> scale / bias / mean / var;
   ``num_batches_tracked`` is dropped (only used by PyTorch's cumulative-average mode).
 """
@@ -28,7 +29,7 @@ from fdio_jax.models.ronin_resnet import RoninResNet
 
 
 def _to_numpy(value: Any) -> np.ndarray:
-  """A torch tensor (duck-typed, so torch is not imported here) or array-like -> float32/int array."""
+  """A torch tensor (duck-typed: torch is not imported here) or array-like -> float32/int array."""
   if hasattr(value, "detach"):
     value = value.detach().cpu().numpy()
   return np.asarray(value)
@@ -151,8 +152,9 @@ def import_torch_state_dict(
 
   Args:
     name: a registered model with a PyTorch counterpart; currently ``"ronin_resnet18"``, whose keys
-      are those of RoNIN's ``ResNet1D`` (``input_block.0.weight``, ``residual_groups.0.0.conv1.weight``,
-      ``output_block.transition.0.weight``, ``output_block.fc.6.bias``, ...).
+      are those of RoNIN's ``ResNet1D`` (``input_block.0.weight``,
+      ``residual_groups.0.0.conv1.weight``, ``output_block.transition.0.weight``,
+      ``output_block.fc.6.bias``, ...).
     state_dict: key -> torch tensor or NumPy array (``torch.load(...)["model_state_dict"]`` for
       RoNIN's checkpoints).
     seed, overrides: as for `build_model` (e.g. ``window=...`` for a checkpoint trained on another

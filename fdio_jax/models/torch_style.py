@@ -27,7 +27,8 @@ NORM_EPSILON = 1e-5
 # Flax's momentum is the weight of the running average: PyTorch's momentum 0.1.
 BN_MOMENTUM = 0.9
 
-# PyTorch's default for Conv1d / Linear weights: kaiming_uniform(a=sqrt(5)), i.e. U(+-1/sqrt(fan_in)).
+# PyTorch's default for Conv1d / Linear weights: kaiming_uniform(a=sqrt(5)), i.e.
+# U(+-1/sqrt(fan_in)).
 torch_default_kernel_init = nnx.initializers.variance_scaling(1.0 / 3.0, "fan_in", "uniform")
 
 

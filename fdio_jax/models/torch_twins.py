@@ -543,8 +543,8 @@ def fdio(config: FDIOConfig | None = None) -> nn.Module:
 
   Input (b, t, 6) channels-last, like the JAX model (gyro xyz rad/s, acc xyz m/s^2, heading-
   agnostic frame, t = 200 at 200 Hz); output (b, 2) m/s. Every option of the config that changes
-  the maths is honoured (widths, depths, branches, norm, mixer_norm, kernels, strides, mlp_ratio, d_state,
-  d_conv, expand, dropout, mambavision_quirks); the scan options (scan_impl, scan_chunk,
+  the maths is honoured (widths, depths, branches, norm, mixer_norm, kernels, strides, mlp_ratio,
+  d_state, d_conv, expand, dropout, mambavision_quirks); the scan options (scan_impl, scan_chunk,
   scan_unroll) only choose how the JAX side computes the same scan, here always the eager loop of
   `selective_scan`. Module names follow the JAX model's attributes (``stem``, ``stages.0.0.fde.
   mixer.in_proj``, ...). Weights are PyTorch's default init: fill them from a JAX model with

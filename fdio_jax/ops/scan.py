@@ -53,7 +53,10 @@ def _combine(earlier, later):
 
 
 def _discretise(u, delta, A, B):
-  """dA = exp(delta A), dBu = delta B u, each (l, d, n), from u, delta (l, d), A (d, n), B (l, n)."""
+  """dA = exp(delta A), dBu = delta B u, each (l, d, n).
+
+  From u, delta (l, d), A (d, n), B (l, n).
+  """
   dA = jnp.exp(delta[:, :, None] * A[None])
   dBu = delta[:, :, None] * B[:, None, :] * u[:, :, None]
   return dA, dBu
@@ -188,7 +191,8 @@ def selective_scan(
   """Mamba's selective scan (``selective_scan_ref`` semantics), channels-last.
 
   1. ``delta += delta_bias`` (if given); ``delta = softplus(delta)`` (if `delta_softplus`).
-  2. ``dA[t] = exp(delta[t, :, None] * A)``, ``dBu[t] = delta[t, :, None] * B[t, None, :] * u[t, :, None]``.
+  2. ``dA[t] = exp(delta[t, :, None] * A)``,
+     ``dBu[t] = delta[t, :, None] * B[t, None, :] * u[t, :, None]``.
   3. ``h[-1] = 0``; ``h[t] = dA[t] * h[t-1] + dBu[t]``.
   4. ``y[t] = sum_n h[t] * C[t] + D * u[t]``; if `z` is given, ``y *= silu(z)``.
 

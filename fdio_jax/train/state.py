@@ -41,7 +41,7 @@ def build_experiment_model(config: ExperimentConfig) -> nnx.Module:
 
 
 def make_optimizer(optim: OptimConfig) -> optax.GradientTransformation:
-  """Adam with its learning rate as a hyperparameter in the state, so the plateau rule can set it."""
+  """Adam with its learning rate a hyperparameter in the state, so the plateau rule can set it."""
 
   def adam(learning_rate):
     clip = [optax.clip_by_global_norm(optim.grad_clip)] if optim.grad_clip else []

@@ -189,7 +189,7 @@ def evaluate_model_on_split(
   silence_branch: Branch | None = None,
   out: str | os.PathLike | None = None,
 ) -> tuple[dict, pathlib.Path]:
-  """Evaluates `model` (trained under `config`, an `ExperimentConfig`) on a split; writes the report.
+  """Evaluates `model` (trained under `config`) on a split; writes the report.
 
   The sequences are prepared with the run's orientation source (``config.data.orientation``) and
   scored beside the zero-velocity and mean-velocity predictors; the report names the split and
@@ -197,7 +197,7 @@ def evaluate_model_on_split(
 
   Args:
     model: NNX velocity model, (b, window, 6) -> (b, 2) m/s.
-    config: the run's config (data root, format, splits, window, stride, orientation).
+    config: the run's `ExperimentConfig` (data root, format, splits, window, stride, orientation).
     workdir: the run's workdir, or a weights folder (`fdio_jax.inference.export_weights`): it
       holds the mean training velocity; the report goes to WORKDIR/eval/<split label>.
     root, fmt: dataset root and format; default the config's.

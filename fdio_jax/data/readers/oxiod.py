@@ -9,9 +9,9 @@ column is truncated in circulating copies, so rows are indexed: t = row / 100 s.
 
 Conventions (measured on the data): the attitude is CoreMotion's, the intrinsic rotation
 Z(yaw) X(pitch) Y(roll), body -> a z-up world whose yaw is arbitrary; CoreMotion's acceleration
-sign is opposite to Android's, so specific force = -9.81 * (gravity + user_acc) m/s^2. The Vicon pose
-is that of a marker body in the Vicon frame: `frames.align_vicon` expresses it in the attitude frame.
-Sequence names are ``<group>/<dataN>/<K>``, e.g. ``multi users/user2/4``.
+sign is opposite to Android's, so specific force = -9.81 * (gravity + user_acc) m/s^2. The Vicon
+pose is that of a marker body in the Vicon frame: `frames.align_vicon` expresses it in the attitude
+frame. Sequence names are ``<group>/<dataN>/<K>``, e.g. ``multi users/user2/4``.
 """
 
 from __future__ import annotations

@@ -1,10 +1,10 @@
 """RoNIN: one folder per sequence holding ``data.hdf5`` and ``info.json`` (Herath et al., 2020).
 
 Preprocessing as RoNIN's own loader: gyro = synced/gyro_uncalib - imu_init_gyro_bias;
-acc = imu_acce_scale * (synced/acce - imu_acce_bias); orientation = game_rv aligned to the Tango frame
-at ``start_frame``: init = tango_ori[s] * start_calibration * game_rv[s]^-1, ori = init * game_rv.
-Everything before ``start_frame`` is dropped. The Tango pose is then in the orientation's world
-frame (up to the game_rv's yaw drift, which the peers accept as it is).
+acc = imu_acce_scale * (synced/acce - imu_acce_bias); orientation = game_rv aligned to the Tango
+frame at ``start_frame``: init = tango_ori[s] * start_calibration * game_rv[s]^-1,
+ori = init * game_rv. Everything before ``start_frame`` is dropped. The Tango pose is then in the
+orientation's world frame (up to the game_rv's yaw drift, which the peers accept as it is).
 """
 
 from __future__ import annotations

@@ -1,10 +1,10 @@
 """TLIO: one folder per sequence with ``imu0_resampled.npy`` + ``imu0_resampled_description.json``.
 
 The array is (N, 17) at 200 Hz: ts_us, gyr xyz (rad/s, body, bias-compensated), acc xyz (m/s^2,
-body, gravity included), q (x, y, z, w) body -> world of the filter, t xyz (m, world), vel xyz (m/s).
-TLIO rotates the IMU into the world with that q, so it is both orientation source and ground truth.
-The description json must exist (it is how TLIO's layout is recognised); if it gives ``num_rows``
-it must match the array.
+body, gravity included), q (x, y, z, w) body -> world of the filter, t xyz (m, world),
+vel xyz (m/s). TLIO rotates the IMU into the world with that q, so it is both orientation source
+and ground truth. The description json must exist (it is how TLIO's layout is recognised); if it
+gives ``num_rows`` it must match the array.
 """
 
 from __future__ import annotations
