@@ -26,7 +26,7 @@ import jax
 import numpy as np
 from timing import cpu_name, median_time
 
-from fdio_jax.eval import evaluate_batch, length_buckets, pad_batch
+from fdio_jax.eval.batch import evaluate_batch, length_buckets, pad_batch
 
 RATE_HZ, WINDOW, STRIDE, RTE_DELTA = 200.0, 200, 10, 12000
 

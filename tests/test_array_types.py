@@ -16,18 +16,16 @@ from fdio_jax.eval import (
   align_rigid,
   align_start,
   ate,
-  evaluate_batch,
   integrate_velocities,
   integrate_velocities_batch,
-  pad_batch,
   pde,
   rte,
   trajectory_metrics,
   trajectory_metrics_batch,
-  umeyama_2d,
 )
+from fdio_jax.eval.batch import evaluate_batch, pad_batch
 from fdio_jax.eval.integrate import positions_batch, window_tables_batch
-from fdio_jax.eval.metrics import metrics_from_columns
+from fdio_jax.eval.metrics import metrics_from_columns, umeyama_2d
 from fdio_jax.ops import (
   depthwise_conv1d,
   laplacian_split,

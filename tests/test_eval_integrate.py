@@ -13,14 +13,8 @@ from jaxtyping import TypeCheckError
 from scipy.interpolate import interp1d
 
 from fdio_jax.array_types import unchecked
-from fdio_jax.eval import (
-  ate,
-  evaluate_batch,
-  integrate_velocities,
-  integrate_velocities_batch,
-  pad_batch,
-  trajectory_metrics,
-)
+from fdio_jax.eval import ate, integrate_velocities, integrate_velocities_batch, trajectory_metrics
+from fdio_jax.eval.batch import evaluate_batch, pad_batch
 
 RATE_HZ = 200.0
 WINDOW = 200

@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 import pathlib
 
+from fdio_jax.data import simulate
 from fdio_jax.data.readers import FORMATS, reader, split_names
 from fdio_jax.data.record import SequenceRecord
 from fdio_jax.data.windows import (
@@ -46,8 +47,6 @@ def ensure_synthetic(
   root: str | os.PathLike, *, sequences: int = 10, minutes: float = 2.0, seed: int = 0
 ) -> pathlib.Path:
   """Generate the synthetic dual-device dataset at root once (see `simulate.ensure_synthetic`)."""
-  from fdio_jax.data import simulate  # imported on demand: only the simulator needs it
-
   return simulate.ensure_synthetic(root, sequences=sequences, minutes=minutes, seed=seed)
 
 

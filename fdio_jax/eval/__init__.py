@@ -10,9 +10,7 @@ end of training). docs/evaluation.md says what each alignment and orientation so
 """
 
 from fdio_jax.eval.align import ALIGNMENTS, align_frame, align_rigid, align_start
-from fdio_jax.eval.batch import evaluate_batch, length_buckets, pad_batch
 from fdio_jax.eval.evaluate import (
-  BASELINES,
   METRIC_FIELDS,
   evaluate_predictions,
   evaluate_sequences,
@@ -33,13 +31,11 @@ from fdio_jax.eval.metrics import (
   rte,
   trajectory_metrics,
   trajectory_metrics_batch,
-  umeyama_2d,
 )
 from fdio_jax.eval.report import compare_runs, load_report, write_report
 
 __all__ = [
   "ALIGNMENTS",
-  "BASELINES",
   "CONVENTIONS",
   "METHODS",
   "METRIC_FIELDS",
@@ -49,14 +45,11 @@ __all__ = [
   "align_start",
   "ate",
   "compare_runs",
-  "evaluate_batch",
   "evaluate_predictions",
   "evaluate_sequences",
   "integrate_velocities",
   "integrate_velocities_batch",
-  "length_buckets",
   "load_report",
-  "pad_batch",
   "pde",
   "predict_windows",
   "rte",
@@ -64,6 +57,5 @@ __all__ = [
   "sequence_floors",
   "trajectory_metrics",
   "trajectory_metrics_batch",
-  "umeyama_2d",
   "write_report",
 ]

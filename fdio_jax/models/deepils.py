@@ -35,10 +35,15 @@ import jax
 import jax.numpy as jnp
 from flax import nnx
 
-from fdio_jax.fields import require
-from fdio_jax.models.base import ModelConfig, VelocityModel
+from fdio_jax.models.base import VelocityModel
 from fdio_jax.models.losses import mse
-from fdio_jax.models.resnet1d import ConvBN, ResNet1DTrunk, TransitionFCHead, ronin_conv1d
+from fdio_jax.models.resnet1d import (
+  ConvBN,
+  ResNet1DTrunk,
+  ResNetConfig,
+  TransitionFCHead,
+  ronin_conv1d,
+)
 from fdio_jax.models.torch_style import batch_norm
 
 
@@ -111,20 +116,11 @@ class AttentionBlock(nnx.Module):
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
-class DeepILSConfig(ModelConfig):
+class DeepILSConfig(ResNetConfig):
   """DeepILS hyper-parameters (defaults: the source's ``main.py`` network); `ModelConfig`'s
   shared fields (window, channels) beside them."""
 
-  base_plane: int = 64
-  group_sizes: tuple[int, ...] = (2, 2, 2, 2)
   trans_planes: int = 128
-  fc_dim: int = 512
-  dropout: float = 0.5
-
-  def check(self) -> None:
-    super().check()
-    require(all(g >= 1 for g in self.group_sizes), "model.group_sizes", "must be >= 1 each")
-    require(0 <= self.dropout < 1, "model.dropout", "must be in [0, 1)")
 
 
 class DeepILS(VelocityModel):

@@ -13,12 +13,15 @@ Convolutions, batch norm and PyTorch's default initialisers are `fdio_jax.models
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Sequence
 
 import jax
 import jax.numpy as jnp
 from flax import nnx
 
+from fdio_jax.fields import require
+from fdio_jax.models.base import ModelConfig
 from fdio_jax.models.torch_style import batch_norm, conv1d
 
 # Kaiming normal, mode fan_out, ReLU gain sqrt(2): std = sqrt(2 / (out_channels * kernel_size)).
@@ -56,6 +59,38 @@ def flatten_channel_major(x: jax.Array) -> jax.Array:
 def conv_out_length(length: int, kernel_size: int, stride: int, pad: int) -> int:
   """Output length of a 1D convolution / pooling window (PyTorch's formula, dilation 1)."""
   return (length + 2 * pad - kernel_size) // stride + 1
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class ResNetConfig(ModelConfig):
+  """The fields of every model built on `ResNet1DTrunk` (RoNIN's ResNet1D layout), with their
+  range checks; each such model's config extends it (and may change a default).
+
+  Attributes:
+    base_plane: channels of the stem and of the first residual group (doubled per group).
+    group_sizes: residual blocks per group.
+    fc_dim: width of the fully connected head.
+    dropout: dropout rate of the head, in [0, 1).
+  """
+
+  base_plane: int = 64
+  group_sizes: tuple[int, ...] = (2, 2, 2, 2)
+  fc_dim: int = 512
+  dropout: float = 0.5
+
+  def check(self) -> None:
+    super().check()
+    require(
+      self.base_plane >= 1 and self.fc_dim >= 1,
+      "model.base_plane",
+      "base_plane and fc_dim must be >= 1",
+    )
+    require(
+      bool(self.group_sizes) and all(g >= 1 for g in self.group_sizes),
+      "model.group_sizes",
+      "must be non-empty, >= 1 each",
+    )
+    require(0 <= self.dropout < 1, "model.dropout", "must be in [0, 1)")
 
 
 class ConvBN(nnx.Module):

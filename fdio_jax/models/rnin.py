@@ -56,13 +56,19 @@ import jax.numpy as jnp
 from flax import nnx
 
 from fdio_jax.fields import require
-from fdio_jax.models.base import ModelConfig, VelocityModel
+from fdio_jax.models.base import VelocityModel
 from fdio_jax.models.losses import gaussian_nll, mse
-from fdio_jax.models.resnet1d import ConvBN, MLPHead, ResNet1DTrunk, flatten_channel_major
+from fdio_jax.models.resnet1d import (
+  ConvBN,
+  MLPHead,
+  ResNet1DTrunk,
+  ResNetConfig,
+  flatten_channel_major,
+)
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
-class RNINConfig(ModelConfig):
+class RNINConfig(ResNetConfig):
   """RNIN-VIO ResNet-LSTM hyper-parameters (defaults: ``config/resnet_lstm.yaml``, 2D output).
 
   num_sub_windows: LSTM steps the window (`ModelConfig.window`, 200) is split into (must divide
@@ -70,12 +76,10 @@ class RNINConfig(ModelConfig):
   """
 
   num_sub_windows: int = 2
-  base_plane: int = 64
-  group_sizes: tuple[int, ...] = (2, 2, 2, 2)
   code_planes: int = 128
   lstm_size: int = 256
-  fc_dim: int = 256
-  dropout: float = 0.2
+  fc_dim: int = 256  # `ResNetConfig`'s, with RNIN-VIO's default
+  dropout: float = 0.2  # likewise
   objective: Literal["mse", "nll"] = "mse"
 
   def check(self) -> None:
@@ -85,7 +89,6 @@ class RNINConfig(ModelConfig):
       "model.num_sub_windows",
       f"must divide model.window={self.window}",
     )
-    require(0 <= self.dropout < 1, "model.dropout", "must be in [0, 1)")
 
 
 def lstm_sequence(xw: jax.Array, w_hh: jax.Array) -> jax.Array:

@@ -29,29 +29,19 @@ import dataclasses
 import jax
 from flax import nnx
 
-from fdio_jax.fields import require
-from fdio_jax.models.base import ModelConfig, VelocityModel
-from fdio_jax.models.resnet1d import ResNet1DTrunk, TransitionFCHead
+from fdio_jax.models.base import VelocityModel
+from fdio_jax.models.resnet1d import ResNet1DTrunk, ResNetConfig, TransitionFCHead
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
-class RoninResNetConfig(ModelConfig):
+class RoninResNetConfig(ResNetConfig):
   """RoNIN's ResNet1D hyper-parameters (defaults: the released ``ronin_resnet.py`` model).
 
   The shared `ModelConfig.window` fixes the flattened length (7 for 200 samples).
   """
 
-  base_plane: int = 64
-  group_sizes: tuple[int, ...] = (2, 2, 2, 2)
   kernel_size: int = 3
   trans_planes: int = 128
-  fc_dim: int = 512
-  dropout: float = 0.5
-
-  def check(self) -> None:
-    super().check()
-    require(all(g >= 1 for g in self.group_sizes), "model.group_sizes", "must be >= 1 each")
-    require(0 <= self.dropout < 1, "model.dropout", "must be in [0, 1)")
 
 
 class RoninResNet(VelocityModel):

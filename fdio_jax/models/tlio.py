@@ -39,29 +39,20 @@ import jax
 import jax.numpy as jnp
 from flax import nnx
 
-from fdio_jax.fields import require
-from fdio_jax.models.base import ModelConfig, VelocityModel
+from fdio_jax.models.base import VelocityModel
 from fdio_jax.models.losses import gaussian_nll, mse
-from fdio_jax.models.resnet1d import ResNet1DTrunk, TransitionFCHead
+from fdio_jax.models.resnet1d import ResNet1DTrunk, ResNetConfig, TransitionFCHead
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
-class TLIOConfig(ModelConfig):
+class TLIOConfig(ResNetConfig):
   """TLIO ResNet hyper-parameters (defaults: the released ``arch="resnet"`` network, 2D output).
 
   objective: "nll" (TLIO's Gaussian NLL) or "mse" (its first-10-epochs warm-up loss).
   """
 
-  base_plane: int = 64
-  group_sizes: tuple[int, ...] = (2, 2, 2, 2)
   trans_planes: int = 128
-  fc_dim: int = 512
-  dropout: float = 0.5
   objective: Literal["nll", "mse"] = "nll"
-
-  def check(self) -> None:
-    super().check()
-    require(0 <= self.dropout < 1, "model.dropout", "must be in [0, 1)")
 
 
 class TLIOResNet(VelocityModel):

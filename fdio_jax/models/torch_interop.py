@@ -24,6 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import nnx
 
+from fdio_jax.models.registry import build_model
 from fdio_jax.models.resnet1d import BasicBlock1D, ConvBN, MLPHead, ResNet1DTrunk
 from fdio_jax.models.ronin_resnet import RoninResNet
 
@@ -166,8 +167,6 @@ def import_torch_state_dict(
   Raises:
     ValueError: `name` has no importer, a key is missing or unused, or a shape does not match.
   """
-  from fdio_jax.models.registry import build_model  # the registry imports every model: keep lazy
-
   if name not in _LOADERS:
     raise ValueError(f"no PyTorch importer for model {name!r}; available: {sorted(_LOADERS)}")
   return load_torch_state_dict(name, build_model(name, seed=seed, **overrides), state_dict)

@@ -1,8 +1,10 @@
 """Dataset readers, one module per layout, and the split-list machinery.
 
-Packaged split lists exist for ronin (RoNIN's published lists) and oxiod (the project's default);
-for ridi, rnin, tlio and imunet no published list was found, so pass a list file as the split (or
-None for every sequence under the root).
+Packaged split lists (``fdio_jax/data/splits/<format>/{train,val,test}.txt``) exist for ronin
+(RoNIN's published lists), oxiod (the project's default), ridi and imunet (their published training
+lists, with validation sequences held out by this project); for rnin and tlio no
+published list was found, so pass a list file as the split (or None for every sequence under the
+root).
 
 Each reader module exposes ``discover(root) -> list[str]`` (sequence names under root) and
 ``read(root, name) -> SequenceRecord`` (200 Hz, calibrated as that dataset's peers do).
