@@ -45,7 +45,7 @@ from typing import TypeVar
 
 import jax
 import numpy as np
-from jaxtyping import ArrayLike, Bool, Float, Int, Real, Shaped
+from jaxtyping import ArrayLike, Bool, Float, Int, Real, Shaped, jaxtyped
 
 __all__ = [
   "TYPECHECK_ENV",
@@ -186,7 +186,6 @@ def typed(fn: F) -> F:
   if not typecheck_enabled():
     return fn
   import beartype  # test dependency only (pyproject's "test" extra)
-  from jaxtyping import jaxtyped
 
   checked = jaxtyped(fn, typechecker=beartype.beartype)
   checked._fdio_unchecked = fn

@@ -12,7 +12,7 @@ PACKAGE = pathlib.Path(__file__).resolve().parents[1] / "fdio_jax"
 LAYERS = ("ops", "models", "data", "eval", "train", "inference", "cli")
 HELPERS = ("errors", "array_types", "choices", "fields")
 # Imported inside functions on purpose: optional dependencies, absent from a plain install.
-OPTIONAL = ("torch", "beartype", "jaxtyping")
+OPTIONAL = ("torch", "beartype")
 MODULES = sorted(PACKAGE.rglob("*.py"))
 
 

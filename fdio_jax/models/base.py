@@ -23,6 +23,7 @@ import jax
 import jax.numpy as jnp
 from flax import nnx
 
+from fdio_jax.array_types import ImuWindows, Scalar, Velocities
 from fdio_jax.fields import check_fields, require
 from fdio_jax.models.losses import mse
 
@@ -70,10 +71,11 @@ class VelocityModel(nnx.Module):
   # group name -> attribute names of the sub-modules whose parameters form the group.
   GRADIENT_GROUPS: ClassVar[Mapping[str, tuple[str, ...]]] = {}
 
-  def __call__(self, x: jax.Array) -> jax.Array:
+  def __call__(self, x: ImuWindows) -> Velocities:
+    """IMU windows (gyro rad/s, acc m/s^2; heading-agnostic frame) -> mean velocities, m/s."""
     raise NotImplementedError
 
-  def check_windows(self, x: jax.Array, window: int | None, channels: int) -> None:
+  def check_windows(self, x: ImuWindows, window: int | None, channels: int) -> None:
     """Raises ValueError naming the expected shape unless x is (b, window, channels).
 
     window None: any length (fully convolutional models).
@@ -83,13 +85,13 @@ class VelocityModel(nnx.Module):
       expected = f"(b, {'t' if window is None else window}, {channels})"
       raise ValueError(f"{type(self).__name__} expects {expected} windows, got {x.shape}")
 
-  def loss(self, x: jax.Array, target: jax.Array) -> tuple[jax.Array, dict[str, jax.Array]]:
+  def loss(self, x: ImuWindows, target: Velocities) -> tuple[Scalar, dict[str, Scalar]]:
     """MSE between predicted and target velocity, averaged over batch and both axes (m^2/s^2)."""
     error = mse(self(x).astype(jnp.float32), target.astype(jnp.float32))
     return error, {"mse": error}
 
 
-def eval_forward(model: nnx.Module) -> Callable[[jax.Array], jax.Array]:
+def eval_forward(model: nnx.Module) -> Callable[[ImuWindows], Velocities]:
   """`model` in eval mode (running statistics, no dropout) as one jitted function, windows
   (b, window, 6) -> (b, 2) float32 velocities in m/s; `model` itself is untouched. What
   evaluation (`fdio_jax.eval.evaluate_sequences`) and the inference benchmarks run."""
