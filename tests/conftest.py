@@ -2,11 +2,19 @@
 
 Four fake CPU devices are made available so that sharded code is really sharded in tests; code that
 does not ask for a mesh runs on the first device as usual. Runtime shape checking of the annotated
-kernels (`fdio_jax.array_types.typed`) is switched on for the whole suite.
+kernels (`fdio_jax.array_types.typed`) is switched on for the whole suite. XLA's persistent
+compilation cache lives in a fresh folder per suite run, shared with the `fdio train` subprocesses
+the end-to-end tests start (they inherit the environment): the same tiny model is trained about
+twenty times, and its compilation is the larger half of each run (measured: 90 s -> 43 s for a
+tests/tiny_preset.py run on the 2-core development machine). It never outlives the run, so no test
+reads what another commit compiled.
 """
 
+import atexit
 import os
 import pathlib
+import shutil
+import tempfile
 
 import pytest
 
@@ -15,6 +23,11 @@ os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=4")
 # Must happen before anything imports fdio_jax: `fdio_jax.array_types.typed` then checks the
 # annotated kernels' shapes and dtypes (jaxtyping + beartype) in every test, and only in tests.
 os.environ["FDIO_JAX_TYPECHECK"] = "1"
+if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
+  _cache = tempfile.mkdtemp(prefix="fdio-jax-test-xla-cache-")
+  atexit.register(shutil.rmtree, _cache, ignore_errors=True)
+  os.environ["JAX_COMPILATION_CACHE_DIR"] = _cache
+  os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
 
 import jax  # noqa: E402
 
