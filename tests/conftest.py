@@ -55,3 +55,20 @@ def oxiod_root() -> pathlib.Path:
       pytest.fail(message + " (FDIO_REQUIRE_SHARED_DATA=1: required here)")
     pytest.skip(message)
   return root / "oxiod"
+
+
+@pytest.fixture(scope="session")
+def tiny_workdir(tmp_path_factory) -> pathlib.Path:
+  """One finished training workdir of tests/tiny_preset.py (3 synthetic walks, a width-8 FDIO,
+  12 steps), trained in-process once per suite run for every test that needs a trained model.
+
+  Read-only by convention: a test that writes into a workdir copies this one first
+  (`shutil.copytree`) or writes to a folder of its own (`--out`).
+  """
+  from train_helpers import tiny_config
+
+  from fdio_jax.train.loop import train_and_evaluate
+
+  base = tmp_path_factory.mktemp("tiny_workdir")
+  train_and_evaluate(tiny_config(base / "data"), base / "run")
+  return base / "run"

@@ -3,11 +3,12 @@
 import hashlib
 import json
 import math
+import shutil
 
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from train_helpers import PRESET, tiny_config
+from train_helpers import PRESET
 
 from fdio_jax.cli import main as fdio_main
 from fdio_jax.data import window_starts, window_targets
@@ -15,15 +16,14 @@ from fdio_jax.eval import METRIC_FIELDS, load_report
 from fdio_jax.inference import load_weights
 from fdio_jax.train.checkpoint import restore_best
 from fdio_jax.train.config import read_config
-from fdio_jax.train.loop import train_and_evaluate
 from fdio_jax.train.workdir import evaluate_workdir, load_mean_velocity, load_split
 
 
 @pytest.fixture(scope="module")
-def workdir(tmp_path_factory):
-  base = tmp_path_factory.mktemp("eval_workdir")
-  run = base / "run"
-  train_and_evaluate(tiny_config(base / "data"), run)
+def workdir(tmp_path_factory, tiny_workdir):
+  # These tests write reports into the workdir: a copy of the suite's trained one.
+  run = tmp_path_factory.mktemp("eval_workdir") / "run"
+  shutil.copytree(tiny_workdir, run)
   return run
 
 
