@@ -109,6 +109,18 @@ def write_tlio(root, name, t, k):
   (folder / "imu0_resampled_description.json").write_text(json.dumps({"num_rows": len(data)}))
 
 
+def write_csv(root, name, t, k):
+  """docs/recording_format.md's columns, in an order of their own, ground truth in the
+  orientation's frame."""
+  header = (
+    [f"ori_{a}" for a in "wxyz"]
+    + ["time_s"]
+    + [f"{p}_{a}" for p in ("acc", "gyro") for a in "xyz"]
+    + [f"gt_{a}" for a in "xyz"]
+  )
+  _csv(root / f"{name}.csv", header, [k["orientation"], t, k["acc"], k["gyro"], k["position"]])
+
+
 # Vicon frame and marker body of the OxIOD writer: a yaw apart from the attitude's world frame, and
 # a fixed marker-to-IMU rotation, as measured on the real data.
 VICON_YAW = -1.1
@@ -149,6 +161,7 @@ WRITERS = {
   "rnin": (write_rnin, "s1", 200.0),
   "tlio": (write_tlio, "s1", 200.0),
   "oxiod": (write_oxiod, "handheld/data1/2", 100.0),
+  "csv": (write_csv, "phone/walk 1", 200.0),
 }
 
 

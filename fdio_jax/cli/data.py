@@ -21,7 +21,8 @@ def register(subparsers) -> None:
     "--format",
     required=True,
     dest="fmt",
-    help="ronin, ridi, oxiod, rnin, tlio, imunet or synthetic",
+    help="ronin, ridi, oxiod, rnin, tlio, imunet, synthetic, or csv (your own recordings, one "
+    "ROOT/**/NAME.csv per sequence, ground truth optional: docs/recording_format.md)",
   )
   check.add_argument(
     "--split",

@@ -9,10 +9,10 @@ from collections.abc import Callable
 
 import numpy as np
 
-from fdio_jax.data import sequence_names
+from fdio_jax.data import frames, sequence_names
 from fdio_jax.data.readers import reader
-from fdio_jax.data.record import SequenceRecord
-from fdio_jax.data.windows import prepare
+from fdio_jax.data.record import SequenceRecord, rotations
+from fdio_jax.data.windows import PreparedSequence, prepare
 from fdio_jax.errors import DataError
 
 # Warnings flag what reads fine but looks wrong for pedestrian data.
@@ -45,7 +45,10 @@ def summarise(
   Each summary: name, duration_s, rate_hz (after resampling), samples, path_length_m (of the
   ground-truth xy), median_speed_mps (over 1 s windows), mean_world_specific_force (xyz m/s^2 in
   the attitude frame, z up), alignment_residual (deg, OxIOD) or None, start_yaw_deg (the
-  orientation-to-reference yaw of the first 2 s), warnings (list of str).
+  orientation-to-reference yaw of the first 2 s), warnings (list of str). A sequence without
+  ground truth (a user's recording, `readers.plain_csv`) is still summarised from its IMU and
+  device orientation, the specific-force warnings included; its path_length_m, median_speed_mps
+  and start_yaw_deg are None and its warnings say "no ground truth".
 
   Args:
     root, fmt, split: the dataset (`fdio_jax.data.load_sequences`).
@@ -67,46 +70,57 @@ def summarise(
   for name in names:
     try:
       record = mod.read(root, name, fmt=fmt)
-      seq = prepare(record)
+      seq = None if record.gt_position is None else prepare(record)
     except DataError as e:
       errors.append(str(e))
       continue
-    xy = seq.position
-    step = np.linalg.norm(np.diff(xy, axis=0), axis=1)
-    w = int(round(1.0 / float(np.median(np.diff(seq.t)))))
-    speed = np.linalg.norm(xy[w:] - xy[:-w], axis=1) / (seq.t[w:] - seq.t[:-w])
-    force = seq.features[:, 3:].astype(np.float64).mean(axis=0)
-    warnings = []
-    if not _GRAVITY_RANGE[0] <= force[2] <= _GRAVITY_RANGE[1]:
-      warnings.append(
-        f"mean world specific force z = {force[2]:.2f} m/s^2 outside {_GRAVITY_RANGE}"
-      )
-    if np.hypot(force[0], force[1]) > _MAX_MEAN_HORIZONTAL_FORCE:
-      warnings.append(f"mean horizontal specific force {np.hypot(force[0], force[1]):.2f} m/s^2")
-    med = float(np.median(speed))
-    if not _SPEED_RANGE[0] <= med <= _SPEED_RANGE[1]:
-      warnings.append(f"median speed {med:.2f} m/s outside {_SPEED_RANGE}")
-    if record.meta.get("gaps_interpolated"):
-      warnings.append(f"{record.meta['gaps_interpolated']} gaps interpolated")
-    summaries.append(
-      {
-        "name": name,
-        "duration_s": float(seq.t[-1] - seq.t[0]),
-        "rate_hz": float(1.0 / np.median(np.diff(seq.t))),
-        "samples": int(len(seq.t)),
-        "path_length_m": float(step.sum()),
-        "median_speed_mps": med,
-        "mean_world_specific_force": [float(v) for v in force],
-        "alignment_residual": seq.alignment_residual,
-        "start_yaw_deg": float(np.degrees(seq.start_yaw)),
-        "warnings": warnings,
-      }
-    )
+    summaries.append(_summary(name, record, seq))
     pending.append((summaries[-1], record))
     if len(pending) == _CHUNK:
       flush()
   flush()
   return Report(summaries, errors)
+
+
+def _summary(name: str, record: SequenceRecord, seq: PreparedSequence | None) -> dict:
+  """One sequence's summary (`summarise`); seq is None where the record has no ground truth."""
+  t = record.t
+  if seq is None:
+    features = frames.world_features(record, rotations(record.orientation))
+  else:
+    features = seq.features
+  force = features[:, 3:].astype(np.float64).mean(axis=0)
+  warnings = []
+  if not _GRAVITY_RANGE[0] <= force[2] <= _GRAVITY_RANGE[1]:
+    warnings.append(f"mean world specific force z = {force[2]:.2f} m/s^2 outside {_GRAVITY_RANGE}")
+  if np.hypot(force[0], force[1]) > _MAX_MEAN_HORIZONTAL_FORCE:
+    warnings.append(f"mean horizontal specific force {np.hypot(force[0], force[1]):.2f} m/s^2")
+  path_length = med = yaw0 = None
+  if seq is None:
+    warnings.append("no ground truth")
+  else:
+    xy = seq.position
+    path_length = float(np.linalg.norm(np.diff(xy, axis=0), axis=1).sum())
+    w = int(round(1.0 / float(np.median(np.diff(t)))))
+    speed = np.linalg.norm(xy[w:] - xy[:-w], axis=1) / (t[w:] - t[:-w])
+    med = float(np.median(speed))
+    if not _SPEED_RANGE[0] <= med <= _SPEED_RANGE[1]:
+      warnings.append(f"median speed {med:.2f} m/s outside {_SPEED_RANGE}")
+    yaw0 = float(np.degrees(seq.start_yaw))
+  if record.meta.get("gaps_interpolated"):
+    warnings.append(f"{record.meta['gaps_interpolated']} gaps interpolated")
+  return {
+    "name": name,
+    "duration_s": float(t[-1] - t[0]),
+    "rate_hz": float(1.0 / np.median(np.diff(t))),
+    "samples": int(len(t)),
+    "path_length_m": path_length,
+    "median_speed_mps": med,
+    "mean_world_specific_force": [float(v) for v in force],
+    "alignment_residual": None if seq is None else seq.alignment_residual,
+    "start_yaw_deg": yaw0,
+    "warnings": warnings,
+  }
 
 
 # The floor's columns in the table: (orientation source, alignment, header).
@@ -128,9 +142,13 @@ def _floor_cell(summary: dict, source: str, alignment: str) -> str:
   return "-" if value is None else f"{value:.3f}"
 
 
+def _cell(value: float | None, spec: str) -> str:
+  return "-" if value is None else format(value, spec)
+
+
 def format_table(report: Report) -> str:
   """The report as a fixed-width table (with the floor's ATE where summaries carry one), failures
-  listed after it."""
+  listed after it; "-" where a value is None (no ground truth, no Vicon alignment, no floor)."""
   with_floor = any("floor" in s for s in report.sequences)
   floor_head = "".join(f" {h:>9}" for _, _, h in _FLOOR_COLUMNS) if with_floor else ""
   head = (
@@ -140,15 +158,14 @@ def format_table(report: Report) -> str:
   lines = [head, "-" * len(head)]
   for s in report.sequences:
     fx, fy, fz = s["mean_world_specific_force"]
-    res = "-" if s["alignment_residual"] is None else f"{s['alignment_residual']:.2f}"
     floor = (
       "".join(f" {_floor_cell(s, src, a):>9}" for src, a, _ in _FLOOR_COLUMNS) if with_floor else ""
     )
     lines.append(
       f"{s['name']:<24} {s['duration_s']:>7.1f} {s['rate_hz']:>5.0f} {s['samples']:>8d} "
-      f"{s['path_length_m']:>8.1f} {s['median_speed_mps']:>8.2f} "
-      f"{fx:>6.2f} {fy:>6.2f} {fz:>7.2f} {res:>9} {s['start_yaw_deg']:>8.1f}{floor}  "
-      f"{'; '.join(s['warnings'])}"
+      f"{_cell(s['path_length_m'], '.1f'):>8} {_cell(s['median_speed_mps'], '.2f'):>8} "
+      f"{fx:>6.2f} {fy:>6.2f} {fz:>7.2f} {_cell(s['alignment_residual'], '.2f'):>9} "
+      f"{_cell(s['start_yaw_deg'], '.1f'):>8}{floor}  {'; '.join(s['warnings'])}"
     )
   lines.append(f"{len(report.sequences)} sequences read, {len(report.errors)} bad")
   if with_floor:

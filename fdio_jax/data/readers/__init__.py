@@ -3,11 +3,12 @@
 Packaged split lists (``fdio_jax/data/splits/<format>/{train,val,test}.txt``) exist for ronin
 (RoNIN's published lists), oxiod (the project's default), ridi and imunet (their published training
 lists, with validation sequences held out by this project); for rnin and tlio no
-published list was found, so pass a list file as the split (or None for every sequence under the
-root).
+published list was found, and csv (`plain_csv`, a user's own recordings, docs/recording_format.md)
+has none by nature, so pass a list file as the split (or None for every sequence under the root).
 
 Each reader module exposes ``discover(root) -> list[str]`` (sequence names under root) and
-``read(root, name) -> SequenceRecord`` (200 Hz, calibrated as that dataset's peers do).
+``read(root, name) -> SequenceRecord`` (200 Hz, calibrated as that dataset's peers do);
+`plain_csv` also has ``write(path, record)``, the converter from any reader's record into it.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import os
 import pathlib
 
 from fdio_jax.choices import OrientationSource, choices_of
-from fdio_jax.data.readers import imunet, oxiod, ridi, rnin, ronin, tlio
+from fdio_jax.data.readers import imunet, oxiod, plain_csv, ridi, rnin, ronin, tlio
 from fdio_jax.errors import ConfigError, DataError
 
 READERS = {
@@ -28,18 +29,19 @@ READERS = {
   "tlio": tlio,
   "imunet": imunet,
   "synthetic": ronin,
+  "csv": plain_csv,
 }
-FORMATS: tuple[str, ...] = ("ronin", "ridi", "oxiod", "rnin", "tlio", "imunet", "synthetic")
+FORMATS: tuple[str, ...] = ("ronin", "ridi", "oxiod", "rnin", "tlio", "imunet", "synthetic", "csv")
 SPLIT_NAMES = ("train", "val", "test")
 
 # Orientation sources (`fdio_jax.data.windows.prepare`): "device", the phone's own attitude
 # estimate (CoreMotion for OxIOD, game rotation vector for RoNIN / RIDI / the simulator), and
 # "reference", the ground-truth rotation of the IMU device itself.
 ORIENTATION_SOURCES = choices_of(OrientationSource)
-# Formats whose ground-truth orientation is not that of the IMU device, and why: "reference" is
-# refused for them. (OxIOD's Vicon marker sits on the phone at a fixed rotation that `frames`
-# solves; the simulator writes the device's own pose; TLIO's and RNIN's orientation is the one
-# they rotate the IMU with.)
+# Formats whose ground-truth orientation is not that of the IMU device (or that have none), and
+# why: "reference" is refused for them. (OxIOD's Vicon marker sits on the phone at a fixed
+# rotation that `frames` solves; the simulator writes the device's own pose; TLIO's and RNIN's
+# orientation is the one they rotate the IMU with.)
 NO_REFERENCE_ORIENTATION = {
   "ronin": "RoNIN's ground-truth pose is that of the body-mounted Tango phone, not of the IMU "
   "phone, which moves freely against it",
@@ -47,6 +49,7 @@ NO_REFERENCE_ORIENTATION = {
   "that it is the IMU's own body at a known rotation",
   "imunet": "IMUNet's ground-truth orientation is ARCore's; this reader cannot establish that it "
   "is the IMU's own body at a known rotation",
+  "csv": "the CSV recording format has no ground-truth orientation columns",
 }
 
 
@@ -84,11 +87,22 @@ def synthetic_split_list(root: pathlib.Path, split: str) -> pathlib.Path:
 
 def split_names(root: pathlib.Path, fmt: str, split: str | os.PathLike) -> list[str]:
   """Names of a split: a path to a list file, or a split name looked up in the packaged lists
-  (``fdio_jax/data/splits/<fmt>/<split>.txt``; for ``synthetic``, `synthetic_split_list`)."""
+  (``fdio_jax/data/splits/<fmt>/<split>.txt``; for ``synthetic``, `synthetic_split_list`).
+
+  Raises:
+    DataError: a missing list file, or a split name the format has no packaged list of.
+  """
   if isinstance(split, str) and split in SPLIT_NAMES:
     if fmt == "synthetic":
       return read_list(synthetic_split_list(root, split))
     packaged = importlib.resources.files("fdio_jax.data") / "splits" / fmt / f"{split}.txt"
+    if not packaged.is_file():
+      raise DataError(
+        split,
+        "split",
+        f"format {fmt!r} has no packaged {split} list: pass a list file (one sequence name a "
+        "line), or no split for every sequence under the root",
+      )
     with importlib.resources.as_file(packaged) as p:
       return read_list(p)
   return read_list(split)
