@@ -1,13 +1,20 @@
-"""`fdio export-weights --workdir W --out DIR`: a weights-only folder a user can take.
+"""`fdio export-weights --workdir W --out DIR` and `fdio export (--workdir W | --weights DIR) --out
+DIR`: what a user can take away from a trained model.
 
-Writes the best checkpoint's eval-mode state (weights.msgpack), the resolved config, the mean
-training velocity, a manifest and a model card (`fdio_jax.inference.weights`). `fdio evaluate
---weights DIR` scores it; `fdio_jax.inference.load_weights(DIR)` rebuilds the model in Python.
+`export-weights` writes the best checkpoint's eval-mode state (weights.msgpack), the resolved
+config, the mean training velocity, a manifest and a model card (`fdio_jax.inference.weights`).
+`fdio evaluate --weights DIR` scores it; `fdio_jax.inference.load_weights(DIR)` rebuilds the model
+in Python.
+
+`export` writes the eval-mode forward of a workdir's best checkpoint or of a weights folder,
+serialised with `jax.export` for cpu, cuda and tpu, with its input/output contract, the config and
+the mean training velocity (`fdio_jax.inference.export`); plain JAX runs it, no fdio_jax needed.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import pathlib
 
 from fdio_jax.errors import FdioError
@@ -19,10 +26,19 @@ def register(subparsers) -> None:
   )
   parser.add_argument("--workdir", required=True, help="training workdir (its best checkpoint)")
   parser.add_argument("--out", required=True, help="the weights folder to write")
-  parser.set_defaults(func=_export)
+  parser.set_defaults(func=_export_weights)
+
+  parser = subparsers.add_parser(
+    "export", help="write a model's eval-mode forward, serialised with jax.export"
+  )
+  source = parser.add_mutually_exclusive_group(required=True)
+  source.add_argument("--workdir", help="training workdir (its best checkpoint)")
+  source.add_argument("--weights", help="a weights folder (`fdio export-weights`)")
+  parser.add_argument("--out", required=True, help="the export folder to write")
+  parser.set_defaults(func=_export_forward)
 
 
-def _export(args: argparse.Namespace) -> int:
+def _export_weights(args: argparse.Namespace) -> int:
   from fdio_jax.inference import export_weights
 
   workdir = pathlib.Path(args.workdir)
@@ -31,4 +47,26 @@ def _export(args: argparse.Namespace) -> int:
   out = export_weights(workdir, args.out)
   size = (out / "weights.msgpack").stat().st_size
   print(f"wrote {out} ({size / 1e6:.1f} MB of weights, model card {out / 'MODEL_CARD.md'})")
+  return 0
+
+
+def _export_forward(args: argparse.Namespace) -> int:
+  # Heavy imports (JAX, the model zoo, orbax) only when the subcommand runs.
+  from fdio_jax.inference.export import CONTRACT_FILE, EXPORT_FILE, export_forward, source_kind
+
+  flag, kind = ("--workdir", "workdir") if args.workdir else ("--weights", "weights")
+  folder = pathlib.Path(args.workdir or args.weights)
+  try:
+    found = source_kind(folder)
+  except FdioError as e:
+    raise FdioError(f"{flag} {e}") from e
+  if found != kind:
+    what = "a weights folder" if found == "weights" else "a training workdir"
+    raise FdioError(f"{flag} {folder}: is {what}; use --{found}")
+  out = export_forward(folder, args.out)
+  platforms = ", ".join(json.loads((out / CONTRACT_FILE).read_text())["platforms"])
+  print(
+    f"wrote {out / EXPORT_FILE} ({(out / EXPORT_FILE).stat().st_size / 1e6:.1f} MB, for "
+    f"{platforms}) and its contract {out / CONTRACT_FILE}"
+  )
   return 0

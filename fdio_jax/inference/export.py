@@ -1,0 +1,219 @@
+"""The eval-mode forward of a trained model, serialised with `jax.export`: runs with JAX alone.
+
+An export folder (`export_forward`, ``fdio export``) holds
+- ``forward.jax_export``: the serialised `jax.export.Exported` of the eval-mode forward
+  (`fdio_jax.models.base.eval_forward`) with the weights and BatchNorm statistics embedded as
+  constants, for a symbolic batch dimension, lowered for the platforms cpu, cuda and tpu;
+- ``contract.json``: what goes in and comes out, and how the file was made:
+  ``input`` shape ["batch", window, 6] float32, the channels [gyro x, y, z (rad/s), specific force
+  x, y, z (m/s^2, gravity included: about +9.81 on z at rest)] rotated into the z-up,
+  heading-agnostic world frame of the orientation source the model was trained with
+  (``orientation``: "device", the phone's own attitude estimate, or "reference", the ground truth),
+  sampled at 200 Hz, one window = ``window`` samples; ``output`` shape ["batch", 2] float32, the
+  mean horizontal velocity (x, y) over the window in m/s in that same frame; the model name, the
+  JAX version and calling-convention version of the export, its platforms, the size and SHA-256 of
+  forward.jax_export and where it came from;
+- ``config.json``: the run's resolved experiment config (as a weights folder's);
+- ``mean_train_velocity.json``: the mean training-window velocity (2,) m/s (the constant
+  predictor every evaluation reports beside the model).
+
+From plain JAX (no fdio_jax; ``windows`` a (b, window, 6) float32 array as above)::
+
+  import jax
+  exported = jax.export.deserialize(open("DIR/forward.jax_export", "rb").read())
+  velocity = exported.call(windows)  # (b, 2) float32, m/s
+
+`load_exported` does the same after checking the folder: the file's SHA-256 against the contract,
+the exported shapes against the contract, the platform, and each call's input shape.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import pathlib
+import shutil
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from fdio_jax.data.record import RATE_HZ
+from fdio_jax.errors import FdioError
+from fdio_jax.inference.weights import WEIGHTS_FILE, load_weights
+from fdio_jax.models.base import eval_forward
+from fdio_jax.train.checkpoint import restore_best
+from fdio_jax.train.config import save_config
+from fdio_jax.train.workdir import MEAN_VELOCITY_JSON, load_mean_velocity
+
+EXPORT_FILE = "forward.jax_export"
+CONTRACT_FILE = "contract.json"
+# jax.export lowers for all three from a CPU-only host (cross-platform lowering; checked for every
+# model of the zoo on JAX 0.10.2), so one file serves a laptop, a GPU and a TPU.
+PLATFORMS = ("cpu", "cuda", "tpu")
+INPUT_CHANNELS = (
+  ("gyro_x", "rad/s"),
+  ("gyro_y", "rad/s"),
+  ("gyro_z", "rad/s"),
+  ("specific_force_x", "m/s^2"),
+  ("specific_force_y", "m/s^2"),
+  ("specific_force_z", "m/s^2"),
+)
+OUTPUT_CHANNELS = (("velocity_x", "m/s"), ("velocity_y", "m/s"))
+
+
+def source_kind(folder: str | os.PathLike) -> str:
+  """ "weights" for a weights folder (`fdio_jax.inference.export_weights`: weights.msgpack beside
+  config.json), "workdir" for a training workdir (config.json and a best/ checkpoint folder).
+
+  Raises:
+    FdioError: `folder` is neither (names the folder and what it lacks).
+  """
+  folder = pathlib.Path(folder)
+  if not folder.is_dir():
+    raise FdioError(f"{folder}: not a directory")
+  if not (folder / "config.json").is_file():
+    raise FdioError(f"{folder}: no config.json; not a training workdir or a weights folder")
+  if (folder / WEIGHTS_FILE).is_file():
+    if not (folder / MEAN_VELOCITY_JSON).is_file():
+      raise FdioError(f"{folder}: a weights folder without {MEAN_VELOCITY_JSON}")
+    return "weights"
+  if (folder / "best").is_dir():
+    return "workdir"
+  raise FdioError(
+    f"{folder}: neither a best/ checkpoint (training workdir) nor {WEIGHTS_FILE} (weights folder)"
+  )
+
+
+def export_forward(source: str | os.PathLike, out: str | os.PathLike) -> pathlib.Path:
+  """Writes the eval-mode forward of `source`'s model as an export folder `out` (module docstring).
+
+  Args:
+    source: a training workdir (its best checkpoint) or a weights folder (`fdio export-weights`),
+      told apart by what it holds (`source_kind`); only read.
+    out: the folder to write; created, or overwritten file by file if it exists.
+
+  Returns:
+    The folder `out`. Its forward maps (b, window, 6) float32 windows [gyro rad/s, specific force
+    m/s^2; z-up, heading-agnostic world frame of ``config.data.orientation``; 200 Hz] to (b, 2)
+    float32 mean horizontal velocities in m/s in that frame, for any b >= 1.
+
+  Raises:
+    FdioError: `source` is neither a workdir nor a weights folder, or its model cannot be loaded.
+  """
+  source, out = pathlib.Path(source), pathlib.Path(out)
+  kind = source_kind(source)
+  model, config = restore_best(source) if kind == "workdir" else load_weights(source)
+  window, channels = config.model.window, config.model.in_channels
+  spec = jax.ShapeDtypeStruct(jax.export.symbolic_shape(f"b, {window}, {channels}"), jnp.float32)
+  exported = jax.export.export(jax.jit(eval_forward(model)), platforms=PLATFORMS)(spec)
+  blob = bytes(exported.serialize())
+  out.mkdir(parents=True, exist_ok=True)
+  (out / EXPORT_FILE).write_bytes(blob)
+  save_config(config, out / "config.json")
+  if kind == "workdir":
+    # Computed (and cached in the workdir) for a run that predates the file.
+    load_mean_velocity(config, source)
+  shutil.copyfile(source / MEAN_VELOCITY_JSON, out / MEAN_VELOCITY_JSON)
+  contract = {
+    "model": config.model.name,
+    "input": {
+      "shape": ["batch", window, channels],
+      "dtype": "float32",
+      "channels": [{"name": n, "unit": u} for n, u in INPUT_CHANNELS],
+      "frame": (
+        "z-up, heading-agnostic world frame (arbitrary yaw) of the orientation source the model "
+        "was trained with; specific force includes gravity (about +9.81 m/s^2 on z at rest)"
+      ),
+      "orientation": config.data.orientation,
+      "sample_rate_hz": RATE_HZ,
+      "window_samples": window,
+    },
+    "output": {
+      "shape": ["batch", config.model.out_dim],
+      "dtype": "float32",
+      "channels": [{"name": n, "unit": u} for n, u in OUTPUT_CHANNELS],
+      "meaning": "mean horizontal velocity over the window, in the input's frame",
+    },
+    "file": EXPORT_FILE,
+    "bytes": len(blob),
+    "sha256": hashlib.sha256(blob).hexdigest(),
+    "platforms": list(exported.platforms),
+    "jax_version": jax.__version__,
+    "calling_convention_version": exported.calling_convention_version,
+    "source": {"kind": kind, "name": source.resolve().name},
+  }
+  (out / CONTRACT_FILE).write_text(json.dumps(contract, indent=2) + "\n")
+  return out
+
+
+def load_exported(folder: str | os.PathLike) -> Callable[[jax.Array], jax.Array]:
+  """The forward of an export folder, checked against its contract; builds no model (JAX, JSON
+  and NumPy only).
+
+  Returns:
+    forward(windows) -> velocities: windows (b, window, 6) array, cast to float32 [gyro rad/s,
+    specific force m/s^2; z-up, heading-agnostic world frame of the contract's orientation source;
+    200 Hz], any b >= 1; velocities (b, 2) float32 jax.Array, mean horizontal velocity over each
+    window in m/s in that frame. It raises FdioError for windows of another shape.
+
+  Raises:
+    FdioError: one line naming the file and the problem: contract.json or forward.jax_export
+      missing or unreadable, a SHA-256 that differs from the contract's, exported shapes that
+      differ from the contract's, or a platform or calling convention this JAX cannot run.
+  """
+  folder = pathlib.Path(folder)
+  contract_path, export_path = folder / CONTRACT_FILE, folder / EXPORT_FILE
+  for path in (contract_path, export_path):
+    if not path.is_file():
+      raise FdioError(f"{path}: missing; is {folder} an export folder (`fdio export`)?")
+  try:
+    contract = json.loads(contract_path.read_text())
+    expected_in = tuple(contract["input"]["shape"][1:])
+    expected_out = tuple(contract["output"]["shape"][1:])
+    sha256 = contract["sha256"]
+  except (ValueError, KeyError, TypeError) as e:
+    raise FdioError(f"{contract_path}: not an export contract ({type(e).__name__}: {e})") from e
+  blob = export_path.read_bytes()
+  if hashlib.sha256(blob).hexdigest() != sha256:
+    raise FdioError(
+      f"{export_path}: SHA-256 differs from {CONTRACT_FILE}'s (damaged or replaced file)"
+    )
+  try:
+    exported = jax.export.deserialize(bytearray(blob))
+  except Exception as e:  # flatbuffers and jax raise several unrelated types for a bad file
+    raise FdioError(f"{export_path}: cannot be deserialised ({type(e).__name__}: {e})") from e
+  (x_aval,), (y_aval,) = exported.in_avals, exported.out_avals
+  found_in, found_out = tuple(x_aval.shape[1:]), tuple(y_aval.shape[1:])
+  if (found_in, found_out) != (expected_in, expected_out) or x_aval.dtype != np.float32:
+    raise FdioError(
+      f"{export_path}: maps (batch, {', '.join(map(str, found_in))}) {x_aval.dtype} to "
+      f"(batch, {', '.join(map(str, found_out))}), but {CONTRACT_FILE} says (batch, "
+      f"{', '.join(map(str, expected_in))}) float32 to (batch, {', '.join(map(str, expected_out))})"
+    )
+  platform = jax.export.default_export_platform()
+  if platform not in exported.platforms:
+    raise FdioError(
+      f"{export_path}: exported for {', '.join(exported.platforms)}; this JAX runs on {platform}"
+    )
+  version = exported.calling_convention_version
+  low = jax.export.minimum_supported_calling_convention_version
+  high = jax.export.maximum_supported_calling_convention_version
+  if not low <= version <= high:
+    raise FdioError(
+      f"{export_path}: calling convention {version} (JAX {contract.get('jax_version')}); JAX "
+      f"{jax.__version__} runs {low} to {high}"
+    )
+
+  def forward(windows) -> jax.Array:
+    windows = jnp.asarray(windows, jnp.float32)
+    shape = tuple(windows.shape)
+    if len(shape) != 1 + len(expected_in) or shape[1:] != expected_in or shape[0] < 1:
+      raise FdioError(
+        f"{export_path}: expects (batch, {', '.join(map(str, expected_in))}) windows, got {shape}"
+      )
+    return exported.call(windows)
+
+  return forward

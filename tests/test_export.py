@@ -1,0 +1,189 @@
+"""`fdio export`: the eval-mode forward serialised with jax.export, run in a fresh process by JAX
+alone (the module docstring's snippet) and by `load_exported`, against the workdir's own model."""
+
+import hashlib
+import json
+import shutil
+import subprocess
+import sys
+import textwrap
+
+import jax
+import numpy as np
+import pytest
+
+from fdio_jax.cli import main as fdio_main
+from fdio_jax.errors import FdioError
+from fdio_jax.inference import export as export_module
+from fdio_jax.inference import load_exported
+from fdio_jax.models.base import eval_forward
+from fdio_jax.train.checkpoint import restore_best
+
+# Outputs are float32 velocities of order 1 m/s: the exported module embeds the weights as
+# constants, so XLA may fuse (and round) differently from the jitted forward by an ulp or so.
+TOLERANCE = 1e-6
+
+
+@pytest.fixture(scope="module")
+def windows(tiny_workdir) -> dict[str, np.ndarray]:
+  """Two batch sizes of random windows (b, window, 6) float32: the batch dimension is symbolic."""
+  window = json.loads((tiny_workdir / "config.json").read_text())["model"]["window"]
+  rng = np.random.default_rng(0)
+  return {f"b{b}": rng.normal(size=(b, window, 6)).astype(np.float32) for b in (1, 5)}
+
+
+@pytest.fixture(scope="module")
+def reference(tiny_workdir, windows) -> dict[str, np.ndarray]:
+  forward = eval_forward(restore_best(tiny_workdir)[0])
+  return {key: np.asarray(forward(x)) for key, x in windows.items()}
+
+
+@pytest.fixture(scope="module")
+def exported(tiny_workdir, tmp_path_factory):
+  out = tmp_path_factory.mktemp("export") / "forward"
+  assert fdio_main(["export", "--workdir", str(tiny_workdir), "--out", str(out)]) == 0
+  return out
+
+
+def _plain_jax_snippet() -> str:
+  """The docstring's three lines that call an export from plain JAX (``windows`` given)."""
+  doc = export_module.__doc__
+  block = doc.split("From plain JAX")[1].split("::\n\n")[1].split("\n\n")[0]
+  return textwrap.dedent(block)
+
+
+def test_the_export_runs_in_a_fresh_process_with_jax_alone(exported, windows, reference, tmp_path):
+  np.savez(tmp_path / "windows.npz", **windows)
+  snippet = _plain_jax_snippet().replace("DIR", str(exported))
+  script = "\n".join(
+    [
+      "import json, sys",
+      "import numpy as np",
+      "inputs, outputs = np.load(sys.argv[1]), {}",
+      "for key in inputs.files:",
+      "  windows = inputs[key]",
+      textwrap.indent(snippet, "  "),
+      "  outputs[key] = np.asarray(velocity)",
+      "np.savez(sys.argv[2], **outputs)",
+      "print(json.dumps(sorted(m for m in sys.modules if m.split('.')[0] in "
+      "('fdio_jax', 'flax', 'orbax', 'optax'))))",
+    ]
+  )
+  done = subprocess.run(
+    [sys.executable, "-c", script, str(tmp_path / "windows.npz"), str(tmp_path / "out.npz")],
+    capture_output=True,
+    text=True,
+    timeout=300,
+  )
+  assert done.returncode == 0, done.stderr[-3000:]
+  assert json.loads(done.stdout.splitlines()[-1]) == []  # JAX and NumPy only: no model built
+  outputs = np.load(tmp_path / "out.npz")
+  for key, expected in reference.items():
+    assert outputs[key].shape == expected.shape and outputs[key].dtype == np.float32
+    np.testing.assert_allclose(outputs[key], expected, rtol=TOLERANCE, atol=TOLERANCE)
+
+
+def test_load_exported_matches_the_workdir_model(exported, windows, reference):
+  forward = load_exported(exported)
+  for key, x in windows.items():
+    np.testing.assert_allclose(
+      np.asarray(forward(x)), reference[key], rtol=TOLERANCE, atol=TOLERANCE
+    )
+
+
+def test_the_contract_says_what_goes_in_and_out(exported, tiny_workdir):
+  contract = json.loads((exported / "contract.json").read_text())
+  config = json.loads((tiny_workdir / "config.json").read_text())
+  window = config["model"]["window"]
+  blob = (exported / "forward.jax_export").read_bytes()
+  assert contract["model"] == "fdio" == config["model"]["name"]
+  assert contract["input"]["shape"] == ["batch", window, 6]
+  assert contract["input"]["dtype"] == "float32" == contract["output"]["dtype"]
+  assert [c["name"] for c in contract["input"]["channels"]] == [
+    f"{what}_{axis}" for what in ("gyro", "specific_force") for axis in "xyz"
+  ]
+  assert [c["unit"] for c in contract["input"]["channels"]] == ["rad/s"] * 3 + ["m/s^2"] * 3
+  assert "z-up" in contract["input"]["frame"] and "heading-agnostic" in contract["input"]["frame"]
+  assert contract["input"]["orientation"] == config["data"]["orientation"] == "device"
+  assert (
+    contract["input"]["sample_rate_hz"] == 200 and contract["input"]["window_samples"] == window
+  )
+  assert contract["output"]["shape"] == ["batch", 2]
+  assert [c["unit"] for c in contract["output"]["channels"]] == ["m/s", "m/s"]
+  assert contract["platforms"] == ["cpu", "cuda", "tpu"]
+  assert contract["jax_version"] == jax.__version__
+  assert (
+    jax.export.minimum_supported_calling_convention_version
+    <= contract["calling_convention_version"]
+    <= jax.export.maximum_supported_calling_convention_version
+  )
+  assert contract["sha256"] == hashlib.sha256(blob).hexdigest() and contract["bytes"] == len(blob)
+  assert contract["source"] == {"kind": "workdir", "name": tiny_workdir.name}
+  assert json.loads((exported / "config.json").read_text()) == config
+  velocity = "mean_train_velocity.json"
+  assert (exported / velocity).read_text() == (tiny_workdir / velocity).read_text()
+
+
+def test_export_from_a_weights_folder(tiny_workdir, windows, reference, tmp_path, capsys):
+  weights, out = tmp_path / "weights", tmp_path / "forward"
+  assert fdio_main(["export-weights", "--workdir", str(tiny_workdir), "--out", str(weights)]) == 0
+  capsys.readouterr()
+  assert fdio_main(["export", "--weights", str(weights), "--out", str(out)]) == 0
+  assert "for cpu, cuda, tpu" in capsys.readouterr().out
+  assert json.loads((out / "contract.json").read_text())["source"]["kind"] == "weights"
+  forward = load_exported(out)
+  for key, x in windows.items():
+    np.testing.assert_allclose(
+      np.asarray(forward(x)), reference[key], rtol=TOLERANCE, atol=TOLERANCE
+    )
+  # The flag must name what the folder is.
+  assert fdio_main(["export", "--workdir", str(weights), "--out", str(tmp_path / "x")]) == 2
+  assert "is a weights folder; use --weights" in capsys.readouterr().err
+
+
+def test_damaged_or_mismatched_exports_are_named_errors(exported, windows, tmp_path):
+  folder = tmp_path / "forward"
+  shutil.copytree(exported, folder)
+  path, contract_path = folder / "forward.jax_export", folder / "contract.json"
+  blob, contract = path.read_bytes(), json.loads(contract_path.read_text())
+  forward = load_exported(folder)
+  with pytest.raises(FdioError, match=r"forward.jax_export: expects \(batch, \d+, 6\) windows"):
+    forward(windows["b5"][:, :-1])
+  with pytest.raises(FdioError, match=r"expects .* got \(5, 6\)"):
+    forward(windows["b5"][:, 0])
+
+  path.write_bytes(blob[: len(blob) // 2])
+  with pytest.raises(FdioError, match="forward.jax_export: SHA-256 differs from contract.json's"):
+    load_exported(folder)
+  garbage = b"not an export" * 10
+  path.write_bytes(garbage)
+  contract_path.write_text(json.dumps({**contract, "sha256": hashlib.sha256(garbage).hexdigest()}))
+  with pytest.raises(FdioError, match="forward.jax_export: cannot be deserialised"):
+    load_exported(folder)
+
+  path.write_bytes(blob)
+  window = contract["input"]["shape"][1]
+  wrong = {**contract, "input": {**contract["input"], "shape": ["batch", window + 1, 6]}}
+  contract_path.write_text(json.dumps(wrong))
+  with pytest.raises(FdioError, match=f"maps \\(batch, {window}, 6\\) float32 .* but contract"):
+    load_exported(folder)
+  contract_path.write_text("{")
+  with pytest.raises(FdioError, match="contract.json: not an export contract"):
+    load_exported(folder)
+  contract_path.unlink()
+  with pytest.raises(FdioError, match="contract.json: missing"):
+    load_exported(folder)
+
+
+def test_bad_sources_exit_2_with_one_line(tiny_workdir, tmp_path, capsys):
+  empty = tmp_path / "empty"
+  empty.mkdir()
+  for argv, message in (
+    (["--workdir", str(tmp_path / "absent")], "absent: not a directory"),
+    (["--workdir", str(empty)], "no config.json; not a training workdir or a weights folder"),
+    (["--weights", str(tiny_workdir)], "is a training workdir; use --workdir"),
+  ):
+    assert fdio_main(["export", *argv, "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and message in err and "Traceback" not in err
+  assert not (tmp_path / "out").exists()
