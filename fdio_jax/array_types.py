@@ -78,6 +78,7 @@ __all__ = [
   "Vectors3",
   "Velocities",
   "SampleColumn",
+  "WindowPositions",
   "WindowVelocities",
   "Yaw",
   "typecheck_enabled",
@@ -146,6 +147,8 @@ SampleMask = Bool[AnyArray, "samples"]
 """(samples,) True on the real samples of a padded trajectory (leading, padding at the end)."""
 WindowVelocities = Float[AnyArray, "windows 2"]
 """(windows, 2) mean horizontal velocity of each window of one sequence, m/s."""
+WindowPositions = Float[AnyArray, "windows 2"]
+"""(windows, 2) horizontal position at each window's centre, m."""
 Position = Float[AnyArray, "2"]
 """(2,) one horizontal position, m."""
 Rotation2D = Float[AnyArray, "2 2"]

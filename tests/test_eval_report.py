@@ -91,7 +91,7 @@ def test_predictions_are_the_eval_mode_model_on_every_window(evaluated):
   model, seqs, _ = evaluated
   assert not model.dropout.deterministic  # the caller's model is left in train mode
   starts = [window_starts(len(s.t)) for s in seqs]
-  preds = predict_windows(eval_forward(model), seqs, starts, batch_size=64)
+  preds = predict_windows(eval_forward(model), [s.features for s in seqs], starts, batch_size=64)
   model.eval()
   for s, st, p in zip(seqs, starts, preds):
     x = np.stack([s.features[i : i + 200] for i in st])
@@ -133,7 +133,7 @@ def test_every_metric_is_nested_under_its_alignment(evaluated):
     )
     assert row["rigid"]["ate_ronin_m"] == pytest.approx(expected, rel=1e-3)
   starts = window_starts(1700)
-  pred = predict_windows(eval_forward(TinyModel()), seqs[1:], [starts], batch_size=64)[0]
+  pred = predict_windows(eval_forward(TinyModel()), [seqs[1].features], [starts], batch_size=64)[0]
   expected = np.sqrt(np.mean(np.square(pred - window_targets(seqs[1], starts))))
   assert metrics["sequences"][1]["vel_rmse_mps"] == pytest.approx(expected, rel=1e-5)
 

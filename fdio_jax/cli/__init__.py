@@ -14,7 +14,16 @@ import sys
 from fdio_jax.errors import FdioError
 
 # Subcommand modules, in the order `fdio --help` lists them.
-_SUBCOMMAND_MODULES = ("models", "simulate", "data", "train", "evaluate", "compare", "export")
+_SUBCOMMAND_MODULES = (
+  "models",
+  "simulate",
+  "data",
+  "train",
+  "evaluate",
+  "predict",
+  "compare",
+  "export",
+)
 
 
 def build_parser() -> argparse.ArgumentParser:

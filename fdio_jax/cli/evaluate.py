@@ -9,7 +9,6 @@ OUT/<split>/): results.json, results.md, trajectories.npz and the figures.
 from __future__ import annotations
 
 import argparse
-import pathlib
 
 from fdio_jax.choices import (
   DEFAULT_METHOD,
@@ -19,14 +18,13 @@ from fdio_jax.choices import (
   Placement,
   choices_of,
 )
+from fdio_jax.cli.model_source import add_model_source, load_model_source
 from fdio_jax.errors import FdioError
 
 
 def register(subparsers) -> None:
   parser = subparsers.add_parser("evaluate", help="evaluate a trained model on a split")
-  source = parser.add_mutually_exclusive_group(required=True)
-  source.add_argument("--workdir", help="training workdir (its best checkpoint)")
-  source.add_argument("--weights", help="a weights folder (`fdio export-weights`); needs --out")
+  add_model_source(parser)
   parser.add_argument(
     "--out",
     default=None,
@@ -67,19 +65,13 @@ def register(subparsers) -> None:
 def _evaluate(args: argparse.Namespace) -> int:
   # Heavy imports (JAX, the model zoo, orbax) only when the subcommand runs.
   from fdio_jax.eval.report import summary_line
-  from fdio_jax.inference import load_weights
-  from fdio_jax.train.checkpoint import restore_best
   from fdio_jax.train.workdir import evaluate_model_on_split
 
-  folder = pathlib.Path(args.workdir or args.weights)
-  flag = "--workdir" if args.workdir else "--weights"
-  if not folder.is_dir():
-    raise FdioError(f"{flag} {folder}: not a directory")
   if args.weights and args.out is None:
     raise FdioError("--weights needs --out (the report folder): a weights folder is not written to")
   if args.batch_size < 1:
     raise FdioError(f"--batch-size must be positive, got {args.batch_size}")
-  model, config = restore_best(folder) if args.workdir else load_weights(folder)
+  model, config, folder = load_model_source(args)
   results, outdir = evaluate_model_on_split(
     model,
     config,

@@ -137,6 +137,17 @@ def window_starts(num_samples: int, *, window: int = WINDOW, stride: int = STRID
   return np.arange(0, max(num_samples - window, 0), stride, dtype=np.int64)
 
 
+def window_centres(t: np.ndarray, starts: np.ndarray, *, window: int = WINDOW) -> np.ndarray:
+  """(W,) float64 s: the centre time of each window, that of its target interval's middle sample
+  t[s + window // 2] (the mean of the two middle ones for an odd window), where the "centre"
+  reconstruction places its velocity (`fdio_jax.eval.integrate_velocities`).
+
+  t: (N,) s of one sequence; starts: (W,) window starts (`window_starts`).
+  """
+  starts = np.asarray(starts, np.int64)
+  return 0.5 * (t[starts + window // 2] + t[starts + (window + 1) // 2])
+
+
 def window_index(starts: Sequence[np.ndarray]) -> np.ndarray:
   """(W, 2) int64 rows (sequence index, start) of every window, sequence after sequence, in order.
 

@@ -23,6 +23,7 @@ from fdio_jax.eval.integrate import (
   PLACEMENTS,
   integrate_velocities,
   integrate_velocities_batch,
+  window_centre_positions,
 )
 from fdio_jax.eval.metrics import (
   CONVENTIONS,
@@ -32,7 +33,7 @@ from fdio_jax.eval.metrics import (
   trajectory_metrics,
   trajectory_metrics_batch,
 )
-from fdio_jax.eval.report import compare_runs, load_report, write_report
+from fdio_jax.eval.report import compare_runs, file_stem, load_report, plot_trajectory, write_report
 
 __all__ = [
   "ALIGNMENTS",
@@ -47,15 +48,18 @@ __all__ = [
   "compare_runs",
   "evaluate_predictions",
   "evaluate_sequences",
+  "file_stem",
   "integrate_velocities",
   "integrate_velocities_batch",
   "load_report",
   "pde",
+  "plot_trajectory",
   "predict_windows",
   "rte",
   "score_velocities",
   "sequence_floors",
   "trajectory_metrics",
   "trajectory_metrics_batch",
+  "window_centre_positions",
   "write_report",
 ]

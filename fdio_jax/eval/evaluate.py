@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from fdio_jax.choices import DEFAULT_METHOD, DEFAULT_PLACEMENT, Method, Placement
-from fdio_jax.data import STRIDE, WINDOW, WindowGather, window_index, window_starts, window_targets
+from fdio_jax.data import STRIDE, WINDOW, window_index, window_starts, window_targets
 from fdio_jax.data.frames import rotate_z
 from fdio_jax.data.record import RATE_HZ
 from fdio_jax.eval.align import ALIGNMENTS
@@ -80,7 +80,7 @@ _BUCKETS = 4
 
 def predict_windows(
   forward: Forward,
-  sequences: Sequence,
+  features: Sequence[np.ndarray],
   starts: Sequence[np.ndarray],
   *,
   batch_size: int = 1024,
@@ -91,16 +91,19 @@ def predict_windows(
   forward: (batch_size, window, 6) float32 windows -> (batch_size, 2) m/s, e.g.
     `fdio_jax.models.base.eval_forward(model)`; always called at that one shape (the last batch
     is padded by repeating its last window), so a jitted forward compiles once.
-  sequences: `fdio_jax.data.PreparedSequence`s; starts: one (W_i,) array of window starts each.
+  features: one (N_i, 6) float32 array per sequence, [gyro rad/s, specific force m/s^2] in the
+    orientation source's z-up frame (`fdio_jax.data.PreparedSequence.features`); no ground truth
+    is needed. starts: one (W_i,) array of window starts each (`fdio_jax.data.window_starts`).
   """
   index = window_index(starts)
-  windows = WindowGather.of(sequences)
+  flat_features = np.concatenate(features).astype(np.float32)
+  offset = np.concatenate([[0], np.cumsum([len(f) for f in features])[:-1]]).astype(np.int64)
   preds = []
   for lo in range(0, len(index), batch_size):
     chunk = index[lo : lo + batch_size]
     real = len(chunk)
     chunk = np.concatenate([chunk, np.repeat(chunk[-1:], batch_size - real, axis=0)])
-    x = windows.window_features(chunk[:, 0], chunk[:, 1], window)
+    x = flat_features[(offset[chunk[:, 0]] + chunk[:, 1])[:, None] + np.arange(window)]
     preds.append(np.asarray(forward(jnp.asarray(x)))[:real])
   flat = np.concatenate(preds)
   return np.split(flat, np.cumsum([len(s) for s in starts])[:-1])
@@ -405,7 +408,9 @@ def evaluate_sequences(
         f"sequence {s.name!r} has {len(s.t)} samples: fewer than 2 windows of "
         f"{window} at stride {stride}"
       )
-  preds = predict_windows(forward, sequences, starts, batch_size=batch_size, window=window)
+  preds = predict_windows(
+    forward, [s.features for s in sequences], starts, batch_size=batch_size, window=window
+  )
   return evaluate_predictions(
     sequences,
     preds,

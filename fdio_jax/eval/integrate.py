@@ -52,6 +52,7 @@ from fdio_jax.array_types import (
   Position,
   Timestamps,
   Track,
+  WindowPositions,
   WindowVelocities,
   typed,
 )
@@ -162,6 +163,44 @@ def integrate_velocities(
   )
   tables = [_blocks(x, offset, stride, t.shape[0]) for x in terms]
   return _positions(tables, t, offset=offset, stride=stride, placement=placement)
+
+
+@typed
+def window_centre_positions(
+  vel: WindowVelocities,
+  t: Timestamps,
+  origin: Position,
+  *,
+  stride: int = STRIDE,
+  window: int = WINDOW,
+  method: Method = DEFAULT_METHOD,
+) -> WindowPositions:
+  """The "centre" reconstruction at its knots: the position at each window's centre.
+
+  The same trajectory `integrate_velocities` gives at the timestamps (placement "centre"), read
+  at the window centres instead: one row per window, which is what a causal consumer (the
+  streaming predictor, `fdio_jax.inference.Streamer`) can emit as each window completes, since
+  the position at centre k depends on windows 0..k only.
+
+  Args:
+    vel: (W, 2) window velocities, m/s; t: (N,) s; origin: (2,) m at t[0]; stride, window,
+      method: as `integrate_velocities` (W >= 2, every window within t).
+
+  Returns:
+    (W, 2) positions, m, in vel's frame, at the centre times `fdio_jax.data.window_centres`.
+  """
+  _check_options("centre", method)
+  (knot_p, *_), _ = _window_terms(
+    vel,
+    t,
+    origin,
+    stride=stride,
+    window=window,
+    num_windows=None,
+    placement="centre",
+    method=method,
+  )
+  return knot_p
 
 
 def _window_terms(

@@ -56,7 +56,8 @@ def _fmt(value, key: str, decimals: int) -> str:
   return f"{100 * value:.{decimals}f}" if key == "pde" else f"{value:.{decimals}f}"
 
 
-def _file_stem(name: str) -> str:
+def file_stem(name: str) -> str:
+  """A sequence name as a file-name stem: runs of other characters than [A-Za-z0-9._-] -> "_"."""
   return re.sub(r"[^A-Za-z0-9._-]+", "_", name).strip("_")
 
 
@@ -179,15 +180,21 @@ def save_figure(fig: Figure, path: pathlib.Path) -> None:
 
 
 def plot_trajectory(
-  path: pathlib.Path, name: str, gt: np.ndarray, estimates: Mapping[str, tuple[np.ndarray, str]]
+  path: pathlib.Path,
+  name: str,
+  gt: np.ndarray | None,
+  estimates: Mapping[str, tuple[np.ndarray, str]],
 ) -> None:
-  """Top view of the true path and each estimate ({label: (est (N, 2) m, legend suffix)})."""
+  """Top view of the true path (None: there is none) and each estimate ({label: (est (N, 2) m,
+  legend suffix)}); the start marker is the true start, else the first estimate's."""
   fig = Figure(figsize=(6.4, 6.0))
   ax = fig.add_subplot()
-  ax.plot(gt[:, 0], gt[:, 1], color="black", lw=1.6, label="ground truth")
+  if gt is not None:
+    ax.plot(gt[:, 0], gt[:, 1], color="black", lw=1.6, label="ground truth")
   for label, (est, suffix) in estimates.items():
     ax.plot(est[:, 0], est[:, 1], lw=1.2, label=f"{label} {suffix}".strip())
-  ax.plot(gt[0, 0], gt[0, 1], "o", color="black", ms=6, label="start")
+  start = gt[0] if gt is not None else next(iter(estimates.values()))[0][0]
+  ax.plot(start[0], start[1], "o", color="black", ms=6, label="start")
   ax.set(xlabel="x (m)", ylabel="y (m)", title=name)
   ax.set_aspect("equal", adjustable="datalim")
   ax.grid(alpha=0.3)
@@ -275,7 +282,7 @@ def write_report(results: Mapping, outdir: str | os.PathLike, *, title: str = "E
     tr = trajectories[row["name"]]
     arrays.update({f"{k}_{i}": tr[k] for k in _TRACKS if tr[k] is not None})
     plot_trajectory(
-      outdir / f"traj_{_file_stem(row['name'])}.png",
+      outdir / f"traj_{file_stem(row['name'])}.png",
       row["name"],
       tr["reference"],
       {
@@ -400,7 +407,7 @@ def compare_runs(
     if all(tr is not None and name in tr for _, tr in runs.values()):
       first_tr = next(iter(runs.values()))[1][name]
       plot_trajectory(
-        outdir / f"traj_{_file_stem(name)}.png",
+        outdir / f"traj_{file_stem(name)}.png",
         name,
         first_tr["reference"],
         {label: (tr[name]["est_start"], "(start)") for label, (_, tr) in runs.items()},

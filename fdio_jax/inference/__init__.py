@@ -1,7 +1,20 @@
-"""Using a trained model without its training workdir: weights-only exports (`weights`) and the
-serialised eval-mode forward (`export`)."""
+"""Using a trained model without its training workdir: weights-only exports (`weights`), the
+serialised eval-mode forward (`export`), tracks of whole recordings with or without ground truth
+(`predict`) and real-time inference (`streaming`)."""
 
 from fdio_jax.inference.export import export_forward, load_exported
+from fdio_jax.inference.predict import PredictedTrack, predict_record, predict_to_folder
+from fdio_jax.inference.streaming import Emitted, Streamer
 from fdio_jax.inference.weights import export_weights, load_weights
 
-__all__ = ["export_forward", "export_weights", "load_exported", "load_weights"]
+__all__ = [
+  "Emitted",
+  "PredictedTrack",
+  "Streamer",
+  "export_forward",
+  "export_weights",
+  "load_exported",
+  "load_weights",
+  "predict_record",
+  "predict_to_folder",
+]

@@ -235,7 +235,7 @@ def evaluate_model_on_split(
     full = np.concatenate(
       predict_windows(
         eval_forward(model),
-        sequences,
+        [s.features for s in sequences],
         [window_starts(len(s.t), window=window, stride=stride) for s in sequences],
         batch_size=batch_size,
         window=window,

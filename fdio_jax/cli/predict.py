@@ -1,0 +1,88 @@
+"""`fdio predict (--workdir W | --weights DIR) [--data ROOT --format F] [--split S | --sequence
+NAME] --out DIR`: a trained model's trajectory of every recording, ground truth or not.
+
+Writes, per sequence, OUT/<name>.csv (time_s, x_m, y_m, vx_mps, vy_mps: one row per window, at
+its centre, in the z-up heading-agnostic world frame of the orientation the model was trained
+with, (0, 0) at the first sample) and OUT/<name>.png, and OUT/summary.json; prints one line per
+sequence (duration, path length). Nothing is scored (`fdio evaluate` scores).
+"""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+
+from fdio_jax.choices import DEFAULT_METHOD, Method, choices_of
+from fdio_jax.cli.model_source import add_model_source, load_model_source
+from fdio_jax.errors import FdioError
+
+
+def register(subparsers) -> None:
+  parser = subparsers.add_parser(
+    "predict", help="write a trained model's trajectory of recordings (no scoring)"
+  )
+  add_model_source(parser)
+  parser.add_argument("--data", default=None, help="dataset root (default: the run's config)")
+  parser.add_argument(
+    "--format",
+    default=None,
+    dest="fmt",
+    help="csv (one's own recordings), ronin, ridi, oxiod, rnin, tlio, imunet or synthetic "
+    "(default: the run's config)",
+  )
+  which = parser.add_mutually_exclusive_group()
+  which.add_argument(
+    "--split",
+    default=None,
+    help="train/val/test (on the run's own dataset: the config's split of that role) or a list "
+    "file of sequence names (default: every sequence under the root)",
+  )
+  which.add_argument("--sequence", default=None, help="one sequence name")
+  parser.add_argument("--out", required=True, help="folder for the CSVs, figures and summary")
+  parser.add_argument(
+    "--method",
+    default=DEFAULT_METHOD,
+    choices=choices_of(Method),
+    help="integration between window centres",
+  )
+  parser.add_argument("--batch-size", type=int, default=1024, help="windows per forward pass")
+  parser.set_defaults(func=_predict)
+
+
+def _predict(args: argparse.Namespace) -> int:
+
+  from fdio_jax.data import load_sequences
+  from fdio_jax.data.readers import reader
+  from fdio_jax.inference import predict_to_folder
+  from fdio_jax.models.base import eval_forward
+  from fdio_jax.train.workdir import resolve_split
+
+  if args.batch_size < 1:
+    raise FdioError(f"--batch-size must be positive, got {args.batch_size}")
+  model, config, _ = load_model_source(args)
+  root = pathlib.Path(args.data or config.data.root)
+  fmt = args.fmt or config.data.format
+  if args.sequence is not None:
+    records = [reader(fmt).read(root, args.sequence, fmt=fmt)]
+  else:
+    own_dataset = args.data is None and args.fmt is None
+    split = resolve_split(config, args.split) if own_dataset and args.split else args.split
+    records = load_sequences(root, fmt, split)
+  tracks = predict_to_folder(
+    eval_forward(model),
+    records,
+    args.out,
+    orientation=config.data.orientation,
+    method=args.method,
+    batch_size=args.batch_size,
+    window=config.model.window,
+    stride=config.data.stride,
+  )
+  for track in tracks:
+    truth = ", ground truth in the figure" if track.reference is not None else ""
+    print(
+      f"{track.name}: {track.duration_s:.1f} s, path {track.path_length_m:.1f} m, "
+      f"ends at ({track.position[-1, 0]:.1f}, {track.position[-1, 1]:.1f}) m{truth}"
+    )
+  print(f"wrote {len(tracks)} tracks to {args.out} ({config.data.orientation} orientation frame)")
+  return 0

@@ -1,0 +1,208 @@
+"""Real-time inference: IMU samples in as they arrive, a velocity and a position out every stride.
+
+`Streamer` does online what `fdio predict` (`fdio_jax.inference.predict`) does to a whole
+recording, sample for sample the same arithmetic, so that the streamed track equals the offline
+one (tests/test_predict.py checks it):
+1. resampling onto the readers' 200 Hz grid t0 + i / 200 s (`fdio_jax.data.record.resample`:
+   vectors linearly, the orientation by slerp, between the two source samples around each grid
+   time, so a sample's value never waits for more than the next source sample);
+2. rotation of gyro and specific force into the orientation's z-up world frame (the features of
+   `fdio_jax.data.frames.world_features`);
+3. window k (samples k * stride .. k * stride + window - 1) runs through the batch-1 forward once
+   sample k * stride + window has arrived, the same windows `fdio_jax.data.window_starts` makes;
+4. the position at window k's centre (its middle sample) follows from the "centre"
+   reconstruction's knot recursion (`fdio_jax.eval.window_centre_positions`), which needs windows
+   0..k only: p_0 = v_0 c_0, then p_k = p_{k-1} + (v_{k-1} + v_k) / 2 (c_k - c_{k-1})
+   ("trapezoid"; "euler" takes v_{k-1} alone). RoNIN's placement is not offered: its step is
+   the mean over the whole sequence, which a stream does not know.
+
+Units and frames as everywhere: t s, gyro rad/s and acc m/s^2 (gravity included, Android's sign)
+in the device frame, orientation (w, x, y, z) device -> z-up world; outputs in m and m/s in that
+world frame, the position (0, 0) at the first sample.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+from scipy.spatial.transform import Slerp
+
+from fdio_jax.choices import DEFAULT_METHOD, Method
+from fdio_jax.data.record import (
+  MAX_GAP_S,
+  RATE_HZ,
+  STRIDE,
+  WINDOW,
+  check_finite,
+  check_quaternions,
+  check_times,
+  rotations,
+)
+from fdio_jax.data.windows import window_centres
+from fdio_jax.errors import ConfigError, DataError
+from fdio_jax.eval.evaluate import Forward
+from fdio_jax.models.base import eval_forward
+
+_SOURCE = "stream"
+# Grid times this close past the newest source sample are taken at it (the offline resampler's
+# rounding of its sample count: `record.resample`).
+_GRID_TOLERANCE = 1e-6
+
+
+@dataclasses.dataclass(frozen=True)
+class Emitted:
+  """What one `Streamer.push` completed: K windows (K may be 0).
+
+  Attributes:
+    t: (K,) float64 s, each window's centre time on the input clock.
+    position: (K, 2) float64 m at those times, world frame, (0, 0) at the first sample.
+    velocity: (K, 2) float64 m/s, each window's predicted mean velocity.
+  """
+
+  t: np.ndarray
+  position: np.ndarray
+  velocity: np.ndarray
+
+  def __len__(self) -> int:
+    return len(self.t)
+
+
+class Streamer:
+  """A stateful online predictor over one recording (module docstring); feed it with `push`.
+
+  Args:
+    forward: the model as a function of (1, window, 6) float32 windows -> (1, 2) m/s, called
+      once per window (`from_model` gives the jitted eval-mode forward, compiled once).
+    window, stride: samples, as the model was trained.
+    rate_hz: the grid the model expects (200 Hz).
+    method: "trapezoid" or "euler", as `fdio_jax.eval.integrate_velocities`.
+    max_gap_s: a larger step between source samples is refused, as the readers refuse it.
+  """
+
+  def __init__(
+    self,
+    forward: Forward,
+    *,
+    window: int = WINDOW,
+    stride: int = STRIDE,
+    rate_hz: float = RATE_HZ,
+    method: Method = DEFAULT_METHOD,
+    max_gap_s: float = MAX_GAP_S,
+  ):
+    if method not in ("trapezoid", "euler"):
+      raise ConfigError(f"method={method!r}: expected 'trapezoid' or 'euler'")
+    self._forward, self._method = forward, method
+    self._window, self._stride, self._rate, self._max_gap = window, stride, rate_hz, max_gap_s
+    self._last: tuple[np.ndarray, ...] | None = None  # newest source sample (t, gyro, acc, q)
+    self._t0: float | None = None
+    self._num_samples = 0  # grid samples made so far
+    self._first_row = 0  # grid index of self._features[0]
+    self._features = np.zeros((0, 6), np.float32)
+    self._rel_t = np.zeros((0,), np.float64)  # grid times - t0, s, aligned with _features
+    self._next_window = 0
+    self._previous: tuple[float, np.ndarray, np.ndarray] | None = None  # (c, v, p) of the last
+
+  @classmethod
+  def from_model(cls, model, config, *, method: Method = DEFAULT_METHOD) -> Streamer:
+    """A streamer for a trained model and its experiment config (`fdio_jax.train.config`), e.g.
+    from `fdio_jax.inference.load_weights`; its batch-1 forward is compiled here, not on the
+    first window."""
+    if config.data.orientation != "device":
+      raise ConfigError(
+        f"this model was trained with data.orientation={config.data.orientation!r}: a stream "
+        "has only the device's own orientation estimate"
+      )
+    forward = eval_forward(model)
+    window = config.model.window
+    forward(np.zeros((1, window, config.model.in_channels), np.float32))
+    return cls(forward, window=window, method=method)
+
+  def push(
+    self, t: np.ndarray, gyro: np.ndarray, acc: np.ndarray, orientation: np.ndarray
+  ) -> Emitted:
+    """Takes M new source samples (any rate) and returns the windows they complete.
+
+    Args:
+      t: (M,) s, strictly increasing, after every earlier sample.
+      gyro: (M, 3) rad/s, device frame. acc: (M, 3) m/s^2, device frame, gravity included.
+      orientation: (M, 4) unit quaternions (w, x, y, z), device -> z-up world.
+
+    Raises:
+      DataError: wrong shapes, non-finite values, times not increasing, quaternions far from
+        unit norm, or a gap over `max_gap_s`; the stream is left as it was before the call.
+    """
+    t = np.atleast_1d(np.asarray(t, np.float64))
+    arrays = {"gyro": (gyro, 3), "acc": (acc, 3), "orientation": (orientation, 4)}
+    values = []
+    for name, (value, width) in arrays.items():
+      value = np.atleast_2d(np.asarray(value, np.float64))
+      if np.shape(value) != (len(t), width):
+        raise DataError(_SOURCE, name, f"expected shape ({len(t)}, {width}), got {np.shape(value)}")
+      check_finite(_SOURCE, name, value)
+      values.append(value)
+    gyro, acc, orientation = values
+    orientation = check_quaternions(_SOURCE, "orientation", orientation)
+    if self._last is not None:
+      t, gyro, acc, orientation = (
+        np.concatenate([old[None], new])
+        for old, new in zip(self._last, (t, gyro, acc, orientation))
+      )
+    check_times(_SOURCE, "t", t)
+    if len(t) > 1 and np.diff(t).max() > self._max_gap:
+      i = int(np.argmax(np.diff(t)))
+      raise DataError(_SOURCE, "t", f"gap of {t[i + 1] - t[i]:.3f} s at t={t[i]!r}")
+    self._last = (t[-1], gyro[-1], acc[-1], orientation[-1])
+    if self._t0 is None:
+      self._t0 = float(t[0])
+    if len(t) < 2:
+      return self._emit([])
+    self._resample(t, gyro, acc, orientation)
+    return self._emit(self._complete_windows())
+
+  def _resample(self, t, gyro, acc, orientation) -> None:
+    """Appends the grid samples up to the newest source time (`record.resample`'s arithmetic)."""
+    last = int(np.floor((t[-1] - self._t0) * self._rate + _GRID_TOLERANCE))
+    index = np.arange(self._num_samples, last + 1)
+    if not len(index):
+      return
+    grid_t = np.minimum(self._t0 + index / self._rate, t[-1])
+    gyro_g = np.stack([np.interp(grid_t, t, gyro[:, j]) for j in range(3)], axis=1)
+    acc_g = np.stack([np.interp(grid_t, t, acc[:, j]) for j in range(3)], axis=1)
+    attitude = Slerp(t, rotations(orientation))(grid_t)
+    features = np.concatenate([attitude.apply(gyro_g), attitude.apply(acc_g)], axis=1)
+    self._features = np.concatenate([self._features, features.astype(np.float32)])
+    self._rel_t = np.concatenate([self._rel_t, grid_t - self._t0])
+    self._num_samples = last + 1
+
+  def _complete_windows(self) -> list[tuple[float, np.ndarray, np.ndarray]]:
+    """Runs every window whose closing sample has arrived; returns their (c, p, v)."""
+    done = []
+    w, s = self._window, self._stride
+    while self._num_samples >= self._next_window * s + w + 1:
+      lo = self._next_window * s - self._first_row
+      x = self._features[lo : lo + w][None]
+      v = np.asarray(self._forward(x), np.float64).reshape(2)
+      c = float(window_centres(self._rel_t, [lo], window=w)[0])
+      if self._previous is None:
+        p = v * c
+      else:
+        c_prev, v_prev, p_prev = self._previous
+        step = 0.5 * (v_prev + v) if self._method == "trapezoid" else v_prev
+        p = p_prev + step * (c - c_prev)
+      self._previous = (c, v, p)
+      done.append((c, p, v))
+      self._next_window += 1
+    # Rows before the next window's start are never read again.
+    drop = self._next_window * s - self._first_row
+    if drop > 0:
+      self._features, self._rel_t = self._features[drop:], self._rel_t[drop:]
+      self._first_row += drop
+    return done
+
+  def _emit(self, done) -> Emitted:
+    return Emitted(
+      t=np.array([self._t0 + c for c, _, _ in done], np.float64),
+      position=np.array([p for _, p, _ in done], np.float64).reshape(-1, 2),
+      velocity=np.array([v for _, _, v in done], np.float64).reshape(-1, 2),
+    )
