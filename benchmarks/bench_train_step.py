@@ -13,6 +13,11 @@ timing the twin is given the JAX model's weights (FDIO: JAX -> torch, BatchNorm 
 randomised first; RoNIN: torch -> JAX) and both eval-mode forwards are checked equal on the
 batch-1024 input.
 
+JAX also gets the latency a real-time user sees per window: one `fdio_jax.inference.Streamer`
+step, a push of one stride (10 samples, 50 ms) of 200 Hz IMU samples that completes one window
+(resampling, rotation into the world frame, the batch-1 forward, the position update); "-" for
+PyTorch, which has no streamer, and for a --baseline-tree that predates it.
+
 Also reported: achieved GFLOP/s, forward MFLOPs per window (`fdio models`, i.e.
 `fdio_jax.models.summary.mflops_per_window`) x windows/s, a training step counted as 3 forwards,
 as a fraction of a large jitted float32 matmul's rate measured in the same run; JAX compile times
@@ -125,6 +130,7 @@ class _JaxModel:
     )
     self.infer_out = out[0]
     self.first["latency_s"] = _timed(lambda: jax.block_until_ready(self.forward(self.x_one)))
+    self.stream = _StreamDriver.of(self.forward, s)
     # Exactly what `fdio train` does with a model, on one device.
     model.train()
     optim = OptimConfig()
@@ -157,9 +163,57 @@ class _JaxModel:
       _timed(lambda: jax.block_until_ready(self.forward(self.x_one)))
       for _ in range(s.latency_calls)
     ]
+    stream = None
+    if self.stream is not None:
+      stream = statistics.median(self.stream.step() for _ in range(s.latency_calls))
     return dict(
-      train_s=train, infer_s=_timed(infer) / s.infer_calls, latency_s=statistics.median(latency)
+      train_s=train,
+      infer_s=_timed(infer) / s.infer_calls,
+      latency_s=statistics.median(latency),
+      stream_s=stream,
     )
+
+
+class _StreamDriver:
+  """A `Streamer` fed a phone lying still (identity orientation, gravity up, noise on every axis)
+  at 200 Hz, primed so that each `step` (one push of a stride of samples) completes one window."""
+
+  def __init__(self, streamer, stride: int, s: Settings):
+    import numpy as np
+
+    self.streamer, self.stride, self.rng, self.next = streamer, stride, np.random.default_rng(2), 0
+    self._push(s.window + 1)  # window 0 completes with sample `window`
+
+  @classmethod
+  def of(cls, forward, s: Settings):
+    from fdio_jax.data import STRIDE
+
+    try:
+      from fdio_jax.inference import Streamer
+    except ImportError:  # a --baseline-tree from before the streamer
+      return None
+    return cls(Streamer(forward, window=s.window, stride=STRIDE), STRIDE, s)
+
+  def _samples(self, n: int) -> tuple:
+    import numpy as np
+
+    t = (self.next + np.arange(n)) / 200.0
+    self.next += n
+    gyro = 0.01 * self.rng.normal(size=(n, 3))
+    acc = 0.1 * self.rng.normal(size=(n, 3)) + [0.0, 0.0, 9.81]
+    return t, gyro, acc, np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
+
+  def _push(self, n: int):
+    return self.streamer.push(*self._samples(n))
+
+  def step(self) -> float:
+    """Seconds of one push that completes one window (the samples are made before the clock)."""
+    samples = self._samples(self.stride)
+    out = []
+    seconds = _timed(lambda: out.append(self.streamer.push(*samples)))
+    if len(out[0]) != 1:
+      raise RuntimeError(f"a push of one stride completed {len(out[0])} windows, not 1")
+    return seconds
 
 
 class _TorchModel:
@@ -394,6 +448,8 @@ def _summarise(ready: dict, rounds: list[dict], side: str, s: Settings) -> dict:
     first = ready["compile" if side == "jax" else "torch_first"][name]
     # A first call is trace + compile + one run; less a steady run, it is the compile time.
     row["compile_s"] = {k.replace("_s", ""): first[k] - med[k] for k in first}
+    streams = [r[side][name].get("stream_s") for r in rounds]
+    row["stream_ms"] = None if None in streams else 1e3 * statistics.median(streams)
     out[name] = row
   return out
 
@@ -444,10 +500,11 @@ def _markdown(result: dict) -> str:
     ("train_wps", f"train step, batch {s['train_batch']} (windows/s)", 3.0),
     ("infer_wps", f"inference, batch {s['infer_batch']} (windows/s)", 1.0),
     ("latency_ms", "latency, batch 1 (ms)", None),
+    ("stream_ms", "streaming, one window (ms, Streamer)", None),
   )
   for name, m in result["models"].items():
     for key, label, flop_factor in measures:
-      j, t = m["jax"][key], m["torch"][key]
+      j, t = m["jax"][key], m["torch"].get(key)
       # Speed ratios (>1: the first is faster): rates divide one way, latencies the other.
       speed = (lambda a, b: a / b) if key != "latency_ms" else (lambda a, b: b / a)
 
@@ -458,10 +515,12 @@ def _markdown(result: dict) -> str:
           g = flop_factor * m["mflops"] * v / 1e3
         return f"{_fmt(g)} ({g / peak:.2f})"
 
-      cells = [name, label, _fmt(j), _fmt(t), f"{speed(j, t):.2f}x", gflops(j), gflops(t)]
+      ratio = lambda a, b, speed=speed: "-" if a is None or b is None else f"{speed(a, b):.2f}x"
+      gf = lambda v, gflops=gflops: "-" if v is None else gflops(v)
+      cells = [name, label, _fmt(j), _fmt(t), ratio(j, t), gf(j), gf(t)]
       if has_base:
         b = m["baseline"][key]
-        cells += [_fmt(b), f"{speed(j, b):.2f}x"]
+        cells += [_fmt(b), ratio(j, b)]
       lines.append("| " + " | ".join(cells) + " |")
   lines += [
     "",

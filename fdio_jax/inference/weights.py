@@ -196,10 +196,16 @@ def model_card(config: ExperimentConfig, manifest: dict, run: dict, reports: dic
     "```",
     "fdio evaluate --weights THIS_FOLDER --data ROOT --format FORMAT --split SPLIT "
     "--out REPORT_DIR",
+    "fdio predict --weights THIS_FOLDER --data ROOT --format csv --out TRACKS_DIR",
+    "fdio export --weights THIS_FOLDER --out EXPORT_DIR",
     "```",
     "",
-    "In Python: `model, config = fdio_jax.inference.load_weights(folder)`; `model(x)` maps "
-    f"(b, {config.model.window}, 6) windows to (b, 2) velocities in m/s.",
+    "`fdio predict` writes a track (CSV and figure) of every recording, ground truth or not "
+    "(`--format csv`: one's own phone recordings, docs/recording_format.md); `fdio export` "
+    "writes the forward as a `jax.export` file that runs with JAX alone. In Python: "
+    "`model, config = fdio_jax.inference.load_weights(folder)`; `model(x)` maps "
+    f"(b, {config.model.window}, 6) windows to (b, 2) velocities in m/s; "
+    "`fdio_jax.inference.Streamer.from_model(model, config)` runs it on samples as they arrive.",
   ]
   return "\n".join(lines) + "\n"
 
