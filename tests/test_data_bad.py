@@ -8,11 +8,12 @@ import pytest
 
 from fdio_jax.cli import main
 from fdio_jax.data import load_sequences
+from fdio_jax.data.check import summarise
 from fdio_jax.errors import DataError
 
 
-def _ronin(root, n=400, **overrides):
-  folder = root / "a000_1"
+def _ronin(root, n=400, name="a000_1", **overrides):
+  folder = root / name
   folder.mkdir(parents=True)
   arrays = {
     "synced/time": np.arange(n) / 200.0,
@@ -132,3 +133,252 @@ def test_unknown_format_and_cli_prints_without_traceback(tmp_path, capsys):
   assert "data.hdf5" in err and "Traceback" not in err
   assert main(["data", "check", str(tmp_path), "--format", "kitti"]) == 2
   assert "unknown format" in capsys.readouterr().err
+
+
+def _oxiod(root, n=300, edit_imu=None, edit_vi=None):
+  """An OxIOD sequence handheld/data1/1 of n rows: a phone at rest (gravity -1 G on z, CoreMotion's
+  sign) while its Vicon marker moves slowly; edit_imu / edit_vi change the (n, 16) / (n, 9)
+  arrays before they are written. Returns (imu path, vi path)."""
+  syn = root / "handheld" / "data1" / "syn"
+  syn.mkdir(parents=True)
+  imu = np.zeros((n, 16))
+  imu[:, 9] = -1.0
+  vi = np.zeros((n, 9))
+  vi[:, 1] = np.arange(n)
+  vi[:, 2:5] = [1.0, -2.0, 1.2] + np.arange(n)[:, None] * [0.005, 0.002, 0.0]
+  vi[:, 8] = 1.0
+  for array, edit in ((imu, edit_imu), (vi, edit_vi)):
+    if edit is not None:
+      edit(array)
+  paths = syn / "imu1.csv", syn / "vi1.csv"
+  for path, array in zip(paths, (imu, vi)):
+    path.write_text("\n".join(",".join(repr(float(v)) for v in row) for row in array) + "\n")
+  return paths
+
+
+def _set_rows(rows, cols, value):
+  def edit(array):
+    array[rows, cols] = value
+
+  return edit
+
+
+def test_good_oxiod_reads(tmp_path):
+  _oxiod(tmp_path)
+  (rec,) = load_sequences(tmp_path, "oxiod")
+  assert rec.meta["gt_dropouts_interpolated"] == 0
+
+
+def test_non_utf8_byte_in_csv(tmp_path):
+  imu, _ = _oxiod(tmp_path)
+  lines = imu.read_bytes().split(b"\n")
+  lines[4] = lines[4][:3] + b"\xff" + lines[4][3:]
+  imu.write_bytes(b"\n".join(lines))
+  _raises(tmp_path, "oxiod", "imu1.csv", "line 5", "not UTF-8", "0xff")
+
+
+def test_binary_garbage_csv(tmp_path):
+  _, vi = _oxiod(tmp_path)
+  vi.write_bytes(np.random.default_rng(0).integers(0, 256, 4000, dtype=np.uint8).tobytes())
+  _raises(tmp_path, "oxiod", "vi1.csv")
+
+
+def test_control_characters_in_csv_name_the_right_line(tmp_path):
+  imu, _ = _oxiod(tmp_path)
+  lines = imu.read_text().split("\n")
+  lines[2] = lines[2].replace(",", ",\x0c", 1)  # whitespace to a float; str.splitlines splits here
+  lines[4] = lines[4].replace("0.0", "abc", 1)
+  imu.write_text("\n".join(lines))
+  _raises(tmp_path, "oxiod", "imu1.csv: line 5: unparsable")
+
+
+@pytest.mark.parametrize("fmt", ["ronin", "oxiod", "csv"])
+def test_one_row_sequence(tmp_path, fmt):
+  if fmt == "ronin":
+    _ronin(tmp_path, n=1)
+  elif fmt == "oxiod":
+    _oxiod(tmp_path, n=1)
+  else:
+    names = "time_s,gyro_x,gyro_y,gyro_z,acc_x,acc_y,acc_z,ori_w,ori_x,ori_y,ori_z"
+    (tmp_path / "rec.csv").write_text(f"{names}\n0,0,0,0,0,0,9.81,1,0,0,0\n")
+  _raises(tmp_path, fmt, "1 row(s): shorter than one window")
+
+
+def test_dead_accelerometer(tmp_path):
+  _oxiod(tmp_path, edit_imu=_set_rows(slice(None), slice(7, 13), 0.0))
+  _raises(tmp_path, "oxiod", "imu1.csv: acc: all zero (dead sensor)")
+
+
+def test_imu_file_of_zeros(tmp_path):
+  _oxiod(tmp_path, edit_imu=_set_rows(slice(None), slice(None), 0.0))
+  _raises(tmp_path, "oxiod", "imu1.csv: acc: all zero (dead sensor)")
+
+
+def test_accelerometer_block_of_zeros(tmp_path):
+  _oxiod(tmp_path, edit_imu=_set_rows(slice(100, 120), slice(7, 13), 0.0))
+  _raises(tmp_path, "oxiod", "imu1.csv: acc:", "exactly (0, 0, 0)", "t = 1.000 s")
+
+
+def test_unreadable_file(tmp_path, monkeypatch):
+  imu, _ = _oxiod(tmp_path)
+  real_open = open
+
+  def refusing_open(path, *args, **kwargs):  # the tests may run as root, whom chmod cannot stop
+    if str(path) == str(imu):
+      raise PermissionError(13, "Permission denied", str(path))
+    return real_open(path, *args, **kwargs)
+
+  monkeypatch.setattr("builtins.open", refusing_open)
+  _raises(tmp_path, "oxiod", "imu1.csv: file: cannot be read (Permission denied)")
+
+
+def _rewrite(folder, key, make):
+  with h5py.File(folder / "data.hdf5", "a") as f:
+    del f[key]
+    make(f, key)
+
+
+def test_hdf5_group_instead_of_dataset(tmp_path):
+  _rewrite(_ronin(tmp_path), "synced/acce", lambda f, k: f.create_group(k))
+  _raises(tmp_path, "ronin", "data.hdf5: synced/acce: an HDF5 group, not a dataset")
+
+
+def test_hdf5_string_dataset(tmp_path):
+  _rewrite(_ronin(tmp_path), "synced/time", lambda f, k: f.create_dataset(k, data=[b"0.0"] * 400))
+  _raises(tmp_path, "ronin", "data.hdf5: synced/time: not numeric")
+
+
+def _info(folder, **changes):
+  path = folder / "info.json"
+  path.write_text(json.dumps({**json.loads(path.read_text()), **changes}))
+
+
+def test_start_calibration_of_zero_norm(tmp_path):
+  _info(_ronin(tmp_path), start_calibration=[0, 0, 0, 0])
+  _raises(tmp_path, "ronin", "info.json: start_calibration:", "unit norm")
+
+
+@pytest.mark.parametrize("value", [[3, 4], 2.5, "3"])
+def test_start_frame_not_a_whole_number(tmp_path, value):
+  _info(_ronin(tmp_path), start_frame=value)
+  _raises(tmp_path, "ronin", "info.json: start_frame:")
+
+
+def test_info_json_not_an_object(tmp_path):
+  (_ronin(tmp_path) / "info.json").write_text("[1, 2]")
+  _raises(tmp_path, "ronin", "info.json: json: expected an object")
+
+
+def test_calibration_of_another_shape(tmp_path):
+  _info(_ronin(tmp_path), imu_acce_bias=[[0], [0], [0]])
+  (rec,) = load_sequences(tmp_path, "ronin")  # 3 values in any nesting are the 3 biases
+  _info(tmp_path / "a000_1", imu_acce_bias=[0, 0])
+  _raises(tmp_path, "ronin", "info.json: imu_acce_bias: expected 3 values, got 2")
+
+
+def test_check_reports_every_bad_sequence_and_carries_on(tmp_path, capsys):
+  _ronin(tmp_path, name="good")
+  _ronin(tmp_path, n=1, name="one_row")
+  _rewrite(_ronin(tmp_path, name="group"), "synced/acce", lambda f, k: f.create_group(k))
+  _info(_ronin(tmp_path, name="calibration"), start_calibration=[0, 0, 0, 0])
+  (_ronin(tmp_path, name="latin1") / "info.json").write_bytes(b'{"device": "t\xe9l\xe9phone"}')
+  assert main(["data", "check", str(tmp_path), "--format", "ronin"]) == 1
+  out, err = capsys.readouterr()
+  assert "1 sequences read, 4 bad" in out and "\ngood " in out, out
+  for name in ("one_row", "group", "calibration", "latin1"):
+    assert f"BAD {tmp_path / name}" in out and f"bad: {tmp_path / name}" in err
+  assert "Traceback" not in out + err
+
+
+def test_check_strict_counts_warnings_as_bad(tmp_path, capsys):
+  t = np.arange(400) / 200.0
+  t[200:] += 0.05  # a gap, interpolated with a warning
+  _ronin(tmp_path, **{"synced/time": t})
+  assert main(["data", "check", str(tmp_path), "--format", "ronin"]) == 0
+  assert "1 gaps interpolated" in capsys.readouterr().out
+  assert main(["data", "check", str(tmp_path), "--format", "ronin", "--strict"]) == 1
+  assert "warning (--strict): a000_1: " in capsys.readouterr().err
+
+
+def test_check_help_states_the_exit_codes(capsys):
+  with pytest.raises(SystemExit):
+    main(["data", "check", "--help"])
+  help_text = " ".join(capsys.readouterr().out.split())
+  assert "0 every sequence is good" in help_text and "--strict" in help_text
+  assert "1 some sequence is bad" in help_text and "2 a usage error" in help_text
+
+
+# Physical plausibility limits (fdio_jax/data/record.py, docs/data_limits.md).
+
+
+@pytest.mark.parametrize("value", [1e300, 1e30, 100.0])
+def test_accelerometer_beyond_any_phone(tmp_path, value):
+  _oxiod(tmp_path, edit_imu=_set_rows(slice(100, 110), 10, value))  # user_acc x, in G
+  # t = 0.995 s: the 200 Hz sample between the source rows at 0.99 and 1.00 s.
+  _raises(tmp_path, "oxiod", "imu1.csv: acc: ", "no phone sensor's range", "t = 0.995 s")
+
+
+def test_gyro_beyond_any_phone(tmp_path):
+  _ronin(tmp_path, **{"synced/gyro_uncalib": np.tile([0.0, 0.0, 70.0], (400, 1))})
+  _raises(tmp_path, "ronin", "data.hdf5: gyro: 400 samples beyond |gyro| = 60.5 rad/s")
+
+
+def test_acc_just_inside_the_limit_reads(tmp_path):
+  _ronin(tmp_path, **{"synced/acce": np.tile([150.0, 150.0, 150.0], (400, 1))})
+  load_sequences(tmp_path, "ronin")  # 260 m/s^2: three axes just inside +-16 g
+
+
+@pytest.mark.parametrize("value", [1e30, 1e6])
+def test_vicon_position_huge(tmp_path, value):
+  _oxiod(tmp_path, edit_vi=_set_rows(slice(100, 110), 2, value))
+  _raises(tmp_path, "oxiod", "vi1.csv: gt_position: ")
+
+
+def test_vicon_position_offset_by_a_constant(tmp_path):
+  _oxiod(tmp_path, edit_vi=_set_rows(slice(None), 2, 1e30))
+  _raises(tmp_path, "oxiod", "vi1.csv: gt_position: ", "further than 100000 m")
+
+
+def test_position_jump_faster_than_a_person(tmp_path):
+  pos = np.ones((400, 3))
+  pos[250:, 0] = 21.0  # 20 m in one sample
+  _ronin(tmp_path, **{"pose/tango_pos": pos})
+  _raises(tmp_path, "ronin", "data.hdf5: gt_position: moves faster than 15.0 m/s")
+
+
+def test_attitude_angles_beyond_pi(tmp_path):
+  _oxiod(tmp_path, edit_imu=_set_rows(slice(50, 53), 3, 1e30))  # yaw
+  _raises(tmp_path, "oxiod", "imu1.csv: attitude: 3 rows with an angle beyond +-pi", "line 51")
+
+
+@pytest.mark.parametrize("rows", [1, 30])
+def test_short_vicon_dropout_interpolated_and_counted(tmp_path, rows):
+  _oxiod(tmp_path, edit_vi=_set_rows(slice(100, 100 + rows), slice(2, 5), 0.0))
+  (rec,) = load_sequences(tmp_path, "oxiod")
+  assert rec.meta["gt_dropouts_interpolated"] == 1
+  # The track is the straight line it was: the dropout interpolated over, no spike.
+  speed = np.linalg.norm(np.diff(rec.gt_position, axis=0), axis=1) * 200.0
+  np.testing.assert_allclose(speed, np.hypot(0.5, 0.2), rtol=1e-6)
+  (summary,) = summarise(tmp_path, "oxiod").sequences
+  assert "1 ground-truth dropouts to (0, 0, 0) interpolated" in summary["warnings"]
+
+
+def test_dropout_at_the_start_holds_the_first_position(tmp_path):
+  _oxiod(tmp_path, edit_vi=_set_rows(slice(0, 5), slice(2, 5), 0.0))
+  (rec,) = load_sequences(tmp_path, "oxiod")
+  assert rec.meta["gt_dropouts_interpolated"] == 1
+  np.testing.assert_allclose(rec.gt_position[:10], np.tile([1.025, -1.99, 1.2], (10, 1)))
+
+
+def test_long_vicon_dropout_refused(tmp_path):
+  _oxiod(tmp_path, edit_vi=_set_rows(slice(100, 160), slice(2, 5), 0.0))
+  _raises(tmp_path, "oxiod", "vi1.csv: vicon_translation: dropout to (0, 0, 0)", "0.610 s")
+
+
+def test_track_starting_at_the_origin_is_no_dropout(tmp_path):
+  pos = np.zeros((400, 3))
+  pos[50:, 0] = np.arange(350) * 0.005  # stands at the origin for 0.25 s, then walks at 1 m/s
+  _ronin(tmp_path, **{"pose/tango_pos": pos})
+  (rec,) = load_sequences(tmp_path, "ronin")
+  assert rec.meta["gt_dropouts_interpolated"] == 0
+  np.testing.assert_array_equal(rec.gt_position, pos)

@@ -1,10 +1,23 @@
-"""`fdio data check ROOT --format F [--split FILE] [--json]`: validate and summarise a dataset."""
+"""`fdio data check ROOT --format F [--split FILE] [--json] [--strict]`: validate and summarise a
+dataset.
+
+Every sequence is read and prepared; a bad one (any `DataError`: a file that cannot be read or
+parsed, a value beyond the physical limits of docs/data_limits.md) is reported with its file,
+field and problem, and the check goes on with the others. Exit status: 0 every sequence is good
+(warnings allowed, unless --strict); 1 some sequence is bad, or with --strict has a warning; 2 a
+usage error (a bad flag, an unknown format, a missing root or split list, no sequences found).
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
 import sys
+
+_EXIT_CODES = (
+  "exit status: 0 every sequence is good; 1 some sequence is bad (with --strict: or has a "
+  "warning); 2 a usage error (bad flag, unknown format, missing root or split list, no sequences)"
+)
 
 
 def register(subparsers) -> None:
@@ -13,8 +26,12 @@ def register(subparsers) -> None:
   check = sub.add_parser(
     "check",
     help="read every sequence, print a summary and the floor (the "
-    "true velocities' ATE per orientation source and alignment), exit 1 if "
-    "any is bad",
+    "true velocities' ATE per orientation source and alignment); a bad sequence is reported "
+    "and the check goes on; exit 1 if any is bad",
+    description="Read every sequence of a dataset, report each bad one (file, field, problem) "
+    "and go on, and summarise the good ones with the floor (the true velocities' ATE per "
+    "orientation source and alignment). Limits: docs/data_limits.md.",
+    epilog=_EXIT_CODES,
   )
   check.add_argument("root", help="dataset root folder")
   check.add_argument(
@@ -30,6 +47,12 @@ def register(subparsers) -> None:
     help="a split name (train/val/test) or a list file; default: every sequence",
   )
   check.add_argument("--json", action="store_true", help="print JSON instead of a table")
+  check.add_argument(
+    "--strict",
+    action="store_true",
+    help="count a sequence with warnings (gaps or dropouts interpolated, an implausible mean "
+    "specific force or speed, no ground truth) as bad: exit 1",
+  )
   check.set_defaults(func=_check)
 
 
@@ -49,4 +72,11 @@ def _check(args: argparse.Namespace) -> int:
     print(format_table(report))
   for e in report.errors:
     print(f"fdio data check: bad: {e}", file=sys.stderr)
-  return 1 if report.errors else 0
+  warned = [s for s in report.sequences if s["warnings"]]
+  if args.strict:
+    for s in warned:
+      print(
+        f"fdio data check: warning (--strict): {s['name']}: {'; '.join(s['warnings'])}",
+        file=sys.stderr,
+      )
+  return 1 if report.errors or (args.strict and warned) else 0

@@ -1,4 +1,9 @@
-"""`fdio data check`: read every sequence of a dataset, summarise it, collect every failure."""
+"""`fdio data check`: read every sequence of a dataset, summarise it, collect every failure.
+
+A sequence's failure is a `DataError` from its reader, from `SequenceRecord`'s physical limits
+(docs/data_limits.md) or from `windows.prepare`; the readers turn every problem of a file into one,
+so one bad file never stops the check of the others.
+"""
 
 from __future__ import annotations
 
@@ -109,6 +114,10 @@ def _summary(name: str, record: SequenceRecord, seq: PreparedSequence | None) ->
     yaw0 = float(np.degrees(seq.start_yaw))
   if record.meta.get("gaps_interpolated"):
     warnings.append(f"{record.meta['gaps_interpolated']} gaps interpolated")
+  if record.meta.get("gt_dropouts_interpolated"):
+    warnings.append(
+      f"{record.meta['gt_dropouts_interpolated']} ground-truth dropouts to (0, 0, 0) interpolated"
+    )
   return {
     "name": name,
     "duration_s": float(t[-1] - t[0]),

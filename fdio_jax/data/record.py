@@ -34,6 +34,37 @@ QUAT_NORM_TOL = 0.05
 # every split list names; the peers' sequences have no gaps that large.
 MAX_GAP_S = 0.5
 
+# Physical plausibility limits (docs/data_limits.md): what no phone IMU or motion-capture system
+# produces is refused with a `DataError`, never trained on. `SequenceRecord.__post_init__` applies
+# them to the 200 Hz arrays and `resample` handles ground-truth dropouts on the source rows, so
+# every reader has them. Measured on the 12 real OxIOD sequences: |acc| <= 26.4 m/s^2, |gyro| <=
+# 4.1 rad/s, the 1 s mean speed of the Vicon track <= 1.6 m/s, |position| <= 3.3 m.
+#
+# |acc| in m/s^2: the largest specific force a +-16 g accelerometer (the widest full scale of the
+# phone IMUs behind Android's TYPE_ACCELEROMETER and CoreMotion's accelerometer stream, e.g. Bosch
+# BMI160, ST LSM6DS3 / LSM6DSL, InvenSense ICM-206xx: +-2 to +-16 g) can report, with all three
+# axes saturated: 16 g * sqrt(3) = 272 m/s^2. It also keeps the float32 features finite.
+MAX_ACC = 16.0 * GRAVITY * np.sqrt(3.0)
+# |gyro| in rad/s: likewise for the +-2000 deg/s full scale of those IMUs' gyroscopes, all three
+# axes saturated: 34.9 rad/s * sqrt(3) = 60.5 rad/s.
+MAX_GYRO = np.radians(2000.0) * np.sqrt(3.0)
+# Ground-truth speed in m/s, averaged over `WINDOW` samples (1 s: the interval of every training
+# target, which it thus bounds): faster than any person moves (a sprinter's peak is 12.4 m/s) with
+# room for the ~1.2 m single-sample Vicon glitches of real OxIOD sequences. Not between consecutive
+# samples: those glitches move 1.24 m in one 10 ms OxIOD step (124 m/s, handheld/data1/2), in
+# sequences that are fine to train on.
+MAX_SPEED = 15.0
+# |gt_position| in m: no walk recorded in one frame goes 100 km from its origin; this also refuses
+# a track offset by a huge constant, which the speed limit cannot see.
+MAX_POSITION = 1e5
+# Ground-truth dropouts: a run of source rows at exactly (0, 0, 0) m entered or left by a step of
+# more than DROPOUT_STEP m is lost tracking (OxIOD's Vicon reports it so), not a position: up to
+# MAX_GAP_S long it is interpolated over (held at the nearest sample at either end) and counted in
+# meta["gt_dropouts_interpolated"]; longer refuses the sequence, as a time gap does. A track that
+# starts at, or passes through, the origin continuously (Tango, VIO and the simulator start there)
+# moves by millimetres per step and is left as it is.
+DROPOUT_STEP = 0.1
+
 
 def _source(meta: Mapping[str, Any], name: str) -> str:
   return str(meta.get("path", name))
@@ -109,12 +140,15 @@ class SequenceRecord:
       none.
     gt_orientation: (N, 4) float64 (w, x, y, z) ground-truth body -> world, or None.
     meta: free-form facts (``path``: the file read; ``format``; ``source_rate_hz``;
-      ``gaps_interpolated``; ``gt_frame``: ``"orientation"`` when gt_position is already in the
-      orientation's world frame, ``"vicon"`` when it must be aligned, see `frames`).
+      ``gaps_interpolated``; ``gt_dropouts_interpolated``; ``gt_frame``: ``"orientation"`` when
+      gt_position is already in the orientation's world frame, ``"vicon"`` when it must be
+      aligned, see `frames`).
 
   Raises:
-    DataError: on wrong shapes, non-finite values, non-increasing t, non-unit quaternions or fewer
-      than `MIN_SAMPLES` samples; the message names ``meta["path"]`` (else the name).
+    DataError: on wrong shapes, non-finite values, non-increasing t, non-unit quaternions, fewer
+      than `MIN_SAMPLES` samples, or values beyond the physical limits (`MAX_ACC`, `MAX_GYRO`,
+      accelerometer rows of exactly zero, `MAX_POSITION`, `MAX_SPEED`); the message names
+      ``meta["path"]`` (else the name; ``meta["gt_path"]`` for the ground truth where given).
   """
 
   name: str
@@ -160,12 +194,92 @@ class SequenceRecord:
       if width == 4:
         value = check_quaternions(src, field, value)
       fields[field] = value
+    _check_limits(src, str(self.meta.get("gt_path", src)), fields)
     for field, value in fields.items():
       object.__setattr__(self, field, value)
 
   @property
   def num_samples(self) -> int:
     return len(self.t)
+
+
+def _first(mask: np.ndarray) -> int:
+  return int(np.nonzero(mask)[0][0])
+
+
+def _check_limits(src: str, gt_src: str, fields: dict[str, np.ndarray]) -> None:
+  """Refuse 200 Hz arrays (t (N,) s, gyro, acc, gt_position (N, 3)) beyond the physical limits;
+  errors name src, those of the ground truth gt_src."""
+  t = fields["t"]
+  for field, limit, unit in (("acc", MAX_ACC, "m/s^2"), ("gyro", MAX_GYRO, "rad/s")):
+    with np.errstate(over="ignore"):  # a norm overflowing to inf is beyond the limit all the same
+      norm = np.linalg.norm(fields[field], axis=1)
+    if (norm > limit).any():
+      i = _first(norm > limit)
+      raise DataError(
+        src,
+        field,
+        f"{int((norm > limit).sum())} samples beyond |{field}| = {limit:.1f} {unit}, no phone "
+        f"sensor's range (first at t = {t[i]:.3f} s: {norm[i]:.4g} {unit})",
+      )
+  dead = (fields["acc"] == 0).all(axis=1)
+  if dead.all():
+    raise DataError(src, "acc", "all zero (dead sensor)")
+  if dead.any():
+    raise DataError(
+      src,
+      "acc",
+      f"{int(dead.sum())} samples of exactly (0, 0, 0) (first at t = {t[_first(dead)]:.3f} s): "
+      "a dead sensor or a logging dropout, never a reading (gravity and noise are always there)",
+    )
+  p = fields.get("gt_position")
+  if p is None:
+    return
+  far = np.linalg.norm(p, axis=1) > MAX_POSITION
+  if far.any():
+    i = _first(far)
+    raise DataError(
+      gt_src,
+      "gt_position",
+      f"{int(far.sum())} samples further than {MAX_POSITION:.0f} m from the origin (first at "
+      f"t = {t[i]:.3f} s: {p[i].tolist()})",
+    )
+  speed = np.linalg.norm(p[WINDOW:] - p[:-WINDOW], axis=1) / (t[WINDOW:] - t[:-WINDOW])
+  fast = speed > MAX_SPEED
+  if fast.any():
+    i = _first(fast)
+    raise DataError(
+      gt_src,
+      "gt_position",
+      f"moves faster than {MAX_SPEED} m/s, faster than a person, over the 1 s from t = "
+      f"{t[i]:.3f} s ({speed[i]:.4g} m/s): a jump in the ground truth",
+    )
+
+
+def _dropouts(path: str | os.PathLike, field: str, t: np.ndarray, p: np.ndarray):
+  """The rows of a ground-truth position p (M, 3) m at times t (M,) s that are not dropouts
+  (`DROPOUT_STEP`), as a (M,) bool mask, and the number of dropouts; a dropout longer than
+  `MAX_GAP_S` raises `DataError`."""
+  at_origin = (p == 0).all(axis=1)
+  keep = np.ones(len(p), bool)
+  edges = np.diff(np.concatenate([[0], at_origin.astype(np.int8), [0]]))
+  count = 0
+  for start, end in zip(np.nonzero(edges == 1)[0], np.nonzero(edges == -1)[0]):
+    before, after = max(start - 1, 0), min(end, len(p) - 1)
+    if max(np.linalg.norm(p[before]), np.linalg.norm(p[after])) <= DROPOUT_STEP:
+      continue  # the track is at its origin, not lost
+    duration = t[after] - t[before]
+    if duration > MAX_GAP_S:
+      raise DataError(
+        path,
+        field,
+        f"dropout to (0, 0, 0) over rows {start}-{end - 1} (t = {t[start]:.3f} s, "
+        f"{duration:.3f} s): tracking lost; dropouts up to {MAX_GAP_S} s are interpolated, "
+        "longer ones refused",
+      )
+    keep[start:end] = False
+    count += 1
+  return keep, count
 
 
 def resample(
@@ -176,30 +290,42 @@ def resample(
   *,
   rate: float = RATE_HZ,
   max_gap: float = MAX_GAP_S,
+  time_field: str = "time",
+  position: str | None = None,
 ) -> tuple[np.ndarray, dict[str, np.ndarray], dict]:
   """Resample one sequence onto a uniform grid: vectors linearly, quaternions by slerp.
 
   Args:
     path: the file the arrays came from (for error messages).
-    t: (M,) s source timestamps; checked finite and strictly increasing.
+    t: (M,) s source timestamps; checked finite and strictly increasing, M >= 2.
     vectors: name -> (M, k) arrays (any units), interpolated per column.
     quaternions: name -> (M, 4) (w, x, y, z), checked near unit norm, slerped.
     rate: output rate in Hz; the grid is t[0] + i / rate for every i with t <= t[-1].
     max_gap: largest source step in s that is interpolated over; larger refuses (`MAX_GAP_S`).
+    time_field: the name of t in error messages (the file's own column name).
+    position: the name in vectors of the ground-truth position (M, 3) m, if any: its dropouts to
+      exactly (0, 0, 0) are interpolated over or refused (`DROPOUT_STEP`).
 
   Returns:
-    (t_new (N,), arrays by name (N, k) float64, info) where info has ``source_rate_hz`` (median)
-    and ``gaps_interpolated`` (source steps longer than 1.5 median steps).
+    (t_new (N,), arrays by name (N, k) float64, info) where info has ``source_rate_hz`` (median),
+    ``gaps_interpolated`` (source steps longer than 1.5 median steps) and, where position is
+    given, ``gt_dropouts_interpolated``.
   """
   t = np.asarray(t, np.float64)
-  check_times(path, "time", t)
+  if len(t) < 2:
+    raise DataError(
+      path,
+      time_field,
+      f"{len(t)} row(s): shorter than one window ({MIN_SAMPLES} samples at 200 Hz needed)",
+    )
+  check_times(path, time_field, t)
   dt = np.diff(t)
   step = float(np.median(dt))
   if dt.max() > max_gap:
     i = int(np.argmax(dt))
     raise DataError(
       path,
-      "time",
+      time_field,
       f"gap of {dt[i]:.3f} s after row {i} (t={t[i]!r}); gaps over {max_gap} s are refused",
     )
   info = {"source_rate_hz": 1.0 / step, "gaps_interpolated": int((dt > 1.5 * step).sum())}
@@ -211,7 +337,10 @@ def resample(
   for name, v in vectors.items():
     v = np.asarray(v, np.float64)
     check_finite(path, name, v)
-    out[name] = np.stack([np.interp(t_new, t, v[:, j]) for j in range(v.shape[1])], axis=1)
+    keep = np.ones(len(t), bool)
+    if name == position:
+      keep, info["gt_dropouts_interpolated"] = _dropouts(path, name, t, v)
+    out[name] = np.stack([np.interp(t_new, t[keep], v[keep, j]) for j in range(v.shape[1])], axis=1)
   for name, q in quaternions.items():
     q = check_quaternions(path, name, np.asarray(q, np.float64))
     out[name] = as_wxyz(Slerp(t, rotations(q))(t_new))

@@ -19,6 +19,7 @@ import pathlib
 
 from fdio_jax.choices import OrientationSource, choices_of
 from fdio_jax.data.readers import imunet, oxiod, plain_csv, ridi, rnin, ronin, tlio
+from fdio_jax.data.readers._io import read_text
 from fdio_jax.errors import ConfigError, DataError
 
 READERS = {
@@ -76,7 +77,7 @@ def read_list(path: str | os.PathLike) -> list[str]:
   path = pathlib.Path(path)
   if not path.is_file():
     raise DataError(path, "file", "missing split list")
-  lines = (line.strip() for line in path.read_text().splitlines())
+  lines = (line.strip() for line in read_text(path).splitlines())
   return [line for line in lines if line and not line.startswith("#")]
 
 

@@ -28,6 +28,10 @@ from fdio_jax.errors import DataError
 FORMAT = "oxiod"
 SOURCE_RATE_HZ = 100.0
 _DATASET_DIR = "Oxford Inertial Tracking Dataset"
+# CoreMotion's attitude angles lie in [-pi, pi] (pitch in [-pi/2, pi/2]; the 12 real sequences
+# reach 3.1416); beyond it (plus the CSV's rounding) an angle is corrupt, though any angle would
+# still make a valid rotation (docs/data_limits.md).
+MAX_ANGLE = np.pi + 1e-3
 
 
 def _base(root: pathlib.Path) -> pathlib.Path:
@@ -80,16 +84,33 @@ def read(root: pathlib.Path, name: str, *, fmt: str = FORMAT) -> SequenceRecord:
       raise DataError(
         path, field, f"{int(bad.sum())} non-finite rows (first at line {int(np.argmax(bad)) + 1})"
       )
+  wrapped = np.abs(imu[:, 1:4]) > MAX_ANGLE
+  if wrapped.any():
+    i = int(np.nonzero(wrapped.any(axis=1))[0][0])
+    raise DataError(
+      imu_path,
+      "attitude",
+      f"{int(wrapped.any(axis=1).sum())} rows with an angle beyond +-pi rad, which CoreMotion "
+      f"never reports (first at line {i + 1}: {imu[i, 1:4].tolist()})",
+    )
   roll, pitch, yaw = imu[:, 1], imu[:, 2], imu[:, 3]
   attitude = as_wxyz(Rotation.from_euler("ZXY", np.stack([yaw, pitch, roll], axis=1)))
   acc = -GRAVITY * (imu[:, 7:10] + imu[:, 10:13])
   vicon_q = check_quaternions(vi_path, "vicon_rotation", vi[:, [8, 5, 6, 7]])  # xyzw -> wxyz
   t_new, out, info = resample(
-    imu_path,
-    t,
-    {"rotation_rate": imu[:, 4:7], "acc": acc, "vicon_translation": vi[:, 2:5]},
-    {"attitude": attitude, "vicon_rotation": vicon_q},
+    imu_path, t, {"rotation_rate": imu[:, 4:7], "acc": acc}, {"attitude": attitude}
   )
+  # The Vicon columns on the same rows' times give the same grid; resampled apart so that their
+  # errors name their own file.
+  _, vicon, vicon_info = resample(
+    vi_path,
+    t,
+    {"vicon_translation": vi[:, 2:5]},
+    {"vicon_rotation": vicon_q},
+    position="vicon_translation",
+  )
+  out.update(vicon)
+  info["gt_dropouts_interpolated"] = vicon_info["gt_dropouts_interpolated"]
   return SequenceRecord(
     name=name,
     t=t_new,

@@ -27,7 +27,7 @@ import pathlib
 import numpy as np
 
 from fdio_jax.data.readers._io import csv_columns, read_csv
-from fdio_jax.data.record import SequenceRecord, check_times, resample
+from fdio_jax.data.record import SequenceRecord, resample
 from fdio_jax.errors import DataError
 
 FORMAT = "csv"
@@ -53,10 +53,9 @@ def path_of(root: pathlib.Path, name: str) -> pathlib.Path:
   return root / f"{name}{SUFFIX}"
 
 
-def _header(path: pathlib.Path, names: list[str], width: int) -> None:
-  """Refuse a header that does not name each of the rows' `width` values once with known names."""
-  if len(names) != width:
-    raise DataError(path, "header", f"{len(names)} column names but the rows have {width} values")
+def _header(path: pathlib.Path, names: list[str]) -> None:
+  """Refuse a header that does not name each column once with known names (`read_csv` has
+  checked that it names as many columns as the rows have)."""
   repeated = sorted(n for n, c in collections.Counter(names).items() if c > 1)
   if repeated:
     raise DataError(path, ",".join(repeated), "column given more than once")
@@ -90,13 +89,8 @@ def read(root: pathlib.Path, name: str, *, fmt: str = FORMAT) -> SequenceRecord:
   """
   path = path_of(root, name)
   names, data = read_csv(path, header=True)
-  # Spreadsheet programs start a UTF-8 CSV with a byte-order mark, which would glue to time_s.
-  names[0] = names[0].removeprefix("\ufeff")
-  _header(path, names, data.shape[1])
+  _header(path, names)
   t = csv_columns(path, names, data, [TIME])[:, 0]
-  if len(t) < 2:
-    raise DataError(path, TIME, f"{len(t)} data row: shorter than one window")
-  check_times(path, TIME, t)
   vectors = {
     "gyro": csv_columns(path, names, data, list(GYRO)),
     "acc": csv_columns(path, names, data, list(ACC)),
@@ -110,7 +104,9 @@ def read(root: pathlib.Path, name: str, *, fmt: str = FORMAT) -> SequenceRecord:
     vectors["gt"] = gt
     meta["gt_frame"] = "orientation"
   quats = {"ori": csv_columns(path, names, data, list(ORIENTATION))}
-  t_new, out, info = resample(path, t, vectors, quats)
+  t_new, out, info = resample(
+    path, t, vectors, quats, time_field=TIME, position="gt" if "gt" in vectors else None
+  )
   return SequenceRecord(
     name=name,
     t=t_new,

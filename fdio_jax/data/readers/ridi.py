@@ -43,6 +43,7 @@ def read(root: pathlib.Path, name: str, *, fmt: str = FORMAT) -> SequenceRecord:
     t,
     {"gyro": gyro, "acce": acc, "pos": pos},
     {"rv": as_wxyz(init * rotations(rv)), "ori": ori},
+    position="pos",
   )
   return SequenceRecord(
     name=name,

@@ -36,7 +36,14 @@ def read(root: pathlib.Path, name: str, *, fmt: str = FORMAT) -> SequenceRecord:
   acc = csv_columns(path, names, data, [f"acce_{a}" for a in "xyz"])
   q = check_quaternions(path, "gt_q", csv_columns(path, names, data, [f"gt_q_{a}" for a in "wxyz"]))
   pos = csv_columns(path, names, data, [f"gt_p_{a}" for a in "xyz"])
-  t_new, out, info = resample(path, t, {"gyro": gyro, "acce": acc, "gt_p": pos}, {"gt_q": q})
+  t_new, out, info = resample(
+    path,
+    t,
+    {"gyro": gyro, "acce": acc, "gt_p": pos},
+    {"gt_q": q},
+    time_field=time_col,
+    position="gt_p",
+  )
   return SequenceRecord(
     name=name,
     t=t_new,

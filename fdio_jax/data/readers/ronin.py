@@ -12,6 +12,7 @@ from __future__ import annotations
 import pathlib
 
 import h5py
+import numpy as np
 
 from fdio_jax.data.readers._io import h5_dataset, json_field, read_json, require_file
 from fdio_jax.data.record import SequenceRecord, as_wxyz, check_quaternions, resample, rotations
@@ -50,7 +51,10 @@ def read(root: pathlib.Path, name: str, *, fmt: str = FORMAT) -> SequenceRecord:
   for key, value in arrays.items():
     if len(value) != n:
       raise DataError(h5_path, key, f"{len(value)} rows but synced/time has {n}")
-  start = int(json_field(info_path, info, "start_frame", 0))
+  start_value = json_field(info_path, info, "start_frame", 0)
+  if start_value != np.floor(start_value):
+    raise DataError(info_path, "start_frame", f"not a whole number: {info['start_frame']!r}")
+  start = int(start_value)
   if not 0 <= start < n:
     raise DataError(info_path, "start_frame", f"{start} outside [0, {n})")
   gyro_bias = json_field(info_path, info, "imu_init_gyro_bias", width=3)
@@ -62,15 +66,26 @@ def read(root: pathlib.Path, name: str, *, fmt: str = FORMAT) -> SequenceRecord:
   vectors = {"synced/gyro_uncalib": gyro, "synced/acce": acc}
   quats = {}
   if has_pose:
-    calib = json_field(info_path, info, "start_calibration", width=4)
+    calib = check_quaternions(
+      info_path,
+      "start_calibration",
+      json_field(info_path, info, "start_calibration", width=4)[None],
+    )
     tango_ori = check_quaternions(h5_path, "pose/tango_ori", tango_ori[start:])
-    init = rotations(tango_ori[:1]) * rotations(calib[None]) * rotations(game_rv[:1]).inv()
+    init = rotations(tango_ori[:1]) * rotations(calib) * rotations(game_rv[:1]).inv()
     quats["synced/game_rv"] = as_wxyz(init * rotations(game_rv))
     quats["pose/tango_ori"] = tango_ori
     vectors["pose/tango_pos"] = pos[start:]
   else:
     quats["synced/game_rv"] = game_rv
-  t_new, out, rinfo = resample(h5_path, t[start:], vectors, quats)
+  t_new, out, rinfo = resample(
+    h5_path,
+    t[start:],
+    vectors,
+    quats,
+    time_field="synced/time",
+    position="pose/tango_pos" if has_pose else None,
+  )
   meta = {
     "path": str(h5_path),
     "format": fmt,

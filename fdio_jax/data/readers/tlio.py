@@ -13,7 +13,7 @@ import pathlib
 
 import numpy as np
 
-from fdio_jax.data.readers._io import read_json, require_file
+from fdio_jax.data.readers._io import json_field, read_json, require_file
 from fdio_jax.data.record import SequenceRecord, check_quaternions, resample
 from fdio_jax.errors import DataError
 
@@ -35,11 +35,15 @@ def read(root: pathlib.Path, name: str, *, fmt: str = FORMAT) -> SequenceRecord:
   desc = read_json(desc_path)
   try:
     data = np.load(path, allow_pickle=False)
-  except (ValueError, OSError) as e:
+  except (ValueError, OSError, EOFError) as e:
     raise DataError(path, "npy", f"unreadable ({e})") from None
+  if not isinstance(data, np.ndarray):  # a zip archive of arrays (.npz) loads as a mapping
+    raise DataError(path, "npy", f"not one array but {type(data).__name__}")
+  if data.dtype.kind not in "biuf":
+    raise DataError(path, "npy", f"not numeric (dtype {data.dtype})")
   if data.ndim != 2 or data.shape[1] != NUM_COLUMNS:
     raise DataError(path, "columns", f"expected shape (N, {NUM_COLUMNS}), got {data.shape}")
-  if "num_rows" in desc and int(desc["num_rows"]) != len(data):
+  if "num_rows" in desc and json_field(desc_path, desc, "num_rows") != len(data):
     raise DataError(desc_path, "num_rows", f"{desc['num_rows']} but the array has {len(data)} rows")
   data = data.astype(np.float64)
   q = check_quaternions(path, "q", data[:, [10, 7, 8, 9]])  # xyzw -> wxyz
@@ -48,6 +52,8 @@ def read(root: pathlib.Path, name: str, *, fmt: str = FORMAT) -> SequenceRecord:
     data[:, 0] * 1e-6,
     {"gyr": data[:, 1:4], "acc": data[:, 4:7], "t": data[:, 11:14]},
     {"q": q},
+    time_field="ts_us",
+    position="t",
   )
   return SequenceRecord(
     name=name,
