@@ -235,7 +235,8 @@ def _check_limits(src: str, gt_src: str, fields: dict[str, np.ndarray]) -> None:
   p = fields.get("gt_position")
   if p is None:
     return
-  far = np.linalg.norm(p, axis=1) > MAX_POSITION
+  with np.errstate(over="ignore"):  # as for acc: inf is beyond the limits all the same
+    far = np.linalg.norm(p, axis=1) > MAX_POSITION
   if far.any():
     i = _first(far)
     raise DataError(

@@ -42,7 +42,9 @@ def read(root: pathlib.Path, name: str, *, fmt: str = FORMAT) -> SequenceRecord:
       if has_pose:
         pos = h5_dataset(h5_path, f, "pose/tango_pos", 3)
         tango_ori = h5_dataset(h5_path, f, "pose/tango_ori", 4)
-  except OSError as e:
+  # HDF5's own errors on a damaged file (h5py maps them to these, e.g. RuntimeError "bad symbol
+  # table node signature" for a flipped byte in the metadata).
+  except (OSError, RuntimeError, KeyError) as e:
     raise DataError(h5_path, "hdf5", f"unreadable ({e})") from None
   n = len(t)
   arrays = {"synced/gyro_uncalib": gyro_uncalib, "synced/acce": acce, "synced/game_rv": game_rv}
