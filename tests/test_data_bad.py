@@ -192,15 +192,51 @@ def test_control_characters_in_csv_name_the_right_line(tmp_path):
   _raises(tmp_path, "oxiod", "imu1.csv: line 5: unparsable")
 
 
-@pytest.mark.parametrize("fmt", ["ronin", "oxiod", "csv"])
-def test_one_row_sequence(tmp_path, fmt):
-  if fmt == "ronin":
-    _ronin(tmp_path, n=1)
+# One sample at rest as (file, header, row) of the headed CSV formats.
+_ONE_ROW_CSV = {
+  "csv": (
+    "rec.csv",
+    "time_s,gyro_x,gyro_y,gyro_z,acc_x,acc_y,acc_z,ori_w,ori_x,ori_y,ori_z",
+    "0,0,0,0,0,0,9.81,1,0,0,0",
+  ),
+  "ridi": (
+    "seq1/processed/data.csv",
+    "time,gyro_x,gyro_y,gyro_z,acce_x,acce_y,acce_z,pos_x,pos_y,pos_z,"
+    "ori_w,ori_x,ori_y,ori_z,rv_w,rv_x,rv_y,rv_z",
+    "0,0,0,0,0,0,9.81,0,0,0,1,0,0,0,1,0,0,0",
+  ),
+  "rnin": (
+    "s1/SenseINS.csv",
+    "times,gyro_x,gyro_y,gyro_z,acce_x,acce_y,acce_z,gt_q_w,gt_q_x,gt_q_y,gt_q_z,"
+    "gt_p_x,gt_p_y,gt_p_z",
+    "0,0,0,0,0,0,9.81,1,0,0,0,0,0,0",
+  ),
+}
+_ONE_ROW_CSV["imunet"] = _ONE_ROW_CSV["ridi"]
+
+
+def _one_row(root, fmt):
+  """A sequence of one sample at rest in fmt's layout (the readers' modules describe each)."""
+  if fmt in ("ronin", "synthetic"):
+    _ronin(root, n=1)
   elif fmt == "oxiod":
-    _oxiod(tmp_path, n=1)
+    _oxiod(root, n=1)
+  elif fmt == "tlio":
+    (root / "s1").mkdir()
+    row = [0.0, 0, 0, 0, 0, 0, 9.81, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0]  # ts, gyr, acc, q xyzw, t, v
+    np.save(root / "s1" / "imu0_resampled.npy", np.array([row]))
+    (root / "s1" / "imu0_resampled_description.json").write_text("{}")
   else:
-    names = "time_s,gyro_x,gyro_y,gyro_z,acc_x,acc_y,acc_z,ori_w,ori_x,ori_y,ori_z"
-    (tmp_path / "rec.csv").write_text(f"{names}\n0,0,0,0,0,0,9.81,1,0,0,0\n")
+    file, header, row = _ONE_ROW_CSV[fmt]
+    (root / file).parent.mkdir(parents=True, exist_ok=True)
+    (root / file).write_text(f"{header}\n{row}\n")
+
+
+@pytest.mark.parametrize(
+  "fmt", ["ronin", "synthetic", "ridi", "imunet", "rnin", "tlio", "oxiod", "csv"]
+)
+def test_one_row_sequence(tmp_path, fmt):
+  _one_row(tmp_path, fmt)
   _raises(tmp_path, fmt, "1 row(s): shorter than one window")
 
 
