@@ -177,8 +177,10 @@ def _corrupt_csv(rng, path, header):
     head, body = (lines[:1], lines[1:]) if header else ([], lines)
   elif kind == 5:
     body, name = _shuffle_block(rng, body), "shuffle rows"
-  else:
-    head, name = _replace_cells(rng, head) if header else head, "header cells"
+  elif header:
+    head, name = _replace_cells(rng, head), "header cells"
+  else:  # OxIOD's files have no header: more cells instead
+    body, name = _replace_cells(rng, _replace_cells(rng, body)), "cells"
   path.write_text("\n".join(head + body) + "\n")
   return name
 
