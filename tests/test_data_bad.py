@@ -305,6 +305,12 @@ def test_info_json_not_an_object(tmp_path):
   _raises(tmp_path, "ronin", "info.json: json: expected an object")
 
 
+@pytest.mark.parametrize("text", ['{"start_frame": ' + "1" * 5000 + "}", "[" * 100000])
+def test_info_json_beyond_the_parser(tmp_path, text):
+  (_ronin(tmp_path) / "info.json").write_text(text)  # a 5000-digit integer; nesting too deep
+  _raises(tmp_path, "ronin", "info.json: json: unparsable")
+
+
 def test_calibration_of_another_shape(tmp_path):
   _info(_ronin(tmp_path), imu_acce_bias=[[0], [0], [0]])
   (rec,) = load_sequences(tmp_path, "ronin")  # 3 values in any nesting are the 3 biases

@@ -48,7 +48,8 @@ def read_json(path: pathlib.Path) -> dict:
   text = read_text(path)
   try:
     info = json.loads(text)
-  except (json.JSONDecodeError, RecursionError) as e:
+  # ValueError: json.JSONDecodeError, and integers longer than Python converts (4300 digits).
+  except (ValueError, RecursionError) as e:
     raise DataError(path, "json", f"unparsable ({e})") from None
   if not isinstance(info, dict):
     raise DataError(path, "json", f"expected an object {{...}}, got {type(info).__name__}")
