@@ -424,3 +424,45 @@ def test_track_starting_at_the_origin_is_no_dropout(tmp_path):
   (rec,) = load_sequences(tmp_path, "ronin")
   assert rec.meta["gt_dropouts_interpolated"] == 0
   np.testing.assert_array_equal(rec.gt_position, pos)
+
+
+def _tlio(root, n=400):
+  """A TLIO sequence s1 of n rows at rest (gravity +z, identity pose)."""
+  (root / "s1").mkdir()
+  data = np.zeros((n, 17))
+  data[:, 0] = np.arange(n) * 5000.0  # us
+  data[:, 6], data[:, 10] = 9.81, 1.0
+  np.save(root / "s1" / "imu0_resampled.npy", data)
+  (root / "s1" / "imu0_resampled_description.json").write_text(json.dumps({"num_rows": n}))
+  return root / "s1"
+
+
+def _write_npz(path):
+  """An .npz archive (a zip of arrays) under the .npy name: numpy loads it as a mapping."""
+  with open(path, "wb") as f:
+    np.savez(f, a=np.zeros(3))
+
+
+def test_good_tlio_reads(tmp_path):
+  _tlio(tmp_path)
+  (rec,) = load_sequences(tmp_path, "tlio")
+  assert rec.num_samples == 400
+
+
+@pytest.mark.parametrize(
+  "write, fragments",
+  [
+    (lambda p: p.write_bytes(b""), ["npy: unreadable"]),  # numpy: EOFError
+    (_write_npz, ["npy: not one array but NpzFile"]),
+    (lambda p: np.save(p, np.array([["1.0"] * 17] * 300)), ["npy: not numeric"]),
+  ],
+  ids=["empty", "npz", "strings"],
+)
+def test_tlio_array_file(tmp_path, write, fragments):
+  write(_tlio(tmp_path) / "imu0_resampled.npy")
+  _raises(tmp_path, "tlio", "imu0_resampled.npy: ", *fragments)
+
+
+def test_tlio_num_rows_not_a_number(tmp_path):
+  (_tlio(tmp_path) / "imu0_resampled_description.json").write_text('{"num_rows": "many"}')
+  _raises(tmp_path, "tlio", "imu0_resampled_description.json: num_rows: not numeric")

@@ -16,7 +16,7 @@ import numpy as np
 from fdio_jax.errors import DataError
 
 # dtype kinds whose values convert to float64 exactly as numbers: bool, signed, unsigned, float.
-_NUMERIC_KINDS = "biuf"
+NUMERIC_KINDS = "biuf"
 
 
 def require_file(path: pathlib.Path) -> pathlib.Path:
@@ -71,7 +71,7 @@ def json_field(path: pathlib.Path, info: dict, key: str, default=None, *, width:
   except ValueError:  # ragged nesting
     raise DataError(path, key, f"not numeric: {info[key]!r}") from None
   # Strings (numpy would convert "3"), nulls, objects and integers beyond int64 are all refused.
-  if value.dtype.kind not in _NUMERIC_KINDS:
+  if value.dtype.kind not in NUMERIC_KINDS:
     raise DataError(path, key, f"not numeric: {info[key]!r}")
   value = value.astype(np.float64)
   if width is None and value.ndim != 0:
@@ -96,7 +96,7 @@ def h5_dataset(path: pathlib.Path, f: h5py.File, key: str, width: int | None) ->
   obj = f[key]
   if not isinstance(obj, h5py.Dataset):
     raise DataError(path, key, "an HDF5 group, not a dataset")
-  if obj.dtype.kind not in _NUMERIC_KINDS:
+  if obj.dtype.kind not in NUMERIC_KINDS:
     raise DataError(path, key, f"not numeric (HDF5 dtype {obj.dtype})")
   value = np.asarray(obj[()], np.float64)
   expected_ndim = 1 if width is None else 2

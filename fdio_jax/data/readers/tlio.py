@@ -13,7 +13,7 @@ import pathlib
 
 import numpy as np
 
-from fdio_jax.data.readers._io import json_field, read_json, require_file
+from fdio_jax.data.readers._io import NUMERIC_KINDS, json_field, read_json, require_file
 from fdio_jax.data.record import SequenceRecord, check_quaternions, resample
 from fdio_jax.errors import DataError
 
@@ -39,7 +39,7 @@ def read(root: pathlib.Path, name: str, *, fmt: str = FORMAT) -> SequenceRecord:
     raise DataError(path, "npy", f"unreadable ({e})") from None
   if not isinstance(data, np.ndarray):  # a zip archive of arrays (.npz) loads as a mapping
     raise DataError(path, "npy", f"not one array but {type(data).__name__}")
-  if data.dtype.kind not in "biuf":
+  if data.dtype.kind not in NUMERIC_KINDS:
     raise DataError(path, "npy", f"not numeric (dtype {data.dtype})")
   if data.ndim != 2 or data.shape[1] != NUM_COLUMNS:
     raise DataError(path, "columns", f"expected shape (N, {NUM_COLUMNS}), got {data.shape}")
