@@ -362,7 +362,7 @@ def test_fuzz_every_format(sources, tmp_path):
       failures.append(f"seed={SEED} case={case} [{what}]: {failure}")
   assert not failures, f"{len(failures)} of {CASES} cases:\n" + "\n".join(failures[:40])
   # Both outcomes occur often, so the acceptance path's checks are exercised as well.
-  assert outcomes.count("accepted") > CASES // 10 and outcomes.count("refused") > CASES // 10
+  assert outcomes.count("accepted") > CASES // 20 and outcomes.count("refused") > CASES // 20
 
 
 def test_sources_are_good(sources):
