@@ -466,3 +466,10 @@ def test_tlio_array_file(tmp_path, write, fragments):
 def test_tlio_num_rows_not_a_number(tmp_path):
   (_tlio(tmp_path) / "imu0_resampled_description.json").write_text('{"num_rows": "many"}')
   _raises(tmp_path, "tlio", "imu0_resampled_description.json: num_rows: not numeric")
+
+
+def test_split_list_not_utf8(tmp_path):
+  _ronin(tmp_path / "data")
+  (tmp_path / "val.txt").write_bytes(b"a000_1\n\xe9t\xe9\n")
+  with pytest.raises(DataError, match=r"val.txt: line 2: not UTF-8 text \(byte 0xe9"):
+    load_sequences(tmp_path / "data", "ronin", tmp_path / "val.txt")
