@@ -4,10 +4,12 @@ Four fake CPU devices are made available so that sharded code is really sharded 
 does not ask for a mesh runs on the first device as usual. Runtime shape checking of the annotated
 kernels (`fdio_jax.array_types.typed`) is switched on for the whole suite. XLA's persistent
 compilation cache lives in a fresh folder per suite run, shared with the `fdio train` subprocesses
-the end-to-end tests start (they inherit the environment): the same tiny model is trained about
-twenty times, and its compilation is the larger half of each run (measured: 90 s -> 43 s for a
-tests/tiny_preset.py run on the 2-core development machine). It never outlives the run, so no test
-reads what another commit compiled.
+the end-to-end tests start (they inherit the environment), and keeps every compilation, however
+short: building a small FDIO eagerly compiles 93 initializer computations (0.2 s each here), and
+the same tiny model is trained about twenty times. Measured on the 2-core development machine
+with other jobs running: a tests/tiny_preset.py run 90 s -> 43 s; building a width-8 FDIO
+34.5 s -> 4.2 s in a second process. It never outlives the run, so no test reads what another
+commit compiled.
 """
 
 import atexit
@@ -27,7 +29,7 @@ if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
   _cache = tempfile.mkdtemp(prefix="fdio-jax-test-xla-cache-")
   atexit.register(shutil.rmtree, _cache, ignore_errors=True)
   os.environ["JAX_COMPILATION_CACHE_DIR"] = _cache
-  os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
+  os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
 
 import jax  # noqa: E402
 
