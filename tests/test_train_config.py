@@ -182,3 +182,13 @@ def test_missing_preset_is_a_clear_error(tmp_path):
   (tmp_path / "bad.py").write_text("x = 1\n")
   with pytest.raises(ConfigError, match="defines no get_config"):
     load_config(tmp_path / "bad.py")
+
+
+@pytest.mark.parametrize(
+  "content", [b"\xff\xfe not utf-8", b"{not json", b"[1, 2]"], ids=["not-utf8", "not-json", "list"]
+)
+def test_an_unreadable_resolved_config_is_a_named_error(tmp_path, content):
+  path = tmp_path / "config.json"
+  path.write_bytes(content)
+  with pytest.raises(ConfigError, match="config.json: cannot read the resolved config"):
+    read_config(path)

@@ -344,5 +344,6 @@ def read_config(path: str | os.PathLike) -> ExperimentConfig:
   path = pathlib.Path(path)
   try:
     return from_dict(json.loads(path.read_text()))
-  except (OSError, json.JSONDecodeError, AttributeError) as e:
+  # ValueError: unparsable JSON, and bytes that are not UTF-8 (UnicodeDecodeError).
+  except (OSError, ValueError, AttributeError) as e:
     raise ConfigError(f"{path}: cannot read the resolved config ({e})") from e
