@@ -34,6 +34,7 @@ from fdio_jax.eval.metrics import (
   trajectory_metrics_batch,
 )
 from fdio_jax.eval.report import compare_runs, file_stem, load_report, plot_trajectory, write_report
+from fdio_jax.eval.trajectory_loss import ate_loss, drift_loss, rte_loss, trajectory_losses
 
 __all__ = [
   "ALIGNMENTS",
@@ -45,7 +46,9 @@ __all__ = [
   "align_rigid",
   "align_start",
   "ate",
+  "ate_loss",
   "compare_runs",
+  "drift_loss",
   "evaluate_predictions",
   "evaluate_sequences",
   "file_stem",
@@ -56,8 +59,10 @@ __all__ = [
   "plot_trajectory",
   "predict_windows",
   "rte",
+  "rte_loss",
   "score_velocities",
   "sequence_floors",
+  "trajectory_losses",
   "trajectory_metrics",
   "trajectory_metrics_batch",
   "window_centre_positions",
