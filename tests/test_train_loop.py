@@ -15,6 +15,7 @@ import pytest
 from train_helpers import run_train, tiny_config, train_command
 
 from fdio_jax.errors import FdioError
+from fdio_jax.train.config import read_config
 from fdio_jax.train.loop import NonFiniteLoss, train_and_evaluate
 
 
@@ -237,3 +238,24 @@ def test_evaluate_with_a_silenced_branch_writes_its_own_report(uninterrupted, ca
   assert quiet["silenced_branch"]["branch"] == "mamba"
   assert quiet["silenced_branch"]["output_change_rel"] > 0
   assert quiet["mean"]["start"]["ate_ronin_m"] != full["mean"]["start"]["ate_ronin_m"]
+
+
+@pytest.mark.parametrize("damage", ["checkpoints deleted", "every checkpoint unreadable"])
+def test_a_history_without_a_readable_checkpoint_is_refused(tmp_path, tiny_workdir, damage):
+  import shutil
+
+  workdir = tmp_path / "damaged"
+  shutil.copytree(tiny_workdir, workdir)
+  if damage == "checkpoints deleted":
+    shutil.rmtree(workdir / "checkpoints")
+  else:
+    for path in (workdir / "checkpoints").rglob("*"):
+      if path.is_file():
+        path.write_bytes(b"\0garbage")
+  history = (workdir / "metrics.jsonl").read_bytes()
+  best = sorted(p.name for p in (workdir / "best").iterdir())
+  with pytest.raises(FdioError, match="has a training history .* new --workdir"):
+    train_and_evaluate(read_config(workdir / "config.json"), workdir)
+  # Nothing of the first run is lost or appended to.
+  assert (workdir / "metrics.jsonl").read_bytes() == history
+  assert sorted(p.name for p in (workdir / "best").iterdir()) == best

@@ -146,6 +146,20 @@ class _Run:
   meta: dict
 
 
+def _refuse_a_history_without_checkpoints(workdir: pathlib.Path) -> None:
+  """Raise `FdioError` if `workdir` has trained (a non-empty metrics.jsonl) but holds no readable
+  checkpoint: starting again from step 0 would append a second run to the first one's metrics and
+  keep its best/, silently mixing the two."""
+  history = workdir / "metrics.jsonl"
+  if history.is_file() and history.stat().st_size > 0:
+    raise FdioError(
+      f"{workdir}: has a training history (metrics.jsonl) but no readable checkpoint (checkpoints/ "
+      "is missing or empty; unreadable ones are moved to checkpoints_unreadable/), so it cannot "
+      "resume, and starting again would mix two runs: train in a new --workdir, or move "
+      "metrics.jsonl, best/ and checkpoints*/ out of this one first"
+    )
+
+
 def _set_up(config: ExperimentConfig, workdir: pathlib.Path) -> _Run:
   """Checks the config, saves it, loads the data, builds the steps and restores the latest
   checkpoint if the workdir has one."""
@@ -202,7 +216,13 @@ def _set_up(config: ExperimentConfig, workdir: pathlib.Path) -> _Run:
   ckpt = Checkpoints(workdir, keep=tc.keep_checkpoints)
   meta = {"epoch": 0, "best_val_mse": math.inf, "best_epoch": -1, "stopped": None}
   restored = ckpt.restore_latest(state, rng, data_iter)
-  if restored is not None:
+  if restored is None:
+    try:
+      _refuse_a_history_without_checkpoints(workdir)
+    except FdioError:
+      ckpt.close()  # orbax's background threads would otherwise keep the process alive
+      raise
+  else:
     state, rng, meta = restored
     if is_main:
       print(f"resuming {workdir} from step {int(state.step)} (epoch {meta['epoch']})", flush=True)
