@@ -8,20 +8,14 @@ import numpy as np
 import pytest
 
 from fdio_jax.array_types import unchecked
-from fdio_jax.eval import (
-  ate_loss,
-  drift_loss,
-  integrate_velocities,
-  rte_loss,
-  trajectory_losses,
-)
+from fdio_jax.eval import LOSS_NAMES, integrate_velocities, trajectory_losses
 
 # Tiny segments: 5 windows of 40 samples, 20 apart (200 Hz), pairs 50 samples apart.
 STRIDE, WINDOW, K, DELTA = 20, 40, 5, 50
 NUM_SAMPLES = (K - 1) * STRIDE + WINDOW + 1 + 7  # 7 samples past the last window's end
 # Valid samples 121, 81, 41, 61: the third segment is shorter than DELTA (no RTE pair).
 NUM_WINDOWS = np.array([5, 3, 1, 2])
-NAMES = ("ate", "rte", "drift")
+NAMES = LOSS_NAMES
 
 
 def valid_count(n: int) -> int:
@@ -80,26 +74,12 @@ def losses(pred, target, t, num_windows, method="trapezoid"):
   )
 
 
-def singles(pred, target, t, num_windows, method="trapezoid"):
-  """The three single-loss functions, keyed as `trajectory_losses`."""
-  kw = {"stride": STRIDE, "window": WINDOW, "method": method}
-  args = (pred, target, t, num_windows)
-  return {
-    "ate": ate_loss(*args, **kw),
-    "rte": rte_loss(*args, delta=DELTA, **kw),
-    "drift": drift_loss(*args, **kw),
-  }
-
-
 @pytest.mark.parametrize("method", ["trapezoid", "euler"])
 def test_zero_for_perfect_predictions_and_positive_otherwise(method):
   pred, target, t, n = segment_batch(0)
   args = [jnp.asarray(x, jnp.float32) for x in (pred, target, t)] + [jnp.asarray(n)]
   perfect = losses(args[1], *args[1:], method=method)
   assert {k: float(v) for k, v in perfect.items()} == dict.fromkeys(NAMES, 0.0)
-  assert {k: float(v) for k, v in singles(args[1], *args[1:], method).items()} == {
-    k: float(v) for k, v in perfect.items()
-  }
   wrong = losses(*args, method=method)
   assert all(float(wrong[k]) > 1e-4 for k in NAMES), wrong
 
@@ -111,11 +91,9 @@ def test_batch_equals_float64_per_segment_loop(method):
   assert all(expected[k] > 0 for k in NAMES)
   with jax.enable_x64(True):
     got = losses(pred, target, t, n, method=method)
-    got_singles = singles(pred, target, t, n, method)
   for k in NAMES:
     assert got[k].dtype == jnp.float64
     np.testing.assert_allclose(float(got[k]), expected[k], rtol=1e-10, err_msg=k)
-    np.testing.assert_allclose(float(got_singles[k]), expected[k], rtol=1e-10, err_msg=k)
   # float32, timestamps shifted to the segment's start as a data pipeline would give them.
   t32 = jnp.asarray(t - t[:, :1], jnp.float32)
   got32 = losses(jnp.asarray(pred, jnp.float32), jnp.asarray(target, jnp.float32), t32, n, method)
@@ -160,7 +138,6 @@ def test_segment_without_valid_samples_is_not_counted():
     # A batch with no valid sample at all (num_windows 0, or below 0): every loss 0, no NaN.
     empty = (pred, target, t, np.array([0, 0, -1]))
     assert {k: float(v) for k, v in losses(*empty).items()} == dict.fromkeys(NAMES, 0.0)
-    assert {k: float(v) for k, v in singles(*empty).items()} == dict.fromkeys(NAMES, 0.0)
     grad = jax.grad(lambda p: sum(losses(p, *empty[1:]).values()))(pred)
     assert np.all(grad == 0.0)
 
@@ -213,4 +190,4 @@ def test_bad_shapes_and_delta_raise():
   with pytest.raises(ValueError, match="target"):
     unchecked(trajectory_losses)(pred, target[:, :3], t, n, rte_delta=DELTA, **kw)
   with pytest.raises(ValueError, match="delta"):
-    unchecked(rte_loss)(pred, target, t, n, delta=0, **kw)
+    unchecked(trajectory_losses)(pred, target, t, n, rte_delta=0, **kw)

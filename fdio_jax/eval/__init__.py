@@ -34,11 +34,12 @@ from fdio_jax.eval.metrics import (
   trajectory_metrics_batch,
 )
 from fdio_jax.eval.report import compare_runs, file_stem, load_report, plot_trajectory, write_report
-from fdio_jax.eval.trajectory_loss import ate_loss, drift_loss, rte_loss, trajectory_losses
+from fdio_jax.eval.trajectory_loss import LOSS_NAMES, trajectory_losses
 
 __all__ = [
   "ALIGNMENTS",
   "CONVENTIONS",
+  "LOSS_NAMES",
   "METHODS",
   "METRIC_FIELDS",
   "PLACEMENTS",
@@ -46,9 +47,7 @@ __all__ = [
   "align_rigid",
   "align_start",
   "ate",
-  "ate_loss",
   "compare_runs",
-  "drift_loss",
   "evaluate_predictions",
   "evaluate_sequences",
   "file_stem",
@@ -59,7 +58,6 @@ __all__ = [
   "plot_trajectory",
   "predict_windows",
   "rte",
-  "rte_loss",
   "score_velocities",
   "sequence_floors",
   "trajectory_losses",

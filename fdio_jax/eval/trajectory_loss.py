@@ -28,9 +28,9 @@ masked out: a segment has (num_windows - 1) * stride + window + 1 valid samples,
 num_windows is 0. Padded windows and the timestamps past the valid samples may hold anything (NaN
 included): they are replaced before the integration, so that they reach neither the values nor the
 gradients. Each loss is a mean over the batch of per-segment values; a segment without a valid
-sample (for `rte_loss`: without a valid pair) contributes 0 and is not counted, and a batch without
-any gives 0, never NaN. `trajectory_losses` integrates once and returns all three (what a training
-step calls); `ate_loss`, `rte_loss` and `drift_loss` are the single terms.
+sample (for "rte": without a valid pair) contributes 0 and is not counted, and a batch without
+any gives 0, never NaN. `trajectory_losses` integrates once and returns all three, what a training
+step weights and sums.
 """
 
 from __future__ import annotations
@@ -174,84 +174,18 @@ def trajectory_losses(
     method: the integrator's "trapezoid" or "euler" (`fdio_jax.eval.integrate`).
 
   Returns:
-    {"ate": `ate_loss`, "rte": `rte_loss`, "drift": `drift_loss`}: scalars, m^2, each a mean over
-    the counted segments of the batch (module docstring).
+    {name: scalar, m^2} for `LOSS_NAMES`, each a mean over the counted segments of the batch of a
+    per-segment value, p_pred and p_target being the reconstructions of pred and target from 0 at
+    the first sample:
+    - "ate": the mean over the valid samples and both axes of (p_pred - p_target)^2, the square of
+      the evaluation's "ronin" ATE between them ("start"-aligned: both start at 0);
+    - "rte": over every pair (i, i + rte_delta) of valid samples, the mean over pairs and both axes
+      of the squared error of the displacement; a segment of rte_delta valid samples or fewer has
+      no pair and is not counted (no RoNIN short-sequence rule);
+    - "drift": |p_pred - p_target|^2 (both axes summed) at the last valid sample, the square of
+      the end-point drift between them (the evaluation's PDE numerator).
   """
   err, count = _segment_errors(
     pred, target, t, num_windows, stride=stride, window=window, method=method
   )
   return {"ate": _ate(err, count), "rte": _rte(err, count, rte_delta), "drift": _drift(err, count)}
-
-
-@functools.partial(jax.jit, static_argnames=("stride", "window", "method"))
-@typed
-def ate_loss(
-  pred: BatchWindowVelocities,
-  target: BatchWindowVelocities,
-  t: BatchTimestamps,
-  num_windows: BatchCounts,
-  *,
-  stride: int,
-  window: int = WINDOW,
-  method: Method = DEFAULT_METHOD,
-) -> Scalar:
-  """ATE-like loss, m^2: the squared position error from the segment's start ("start"-aligned).
-
-  Per segment, the mean over its valid samples and both axes of (p_pred - p_target)^2, where p_pred
-  and p_target are the reconstructions of pred and target from 0 at the first sample (the square of
-  the evaluation's "ronin" ATE between them); then the mean over the segments with a valid sample.
-  Args as `trajectory_losses`.
-  """
-  return _ate(
-    *_segment_errors(pred, target, t, num_windows, stride=stride, window=window, method=method)
-  )
-
-
-@functools.partial(jax.jit, static_argnames=("delta", "stride", "window", "method"))
-@typed
-def rte_loss(
-  pred: BatchWindowVelocities,
-  target: BatchWindowVelocities,
-  t: BatchTimestamps,
-  num_windows: BatchCounts,
-  *,
-  delta: int,
-  stride: int,
-  window: int = WINDOW,
-  method: Method = DEFAULT_METHOD,
-) -> Scalar:
-  """RTE-like loss, m^2: the squared error of the displacement over `delta` samples.
-
-  Per segment, over every pair (i, i + delta) of valid samples, the mean over pairs and both axes
-  of ((p_pred[i + delta] - p_pred[i]) - (p_target[i + delta] - p_target[i]))^2 (reconstructions
-  as in `ate_loss`); then the mean over the segments with at least one pair. A segment of
-  delta valid samples or fewer has none: it contributes nothing (no RoNIN short-sequence rule).
-  Args as `trajectory_losses`, with delta its rte_delta.
-  """
-  err, count = _segment_errors(
-    pred, target, t, num_windows, stride=stride, window=window, method=method
-  )
-  return _rte(err, count, delta)
-
-
-@functools.partial(jax.jit, static_argnames=("stride", "window", "method"))
-@typed
-def drift_loss(
-  pred: BatchWindowVelocities,
-  target: BatchWindowVelocities,
-  t: BatchTimestamps,
-  num_windows: BatchCounts,
-  *,
-  stride: int,
-  window: int = WINDOW,
-  method: Method = DEFAULT_METHOD,
-) -> Scalar:
-  """End-point drift loss, m^2: |p_pred - p_target|^2 at the segment's last valid sample.
-
-  The squared Euclidean norm over both axes (its square root is the end-point drift in m, the
-  evaluation's PDE numerator between the two reconstructions, as in `ate_loss`); then the mean
-  over the segments with a valid sample. Args as `trajectory_losses`.
-  """
-  return _drift(
-    *_segment_errors(pred, target, t, num_windows, stride=stride, window=window, method=method)
-  )
