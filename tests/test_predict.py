@@ -104,6 +104,8 @@ def test_a_refused_push_leaves_the_stream_as_it_was(trained):
     ((*rest[:3], unit_norm_broken), "stream: orientation: 1 quaternions far from unit norm"),
     ((rest[0], rest[1][:, :2], *rest[2:]), "stream: gyro: expected shape"),
     ((rest[0], rest[1] * np.nan, *rest[2:]), "stream: gyro: .* non-finite"),
+    ((rest[0], rest[1], rest[2] * 0.0, rest[3]), "stream: acc: all zero"),
+    ((rest[0], rest[1] * 1000.0, *rest[2:]), "stream: gyro: .* no phone"),
   ):
     with pytest.raises(DataError, match=problem):
       streamer.push(*bad)

@@ -194,7 +194,7 @@ class SequenceRecord:
       if width == 4:
         value = check_quaternions(src, field, value)
       fields[field] = value
-    _check_limits(src, str(self.meta.get("gt_path", src)), fields)
+    check_limits(src, str(self.meta.get("gt_path", src)), fields)
     for field, value in fields.items():
       object.__setattr__(self, field, value)
 
@@ -207,9 +207,10 @@ def _first(mask: np.ndarray) -> int:
   return int(np.nonzero(mask)[0][0])
 
 
-def _check_limits(src: str, gt_src: str, fields: dict[str, np.ndarray]) -> None:
-  """Refuse 200 Hz arrays (t (N,) s, gyro, acc, gt_position (N, 3)) beyond the physical limits;
-  errors name src, those of the ground truth gt_src."""
+def check_limits(src: str, gt_src: str, fields: dict[str, np.ndarray]) -> None:
+  """Refuse arrays beyond the physical limits (the table above): fields "t" (N,) s, "gyro" (N, 3)
+  rad/s, "acc" (N, 3) m/s^2 and optionally "gt_position" (N, 3) m, the last at 200 Hz (its speed
+  is taken over `WINDOW` samples); errors name src, those of the ground truth gt_src."""
   t = fields["t"]
   for field, limit, unit in (("acc", MAX_ACC, "m/s^2"), ("gyro", MAX_GYRO, "rad/s")):
     with np.errstate(over="ignore"):  # a norm overflowing to inf is beyond the limit all the same

@@ -35,6 +35,7 @@ from fdio_jax.data.record import (
   STRIDE,
   WINDOW,
   check_finite,
+  check_limits,
   check_quaternions,
   check_times,
   rotations,
@@ -129,8 +130,9 @@ class Streamer:
       orientation: (M, 4) unit quaternions (w, x, y, z), device -> z-up world.
 
     Raises:
-      DataError: wrong shapes, non-finite values, times not increasing, quaternions far from
-        unit norm, or a gap over `max_gap_s`; the stream is left as it was before the call.
+      DataError: wrong shapes, non-finite values, values beyond the readers' physical limits
+        (`fdio_jax.data.record.check_limits`), times not increasing, quaternions far from unit
+        norm, or a gap over `max_gap_s`; the stream is left as it was before the call.
     """
     t = np.atleast_1d(np.asarray(t, np.float64))
     arrays = {"gyro": (gyro, 3), "acc": (acc, 3), "orientation": (orientation, 4)}
@@ -142,6 +144,8 @@ class Streamer:
       check_finite(_SOURCE, name, value)
       values.append(value)
     gyro, acc, orientation = values
+    # The readers' plausibility limits (a dead sensor's exact zeros, beyond any phone's range).
+    check_limits(_SOURCE, _SOURCE, {"t": t, "gyro": gyro, "acc": acc})
     orientation = check_quaternions(_SOURCE, "orientation", orientation)
     if self._last is not None:
       t, gyro, acc, orientation = (
