@@ -20,7 +20,7 @@ from fdio_jax.models.base import eval_forward
 from fdio_jax.models.mobilenetv4 import MobileNetV4Config
 from fdio_jax.models.repvit import RepVGGDW1d, RepViTConfig, block_specs, reparameterize
 from fdio_jax.models.resnet1d import ConvBN
-from fdio_jax.models.summary import count_params
+from fdio_jax.models.summary import count_params, forward_mflops, mflops_per_window
 
 # Narrow variants for the training tests: the loop and the loss, not the full width, are tested.
 SMALL = {
@@ -132,6 +132,11 @@ def test_full_width_repvit_reparameterizes():
   assert not any(isinstance(m, nnx.BatchNorm) for _, m in nnx.iter_graph(fused))
   x, _ = synthetic_batch(batch=2)
   np.testing.assert_allclose(eval_forward(fused)(x), eval_forward(model)(x), rtol=1e-5, atol=1e-5)
+  # The count of a model as built equals the zoo's count by name; folding each batch norm into
+  # its conv removes the norms' per-element scale and shift, so the fused form counts fewer.
+  training_form = forward_mflops(model, window=200, in_channels=6)
+  assert training_form == pytest.approx(mflops_per_window("repvit_m0_6"), rel=1e-9)
+  assert forward_mflops(fused, window=200, in_channels=6) < training_form
 
 
 def test_config_checks():

@@ -18,21 +18,28 @@ def count_params(model: nnx.Module) -> int:
 
 
 def mflops_per_window(name: str, **overrides) -> float:
-  """MFLOPs of one forward pass on one (1, window, in_channels) window in eval mode.
+  """MFLOPs of one forward pass of the named model on one (1, window, in_channels) window in eval
+  mode (`forward_mflops` of the model built from ``model_config(name, **overrides)``).
 
-  `overrides` are fields of the model's config (`model_config`), ``window`` among them (200 by
-  default). Counted by XLA's cost analysis of the compiled CPU forward. Loops are unrolled for the
-  count (`scan_unroll=True` where the model has it: FDIO's selective scans, the LSTMs of RNIN-VIO,
-  CTIN and Tartan IMU) because the cost analysis counts a while-loop body once, whatever its trip
-  count.
+  `overrides` are fields of the model's config, ``window`` among them (200 by default). Loops are
+  unrolled for the count (`scan_unroll=True` where the model has it: FDIO's selective scans, the
+  LSTMs of RNIN-VIO, CTIN and Tartan IMU) because the cost analysis counts a while-loop body once,
+  whatever its trip count.
   """
   fields = {f.name for f in dataclasses.fields(model_config(name))}
   if "scan_unroll" in fields:
     overrides.setdefault("scan_unroll", True)
   config = model_config(name, **overrides)
-  graphdef, state = nnx.split(eval_copy(build_model_from_config(config)))
+  return forward_mflops(build_model_from_config(config), config.window, config.in_channels)
+
+
+def forward_mflops(model: nnx.Module, window: int, in_channels: int) -> float:
+  """MFLOPs of one eval-mode forward pass of `model` on one (1, window, in_channels) window,
+  counted by XLA's cost analysis of the compiled forward (CPU here). For a model as it is rather
+  than as its config builds it, e.g. RepViT's fused inference form (`repvit.reparameterize`)."""
+  graphdef, state = nnx.split(eval_copy(model))
   forward = lambda state, x: nnx.merge(graphdef, state)(x)
-  x = jax.ShapeDtypeStruct((1, config.window, config.in_channels), jnp.float32)
+  x = jax.ShapeDtypeStruct((1, window, in_channels), jnp.float32)
   cost = jax.jit(forward).lower(state, x).compile().cost_analysis()
   if isinstance(cost, (list, tuple)):  # older jax returned one dict per computation
     cost = cost[0]
