@@ -36,7 +36,8 @@ def mflops_per_window(name: str, **overrides) -> float:
 def forward_mflops(model: nnx.Module, window: int, in_channels: int) -> float:
   """MFLOPs of one eval-mode forward pass of `model` on one (1, window, in_channels) window,
   counted by XLA's cost analysis of the compiled forward (CPU here). For a model as it is rather
-  than as its config builds it, e.g. RepViT's fused inference form (`repvit.reparameterize`)."""
+  than as its config builds it, e.g. RepViT's fused inference form (`repvit.reparameterize`). A
+  loop the model does not unroll (``scan_unroll``) is counted once, whatever its trip count."""
   graphdef, state = nnx.split(eval_copy(model))
   forward = lambda state, x: nnx.merge(graphdef, state)(x)
   x = jax.ShapeDtypeStruct((1, window, in_channels), jnp.float32)
