@@ -132,6 +132,10 @@ def test_trajectory_and_fine_tuned_runs_get_rows_of_their_own():
   assert label(segments, start, "--config.optim.lr=1e-5") == (
     "fdio, velocity on segments (from fdio-oxiod-s0, lr 1e-05)"
   )
+  # A segment run trained from scratch says so, beside the velocity-only runs' plain row.
+  assert label(segments, "--config.loss.ate=0.02", "--config.optim.lr=1e-3") == (
+    "fdio + ate 0.02 (from scratch, lr 0.001)"
+  )
   # A changed model field is a row of its own too.
   assert label("--config.model.dropout=0.0", "--config.model.widths=(8, 8, 8, 8)") == (
     "fdio (widths [8, 8, 8, 8], dropout 0)"

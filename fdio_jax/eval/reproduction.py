@@ -51,7 +51,8 @@ def run_label(config: Mapping) -> str:
   where that differs from the plain velocity runs: on segments with the trajectory terms' weights
   ("fdio + ate 0.02, rte 0.1") or without them ("fdio, velocity on segments"), and the folder it
   started from (`train.init_from`) with the fine-tune's learning rate (fine-tuning protocols
-  differ in it; seeds of one protocol share the row)."""
+  differ in it; seeds of one protocol share the row), or "from scratch" with its learning rate for
+  a segment run that started from nothing."""
   # Both through JSON, so that tuples and lists compare equal.
   model = json.loads(json.dumps(config["model"]))
   defaults = json.loads(json.dumps(dataclasses.asdict(model_config(model["name"]))))
@@ -64,6 +65,8 @@ def run_label(config: Mapping) -> str:
   if config["train"].get("init_from"):
     start = pathlib.PurePath(config["train"]["init_from"]).name
     label += f" (from {start}, lr {config['optim']['lr']:g})"
+  elif config["data"].get("segment_windows"):
+    label += f" (from scratch, lr {config['optim']['lr']:g})"
   return label
 
 
