@@ -42,10 +42,13 @@ y and gradients are checked equal to the baseline's (rtol 1e-4, atol 1e-4 x the 
 magnitude) before that form is timed; a mismatch stops the script.
 
 Writes bench_scan.json (every row, the machine, versions, load average, date), bench_scan.md (the
-table) and bench_scan_time_vs_length.png (time against l per form, one panel per (d, n)) to --out.
+goal's line, the fastest form per shape, every row) and bench_scan_time_vs_length.png (time
+against l per form, one panel per (d, n)) to --out; --render rewrites the last two from a saved
+JSON without measuring.
 
     python benchmarks/bench_scan.py --quick        # FDIO's shapes, 2 sweep rows, fewer forms
     python benchmarks/bench_scan.py                # FDIO's shapes and the full sweep
+    python benchmarks/bench_scan.py --render results/bench_scan.json --out DIR
 """
 
 from __future__ import annotations
@@ -476,7 +479,17 @@ def main():
     "(default: os.cpu_count() and 1)",
   )
   parser.add_argument("--no-sweep", action="store_true", help="FDIO's shapes only")
+  parser.add_argument(
+    "--render",
+    metavar="JSON",
+    help="measure nothing: rewrite the table and plot of a saved bench_scan.json into --out",
+  )
   args = parser.parse_args()
+  if args.render:
+    with open(args.render) as f:
+      saved = json.load(f)
+    write_report(saved["meta"], saved["rows"], args.out)
+    return
   quick = args.quick
   pick = lambda given, full, short: given if given is not None else (short if quick else full)
   args.repeats = pick(args.repeats, 10, 5)
@@ -560,6 +573,19 @@ def main():
         for l in lengths:
           rows += bench_shape((args.sweep_batch, l, d, n), forms, args, bandwidth, "sweep")
 
+  # Measured again at the end only to show how far the limit drifted under load while the rows
+  # ran; every fraction uses the measurement from the start.
+  meta.update(
+    load_average_end=load_average(),
+    bandwidth_end_bytes_per_s=memory_bandwidth(),
+    wall_s=time.perf_counter() - started,
+  )
+  write_report(meta, rows, args.out)
+
+
+def fdio_summary(rows, auto):
+  """The goal's figures from FDIO's "sum" rows: the best form against PyTorch, and 'auto's form."""
+  totals = [r for r in rows if r["section"] == "fdio" and r.get("stage") == "sum"]
   jax_totals = [t for t in totals if t["form"] != TORCH]
   best = min(jax_totals, key=lambda t: t["fwdbwd_ms"])
   torch_total = next(t for t in totals if t["form"] == TORCH)
@@ -571,7 +597,7 @@ def main():
     ),
     None,
   )
-  summary = dict(
+  return dict(
     best_form=best["form"],
     best_fwdbwd_ms=best["fwdbwd_ms"],
     torch_fwdbwd_ms=torch_total["fwdbwd_ms"],
@@ -580,45 +606,81 @@ def main():
     goal_speedup=1.5,
     auto_form=auto_total["form"] if auto_total else None,
   )
-  # Measured again at the end only to show how far the limit drifted under load while the rows
-  # ran; every fraction uses the measurement from the start.
-  meta.update(
-    load_average_end=load_average(),
-    bandwidth_end_bytes_per_s=memory_bandwidth(),
-    wall_s=time.perf_counter() - started,
-    summary=summary,
+
+
+def best_forms_table(rows):
+  """One line per shape: the fastest form forward and forward+backward, against PyTorch eager."""
+  head = (
+    "| stage | b, l, d, n | fastest fwd (ms) | fastest fwd+bwd (ms) | sequential(u=1) fwd+bwd ms "
+    "| PyTorch eager fwd+bwd ms | PyTorch / fastest (fwd / fwd+bwd) | fastest's % of bw "
+    "(fwd / fwd+bwd) | not run |"
   )
+  lines = [head, "|" + "---|" * head.count(" | ") + "---|"]
+  key = lambda r: (r["section"], r.get("stage"), r["b"], r["l"], r["d"], r["n"])
+  for shape_key in dict.fromkeys(key(r) for r in rows):
+    mine = [r for r in rows if key(r) == shape_key]
+    r0 = mine[0]
+    stage = r0["stage"] if r0.get("stage") is not None else r0["section"]
+    shape = "sum of stages" if stage == "sum" else f"{r0['b']}, {r0['l']}, {r0['d']}, {r0['n']}"
+    ours = [r for r in mine if r["form"] != TORCH and "fwd_ms" in r]
+    skipped = "; ".join(f"{r['form']}: {r['skipped']}" for r in mine if r.get("skipped"))
+    if not ours:
+      lines.append(f"| {stage} | {shape} |" + " |" * 6 + f" {skipped} |")
+      continue
+    fwd = min(ours, key=lambda r: r["fwd_ms"])
+    bwd = min(ours, key=lambda r: r["fwdbwd_ms"])
+    plain = next((r for r in ours if r["form"] == "sequential(u=1)"), None)
+    base = next((r for r in mine if r["form"] == TORCH and "fwd_ms" in r), None)
+    lines.append(
+      f"| {stage} | {shape} | {fwd['form']} {fwd['fwd_ms']:.3g} | {bwd['form']} "
+      f"{bwd['fwdbwd_ms']:.3g} | {plain['fwdbwd_ms']:.3g} | "
+      + (
+        f"{base['fwdbwd_ms']:.3g} | {base['fwd_ms'] / fwd['fwd_ms']:.2f} / "
+        f"{base['fwdbwd_ms'] / bwd['fwdbwd_ms']:.2f} | "
+        if base
+        else "not run | | "
+      )
+      + f"{100 * fwd['frac_bw_fwd']:.1f} / {100 * bwd['frac_bw_fwdbwd']:.1f} | {skipped} |"
+    )
+  return "\n".join(lines)
+
+
+def write_report(meta, rows, out):
+  """bench_scan.json, bench_scan.md (the goal's line, the fastest forms, every row) and the plot."""
+  summary = fdio_summary(rows, meta["auto_impl"])
+  meta["summary"] = summary
+  bandwidth = meta["bandwidth_bytes_per_s"]
   speedup = summary["speedup_vs_torch_fwdbwd"]
+  stages = len(meta["fdio_scans"])
   line = (
-    f"FDIO's scans, forward+backward, sum of the {len(calls)} stages at batch "
-    f"{calls[0]['shape'][0]}: best form {best['form']} {best['fwdbwd_ms']:.1f} ms, PyTorch "
-    f"eager {torch_total['fwdbwd_ms']:.1f} ms: PyTorch time / ours = {speedup:.2f} (goal "
-    f"1.5, {'met' if speedup >= 1.5 else 'not met'} in this run); "
-    f"{100 * best['frac_bw_fwdbwd']:.1f} % of the {bandwidth / 1e9:.1f} GB/s bandwidth "
-    f"limit; the model's default form ('auto') is {summary['auto_form']}"
+    f"FDIO's scans, forward+backward, sum of the {stages} stages at batch "
+    f"{meta['fdio_scans'][0]['shape'][0]}: best form {summary['best_form']} "
+    f"{summary['best_fwdbwd_ms']:.1f} ms, PyTorch eager {summary['torch_fwdbwd_ms']:.1f} ms: "
+    f"PyTorch time / ours = {speedup:.2f} (goal 1.5, {'met' if speedup >= 1.5 else 'not met'} "
+    f"in this run); {100 * summary['best_frac_bw_fwdbwd']:.1f} % of the "
+    f"{bandwidth / 1e9:.1f} GB/s bandwidth limit; the model's default form ('auto') is "
+    f"{summary['auto_form']}"
   )
   print(line)
-
-  os.makedirs(args.out, exist_ok=True)
-  with open(os.path.join(args.out, "bench_scan.json"), "w") as f:
+  kind = "--quick" if meta["quick"] else "full"
+  os.makedirs(out, exist_ok=True)
+  with open(os.path.join(out, "bench_scan.json"), "w") as f:
     json.dump(dict(meta=meta, rows=rows), f, indent=1)
-  with open(os.path.join(args.out, "bench_scan.md"), "w") as f:
+  with open(os.path.join(out, "bench_scan.md"), "w") as f:
     f.write(
-      f"# Selective scan ({'--quick' if quick else 'full'}), {meta['date']}\n\n"
-      f"{meta['host']}; {meta['device']}; jax {jax.__version__}, torch {torch.__version__} "
-      f"(timed at {args.torch_threads} threads, the faster per row is the baseline; "
+      f"# Selective scan ({kind}), {meta['date']}\n\n"
+      f"{meta['host']}; {meta['device']}; jax {meta['jax']}, torch {meta['torch']} "
+      f"(timed at {meta['torch_threads']} threads, the faster per row is the baseline; "
       f"OMP_WAIT_POLICY={meta['omp_wait_policy']}); load average "
       f"{meta['load_average_start']} at start, {meta['load_average_end']} at end; memory "
       f"bandwidth {bandwidth / 1e9:.1f} GB/s (the limit used; "
       f"{meta['bandwidth_end_bytes_per_s'] / 1e9:.1f} GB/s at the end); "
-      f"'auto' = {auto}; wall {meta['wall_s']:.0f} s.\n\n{line}.\n\n"
-      f"{markdown_table(rows)}\n"
+      f"'auto' = {meta['auto_impl']}; wall {meta['wall_s']:.0f} s.\n\n{line}.\n\n"
+      f"## The fastest form per shape\n\n{best_forms_table(rows)}\n\n"
+      f"## Every row\n\n{markdown_table(rows)}\n"
     )
-  plot_time_vs_length(rows, os.path.join(args.out, "bench_scan_time_vs_length.png"))
-  print(
-    f"wrote bench_scan.json, bench_scan.md, bench_scan_time_vs_length.png to {args.out} "
-    f"({meta['wall_s']:.0f} s)"
-  )
+  plot_time_vs_length(rows, os.path.join(out, "bench_scan_time_vs_length.png"))
+  print(f"wrote bench_scan.json, bench_scan.md, bench_scan_time_vs_length.png to {out}")
 
 
 if __name__ == "__main__":

@@ -27,11 +27,12 @@ from fdio_jax.choices import ScanImpl, choices_of
 # The concrete forms ("auto" picks one of them per backend).
 SCAN_IMPLS: tuple[str, ...] = tuple(f for f in choices_of(ScanImpl) if f != "auto")
 
-# Measured on this project's 2-core CPU by `python benchmarks/bench_scan.py --quick` at FDIO's own
-# shapes (batch 128, its four stages): the sequential form is the fastest forward and
-# forward+backward at every stage (forward+backward summed over the stages: sequential 244 ms,
-# associative 428 ms, chunked(16) 674 ms). On GPU/TPU the associative form is the parallel one;
-# that entry is not measured by this project yet.
+# Measured on this project's 2-core CPUs (`python benchmarks/bench_scan.py`, benchmarks/README.md):
+# at FDIO's own shapes (batch 128, its four stages) the sequential form is the fastest forward and
+# forward+backward at every stage (forward+backward summed over the stages, full run on an AMD EPYC:
+# sequential 171-248 ms by unroll, associative 517 ms, chunked 635-918 ms), and on the sweep at
+# batch 4 (l 50-4096, d 64-1024, n 8 and 16) in 35 of 36 shapes. On GPU/TPU the associative form is
+# the parallel one; that entry is not measured by this project yet.
 _AUTO_IMPL = {"cpu": "sequential"}
 _AUTO_IMPL_ACCELERATOR = "associative"
 
