@@ -374,13 +374,18 @@ def fdio_totals(rows, bandwidth):
   return totals
 
 
+def table_head(head):
+  """A markdown table's header line and its separator."""
+  return [head, "|" + "---|" * head.count(" | ") + "---|"]
+
+
 def markdown_table(rows):
   head = (
     "| stage | b, l, d, n | form | fwd ms | fwd+bwd ms | x torch (fwd / fwd+bwd) | "
     "compile s (fwd / fwd+bwd) | peak MB (fwd / fwd+bwd) | MB moved (fwd / fwd+bwd) | "
     "GB/s fwd+bwd | % of bw (fwd / fwd+bwd) |"
   )
-  lines = [head, "|" + "---|" * head.count(" | ") + "---|"]
+  lines = table_head(head)
   mb = lambda v: "" if v is None else f"{v / 1e6:.1f}"
   for r in rows:
     shape = (
@@ -615,7 +620,7 @@ def best_forms_table(rows):
     "| PyTorch eager fwd+bwd ms | PyTorch / fastest (fwd / fwd+bwd) | fastest's % of bw "
     "(fwd / fwd+bwd) | not run |"
   )
-  lines = [head, "|" + "---|" * head.count(" | ") + "---|"]
+  lines = table_head(head)
   key = lambda r: (r["section"], r.get("stage"), r["b"], r["l"], r["d"], r["n"])
   for shape_key in dict.fromkeys(key(r) for r in rows):
     mine = [r for r in rows if key(r) == shape_key]
