@@ -59,13 +59,14 @@ def run_label(config: Mapping) -> str:
   changed = [f"{k} {_short(v)}" for k, v in model.items() if k in defaults and v != defaults[k]]
   label = model["name"] + (f" ({', '.join(changed)})" if changed else "")
   loss = config.get("loss", {})
-  if config["data"].get("segment_windows"):
+  on_segments = bool(config["data"].get("segment_windows"))
+  if on_segments:
     terms = [f"{name} {loss[name]:g}" for name in ("ate", "rte", "drift") if loss.get(name)]
     label += " + " + ", ".join(terms) if terms else ", velocity on segments"
   if config["train"].get("init_from"):
     start = pathlib.PurePath(config["train"]["init_from"]).name
     label += f" (from {start}, lr {config['optim']['lr']:g})"
-  elif config["data"].get("segment_windows"):
+  elif on_segments:
     label += f" (from scratch, lr {config['optim']['lr']:g})"
   return label
 
