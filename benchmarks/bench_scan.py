@@ -44,11 +44,11 @@ magnitude) before that form is timed; a mismatch stops the script.
 Writes bench_scan.json (every row, the machine, versions, load average, date), bench_scan.md (the
 goal's line, the fastest form per shape, every row) and bench_scan_time_vs_length.png (time
 against l per form, one panel per (d, n)) to --out; --render rewrites the last two from a saved
-JSON without measuring.
+bench_scan.json without measuring.
 
     python benchmarks/bench_scan.py --quick        # FDIO's shapes, 2 sweep rows, fewer forms
     python benchmarks/bench_scan.py                # FDIO's shapes and the full sweep
-    python benchmarks/bench_scan.py --render results/bench_scan.json --out DIR
+    python benchmarks/bench_scan.py --render SAVED/bench_scan.json --out DIR   # tables, plot only
 """
 
 from __future__ import annotations
@@ -487,7 +487,7 @@ def main():
   parser.add_argument(
     "--render",
     metavar="JSON",
-    help="measure nothing: rewrite the table and plot of a saved bench_scan.json into --out",
+    help="measure nothing: write the tables and plot of a saved bench_scan.json into --out",
   )
   args = parser.parse_args()
   if args.render:
@@ -586,6 +586,9 @@ def main():
     wall_s=time.perf_counter() - started,
   )
   write_report(meta, rows, args.out)
+  with open(os.path.join(args.out, "bench_scan.json"), "w") as f:
+    json.dump(dict(meta=meta, rows=rows), f, indent=1)
+  print(f"wrote bench_scan.json to {args.out}")
 
 
 def fdio_summary(rows, auto):
@@ -634,11 +637,11 @@ def best_forms_table(rows):
       continue
     fwd = min(ours, key=lambda r: r["fwd_ms"])
     bwd = min(ours, key=lambda r: r["fwdbwd_ms"])
-    plain = next((r for r in ours if r["form"] == "sequential(u=1)"), None)
+    plain = next((f"{r['fwdbwd_ms']:.3g}" for r in ours if r["form"] == "sequential(u=1)"), "")
     base = next((r for r in mine if r["form"] == TORCH and "fwd_ms" in r), None)
     lines.append(
       f"| {stage} | {shape} | {fwd['form']} {fwd['fwd_ms']:.3g} | {bwd['form']} "
-      f"{bwd['fwdbwd_ms']:.3g} | {plain['fwdbwd_ms']:.3g} | "
+      f"{bwd['fwdbwd_ms']:.3g} | {plain} | "
       + (
         f"{base['fwdbwd_ms']:.3g} | {base['fwd_ms'] / fwd['fwd_ms']:.2f} / "
         f"{base['fwdbwd_ms'] / bwd['fwdbwd_ms']:.2f} | "
@@ -651,7 +654,8 @@ def best_forms_table(rows):
 
 
 def write_report(meta, rows, out):
-  """bench_scan.json, bench_scan.md (the goal's line, the fastest forms, every row) and the plot."""
+  """bench_scan.md (the goal's line, the fastest forms, every row) and the plot, into `out`; sets
+  meta["summary"] (`fdio_summary`)."""
   summary = fdio_summary(rows, meta["auto_impl"])
   meta["summary"] = summary
   bandwidth = meta["bandwidth_bytes_per_s"]
@@ -669,8 +673,6 @@ def write_report(meta, rows, out):
   print(line)
   kind = "--quick" if meta["quick"] else "full"
   os.makedirs(out, exist_ok=True)
-  with open(os.path.join(out, "bench_scan.json"), "w") as f:
-    json.dump(dict(meta=meta, rows=rows), f, indent=1)
   with open(os.path.join(out, "bench_scan.md"), "w") as f:
     f.write(
       f"# Selective scan ({kind}), {meta['date']}\n\n"
@@ -685,7 +687,7 @@ def write_report(meta, rows, out):
       f"## Every row\n\n{markdown_table(rows)}\n"
     )
   plot_time_vs_length(rows, os.path.join(out, "bench_scan_time_vs_length.png"))
-  print(f"wrote bench_scan.json, bench_scan.md, bench_scan_time_vs_length.png to {out}")
+  print(f"wrote bench_scan.md, bench_scan_time_vs_length.png to {out}")
 
 
 if __name__ == "__main__":

@@ -150,9 +150,9 @@ def test_models_are_equivariant_in_the_canonical_frame_after_training(name):
 
 
 def test_training_through_the_frame_lowers_the_loss():
-  # TLIO's NLL through the frame; FDIO trains through it in the step test below. The NLL's path is
-  # jumpy and differs between CPUs (8 steps at lr 1e-2 fell 37 % on an Intel Xeon, 11 % on an AMD
-  # EPYC), so a gentler lr, more steps, and the best of the last 8 against the first.
+  # TLIO's NLL through the frame; FDIO trains through it in the step test below. At lr 1e-2 the
+  # NLL's path is jumpy and differs between CPUs (8 steps fell only 11 % on an AMD EPYC), so a
+  # gentler lr, more steps, and the best of the last 8 against the first.
   x, y = windows(batch=16)
   losses = train_losses(canonical("tlio_resnet"), x, y, steps=20, lr=3e-3)
   assert min(losses[-8:]) < 0.75 * losses[0], losses
