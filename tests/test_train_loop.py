@@ -1,5 +1,5 @@
-"""The training job end to end: resume after SIGKILL, fallback from a corrupt checkpoint, the NaN
-stop, the min-lr stop, and two processes agreeing with one."""
+"""The training job end to end: resume after SIGKILL (and its run.json record), fallback from a
+corrupt checkpoint, the NaN stop, the min-lr stop, and two processes agreeing with one."""
 
 import json
 import os
@@ -142,8 +142,18 @@ def test_resume_after_sigkill_matches_the_uninterrupted_run(
     assert max(killed_at) == 4
     assert any(n.startswith("6.") for n in os.listdir(workdir / "checkpoints"))
 
+  # The killed invocation is on record as running; the resume closes it at the last write.
+  (killed,) = json.loads((workdir / "run.json").read_text())["invocations"]
+  assert killed["outcome"] == "running" and "wall_s" not in killed
+
   out = run_train(workdir, data_root)
   assert "resuming" in out.stdout
+  record = json.loads((workdir / "run.json").read_text())
+  killed, resumed_run = record["invocations"]
+  assert killed["outcome"].startswith("killed") and resumed_run["outcome"] == "finished"
+  assert killed["started"] <= killed["finished"] <= resumed_run["started"]
+  assert 0 <= killed["wall_s"] < 300 and "machine" not in killed
+  assert record["total_wall_s"] == pytest.approx(killed["wall_s"] + resumed_run["wall_s"], abs=0.2)
   step, resumed, _ = latest_tree(workdir)
   step_ref, reference, _ = latest_tree(uninterrupted)
   assert step == step_ref

@@ -62,6 +62,8 @@ def run(args) -> int:
 
   logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
   config = apply_overrides(load_config(args.config), args.overrides)
-  with recorded_invocation(args.workdir, args.argv):
-    train_and_evaluate(config, args.workdir, restart=args.restart)
+  with recorded_invocation(args.workdir, args.argv) as invocation:
+    train_and_evaluate(
+      config, args.workdir, restart=args.restart, on_workdir_ready=invocation.begin
+    )
   return 0

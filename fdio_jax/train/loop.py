@@ -16,6 +16,7 @@ import math
 import pathlib
 import sys
 import time
+from collections.abc import Callable
 from typing import Any
 
 import jax
@@ -241,9 +242,16 @@ def _model_diff(old, new) -> str:
   )
 
 
-def _set_up(config: ExperimentConfig, workdir: pathlib.Path, restart: bool) -> _Run:
+def _set_up(
+  config: ExperimentConfig,
+  workdir: pathlib.Path,
+  restart: bool,
+  on_workdir_ready: Callable[[], None] | None,
+) -> _Run:
   """Checks the config, saves it, loads the data, builds the steps and restores the latest
-  checkpoint if the workdir has one (after moving the old run aside if `restart`)."""
+  checkpoint if the workdir has one (after moving the old run aside if `restart`); calls
+  `on_workdir_ready` on every process once the config is accepted, before anything else is
+  written."""
   distributed.initialize(config.distributed)
   is_main = jax.process_index() == 0
   if restart:
@@ -255,6 +263,8 @@ def _set_up(config: ExperimentConfig, workdir: pathlib.Path, restart: bool) -> _
     workdir.mkdir(parents=True, exist_ok=True)
     check_workdir_config(config, workdir)
     save_config(config, workdir / "config.json")
+  if on_workdir_ready is not None:
+    on_workdir_ready()
   _check_batch_sizes(config)
   check_orientation_source(config.data.format, config.data.orientation)
   _prepare_data_root(config)
@@ -430,19 +440,26 @@ def _end_epoch(run: _Run, out: _Log, epoch_start: float) -> None:
 
 
 def train_and_evaluate(
-  config: ExperimentConfig, workdir: str | pathlib.Path, *, restart: bool = False
+  config: ExperimentConfig,
+  workdir: str | pathlib.Path,
+  *,
+  restart: bool = False,
+  on_workdir_ready: Callable[[], None] | None = None,
 ) -> dict:
   """Trains `config` in `workdir` (resuming whatever is there), then evaluates the best state.
 
   restart: first move the run the workdir holds into ``WORKDIR/previous/<UTC time>/``
   (`fdio_jax.train.workdir.move_run_aside`), so that training starts from step 0 (or
   ``train.init_from``) with nothing of the old run in the way; nothing is deleted.
+  on_workdir_ready: called on every process once the workdir holds this run's accepted config,
+  before training writes anything (`fdio train` enters its run.json record there:
+  `fdio_jax.train.runinfo.Invocation.begin`).
 
   Returns:
     {"epochs": epochs done, "best_val_mse": ..., "best_epoch": ..., "stopped": reason,
      "eval": mean metrics of the final evaluation (None on processes other than 0)}.
   """
-  run = _set_up(config, pathlib.Path(workdir), restart)
+  run = _set_up(config, pathlib.Path(workdir), restart, on_workdir_ready)
   is_main = jax.process_index() == 0
   out = _Log(
     run.workdir,

@@ -4,7 +4,9 @@ command.
 One entry per invocation of `fdio train` on the workdir (a resumed run has several): the command
 line, the source commit of the fdio_jax that ran (and whether its tree had uncommitted changes),
 start and end times (UTC, ISO 8601), wall time in s, how it ended, and the machine (CPU model and
-core count, JAX backend and devices). The total wall time is the sum over the invocations.
+core count, JAX backend and devices). The total wall time is the sum over the invocations. An
+invocation is entered as "running" when it starts training and completed when it ends, so that
+one killed without cleanup is still on record, closed by the next (`Invocation`).
 """
 
 from __future__ import annotations
@@ -70,47 +72,104 @@ def _now() -> str:
   return datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
 
 
-@contextlib.contextmanager
-def recorded_invocation(workdir: str | os.PathLike, argv: list[str]) -> Iterator[None]:
-  """Appends this invocation to `workdir`/run.json when the body ends, however it ends.
+RUNNING = "running"
+KILLED = (
+  "killed: ended without recording its end (SIGKILL, a lost machine); finished and wall_s are "
+  "the workdir's last write before the next invocation (metrics.jsonl, checkpoints/)"
+)
 
-  Only process 0 writes. `argv` is the command line after the program name (``sys.argv[1:]``);
-  it is recorded as ``fdio <argv>``. JAX is only asked about processes and devices when the body
-  has ended, since a multi-process body must call `jax.distributed.initialize` before anything
-  touches the backend.
+
+class Invocation:
+  """This invocation's entry in `workdir`/run.json (process 0 writes; others do nothing).
+
+  `begin` enters it as "running" once the body has settled the workdir (after a ``--restart``
+  move, which takes the old run.json with it), so that a process killed without cleanup still
+  leaves its command, commit and start; `end` completes it. An entry still "running" when the
+  next invocation begins was killed: it is closed as `KILLED`, its end taken from the workdir's
+  last write. (Two invocations on one workdir at once are not supported, here as for checkpoints.)
   """
-  entry = {
-    "command": shlex.join(["fdio", *argv]),
-    **source_commit(),
-    "started": _now(),
-    "python": sys.version.split()[0],
-  }
-  start = time.perf_counter()
+
+  def __init__(self, workdir: str | os.PathLike, argv: list[str]):
+    self.path = pathlib.Path(workdir) / RUN_FILE
+    self.entry = {
+      "command": shlex.join(["fdio", *argv]),
+      **source_commit(),
+      "started": _now(),
+      "python": sys.version.split()[0],
+    }
+    self._clock = time.perf_counter()
+    self._index: int | None = None  # this entry's place in run.json, once `begin` wrote it
+
+  def begin(self) -> None:
+    """Closes the entries of killed invocations and enters this one as "running" (process 0)."""
+    if jax.process_index() != 0:
+      return
+    record = self._read()
+    last_write = _last_training_write(self.path.parent)
+    for e in record["invocations"]:
+      if e.get("outcome") == RUNNING:
+        start = datetime.datetime.fromisoformat(e["started"])
+        end = max(start, last_write or start)
+        e.update(finished=end.isoformat(timespec="seconds"), outcome=KILLED)
+        e["wall_s"] = round((end - start).total_seconds(), 1)
+    self._index = len(record["invocations"])
+    record["invocations"].append({**self.entry, "outcome": RUNNING})
+    self._write(record)
+
+  def end(self, outcome: str) -> None:
+    """Completes this invocation's entry (appends it when `begin` never ran) (process 0)."""
+    if jax.process_index() != 0:
+      return
+    entry = {
+      **self.entry,
+      "finished": _now(),
+      "outcome": outcome,
+      "machine": machine(),
+      "wall_s": round(time.perf_counter() - self._clock, 1),
+    }
+    record = self._read()
+    if self._index is not None and self._index < len(record["invocations"]):
+      record["invocations"][self._index] = entry
+    else:
+      record["invocations"].append(entry)
+    self._write(record)
+
+  def _read(self) -> dict:
+    return json.loads(self.path.read_text()) if self.path.exists() else {"invocations": []}
+
+  def _write(self, record: dict) -> None:
+    record["total_wall_s"] = round(sum(e.get("wall_s", 0.0) for e in record["invocations"]), 1)
+    self.path.parent.mkdir(parents=True, exist_ok=True)
+    self.path.write_text(json.dumps(record, indent=2) + "\n")
+
+
+def _last_training_write(workdir: pathlib.Path) -> datetime.datetime | None:
+  """UTC time of the newest write to metrics.jsonl or checkpoints/ (what training writes as it
+  goes), None if neither exists."""
+  paths = [workdir / "metrics.jsonl", workdir / "checkpoints"]
+  folder = workdir / "checkpoints"
+  if folder.is_dir():
+    paths += list(folder.iterdir())
+  times = [p.stat().st_mtime for p in paths if p.exists()]
+  return datetime.datetime.fromtimestamp(max(times), datetime.UTC) if times else None
+
+
+@contextlib.contextmanager
+def recorded_invocation(workdir: str | os.PathLike, argv: list[str]) -> Iterator[Invocation]:
+  """Records this invocation in `workdir`/run.json, however it ends (`Invocation`).
+
+  `argv` is the command line after the program name (``sys.argv[1:]``); it is recorded as
+  ``fdio <argv>``. The body calls the yielded invocation's `begin` once it has joined its process
+  group (`jax.distributed.initialize` must come before anything touches the backend, so JAX is
+  asked nothing before) and settled the workdir; the entry is completed when the body ends.
+  """
+  invocation = Invocation(workdir, argv)
   outcome = "interrupted"
   try:
-    yield
+    yield invocation
     outcome = "finished"
   except Exception as e:
     outcome = f"failed: {type(e).__name__}: {e}"
     raise
   finally:
-    if jax.process_index() == 0:
-      _append(
-        workdir,
-        {
-          **entry,
-          "finished": _now(),
-          "outcome": outcome,
-          "machine": machine(),
-          "wall_s": round(time.perf_counter() - start, 1),
-        },
-      )
-
-
-def _append(workdir: str | os.PathLike, entry: dict) -> None:
-  path = pathlib.Path(workdir) / RUN_FILE
-  path.parent.mkdir(parents=True, exist_ok=True)
-  record = json.loads(path.read_text()) if path.exists() else {"invocations": []}
-  record["invocations"].append(entry)
-  record["total_wall_s"] = round(sum(e["wall_s"] for e in record["invocations"]), 1)
-  path.write_text(json.dumps(record, indent=2) + "\n")
+    invocation.end(outcome)
