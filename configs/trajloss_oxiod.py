@@ -20,9 +20,15 @@ Weights:   velocity 1 (the model's MSE), ate 0.02, rte 0.1 over 10 s, drift 0: e
            (results/trajloss/oxiod/fdio-traj/metrics.jsonl, medians over epoch 0's logged steps,
            training mode) the velocity term is 0.0051 m^2/s^2, the ATE term 0.43 m^2 (weighted
            0.0087) and the RTE term 0.085 m^2 (weighted 0.0085).
-Hardware:  the project's 2-core CPU (no accelerator); wall times in each run's run.json.
-Expected:  results/trajloss/oxiod/<model>-<arm>/ and the README's trajectory-loss table; the best
-           epoch is still picked on validation velocity MSE, as for the velocity-only runs.
+Hardware:  the project's 2-core CPU (Intel Xeon or AMD EPYC, no accelerator); each run's wall
+           time and machine in its run.json and in results/README.md.
+Expected:  results/trajloss/oxiod/<model>-<arm>[-lr1e-5]/ and the README's trajectory-loss table
+           (validation walks, ATE start, one seed per arm; the best epoch is still picked on
+           validation velocity MSE). At this preset's lr 1e-4 every fine-tune but ResNet's control
+           ends worse than its start point: FDIO 2.482 m with the terms and 2.870 m without,
+           from 1.667 m; RoNIN ResNet 2.915 and 1.996 m, from 2.119 m. With
+           --config.optim.lr=1e-5 they stay near it: FDIO 1.706 and 1.783 m, ResNet 1.920 and
+           2.092 m, the trajectory arm ahead of its control in both models.
 """
 
 import pathlib

@@ -12,8 +12,14 @@ Commands:  first the velocity-only run it starts from (issue 11's protocol):
            from scratch: as in configs/trajloss_oxiod.py.
 Data:      runs/data/repro_synthetic (configs/repro_synthetic.py: 10 two-minute dual-device walks,
            split 8:1:1 by walk), scored on its test split.
-Hardware:  the project's 2-core CPU (no accelerator); wall times in each run's run.json.
-Expected:  results/trajloss/synthetic/<model>-<arm>/ and the README's trajectory-loss table.
+Hardware:  the project's 2-core CPU (Intel Xeon or AMD EPYC, no accelerator); each run's wall
+           time and machine in its run.json and in results/README.md.
+Expected:  results/trajloss/synthetic/<model>-<arm>[-lr1e-5][-s<seed>]/ and the README's
+           trajectory-loss tables (test walk, ATE start). At this preset's lr 1e-4 both RoNIN
+           ResNet arms end worse than the start point (0.871 m with the terms, 0.968 m without,
+           from 0.793 m). With --config.optim.lr=1e-5 and fine-tuning seeds 0-2 the ResNet
+           trajectory arm beats its control on every seed (0.769 +- 0.207 against 0.989 +- 0.244
+           m); FDIO's (seeds 0, 1) does on one (0.888 against 1.263 m, then 1.732 against 1.530 m).
 """
 
 import dataclasses
