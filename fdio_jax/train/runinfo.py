@@ -146,10 +146,8 @@ class Invocation:
 def _last_training_write(workdir: pathlib.Path) -> datetime.datetime | None:
   """UTC time of the newest write to metrics.jsonl or checkpoints/ (what training writes as it
   goes), None if neither exists."""
-  paths = [workdir / "metrics.jsonl", workdir / "checkpoints"]
   folder = workdir / "checkpoints"
-  if folder.is_dir():
-    paths += list(folder.iterdir())
+  paths = [workdir / "metrics.jsonl", folder, *(folder.iterdir() if folder.is_dir() else ())]
   times = [p.stat().st_mtime for p in paths if p.exists()]
   return datetime.datetime.fromtimestamp(max(times), datetime.UTC) if times else None
 
