@@ -28,7 +28,8 @@ Expected:  results/trajloss/oxiod/<model>-<arm>[-lr1e-5]/ and the README's traje
            ends worse than its start point: FDIO 2.482 m with the terms and 2.870 m without,
            from 1.667 m; RoNIN ResNet 2.915 and 1.996 m, from 2.119 m. With
            --config.optim.lr=1e-5 they stay near it: FDIO 1.706 and 1.783 m, ResNet 1.920 and
-           2.092 m, the trajectory arm ahead of its control in both models.
+           2.092 m, the trajectory arm ahead of its control in both models. From scratch (RoNIN
+           ResNet): 2.671 m with the terms, worse than standing still (2.122 m), 1.647 m without.
 """
 
 import pathlib
