@@ -10,7 +10,7 @@ from flax import nnx
 from fdio_jax.errors import ConfigError
 from fdio_jax.models import build_model
 from fdio_jax.models.imunet import IMUNetConfig
-from fdio_jax.models.losses import gaussian_nll
+from fdio_jax.models.losses import gaussian_nll, mean_of_gaussians
 from fdio_jax.models.rnin import LSTM, RNIN, RNINConfig
 from fdio_jax.models.summary import count_params, mflops_per_window
 
@@ -91,6 +91,21 @@ def test_gaussian_nll_is_minimised_at_the_true_sigma():
   )
   with pytest.raises(ValueError, match="exactly one"):
     gaussian_nll(jnp.zeros(2), jnp.zeros(2))
+
+
+def test_mean_of_gaussians_matches_float64_numpy_and_survives_tiny_sigmas():
+  rng = np.random.default_rng(0)
+  means = rng.normal(size=(3, 5, 2))
+  log_stds = rng.uniform(-3.0, 1.0, size=(3, 5, 2))
+  mean, log_var = mean_of_gaussians(jnp.asarray(means), jnp.asarray(log_stds))
+  np.testing.assert_allclose(mean, means.mean(axis=1), rtol=1e-6, atol=1e-7)
+  np.testing.assert_allclose(
+    log_var, np.log(np.sum(np.exp(2 * log_stds), axis=1) / 5**2), rtol=1e-5, atol=1e-6
+  )
+  # sigma = e^-60: sigma^2 underflows in float32, the log variance must not (log(e^-120 / 4)).
+  tiny = jnp.full((1, 4, 2), -60.0, jnp.float32)
+  _, log_var = mean_of_gaussians(jnp.zeros_like(tiny), tiny)
+  np.testing.assert_allclose(log_var, -120.0 - np.log(4.0), rtol=1e-6)
 
 
 def test_rnin_window_is_the_mean_of_its_consecutive_sub_windows():

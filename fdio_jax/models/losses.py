@@ -1,4 +1,5 @@
-"""The error measures of the model zoo, written once: squared error, MSE and the Gaussian NLL.
+"""The error measures of the model zoo, written once: squared error, MSE, the Gaussian NLL and the
+distribution of a mean of Gaussian estimates.
 
 `squared_error` and `mse` take NumPy or JAX arrays and compute in NumPy when both arguments are
 NumPy arrays (so the evaluation keeps float64), in JAX otherwise (the models' losses, under jit);
@@ -8,6 +9,7 @@ unit (m/s here).
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -41,3 +43,24 @@ def gaussian_nll(mean, target, *, log_std=None, log_var=None):
   if log_var is not None:
     return squared_error(mean, target) * 0.5 * jnp.exp(-log_var) + 0.5 * log_var
   return squared_error(mean, target) * 0.5 * jnp.exp(-2.0 * log_std) + log_std
+
+
+def mean_of_gaussians(means, log_stds, *, axis: int = 1):
+  """The mean of S independent Gaussian estimates, and its log variance.
+
+  RNIN-VIO's (and Tartan IMU's) window velocity is the mean of its S sub-window velocities; with
+  independent per-step errors its variance is sum_i sigma_i^2 / S^2. That sum is taken in log
+  space (logsumexp of 2 log sigma_i), so that small sigmas neither underflow nor give log(0).
+
+  Args:
+    means: JAX array (..., S, ...) of estimates, in the target's unit (m/s here).
+    log_stds: log sigma of each estimate, the shape of `means`.
+    axis: the axis of the S estimates.
+
+  Returns:
+    (mean, log_var): the mean over `axis` and log sigma^2 of that mean (log of the unit squared),
+    both with `axis` removed.
+  """
+  count = means.shape[axis]
+  log_var = jax.nn.logsumexp(2.0 * log_stds, axis=axis) - 2.0 * jnp.log(float(count))
+  return jnp.mean(means, axis=axis), log_var

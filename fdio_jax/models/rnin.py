@@ -57,7 +57,7 @@ from flax import nnx
 
 from fdio_jax.fields import require
 from fdio_jax.models.base import Objective, VelocityModel
-from fdio_jax.models.losses import gaussian_nll, mse
+from fdio_jax.models.losses import gaussian_nll, mean_of_gaussians, mse
 from fdio_jax.models.resnet1d import (
   ConvBN,
   MLPHead,
@@ -187,13 +187,9 @@ class RNIN(VelocityModel):
   def _window_distribution(self, x: jax.Array) -> tuple[jax.Array, jax.Array]:
     """(b, window, 6) -> (the window's mean velocity (b, 2) m/s, the log of its variance (b, 2),
     log m^2/s^2): the mean of the sub-window means, whose variance is sum_i sigma_i^2 / S^2
-    (independent per-step errors), computed stably in log space; float32."""
+    (independent per-step errors, `mean_of_gaussians`); float32."""
     means, log_stds = self.predict(x)
-    means, log_stds = means.astype(jnp.float32), log_stds.astype(jnp.float32)
-    log_var = jax.nn.logsumexp(2.0 * log_stds, axis=1) - 2.0 * jnp.log(
-      float(self.config.num_sub_windows)
-    )
-    return jnp.mean(means, axis=1), log_var
+    return mean_of_gaussians(means.astype(jnp.float32), log_stds.astype(jnp.float32))
 
   def velocity_and_sigma(self, x: jax.Array) -> tuple[jax.Array, jax.Array]:
     """(b, window, 6) -> (velocity (b, 2) m/s, the sigma of the window's mean (b, 2) m/s, the one

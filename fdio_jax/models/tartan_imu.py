@@ -108,7 +108,7 @@ from flax import nnx
 
 from fdio_jax.fields import require
 from fdio_jax.models.base import Objective, VelocityModel
-from fdio_jax.models.losses import gaussian_nll, mse
+from fdio_jax.models.losses import gaussian_nll, mean_of_gaussians, mse
 from fdio_jax.models.resnet1d import (
   ConvBN,
   MLPHead,
@@ -300,15 +300,11 @@ class TartanIMU(VelocityModel):
 
   def _window_distribution(self, x: jax.Array) -> tuple[jax.Array, jax.Array]:
     """(b, window, 6) -> (the window's mean velocity (b, 2) m/s, the log of its variance (b, 2),
-    log m^2/s^2): the mean of the S sub-window means, variance sum_i sigma_i^2 / S^2, each log
-    sigma clamped to [-10, 10] as the source's NLL does; float32."""
+    log m^2/s^2): the mean of the S sub-window means, variance sum_i sigma_i^2 / S^2
+    (`mean_of_gaussians`), each log sigma clamped to [-10, 10] as the source's NLL does; float32."""
     means, log_stds = self.predict(x)
-    means = means.astype(jnp.float32)
     log_stds = jnp.clip(log_stds.astype(jnp.float32), -LOG_STD_CLAMP, LOG_STD_CLAMP)
-    log_var = jax.nn.logsumexp(2.0 * log_stds, axis=1) - 2.0 * jnp.log(
-      float(self.config.num_sub_windows)
-    )
-    return jnp.mean(means, axis=1), log_var
+    return mean_of_gaussians(means.astype(jnp.float32), log_stds)
 
   def velocity_and_sigma(self, x: jax.Array) -> tuple[jax.Array, jax.Array]:
     """(b, window, 6) -> (velocity (b, 2) m/s, sigma of the window's mean (b, 2) m/s, the one the
