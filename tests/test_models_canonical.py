@@ -136,17 +136,30 @@ def test_models_are_equivariant_in_the_canonical_frame_after_training(name):
   train_losses(model, x, y, steps=3)
   model.eval()
   # Every moved copy of the batch behind the batch itself: one jitted eval-mode call.
-  q = jnp.asarray(np.repeat([planar(a, r) for a, r in ELEMENTS], len(x), axis=0), jnp.float32)
-  moved = transform_window(jnp.tile(x, (len(ELEMENTS), 1, 1)), q)
+  n, k = len(x), len(ELEMENTS)
+  q = jnp.asarray(np.repeat([planar(a, r) for a, r in ELEMENTS], n, axis=0), jnp.float32)
+  copies = np.tile(np.asarray(x, np.float64), (k, 1, 1))
+  moved = transform_window(jnp.asarray(copies, jnp.float32), q)
+  # The same copies, each sample off by one float32 rounding (relative eps, random sign): what
+  # rounding alone does to the canonical window is the floor equivariance is measured against.
+  signs = np.random.default_rng(0).choice([-1.0, 1.0], size=copies.shape)
+  rounded = jnp.asarray(copies * (1 + np.finfo(np.float32).eps * signs), jnp.float32)
   outputs = nnx.jit(lambda m, x: (m(x), m.canonical(x)[1]))
-  prediction, x_canonical = outputs(model, jnp.concatenate([x, moved]))
-  base, turned = prediction[: len(x)], prediction[len(x) :]
+  prediction, x_canonical = outputs(model, jnp.concatenate([x, moved, rounded]))
+  base, turned = prediction[:n], prediction[n : n + n * k]
   assert float(jnp.max(jnp.abs(base))) > 1e-2  # not trivially equivariant (zero)
-  expected = rotate_vectors(q, jnp.tile(base, (len(ELEMENTS), 1)))
+  expected = rotate_vectors(q, jnp.tile(base, (k, 1)))
   np.testing.assert_allclose(turned, expected, atol=1e-5)
-  # The window itself is O(1) (the velocity ~0.1): the same frame error, relative 1e-4.
-  invariant = jnp.tile(x_canonical[: len(x)], (len(ELEMENTS), 1, 1))
-  np.testing.assert_allclose(x_canonical[len(x) :], invariant, rtol=1e-4, atol=1e-4)
+  # The canonical window is O(1), so it shows the frame's own error. After 3 steps a frame can be
+  # sensitive to rounding (EqNIO's vector layer norm gives a near-zero channel vector unit length),
+  # by how much depends on the CPU and the device count (1e-6 to 2e-4 here): each window's error
+  # is bounded by 10x its rounding floor; a broken equivariance moves it by O(1).
+  invariant = np.tile(np.asarray(x_canonical[:n]), (k, 1, 1))
+  error = np.abs(np.asarray(x_canonical[n : n + n * k]) - invariant).max(axis=(1, 2))
+  floor = np.abs(np.asarray(x_canonical[n + n * k :]) - invariant).max(axis=(1, 2))
+  floor = floor.reshape(k, n).max(axis=0)
+  assert floor.max() < 1e-3, floor  # the floor itself is small: the check is not vacuous
+  np.testing.assert_array_less(error.reshape(k, n), np.broadcast_to(10 * floor + 1e-5, (k, n)))
 
 
 def test_training_through_the_frame_lowers_the_loss():
