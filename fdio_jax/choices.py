@@ -15,6 +15,8 @@ Placement = Literal["centre", "ronin"]
 Method = Literal["trapezoid", "euler"]
 DEFAULT_PLACEMENT: Placement = "centre"
 DEFAULT_METHOD: Method = "trapezoid"
+# Which BatchNorm statistics the trajectory terms' forward normalises by (`LossConfig`).
+TrajectoryStatistics = Literal["batch", "running"]
 
 # The selective scan's form (`fdio_jax.ops.selective_scan`).
 ScanImpl = Literal["auto", "sequential", "associative", "chunked"]

@@ -136,6 +136,10 @@ def test_trajectory_and_fine_tuned_runs_get_rows_of_their_own():
   assert label(segments, "--config.loss.ate=0.02", "--config.optim.lr=1e-3") == (
     "fdio + ate 0.02 (from scratch, lr 0.001)"
   )
+  # Trajectory terms on the eval-mode forward are another arm.
+  assert label(
+    segments, "--config.loss.ate=0.02", "--config.loss.trajectory_statistics=running", start
+  ) == ("fdio + ate 0.02, running statistics (from fdio-oxiod-s0, lr 0.0001)")
   # A changed model field is a row of its own too.
   assert label("--config.model.dropout=0.0", "--config.model.widths=(8, 8, 8, 8)") == (
     "fdio (widths [8, 8, 8, 8], dropout 0)"

@@ -110,6 +110,43 @@ def test_segment_objective_is_the_weighted_sum_of_float64_terms(sequences):
   np.testing.assert_allclose(float(metrics["loss"]), expected, rtol=2e-4)
 
 
+def test_running_statistics_terms_integrate_the_eval_mode_forward(sequences):
+  # The trajectory terms from an eval-mode forward of the step's starting parameters (running
+  # statistics); the velocity term, logged, from the training forward (batch statistics). With the
+  # velocity weight 0 the step's gradient can only come through the eval-mode forward.
+  batch = segment_batch(sequences)
+  loss = dataclasses.replace(LOSS, velocity=0.0, trajectory_statistics="running")
+  graphdef, state = init_state(build_model("fdio", seed=0, **MODEL), OPTIM)
+  fns = build_steps(graphdef, state, OPTIM, make_mesh(jax.devices()[:1]), loss=loss)
+  before = [np.asarray(leaf) for leaf in jax.tree.leaves(state.params)]
+  state, rng = fns.replicate((state, jax.random.key(0)))
+  state, metrics = fns.train_step(state, fns.shard_batch(batch), rng)
+  b = len(batch["features"])
+  features = jnp.asarray(batch["features"].reshape(b * K, WINDOW, 6))
+  forward = nnx.jit(lambda m, x: m(x))
+  target = batch["targets"].astype(np.float64)
+  velocities = {}
+  for mode in ("train", "eval"):
+    model = build_model("fdio", seed=0, **MODEL)
+    getattr(model, mode)()
+    velocities[mode] = np.asarray(forward(model, features), np.float64).reshape(b, K, 2)
+  terms = {
+    m: reference_terms(v, target, batch["t"], LOSS.rte_samples) for m, v in velocities.items()
+  }
+  # At initialisation the two normalisations differ: the check can tell them apart.
+  assert abs(terms["eval"]["ate"] - terms["train"]["ate"]) > 0.1 * terms["train"]["ate"], terms
+  np.testing.assert_allclose(
+    float(metrics["objective"]), np.mean((velocities["train"] - target) ** 2), rtol=1e-5
+  )
+  for name, value in terms["eval"].items():
+    np.testing.assert_allclose(float(metrics[f"traj_{name}"]), value, rtol=2e-4, err_msg=name)
+  expected = sum(getattr(LOSS, k) * v for k, v in terms["eval"].items())
+  np.testing.assert_allclose(float(metrics["loss"]), expected, rtol=2e-4)
+  assert bool(metrics["finite"]) and float(metrics["grad_norm"]) > 0
+  after = jax.tree.leaves(state.params)
+  assert max(float(np.max(np.abs(np.asarray(a) - w))) for a, w in zip(after, before)) > 0
+
+
 def test_segments_without_trajectory_weights_train_as_their_windows(sequences):
   batch = segment_batch(sequences)
   b = len(batch["features"])
@@ -151,6 +188,7 @@ def test_one_device_and_four_devices_take_the_same_segment_steps(sequences):
     (["--config.data.segment_windows=1"], "data.segment_windows"),
     (["--config.loss.velocity=0"], "at least one loss weight"),
     (["--config.loss.drift=-1", "--config.data.segment_windows=5"], "loss.drift"),
+    (["--config.loss.trajectory_statistics=frozen"], "loss.trajectory_statistics"),
   ],
 )
 def test_bad_loss_configs_are_refused(overrides, message):

@@ -49,7 +49,8 @@ def run_label(config: Mapping) -> str:
   """The table row a run's resolved config (config.json as a dict) belongs to: its model with the
   fields it changed from the model's defaults ("ronin_resnet18 (dropout 0)"), and how it trained
   where that differs from the plain velocity runs: on segments with the trajectory terms' weights
-  ("fdio + ate 0.02, rte 0.1") or without them ("fdio, velocity on segments"), and the folder it
+  ("fdio + ate 0.02, rte 0.1", "..., running statistics" where the terms took the eval-mode
+  forward) or without them ("fdio, velocity on segments"), and the folder it
   started from (`train.init_from`) with the fine-tune's learning rate (fine-tuning protocols
   differ in it; seeds of one protocol share the row), or "from scratch" with its learning rate for
   a segment run that started from nothing."""
@@ -62,6 +63,8 @@ def run_label(config: Mapping) -> str:
   on_segments = bool(config["data"].get("segment_windows"))
   if on_segments:
     terms = [f"{name} {loss[name]:g}" for name in ("ate", "rte", "drift") if loss.get(name)]
+    if terms and loss.get("trajectory_statistics", "batch") != "batch":
+      terms.append(f"{loss['trajectory_statistics']} statistics")
     label += " + " + ", ".join(terms) if terms else ", velocity on segments"
   if config["train"].get("init_from"):
     start = pathlib.PurePath(config["train"]["init_from"]).name

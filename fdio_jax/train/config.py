@@ -29,7 +29,14 @@ import pathlib
 import typing
 from typing import Any
 
-from fdio_jax.choices import DEFAULT_METHOD, DEFAULT_PLACEMENT, Method, OrientationSource, Placement
+from fdio_jax.choices import (
+  DEFAULT_METHOD,
+  DEFAULT_PLACEMENT,
+  Method,
+  OrientationSource,
+  Placement,
+  TrajectoryStatistics,
+)
 from fdio_jax.data.pipeline import segment_samples
 from fdio_jax.data.readers import FORMATS
 from fdio_jax.data.record import RATE_HZ, STRIDE
@@ -117,6 +124,13 @@ class LossConfig:
   then the mean squared position error (ate), the mean squared error of displacements over
   `rte_seconds` (rte), and the squared end-point error (drift). All zero but ``velocity``: the
   peers' objective.
+
+  ``trajectory_statistics`` picks the forward the trajectory terms integrate: "batch", the training
+  forward itself (dropout on, BatchNorm normalising by the statistics of the batch, which a batch
+  of a few segments shares along each segment, so its error integrates: README "Training through
+  the integrator"); "running", a second forward of the same parameters in eval mode (BatchNorm's
+  running statistics, no dropout: the network the evaluation scores), the gradient flowing through
+  both. The velocity term always takes the training forward.
   """
 
   velocity: float = 1.0
@@ -124,6 +138,7 @@ class LossConfig:
   rte: float = 0.0
   drift: float = 0.0
   rte_seconds: float = 10.0
+  trajectory_statistics: TrajectoryStatistics = "batch"
 
   @property
   def trajectory_weights(self) -> dict[str, float]:

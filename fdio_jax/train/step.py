@@ -115,10 +115,14 @@ def _objective(
 ) -> tuple[jax.Array, dict]:
   """The weighted training objective of a window or segment batch (module docstring).
 
+  On segments the trajectory terms integrate the training forward's velocities, or those of an
+  eval-mode forward of the same parameters (``loss.trajectory_statistics="running"``).
+
   Returns:
     (total, aux): the float32 scalar minimised, and the scalars to log: the model's own aux values,
     and, on segments, its objective unweighted ("objective") and every trajectory term in m^2
-    ("traj_ate", "traj_rte", "traj_drift"; logged whatever their weights).
+    ("traj_ate", "traj_rte", "traj_drift"; logged whatever their weights, from the forward the
+    terms take).
   """
   features, targets = batch["features"], batch["targets"]
   segments = features.ndim == 4
@@ -126,12 +130,17 @@ def _objective(
     b, k = features.shape[:2]
     features = features.reshape(b * k, *features.shape[2:])
     targets = targets.reshape(b * k, 2)
+    # Run before the training forward, which updates the running statistics (eval_copy shares
+    # them), so that it normalises by those the step starts from.
+    running = eval_copy(model)(features) if loss.trajectory_statistics == "running" else None
   own, aux, velocity = model.loss(features, targets)
   total = loss.velocity * own
   if segments:
     aux = dict(aux, objective=own)
+    if running is not None:
+      velocity = running
     terms = trajectory_losses(
-      velocity.reshape(b, k, 2),
+      velocity.astype(jnp.float32).reshape(b, k, 2),
       batch["targets"].astype(jnp.float32),
       batch["t"],
       batch["num_windows"],
