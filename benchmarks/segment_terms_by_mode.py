@@ -24,6 +24,7 @@ Usage:
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import pathlib
 
@@ -43,9 +44,9 @@ MODES = ("train", "batch-stats", "eval", "eval-unaugmented")
 
 
 def _model_in(mode: str, graphdef: nnx.GraphDef, state: nnx.State) -> nnx.Module:
-  """A fresh copy of the trained model in `mode` (training mode would update the statistics of a
-  shared copy)."""
-  model = nnx.merge(graphdef, state)
+  """A copy of the trained model in `mode` with Variables of its own: a plain merge would share
+  the statistics with `state`, and training mode would then update them for every later mode."""
+  model = nnx.merge(graphdef, state, copy=True)
   if mode in ("train", "batch-stats"):
     model.train()
     if mode == "batch-stats":
@@ -70,10 +71,7 @@ def _segment_batches(config, sequences, *, batches: int, augmented: bool) -> lis
     gravity_tilt_noise=dc.gravity_tilt_noise if augmented else 0.0,
     num_epochs=None,
   )
-  out, it = [], iter(dataset)
-  for _ in range(batches):
-    out.append(next(it))
-  return out
+  return list(itertools.islice(dataset, batches))
 
 
 def measure(workdir: pathlib.Path, *, batches: int, split: str) -> dict:
