@@ -34,10 +34,21 @@ def results_dir(tmp_path_factory):
       if model == "fdio"
       else {}
     )
+    # ResNet's run logs trajectory terms (as a segment run does, whatever their weights).
+    terms = [
+      {"traj_ate": 10 * gain + k, "traj_rte": gain} if model != "fdio" else {} for k in range(3)
+    ]
     (folder / "metrics.jsonl").write_text(
       "".join(
         json.dumps(
-          {"type": "train", "epoch": e, "step": e * 3 + k, "grad_norm": gain + k, **groups}
+          {
+            "type": "train",
+            "epoch": e,
+            "step": e * 3 + k,
+            "grad_norm": gain + k,
+            **groups,
+            **terms[k],
+          }
         )
         + "\n"
         for e in range(3)
@@ -81,6 +92,8 @@ def test_models_are_averaged_over_their_seeds(results_dir):
     {"grad_norm": 1.9, "grad_norm_conv_branch": 0.09, "grad_norm_mamba_branch": 0.9}
   )
   assert runs[2]["grad_norms"][0] == pytest.approx({"grad_norm": 1.5})
+  assert runs[0]["trajectory_terms"] == {}
+  assert runs[2]["trajectory_terms"][2] == pytest.approx({"traj_ate": 6.0, "traj_rte": 0.5})
   table = reproduction_table(runs)
   ate = {(r["model"], r["seed"]): r["metrics"]["mean"]["start"]["ate_ronin_m"] for r in runs}
   a, b = ate[("fdio", 0)], ate[("fdio", 1)]
@@ -101,6 +114,9 @@ def test_models_are_averaged_over_their_seeds(results_dir):
   assert "| epoch | grad_norm | grad_norm_conv_branch | grad_norm_mamba_branch |" in table
   assert "| 2 | 1.8000 | 0.0800 | 0.8000 |" in table  # fdio-s1, epoch 2
   assert "`ronin_resnet18-s0`: median gradient norm" not in table  # no groups logged
+  assert "`ronin_resnet18-s0`: median trajectory terms per epoch" in table
+  assert "`fdio-s0`: median trajectory terms" not in table  # none logged
+  assert "| epoch | traj_ate | traj_rte |\n|---|---|---|\n| 0 | 6.000 | 0.500 |" in table
 
 
 def test_compare_cli_writes_the_table_and_refuses_mixed_arguments(results_dir, tmp_path, capsys):

@@ -83,10 +83,11 @@ def load_runs(results_dir: str | os.PathLike, split: str = "val") -> list[dict]:
 
   Returns:
     [{"folder", "model", "label", "seed", "dataset", "command", "commit", "metrics", "val_mse",
-    "grad_norms"}], label being the run's table row (`run_label`), metrics the results.json of
-    the split, val_mse the [(epoch, validation MSE (m/s)^2)] of metrics.jsonl and grad_norms its
-    {epoch: {"grad_norm" or "grad_norm_<group>": median over the epoch's logged steps}} (empty
-    without metrics.jsonl).
+    "grad_norms", "trajectory_terms"}], label being the run's table row (`run_label`), metrics
+    the results.json of the split, val_mse the [(epoch, validation MSE (m/s)^2)] of metrics.jsonl,
+    grad_norms its {epoch: {"grad_norm" or "grad_norm_<group>": median over the epoch's logged
+    steps}} and trajectory_terms its {epoch: {"traj_ate", "traj_rte", "traj_drift": median in
+    m^2}} (segment runs log those whatever their weights; empty without metrics.jsonl).
 
   Raises:
     FdioError: no run folder has that split evaluated, or a run lacks its config.json.
@@ -103,6 +104,7 @@ def load_runs(results_dir: str | os.PathLike, split: str = "val") -> list[dict]:
     first = json.loads(run_path.read_text())["invocations"][0] if run_path.is_file() else {}
     rows = read_metrics(folder / METRICS_JSONL)
     epochs = [row for row in rows if row.get("type") == "epoch"]
+    train = [row for row in rows if row.get("type") == "train"]
     runs.append(
       {
         "folder": folder.name,
@@ -114,7 +116,8 @@ def load_runs(results_dir: str | os.PathLike, split: str = "val") -> list[dict]:
         "commit": first.get("commit"),
         "metrics": json.loads(results.read_text()),
         "val_mse": [(row["epoch"], row["val_mse"]) for row in epochs],
-        "grad_norms": _median_grad_norms([r for r in rows if r.get("type") == "train"]),
+        "grad_norms": _epoch_medians(train, "grad_norm"),
+        "trajectory_terms": _epoch_medians(train, "traj_"),
       }
     )
   if not runs:
@@ -122,13 +125,29 @@ def load_runs(results_dir: str | os.PathLike, split: str = "val") -> list[dict]:
   return sorted(runs, key=lambda r: (r["label"], r["seed"]))
 
 
-def _median_grad_norms(train_rows: list[dict]) -> dict[int, dict[str, float]]:
+def _epoch_medians(train_rows: list[dict], prefix: str) -> dict[int, dict[str, float]]:
+  """{epoch: {key: median over the epoch's logged steps}} for the keys starting with `prefix`;
+  epochs that logged none are left out."""
   out: dict[int, dict[str, float]] = {}
   for epoch in sorted({r["epoch"] for r in train_rows}):
     mine = [r for r in train_rows if r["epoch"] == epoch]
-    keys = sorted({k for r in mine for k in r if k.startswith("grad_norm")})
-    out[epoch] = {k: float(np.median([r[k] for r in mine if k in r])) for k in keys}
+    keys = sorted({k for r in mine for k in r if k.startswith(prefix)})
+    if keys:
+      out[epoch] = {k: float(np.median([r[k] for r in mine if k in r])) for k in keys}
   return out
+
+
+def _per_epoch_table(
+  caption: str, medians: dict[int, dict[str, float]], columns: list[str], fmt: str
+) -> list[str]:
+  """Markdown lines: `caption`, then a row per epoch of `medians` with its `columns` (n/a where
+  absent)."""
+  lines = ["", caption, "", "| " + " | ".join(["epoch", *columns]) + " |"]
+  lines.append("|" + "---|" * (len(columns) + 1))
+  for epoch, values in medians.items():
+    cells = [format(values[k], fmt) if k in values else "n/a" for k in columns]
+    lines.append("| " + " | ".join([str(epoch), *cells]) + " |")
+  return lines
 
 
 def gradient_table(runs: list[dict]) -> str:
@@ -137,24 +156,22 @@ def gradient_table(runs: list[dict]) -> str:
   lines = []
   for r in runs:
     groups = sorted({k for norms in r["grad_norms"].values() for k in norms if k != "grad_norm"})
-    if not groups:
-      continue
-    header = ["epoch", "grad_norm", *groups]
-    lines += [
-      "",
-      f"`{r['folder']}`: median gradient norm per epoch, whole model and per group",
-      "",
-      "| " + " | ".join(header) + " |",
-      "|" + "---|" * len(header),
-    ]
-    for epoch, norms in r["grad_norms"].items():
-      lines.append(
-        "| "
-        + " | ".join(
-          [str(epoch), *[f"{norms[k]:.4f}" if k in norms else "n/a" for k in header[1:]]]
-        )
-        + " |"
-      )
+    if groups:
+      caption = f"`{r['folder']}`: median gradient norm per epoch, whole model and per group"
+      lines += _per_epoch_table(caption, r["grad_norms"], ["grad_norm", *groups], ".4f")
+  return "\n".join(lines) + "\n" if lines else ""
+
+
+def trajectory_term_table(runs: list[dict]) -> str:
+  """Markdown: per segment run, the median of each logged trajectory term (m^2, over the training
+  forward's or, with running statistics, the eval-mode forward's velocities; `fdio_jax.train.step`)
+  per epoch, whatever the term's weight; empty when no run trained on segments."""
+  lines = []
+  for r in runs:
+    terms = sorted({k for values in r["trajectory_terms"].values() for k in values})
+    if terms:
+      caption = f"`{r['folder']}`: median trajectory terms per epoch (m^2, logged at any weight)"
+      lines += _per_epoch_table(caption, r["trajectory_terms"], terms, ".3f")
   return "\n".join(lines) + "\n" if lines else ""
 
 
@@ -263,9 +280,9 @@ def reproduction_table(runs: list[dict]) -> str:
         else [f"{ours[('rigid', 'ate_ronin_m')]:.3f}", f"{ours[('rigid', 'rte_ronin_m')]:.3f}"]
       )
       lines.append(f"| {model} | {ate:.3f} | {rte:.3f} | {cells[0]} | {cells[1]} |")
-  gradients = gradient_table(runs)
-  if gradients:
-    lines.append(gradients.rstrip("\n"))
+  for per_epoch in (gradient_table(runs), trajectory_term_table(runs)):
+    if per_epoch:
+      lines.append(per_epoch.rstrip("\n"))
   lines += ["", "Runs:", ""]
   for r in runs:
     commit = (r["commit"] or "unknown")[:7]
