@@ -10,7 +10,10 @@ weights) and reports
   before building anything (Python, JAX and the model zoo imported), in GB;
 - the median time of a step over rounds and its windows/s, beside the window step (independent
   windows, the velocity loss alone) on the same B * K windows measured in the same worker, and
-  their ratio: what segments and the trajectory terms cost.
+  their ratio: what segments and the trajectory terms cost;
+- the same for the step whose trajectory terms take an eval-mode forward
+  (``loss.trajectory_statistics="running"``: a second forward and backward), and its time over the
+  default segment step's.
 The inputs are random (the step's cost does not depend on the values). Writes
 ``bench_segment_step.json`` and ``.md`` to --out.
 
@@ -21,6 +24,7 @@ The inputs are random (the step's cost does not depend on the values). Writes
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import pathlib
 import platform
@@ -66,19 +70,28 @@ def _worker(model_name: str, segments: int, windows: int, rounds: int) -> dict:
     "targets": segment_batch["targets"].reshape(segments * windows, 2),
   }
   graphdef, state = init_state(build_experiment_model(config), config.optim)
-  fns = build_steps(
-    graphdef,
-    state,
-    config.optim,
-    make_mesh(jax.devices()[:1]),
-    loss=config.loss,
-    segment_stride=stride,
-    window=window,
-    method=config.eval.method,
-  )
+
+  def steps(trajectory_statistics: str):
+    loss = dataclasses.replace(config.loss, trajectory_statistics=trajectory_statistics)
+    return build_steps(
+      graphdef,
+      state,
+      config.optim,
+      make_mesh(jax.devices()[:1]),
+      loss=loss,
+      segment_stride=stride,
+      window=window,
+      method=config.eval.method,
+    )
+
+  batch_statistics = steps("batch")
   key = jax.random.key(0)
   out = {"rss_before_gb": rss_before}
-  for name, batch in (("segments", segment_batch), ("windows", window_batch)):
+  for name, fns, batch in (
+    ("segments", batch_statistics, segment_batch),
+    ("segments_running", steps("running"), segment_batch),
+    ("windows", batch_statistics, window_batch),
+  ):
     batch = fns.shard_batch({k: np.ascontiguousarray(v) for k, v in batch.items()})
     current = fns.replicate(state)
     memory = fns.train_step.lower(current, batch, key).compile().memory_analysis()
@@ -99,8 +112,8 @@ def _worker(model_name: str, segments: int, windows: int, rounds: int) -> dict:
       "step_s": median,
       "windows_per_s": segments * windows / median,
     }
-    if name == "segments":
-      out["rss_after_segments_gb"] = _max_rss_gb()
+    if name.startswith("segments"):
+      out[f"rss_after_{name}_gb"] = _max_rss_gb()  # the peak so far: after both steps for running
   return out
 
 
@@ -112,16 +125,19 @@ def _markdown(result: dict) -> str:
     f"medians of {result['rounds']} steps after a warm-up.",
     "",
     "| model | segments x windows | XLA temp GB | XLA args GB | peak RSS GB (before build) "
-    "| step s | windows/s | window step windows/s | segment / window time |",
-    "|---|---|---|---|---|---|---|---|---|",
+    "| step s | windows/s | window step windows/s | segment / window time "
+    "| running statistics: XLA temp GB | peak RSS GB | step s | / segment step time |",
+    "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
   ]
   for row in result["rows"]:
-    seg, win = row["segments"], row["windows"]
+    seg, win, running = row["segments"], row["windows"], row["segments_running"]
     lines.append(
       f"| {row['model']} | {row['shape']} | {seg['temp_gb']:.2f} | {seg['argument_gb']:.2f} | "
       f"{row['rss_after_segments_gb']:.2f} ({row['rss_before_gb']:.2f}) | {seg['step_s']:.2f} | "
       f"{seg['windows_per_s']:.0f} | {win['windows_per_s']:.0f} | "
-      f"{seg['step_s'] / win['step_s']:.2f} |"
+      f"{seg['step_s'] / win['step_s']:.2f} | {running['temp_gb']:.2f} | "
+      f"{row['rss_after_segments_running_gb']:.2f} | "
+      f"{running['step_s']:.2f} | {running['step_s'] / seg['step_s']:.2f} |"
     )
   return "\n".join(lines) + "\n"
 
