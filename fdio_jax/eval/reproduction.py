@@ -215,7 +215,8 @@ def reproduction_table(runs: list[dict]) -> str:
   """The markdown table of `load_runs`' runs: a row per label (`run_label`: the model, and its
   trajectory terms and starting point where it has them; mean ± half-range over seeds), the
   zero-velocity predictor, FDIO's improvement over RoNIN ResNet, the paper's numbers where the
-  dataset has them, and each run's command and commit."""
+  dataset has them, the per-epoch tables of `gradient_table` and `trajectory_term_table`, and each
+  run's command and commit."""
   datasets = sorted({r["dataset"] for r in runs})
   if len(datasets) != 1:
     raise FdioError(f"runs of several datasets in one table: {datasets}")
