@@ -116,7 +116,11 @@ def test_models_are_averaged_over_their_seeds(results_dir):
   assert "`ronin_resnet18-s0`: median gradient norm" not in table  # no groups logged
   assert "`ronin_resnet18-s0`: median trajectory terms per epoch" in table
   assert "`fdio-s0`: median trajectory terms" not in table  # none logged
-  assert "| epoch | traj_ate | traj_rte |\n|---|---|---|\n| 0 | 6.000 | 0.500 |" in table
+  # ResNet-s0 (gain 0.5): terms 5, 6, 7 and 0.5, grad norms 0.5, 1.5, 2.5 per epoch.
+  assert (
+    "| epoch | traj_ate | traj_rte | grad_norm |\n|---|---|---|---|\n| 0 | 6.000 | 0.500 | 1.500 |"
+    in table
+  )
 
 
 def test_compare_cli_writes_the_table_and_refuses_mixed_arguments(results_dir, tmp_path, capsys):

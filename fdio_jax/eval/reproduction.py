@@ -165,13 +165,25 @@ def gradient_table(runs: list[dict]) -> str:
 def trajectory_term_table(runs: list[dict]) -> str:
   """Markdown: per segment run, the median of each logged trajectory term (m^2, over the training
   forward's or, with running statistics, the eval-mode forward's velocities; `fdio_jax.train.step`)
-  per epoch, whatever the term's weight; empty when no run trained on segments."""
+  per epoch, whatever the term's weight, beside the whole model's median gradient norm (so the
+  step the terms take is read next to their size for every model, groups or not); empty when no
+  run trained on segments."""
   lines = []
   for r in runs:
     terms = sorted({k for values in r["trajectory_terms"].values() for k in values})
     if terms:
-      caption = f"`{r['folder']}`: median trajectory terms per epoch (m^2, logged at any weight)"
-      lines += _per_epoch_table(caption, r["trajectory_terms"], terms, ".3f")
+      medians = {
+        epoch: {
+          **values,
+          **{k: v for k, v in r["grad_norms"].get(epoch, {}).items() if k == "grad_norm"},
+        }
+        for epoch, values in r["trajectory_terms"].items()
+      }
+      caption = (
+        f"`{r['folder']}`: median trajectory terms per epoch (m^2, logged at any weight) and "
+        "whole-model gradient norm"
+      )
+      lines += _per_epoch_table(caption, medians, [*terms, "grad_norm"], ".3f")
   return "\n".join(lines) + "\n" if lines else ""
 
 
