@@ -29,7 +29,8 @@ Expected:  results/trajloss/oxiod/<model>-<arm>[-lr1e-5]/ and the README's traje
            from 1.667 m; RoNIN ResNet 2.915 and 1.996 m, from 2.119 m. With
            --config.optim.lr=1e-5 they stay near it: FDIO 1.706 and 1.783 m, ResNet 1.920 and
            2.092 m, the trajectory arm ahead of its control in both models. From scratch (RoNIN
-           ResNet): 2.671 m with the terms, worse than standing still (2.122 m), 1.647 m without.
+           ResNet): 2.671 m with the terms, worse than standing still (2.122 m), 1.647 m without;
+           FDIO with the terms 6.201 m (--config.model.name=fdio).
 """
 
 import pathlib
