@@ -30,7 +30,7 @@ Expected:  results/trajloss/oxiod/<model>-<arm>[-lr1e-5]/ and the README's traje
            --config.optim.lr=1e-5 they stay near it: FDIO 1.706 and 1.783 m, ResNet 1.920 and
            2.092 m, the trajectory arm ahead of its control in both models. From scratch (RoNIN
            ResNet): 2.671 m with the terms, worse than standing still (2.122 m), 1.647 m without;
-           FDIO with the terms 6.201 m (--config.model.name=fdio).
+           FDIO (--config.model.name=fdio) 6.201 m with the terms, 2.215 m without.
 """
 
 import pathlib
