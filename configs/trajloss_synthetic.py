@@ -23,7 +23,8 @@ Expected:  results/trajloss/synthetic/<model>-<arm>[-lr1e-5][-s<seed>]/ and the 
            From scratch: RoNIN ResNet (seeds 0, 1) 1.734 +- 0.664 m with the terms against
            3.021 +- 1.327 m without, better on each seed; FDIO (seed 0) 4.376 against 1.490 m,
            its terms trained mostly against BatchNorm's statistics of the segment batch
-           (benchmarks/segment_terms_by_mode.py, README).
+           (benchmarks/segment_terms_by_mode.py, README); with
+           --config.loss.trajectory_statistics=running 1.813 m.
 """
 
 import dataclasses
