@@ -20,10 +20,10 @@ Expected:  results/trajloss/synthetic/<model>-<arm>[-lr1e-5][-s<seed>]/ and the 
            from 0.793 m). With --config.optim.lr=1e-5 and fine-tuning seeds 0-2 the ResNet
            trajectory arm beats its control on every seed (0.769 +- 0.207 against 0.989 +- 0.244
            m); FDIO's (seeds 0, 1) does on one (0.888 against 1.263 m, then 1.732 against 1.530 m).
-           From scratch: RoNIN ResNet (seeds 0, 1) 1.734 +- 0.664 m with the terms against
-           3.021 +- 1.327 m without, better on each seed; FDIO (seed 0) 4.376 against 1.490 m,
-           its terms trained mostly against BatchNorm's statistics of the segment batch
-           (benchmarks/segment_terms_by_mode.py, README); with
+           From scratch: RoNIN ResNet (seeds 0-2) 2.353 +- 1.260 m with the terms against
+           2.328 +- 1.703 m without, better on seeds 0 and 1, worse on seed 2; FDIO (seed 0)
+           4.376 against 1.490 m, its terms trained mostly against BatchNorm's statistics of
+           the segment batch (benchmarks/segment_terms_by_mode.py, README); with
            --config.loss.trajectory_statistics=running 1.813 m.
 """
 
