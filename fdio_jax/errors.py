@@ -23,5 +23,20 @@ class DataError(FdioError):
     super().__init__(f"{self.path}: {field}: {problem}")
 
 
+class ExcludedSequence(DataError):
+  """A sequence whose files read fine but which breaks its dataset's conventions, measured (e.g. an
+  ADVIO walk whose ARKit tracking was lost): refused by name with the reason, and skipped by
+  `fdio_jax.data.load_sequences` and `fdio data check` rather than failing them.
+
+  The message names the file, the field ``excluded`` and the reason, e.g.
+  ``.../advio-23/iphone/arkit.csv: excluded: advio-23: ARKit's orientation lost (...)``.
+  """
+
+  def __init__(self, path: str | os.PathLike, name: str, reason: str):
+    self.name = name
+    self.reason = reason
+    super().__init__(path, "excluded", f"{name}: {reason}")
+
+
 class ConfigError(FdioError):
   """An experiment configuration or command-line override that cannot be used."""

@@ -60,6 +60,18 @@ def oxiod_root() -> pathlib.Path:
 
 
 @pytest.fixture(scope="session")
+def advio_root() -> pathlib.Path:
+  """The real ADVIO walks; skipped where absent, failed where FDIO_REQUIRE_SHARED_DATA=1 (CI)."""
+  root = shared_data_root()
+  if root is None or not (root / "advio").is_dir():
+    message = "real ADVIO data not found: set FDIO_SHARED_DATA or place it at ../shared/data"
+    if os.environ.get("FDIO_REQUIRE_SHARED_DATA") == "1":
+      pytest.fail(message + " (FDIO_REQUIRE_SHARED_DATA=1: required here)")
+    pytest.skip(message)
+  return root / "advio"
+
+
+@pytest.fixture(scope="session")
 def tiny_workdir(tmp_path_factory) -> pathlib.Path:
   """One finished training workdir of tests/tiny_preset.py (3 synthetic walks, a width-8 FDIO,
   12 steps), trained in-process once per suite run for every test that needs a trained model.

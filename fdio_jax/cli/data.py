@@ -3,7 +3,9 @@ dataset.
 
 Every sequence is read and prepared; a bad one (any `DataError`: a file that cannot be read or
 parsed, a value beyond the physical limits of docs/data_limits.md) is reported with its file,
-field and problem, and the check goes on with the others. Exit status: 0 every sequence is good
+field and problem, and the check goes on with the others; a sequence that breaks its dataset's
+conventions (`ExcludedSequence`: ADVIO's advio-04 and advio-23) is listed as excluded, with the
+reason, and is no failure. Exit status: 0 every sequence is good or excluded
 (warnings allowed, unless --strict); 1 some sequence is bad, or with --strict has a warning; 2 a
 usage error (a bad flag, an unknown format, a missing root or split list, no sequences found).
 """
@@ -38,8 +40,9 @@ def register(subparsers) -> None:
     "--format",
     required=True,
     dest="fmt",
-    help="ronin, ridi, oxiod, rnin, tlio, imunet, synthetic, or csv (your own recordings, one "
-    "ROOT/**/NAME.csv per sequence, ground truth optional: docs/recording_format.md)",
+    help="ronin, ridi, oxiod, rnin, tlio, imunet, synthetic, advio (docs/advio.md), or csv "
+    "(your own recordings, one ROOT/**/NAME.csv per sequence, ground truth optional: "
+    "docs/recording_format.md)",
   )
   check.add_argument(
     "--split",
@@ -67,11 +70,18 @@ def _check(args: argparse.Namespace) -> int:
     extra=lambda records: [{"floor": f} for f in sequence_floors(records)],
   )
   if args.json:
-    print(json.dumps({"sequences": report.sequences, "errors": report.errors}, indent=1))
+    print(
+      json.dumps(
+        {"sequences": report.sequences, "errors": report.errors, "excluded": report.excluded},
+        indent=1,
+      )
+    )
   else:
     print(format_table(report))
   for e in report.errors:
     print(f"fdio data check: bad: {e}", file=sys.stderr)
+  for e in report.excluded:
+    print(f"fdio data check: excluded: {e['name']}: {e['reason']}", file=sys.stderr)
   warned = [s for s in report.sequences if s["warnings"]]
   if args.strict:
     for s in warned:

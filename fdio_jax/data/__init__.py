@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import pathlib
+import sys
 
 from fdio_jax.data import simulate
 from fdio_jax.data.readers import FORMATS, reader, split_names
@@ -25,7 +26,7 @@ from fdio_jax.data.windows import (
   window_starts,
   window_targets,
 )
-from fdio_jax.errors import DataError
+from fdio_jax.errors import DataError, ExcludedSequence
 
 __all__ = [
   "FORMATS",
@@ -81,11 +82,25 @@ def load_sequences(
       lists written into root), a path to a list file, or None for every sequence under root.
 
   Returns:
-    One `SequenceRecord` per listed sequence, in list order.
+    One `SequenceRecord` per listed sequence, in list order, less the sequences that break their
+    dataset's conventions (`ExcludedSequence`, e.g. ADVIO's advio-04 and advio-23): each is
+    skipped with one line on stderr naming it and the reason.
 
   Raises:
-    DataError: unknown format, missing root or file, or any bad input in a sequence (the first).
+    DataError: unknown format, missing root or file, any bad input in a sequence (the first), or
+      a split of which every sequence is excluded.
   """
   mod = reader(fmt)
   root = pathlib.Path(root)
-  return [mod.read(root, name, fmt=fmt) for name in sequence_names(root, fmt, split)]
+  records, excluded = [], []
+  for name in sequence_names(root, fmt, split):
+    try:
+      records.append(mod.read(root, name, fmt=fmt))
+    except ExcludedSequence as e:
+      print(f"excluded {e.name}: {e.reason}", file=sys.stderr)
+      excluded.append(e.name)
+  if not records:
+    raise DataError(
+      root, "sequences", f"every {fmt} sequence listed is excluded ({', '.join(excluded)})"
+    )
+  return records

@@ -2,7 +2,8 @@
 
 A sequence's failure is a `DataError` from its reader, from `SequenceRecord`'s physical limits
 (docs/data_limits.md) or from `windows.prepare`; the readers turn every problem of a file into one,
-so one bad file never stops the check of the others.
+so one bad file never stops the check of the others. A sequence that reads but breaks its
+dataset's conventions (`ExcludedSequence`) is listed apart, as excluded, and is no failure.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from fdio_jax.data import frames, sequence_names
 from fdio_jax.data.readers import reader
 from fdio_jax.data.record import SequenceRecord, rotations
 from fdio_jax.data.windows import PreparedSequence, prepare
-from fdio_jax.errors import DataError
+from fdio_jax.errors import DataError, ExcludedSequence
 
 # Warnings flag what reads fine but looks wrong for pedestrian data.
 _GRAVITY_RANGE = (9.6, 10.0)
@@ -28,10 +29,13 @@ _SPEED_RANGE = (0.2, 2.5)
 
 @dataclasses.dataclass
 class Report:
-  """Per-sequence summaries (the dicts of `--json`) and the failures (DataError messages)."""
+  """Per-sequence summaries (the dicts of `--json`), the failures (DataError messages) and the
+  sequences that read but break their dataset's conventions (`ExcludedSequence`: {name, reason}),
+  which are not failures."""
 
   sequences: list[dict]
   errors: list[str]
+  excluded: list[dict] = dataclasses.field(default_factory=list)
 
 
 # Records handed to `summarise`'s per-record callback at a time (bounds the memory held).
@@ -64,7 +68,7 @@ def summarise(
   root = pathlib.Path(root)
   mod = reader(fmt)
   names = sequence_names(root, fmt, split)
-  summaries, errors, pending = [], [], []
+  summaries, errors, excluded, pending = [], [], [], []
 
   def flush():
     if extra is not None and pending:
@@ -76,6 +80,9 @@ def summarise(
     try:
       record = mod.read(root, name, fmt=fmt)
       seq = None if record.gt_position is None else prepare(record)
+    except ExcludedSequence as e:
+      excluded.append({"name": e.name, "reason": e.reason})
+      continue
     except DataError as e:
       errors.append(str(e))
       continue
@@ -84,7 +91,7 @@ def summarise(
     if len(pending) == _CHUNK:
       flush()
   flush()
-  return Report(summaries, errors)
+  return Report(summaries, errors, excluded)
 
 
 def _summary(name: str, record: SequenceRecord, seq: PreparedSequence | None) -> dict:
@@ -156,8 +163,9 @@ def _cell(value: float | None, spec: str) -> str:
 
 
 def format_table(report: Report) -> str:
-  """The report as a fixed-width table (with the floor's ATE where summaries carry one), failures
-  listed after it; "-" where a value is None (no ground truth, no Vicon alignment, no floor)."""
+  """The report as a fixed-width table (with the floor's ATE where summaries carry one), the
+  excluded sequences and the failures listed after it; "-" where a value is None (no ground
+  truth, no Vicon alignment, no floor)."""
   with_floor = any("floor" in s for s in report.sequences)
   floor_head = "".join(f" {h:>9}" for _, _, h in _FLOOR_COLUMNS) if with_floor else ""
   head = (
@@ -177,6 +185,7 @@ def format_table(report: Report) -> str:
       f"{_cell(s['start_yaw_deg'], '.1f'):>8}{floor}  {'; '.join(s['warnings'])}"
     )
   lines.append(f"{len(report.sequences)} sequences read, {len(report.errors)} bad")
+  lines += [f"EXCLUDED {e['name']}: {e['reason']}" for e in report.excluded]
   if with_floor:
     lines.append(
       "floor: ATE (m, RoNIN convention) of the true window velocities, by orientation "

@@ -26,6 +26,12 @@ YAW_SMOOTHING_S = 2.0
 # The evaluation's "start" alignment: the orientation-to-reference yaw averaged over this first
 # interval of a sequence (long against gait sway, short against drift).
 START_YAW_S = 2.0
+# The "start" alignment from positions (`start_yaw_from_track`, ADVIO): the rigid fit of the two
+# tracks over a user's first metres. A fixed number of metres, not seconds: walkers stand still
+# for up to 10 s at the start (advio-05 covers 1 m in its first 10 s, and a 10 s fit is 139 deg
+# off there); over 10 m the fit is within 2.4 deg (median; 16.6 at most) of the fit over the first
+# 60 s on the 14 usable shared ADVIO walks (docs/advio.md).
+START_TRACK_M = 10.0
 # Samples whose instantaneous alignment is further than this from the smoothed one are Vicon
 # glitches (single-sample quaternion flips in the data), excluded from the fit and the residual.
 OUTLIER_DEG = 20.0
@@ -147,6 +153,48 @@ def start_yaw(
   head = t <= t[0] + seconds
   psi = yaw_of(reference[head] * orientation[head].inv())
   return float(np.arctan2(np.mean(np.sin(psi)), np.mean(np.cos(psi))))
+
+
+def yaw_fit(target: np.ndarray, source: np.ndarray) -> float:
+  """The yaw (rad) about +z best taking 3-D vectors source (N, 3) onto target (N, 3).
+
+  A Wahba solve (`Rotation.align_vectors`) whose primary pair (+z, +z) is held exactly, so the
+  solution is a rotation about z, never a reflection of the plane (a half turn about a horizontal
+  axis, which an unconstrained solve returns for planar vectors that a mirror fits better).
+  """
+  z = np.array([[0.0, 0.0, 1.0]])
+  weights = np.concatenate([[np.inf], np.ones(len(source))])
+  r, _ = Rotation.align_vectors(
+    np.concatenate([z, target]), np.concatenate([z, source]), weights=weights
+  )
+  return float(yaw_of(r))
+
+
+def track_fit(target_xy: np.ndarray, source_xy: np.ndarray) -> tuple[float, float]:
+  """(yaw rad, RMS residual m) of the rigid 2-D fit (a rotation about +z and a translation) of
+  the track source_xy (N, 2) m onto target_xy (N, 2) m: target ~ Rz(yaw) source + c."""
+  a = np.pad(target_xy - target_xy.mean(axis=0), ((0, 0), (0, 1)))
+  b = np.pad(source_xy - source_xy.mean(axis=0), ((0, 0), (0, 1)))
+  yaw = yaw_fit(a, b)
+  err = a[:, :2] - rotate_z(b[:, :2], yaw)
+  return yaw, float(np.sqrt(np.mean(np.sum(err**2, axis=1))))
+
+
+def start_yaw_from_track(
+  frame_xy: np.ndarray, reference_xy: np.ndarray, *, metres: float = START_TRACK_M
+) -> float:
+  """The start yaw (rad) from positions, where no ground-truth orientation of the IMU exists: the
+  rigid 2-D fit (`track_fit`) of the track in the features' frame onto the reference over the
+  samples until the reference has covered `metres` of path (the whole walk if it never does),
+  v_ref = Rz(yaw) v_frame, never corrected later.
+
+  Args:
+    frame_xy, reference_xy: (N, 2) m, the same walk in the features' frame and the reference's.
+    metres: path length (m) of the fitted start.
+  """
+  step = np.linalg.norm(np.diff(reference_xy, axis=0), axis=1)
+  head = np.concatenate([[0.0], np.cumsum(step)]) <= metres
+  return track_fit(reference_xy[head], frame_xy[head])[0]
 
 
 def align_vicon(

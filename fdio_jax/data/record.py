@@ -139,6 +139,10 @@ class SequenceRecord:
     gt_position: (N, 3) float64 m in the ground-truth world frame, or None where the dataset has
       none.
     gt_orientation: (N, 4) float64 (w, x, y, z) ground-truth body -> world, or None.
+    frame_position: (N, 3) float64 m, or None: the walk's track in the world frame of
+      `orientation` (z up), where the reader has one that is not the ground truth (ADVIO: ARKit's
+      own positions). `windows.prepare` trains on it and fits the start yaw from it against
+      gt_position, which stays the reference of every score.
     meta: free-form facts (``path``: the file read; ``format``; ``source_rate_hz``;
       ``gaps_interpolated``; ``gt_dropouts_interpolated``; ``gt_frame``: ``"orientation"`` when
       gt_position is already in the orientation's world frame, ``"vicon"`` when it must be
@@ -158,6 +162,7 @@ class SequenceRecord:
   orientation: np.ndarray
   gt_position: np.ndarray | None = None
   gt_orientation: np.ndarray | None = None
+  frame_position: np.ndarray | None = None
   meta: dict = dataclasses.field(default_factory=dict)
 
   def __post_init__(self):
@@ -181,6 +186,7 @@ class SequenceRecord:
       ("orientation", 4),
       ("gt_position", 3),
       ("gt_orientation", 4),
+      ("frame_position", 3),
     ):
       value = getattr(self, field)
       if value is None:
@@ -294,6 +300,7 @@ def resample(
   max_gap: float = MAX_GAP_S,
   time_field: str = "time",
   position: str | None = None,
+  grid: np.ndarray | None = None,
 ) -> tuple[np.ndarray, dict[str, np.ndarray], dict]:
   """Resample one sequence onto a uniform grid: vectors linearly, quaternions by slerp.
 
@@ -307,6 +314,8 @@ def resample(
     time_field: the name of t in error messages (the file's own column name).
     position: the name in vectors of the ground-truth position (M, 3) m, if any: its dropouts to
       exactly (0, 0, 0) are interpolated over or refused (`DROPOUT_STEP`).
+    grid: (N,) s output times within [t[0], t[-1]] instead of the uniform grid of rate: how a
+      reader puts streams with clocks of their own (ADVIO's) onto one stream's grid.
 
   Returns:
     (t_new (N,), arrays by name (N, k) float64, info) where info has ``source_rate_hz`` (median),
@@ -332,9 +341,18 @@ def resample(
     )
   info = {"source_rate_hz": 1.0 / step, "gaps_interpolated": int((dt > 1.5 * step).sum())}
   # Round the sample count so a 200 Hz source maps onto itself without losing its last sample.
-  n = int(np.floor((t[-1] - t[0]) * rate + 1e-6)) + 1
-  t_new = t[0] + np.arange(n) / rate
-  t_new = np.minimum(t_new, t[-1])
+  if grid is None:
+    n = int(np.floor((t[-1] - t[0]) * rate + 1e-6)) + 1
+    t_new = np.minimum(t[0] + np.arange(n) / rate, t[-1])
+  else:
+    t_new = np.asarray(grid, np.float64)
+    if t_new[0] < t[0] or t_new[-1] > t[-1]:
+      raise DataError(
+        path,
+        time_field,
+        f"covers {t[0]:.3f}-{t[-1]:.3f} s, not the {t_new[0]:.3f}-{t_new[-1]:.3f} s of the other "
+        "streams",
+      )
   out = {}
   for name, v in vectors.items():
     v = np.asarray(v, np.float64)

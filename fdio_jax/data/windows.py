@@ -27,8 +27,9 @@ class PreparedSequence:
   - `reference_position`, the dataset's ground truth in its own world frame (Vicon xy for OxIOD,
     the dataset's pose for the others): what every trajectory is scored against;
   - `frame_position`, the same walk expressed in the frame of the features' orientation source
-    (OxIOD with the device attitude: the Vicon track rotated by the attitude's drifting yaw), or
-    None where the reader has no such track;
+    (OxIOD with the device attitude: the Vicon track rotated by the attitude's drifting yaw;
+    ADVIO: ARKit's own track, `SequenceRecord.frame_position`), or None where the reader has no
+    such track;
   - `position`, the training targets' track: `frame_position` where it exists, else the reference
     (RoNIN-like readers align the orientation to the ground truth at the start, as the peers do).
 
@@ -40,7 +41,8 @@ class PreparedSequence:
     reference_position: (N, 2) float64 m, ground-truth xy in the dataset's world frame.
     frame_position: (N, 2) float64 m or None, ground-truth xy in the features' frame.
     start_yaw: rad, the yaw taking the features' frame onto the reference frame at the start
-      (`frames.start_yaw`; 0 where the reader aligned the orientation at the start itself):
+      (`frames.start_yaw`, or from positions `frames.start_yaw_from_track`; 0 where the reader
+      aligned the orientation at the start itself):
       v_ref = Rz(start_yaw) v_features.
     orientation_source: "device" or "reference" (`readers.ORIENTATION_SOURCES`).
     alignment_residual: RMS angle (deg) left by the Vicon -> attitude alignment (OxIOD), else None.
@@ -69,6 +71,9 @@ def prepare(record: SequenceRecord, *, orientation: str = "device") -> PreparedS
   orientation of the IMU (`frames.marker_to_imu`); readers whose ground truth is already in the
   orientation's world frame (aligned at the start, as the peers do) have no frame track and, where
   the ground-truth orientation is the IMU's own (the simulator, TLIO, RNIN), a start yaw from it.
+  A record with its own track in the orientation's frame (`SequenceRecord.frame_position`, ADVIO:
+  ARKit's positions) trains on it, and where no ground-truth orientation of the IMU exists its
+  start yaw is fitted from the two tracks' first metres (`frames.start_yaw_from_track`).
 
   orientation "reference": features rotated by the ground-truth orientation of the IMU itself
   (OxIOD: Vicon composed with the solved marker-to-IMU rotation), so features, targets and the
@@ -116,7 +121,14 @@ def prepare(record: SequenceRecord, *, orientation: str = "device") -> PreparedS
   if vicon:
     alignment = frames.align_vicon(record, marker)
     frame_xy, residual = alignment.position_xy, alignment.residual_deg
-  yaw0 = 0.0 if imu_truth is None else frames.start_yaw(device, imu_truth, record.t)
+  elif record.frame_position is not None:
+    frame_xy = record.frame_position[:, :2].copy()
+  if imu_truth is not None:
+    yaw0 = frames.start_yaw(device, imu_truth, record.t)
+  elif frame_xy is not None:
+    yaw0 = frames.start_yaw_from_track(frame_xy, reference_xy)
+  else:
+    yaw0 = 0.0
   return PreparedSequence(
     name=record.name,
     t=record.t,

@@ -1,14 +1,15 @@
 """Dataset readers, one module per layout, and the split-list machinery.
 
 Packaged split lists (``fdio_jax/data/splits/<format>/{train,val,test}.txt``) exist for ronin
-(RoNIN's published lists, with test_seen.txt and test_unseen.txt besides), oxiod (the project's
-default), ridi and imunet (their published training lists, with validation sequences held out by
-this project); for rnin and tlio no published list was found, and csv (`plain_csv`, a user's own
-recordings, docs/recording_format.md) has none by nature, so pass a list file as the split (or
-None for every sequence under the root).
+(RoNIN's published lists, with test_seen.txt and test_unseen.txt besides), oxiod and advio (the
+project's own), ridi and imunet (their published training lists, with validation sequences held
+out by this project); for rnin and tlio no published list was found, and csv (`plain_csv`, a
+user's own recordings, docs/recording_format.md) has none by nature, so pass a list file as the
+split (or None for every sequence under the root).
 
 Each reader module exposes ``discover(root) -> list[str]`` (sequence names under root) and
-``read(root, name) -> SequenceRecord`` (200 Hz, calibrated as that dataset's peers do);
+``read(root, name) -> SequenceRecord`` (200 Hz, calibrated as that dataset's peers do; a sequence
+that reads but breaks the dataset's conventions raises `fdio_jax.errors.ExcludedSequence`);
 `plain_csv` also has ``write(path, record)``, the converter from any reader's record into it.
 """
 
@@ -19,7 +20,7 @@ import os
 import pathlib
 
 from fdio_jax.choices import OrientationSource, choices_of
-from fdio_jax.data.readers import imunet, oxiod, plain_csv, ridi, rnin, ronin, tlio
+from fdio_jax.data.readers import advio, imunet, oxiod, plain_csv, ridi, rnin, ronin, tlio
 from fdio_jax.data.readers._io import read_text
 from fdio_jax.errors import ConfigError, DataError
 
@@ -32,14 +33,26 @@ READERS = {
   "imunet": imunet,
   "synthetic": ronin,
   "csv": plain_csv,
+  "advio": advio,
 }
-FORMATS: tuple[str, ...] = ("ronin", "ridi", "oxiod", "rnin", "tlio", "imunet", "synthetic", "csv")
+FORMATS: tuple[str, ...] = (
+  "ronin",
+  "ridi",
+  "oxiod",
+  "rnin",
+  "tlio",
+  "imunet",
+  "synthetic",
+  "csv",
+  "advio",
+)
 # The names looked up in the packaged lists; test_seen / test_unseen are RoNIN's two halves of its
 # test list (subjects in the training split, subjects in none), which its paper reports apart.
 SPLIT_NAMES = ("train", "val", "test", "test_seen", "test_unseen")
 
 # Orientation sources (`fdio_jax.data.windows.prepare`): "device", the phone's own attitude
-# estimate (CoreMotion for OxIOD, game rotation vector for RoNIN / RIDI / the simulator), and
+# estimate (CoreMotion for OxIOD, game rotation vector for RoNIN / RIDI / the simulator, ARKit's
+# visual-inertial pose for ADVIO), and
 # "reference", the ground-truth rotation of the IMU device itself.
 ORIENTATION_SOURCES = choices_of(OrientationSource)
 # Formats whose ground-truth orientation is not that of the IMU device (or that have none), and
@@ -54,6 +67,8 @@ NO_REFERENCE_ORIENTATION = {
   "imunet": "IMUNet's ground-truth orientation is ARCore's; this reader cannot establish that it "
   "is the IMU's own body at a known rotation",
   "csv": "the CSV recording format has no ground-truth orientation columns",
+  "advio": "ADVIO's ground-truth orientation fits the gyro under no component order, inversion or "
+  "mirror (0.08-0.3 rad/s), so its only orientation is ARKit's, the record's own ('device')",
 }
 
 
