@@ -52,12 +52,14 @@ def summarise(
   """Read and prepare every sequence; a bad one is reported, never stops the others.
 
   Each summary: name, duration_s, rate_hz (after resampling), samples, path_length_m (of the
-  ground-truth xy), median_speed_mps (over 1 s windows), mean_world_specific_force (xyz m/s^2 in
-  the attitude frame, z up), alignment_residual (deg, OxIOD) or None, start_yaw_deg (the
-  orientation-to-reference yaw of the first 2 s), warnings (list of str). A sequence without
-  ground truth (a user's recording, `readers.plain_csv`) is still summarised from its IMU and
-  device orientation, the specific-force warnings included; its path_length_m, median_speed_mps
-  and start_yaw_deg are None and its warnings say "no ground truth".
+  training targets' track, `PreparedSequence.position`: the ground-truth xy, ARKit's for ADVIO),
+  median_speed_mps (over 1 s windows), mean_world_specific_force (xyz m/s^2 in the attitude
+  frame, z up), alignment_residual (deg, OxIOD) or None, start_yaw_deg (the
+  orientation-to-reference yaw of the first 2 s; ADVIO: of the first 10 m), warnings (list of
+  str). A sequence without ground truth (a user's recording, `readers.plain_csv`) is still
+  summarised from its IMU and device orientation, the specific-force warnings included; its
+  path_length_m, median_speed_mps and start_yaw_deg are None and its warnings say "no ground
+  truth".
 
   Args:
     root, fmt, split: the dataset (`fdio_jax.data.load_sequences`).

@@ -146,7 +146,8 @@ class SequenceRecord:
     meta: free-form facts (``path``: the file read; ``format``; ``source_rate_hz``;
       ``gaps_interpolated``; ``gt_dropouts_interpolated``; ``gt_frame``: ``"orientation"`` when
       gt_position is already in the orientation's world frame, ``"vicon"`` when it must be
-      aligned, see `frames`).
+      aligned, see `frames`, ``"own"`` when it stays in its own frame and frame_position holds
+      the track in the orientation's).
 
   Raises:
     DataError: on wrong shapes, non-finite values, non-increasing t, non-unit quaternions, fewer

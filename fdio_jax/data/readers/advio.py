@@ -14,9 +14,9 @@ Conventions (docs/advio.md says how each was measured and which test confirms it
 3. The per-batch additive biases of ADVIO's calibration notes (`BIASES`) are subtracted.
 4. ARKit's quaternion rotates the camera frame into a world W; camera = `DEVICE_TO_CAMERA` device.
    W is levelled with the mean specific force and turned by the yaw that maps it onto ARKit's
-   position frame (rotated specific force minus gravity against the second derivative of ARKit's
-   positions, both low-passed at `YAW_FIT_CUTOFF_HZ`), then y-up becomes z-up: that rotation is
-   the record's `orientation` (the only orientation source: ADVIO's ground-truth orientation fits
+   position frame made z-up (rotated specific force minus gravity against the second derivative
+   of ARKit's positions, both low-passed at `YAW_FIT_CUTOFF_HZ`): that rotation is the record's
+   `orientation` (the only orientation source: ADVIO's ground-truth orientation fits
    the gyro under no component order, inversion or mirror) and its frame the features' frame.
 5. The ground-truth positions are mirrored: z is negated, then (x, y, z) -> (x, -z, y) (y-up ->
    z-up). They are `gt_position`, the reference every score is against; `gt_orientation` is None.
@@ -67,13 +67,14 @@ BIASES = (
   (20, 23, (0.0405, -0.0620, 0.1012), (-0.0066, 0.0065, -0.0063)),
 )
 # camera = M device (ADVIO's iPhone camera axes against iOS's device axes): with it, ARKit's
-# orientation increments match the gyro to 0.011 rad/s (median) on the good walks.
+# orientation increments over 0.1 s match the gyro to 0.008-0.013 rad/s (median) on advio-01, 08,
+# 18 and 20 (tests/test_data_advio.py), 0.058 on advio-23, whose tracking was lost.
 DEVICE_TO_CAMERA = Rotation.from_matrix([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
 # y-up -> z-up, a proper rotation: (x, y, z) -> (x, -z, y).
 Y_UP_TO_Z_UP = Rotation.from_matrix([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
-# ARKit's positions are exactly (0, 0, 0) until tracking starts (3.9-4.5 s into every walk); the
-# first second after that is its settling, and the streams' last half second is cut so that every
-# stream is interpolated, never extrapolated.
+# ARKit's positions are exactly (0, 0, 0) until tracking starts (3.9-4.5 s into every walk): the
+# record starts a second after that, and ends half a second before the first stream does, so that
+# every stream is interpolated, never extrapolated.
 START_MARGIN_S = 1.0
 END_MARGIN_S = 0.5
 # Low-pass (Hz) of both sides of the yaw fit between ARKit's orientation and its positions: well
@@ -189,20 +190,24 @@ def velocity_changes(xy: np.ndarray, window: int = WINDOW, stride: int = STRIDE)
   return (xy[s + 2 * window] - 2 * xy[s + window] + xy[s]) * (RATE_HZ / window)
 
 
+def felt_track(world_force: np.ndarray, t: np.ndarray) -> np.ndarray:
+  """(N, 2) m: the horizontal specific force (N, 3) m/s^2 in a z-up frame at times t (N,) s, less
+  its mean (gravity's share and biases), integrated twice from rest: the track the IMU felt, whose
+  `velocity_changes` are free of the unknown integration constants."""
+  a = world_force[:, :2] - world_force[:, :2].mean(axis=0)
+  return cumulative_trapezoid(cumulative_trapezoid(a, t, axis=0, initial=0), t, axis=0, initial=0)
+
+
 def imu_agreement(track_xy: np.ndarray, world_force: np.ndarray, t: np.ndarray) -> float:
-  """How well a track's 1 s window-velocity changes agree with what the IMU felt: their
-  correlation (x and y pooled) with those of the rotated specific force minus its mean (gravity)
-  integrated twice, which the second difference makes free of integration constants.
+  """How well a track's 1 s window-velocity changes agree with what the IMU felt: the
+  correlation (x and y pooled) of its `velocity_changes` with those of `felt_track`.
 
   Args:
     track_xy: (N, 2) m in the features' frame. world_force: (N, 3) m/s^2, the specific force
       rotated into that frame (z up). t: (N,) s at 200 Hz.
   """
-  a = world_force[:, :2] - world_force[:, :2].mean(axis=0)
-  felt = cumulative_trapezoid(cumulative_trapezoid(a, t, axis=0, initial=0), t, axis=0, initial=0)
-  return float(
-    np.corrcoef(velocity_changes(track_xy).ravel(), velocity_changes(felt).ravel())[0, 1]
-  )
+  felt = velocity_changes(felt_track(world_force, t))
+  return float(np.corrcoef(velocity_changes(track_xy).ravel(), felt.ravel())[0, 1])
 
 
 def measure(root: pathlib.Path, name: str, *, fmt: str = FORMAT) -> tuple[SequenceRecord, Checks]:
@@ -246,7 +251,7 @@ def measure(root: pathlib.Path, name: str, *, fmt: str = FORMAT) -> tuple[Sequen
   force_w = device_to_w.apply(imu["acc"])
   mean_force = force_w.mean(axis=0)
   level, _ = Rotation.align_vectors([[0.0, 0.0, 1.0]], [mean_force])
-  # ARKit's positions, z up; their frame is gravity-aligned (ARKit's world is).
+  # ARKit's positions, z up: the frame the features are turned onto (its yaw; only xy are targets).
   ark_position = Y_UP_TO_Z_UP.apply(arkit["position"])
   dynamic = lowpass(
     (level * device_to_w).apply(imu["acc"]) - [0.0, 0.0, np.linalg.norm(mean_force)], RATE_HZ
@@ -270,7 +275,7 @@ def measure(root: pathlib.Path, name: str, *, fmt: str = FORMAT) -> tuple[Sequen
       "path": str(files["gyro"]),
       "gt_path": str(files["pose"]),
       "format": fmt,
-      "gt_frame": "advio",
+      "gt_frame": "own",
       "clock_offset_s": float(offset),
       **info,
     },
