@@ -35,6 +35,10 @@ ModelFrame = Literal["heading_agnostic", "canonical"]
 # The frame the IMU is rotated into (`fdio_jax.data.prepare`).
 OrientationSource = Literal["device", "reference"]
 
+# How a mixture's per-source validation MSEs become the one number that drives the schedule and
+# picks the best checkpoint (`fdio_jax.train.config.DataConfig.selection`).
+Selection = Literal["mean", "pooled"]
+
 
 def choices_of(literal: typing.Any) -> tuple[str, ...]:
   """The values of a ``Literal[...]`` type, in order."""

@@ -4,8 +4,9 @@ A config value is checked against its field's annotation and converted where tha
 an int where a float is declared becomes a float, a list where a tuple is declared becomes a tuple
 (JSON and the command line give lists). Supported annotations: bool, int, float, str, dict,
 ``X | None``, ``Literal[...]`` (the closed choices of the package: placement, method, norms, scan
-form, branches, orientation source) and ``tuple[T, ...]``. Anything else is a bug in the config
-class and raises TypeError.
+form, branches, orientation source), ``tuple[T, ...]`` and a dataclass of such fields (given as an
+instance or as a dict of its fields, e.g. one `DataSource` of ``data.sources``). Anything else is
+a bug in the config class and raises TypeError.
 """
 
 from __future__ import annotations
@@ -63,6 +64,8 @@ def coerce(key: str, value: Any, hint: Any) -> Any:
     if len(args) != len(value):
       raise ConfigError(f"config key {key!r}: expected {len(args)} values, got {value!r}")
     return tuple(coerce(f"{key}[{i}]", v, h) for i, (v, h) in enumerate(zip(value, args)))
+  if dataclasses.is_dataclass(hint):
+    return _coerce_dataclass(key, value, hint)
   if hint is float and isinstance(value, int) and not isinstance(value, bool):
     return float(value)
   if hint is dict and isinstance(value, dict):
@@ -72,6 +75,29 @@ def coerce(key: str, value: Any, hint: Any) -> Any:
       raise ConfigError(f"config key {key!r}: expected {hint.__name__}, got {value!r}")
     return value
   raise TypeError(f"config key {key!r}: unsupported annotation {hint!r}")
+
+
+def _coerce_dataclass(key: str, value: Any, hint: type) -> Any:
+  """A dataclass `hint` from an instance or a dict of its fields (unknown or missing ones refused),
+  every field coerced; the class's own ``check()`` runs where it has one."""
+  if isinstance(value, hint):
+    value = dataclasses.asdict(value)
+  if not isinstance(value, dict):
+    raise ConfigError(f"config key {key!r}: expected a {hint.__name__} (a dict), got {value!r}")
+  names = {f.name for f in dataclasses.fields(hint)}
+  unknown = sorted(set(value) - names)
+  if unknown:
+    raise ConfigError(
+      f"config key {key!r}: {hint.__name__} has no field {unknown[0]!r} (fields: {sorted(names)})"
+    )
+  hints = typing.get_type_hints(hint)
+  try:
+    instance = hint(**{k: coerce(f"{key}.{k}", v, hints[k]) for k, v in value.items()})
+  except TypeError as e:  # a required field left out
+    raise ConfigError(f"config key {key!r}: {e}") from None
+  if hasattr(instance, "check"):
+    instance.check(key)
+  return instance
 
 
 def check_fields(instance: Any, prefix: str) -> None:

@@ -39,7 +39,7 @@ def test_presets_are_found_by_name_from_any_folder(tmp_path, monkeypatch):
 @pytest.mark.parametrize(
   "arg, message",
   [
-    ("no_such_preset", "no preset of that name (presets: imunet, oxiod, "),
+    ("no_such_preset", "no preset of that name (presets: imunet, mix_oxiod_advio, oxiod, "),
     ("configs/no_such.py", "configs/no_such.py: no such file"),
   ],
 )

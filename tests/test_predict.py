@@ -21,7 +21,9 @@ from fdio_jax.train.workdir import resolve_split
 @pytest.fixture(scope="module")
 def trained(tiny_workdir):
   model, config = restore_best(tiny_workdir)
-  records = load_sequences(config.data.root, config.data.format, resolve_split(config, "val"))
+  records = load_sequences(
+    config.data.root, config.data.format, resolve_split(config.data.datasets()[0], "val")
+  )
   return model, config, records
 
 

@@ -249,4 +249,6 @@ def test_ronin_preset_reports_seen_and_unseen_subjects_apart():
   subject = lambda name: name.split("_")[0]
   assert {subject(n) for n in seen} <= {subject(n) for n in train}
   assert not {subject(n) for n in unseen} & {subject(n) for n in train}
-  assert split_role(config, "test_seen") == split_role(config, "test_unseen") == "test"
+  (dataset,) = config.data.datasets()
+  assert split_role(config, dataset, "test_seen") == split_role(config, dataset, "test_unseen")
+  assert split_role(config, dataset, "test_seen") == "test"

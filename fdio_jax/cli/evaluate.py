@@ -76,7 +76,7 @@ def register(subparsers) -> None:
 def _evaluate(args: argparse.Namespace) -> int:
   # Heavy imports (JAX, the model zoo, orbax) only when the subcommand runs.
   from fdio_jax.eval.report import summary_line
-  from fdio_jax.train.workdir import evaluate_model_on_split
+  from fdio_jax.train.workdir import dataset_of, evaluate_model_on_split
 
   if args.weights and args.out is None:
     raise FdioError("--weights needs --out (the report folder): a weights folder is not written to")
@@ -93,8 +93,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     model,
     config,
     folder,
-    root=args.data,
-    fmt=args.fmt,
+    dataset=dataset_of(config, root=args.data, fmt=args.fmt),
     split=args.split,
     batch_size=args.batch_size,
     placement=args.placement,

@@ -55,18 +55,17 @@ def _predict(args: argparse.Namespace) -> int:
   from fdio_jax.data.readers import reader
   from fdio_jax.inference import predict_to_folder
   from fdio_jax.models.base import eval_forward
-  from fdio_jax.train.workdir import resolve_split
+  from fdio_jax.train.workdir import dataset_of, resolve_split
 
   if args.batch_size < 1:
     raise FdioError(f"--batch-size must be positive, got {args.batch_size}")
   model, config, _ = load_model_source(args)
-  root = pathlib.Path(args.data or config.data.root)
-  fmt = args.fmt or config.data.format
+  dataset = dataset_of(config, root=args.data, fmt=args.fmt)
+  root, fmt = pathlib.Path(dataset.root), dataset.format
   if args.sequence is not None:
     records = [reader(fmt).read(root, args.sequence, fmt=fmt)]
   else:
-    own_dataset = args.data is None and args.fmt is None
-    split = resolve_split(config, args.split) if own_dataset and args.split else args.split
+    split = resolve_split(dataset, args.split) if args.split else None
     records = load_sequences(root, fmt, split)
   tracks = predict_to_folder(
     eval_forward(model),

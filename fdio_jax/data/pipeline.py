@@ -24,6 +24,17 @@ index and restoring it restores the stream exactly, and the global batch is the 
 number of processes. The augmentation is drawn once per segment and applied to all its windows
 alike (one shift of s0, one yaw, one tilt, one bias pair), so that the K windows stay one
 consistent stretch of trajectory.
+
+Several datasets train together as a *mixture* (`source_of`: the source of each sequence, with a
+sampling weight per source): every global batch of G = process_count * B rows holds a fixed quota
+of each source, G * weight / sum(weights) rounded by largest remainder (each source at least one
+row), the sources' rows one block after the other. Each source runs through its own shuffled index
+on its own: at global step g, source s (L_s rows, quota n_s) takes the rows
+``j * n_s .. (j + 1) * n_s - 1`` of its permutation number g // (L_s // n_s), j = g % (L_s // n_s),
+so a small source is seen more often than a large one at equal weights, and each pass of a source
+drops its remainder as an epoch does. One epoch of a mixture is ``(sum of L_s) // G`` steps: as
+many rows as the sources hold together. With one source this is the single index above, batch for
+batch (source 0 keeps the run's seed; source s > 0 shuffles with a seed derived from (seed, s)).
 """
 
 from __future__ import annotations
@@ -122,8 +133,7 @@ class _TrainBatch:
   def __init__(
     self,
     sequences,
-    index,
-    order,
+    sources,
     *,
     batch_size,
     segment_windows,
@@ -135,15 +145,13 @@ class _TrainBatch:
     gravity_tilt_noise,
     process_index,
     process_count,
-    steps,
     seed,
     squeeze,
   ):
     if squeeze and segment_windows != 1:
       raise ValueError(f"only single-window segments squeeze, got {segment_windows} windows")
     self.arrays = WindowGather.of(sequences)
-    self.index = index
-    self.order = order
+    self.sources = sources
     self.batch_size = batch_size
     self.segment_windows = segment_windows
     self.window = window
@@ -156,15 +164,13 @@ class _TrainBatch:
     self.gravity_tilt_noise = gravity_tilt_noise
     self.process_index = process_index
     self.process_count = process_count
-    self.steps = steps
     self.seed = seed
     self.squeeze = squeeze
 
   def __call__(self, step: int, _) -> dict[str, np.ndarray]:
-    epoch, j = divmod(int(step), self.steps)
     b, k, w = self.batch_size, self.segment_windows, self.window
-    first = epoch * len(self.index) + (j * self.process_count + self.process_index) * b
-    rows = self.index[[self.order[i] for i in range(first, first + b)]]
+    lo = self.process_index * b
+    rows = np.concatenate([source.rows(int(step), lo, lo + b) for source in self.sources])
     seq, start = rows[:, 0], rows[:, 1]
     # The step's randomness is drawn for the whole global batch (every process's rows) and this
     # process keeps its rows: the global batch is then the same for any number of processes. Every
@@ -221,6 +227,59 @@ class _TrainBatch:
     }
 
 
+class _Source:
+  """One source of a mixture: its rows of the global index, its shuffled order and its quota.
+
+  ``rows(step, lo, hi)`` gives the rows (sequence, start) this source puts at positions lo .. hi - 1
+  of the global batch of `step` (its block is positions ``first .. first + quota - 1``): row i of
+  its block is its order's element ``(step // passes_steps) * L + (step % passes_steps) * quota +
+  i``, L = len(index), passes_steps = L // quota (the module docstring).
+  """
+
+  def __init__(self, index: np.ndarray, order, quota: int, first: int):
+    self.index, self.order, self.quota, self.first = index, order, quota, first
+    self.pass_steps = len(index) // quota
+
+  def rows(self, step: int, lo: int, hi: int) -> np.ndarray:
+    a, b = max(lo, self.first) - self.first, min(hi, self.first + self.quota) - self.first
+    if a >= b:
+      return np.zeros((0, 2), np.int64)
+    epoch, j = divmod(step, self.pass_steps)
+    base = epoch * len(self.index) + j * self.quota
+    return self.index[[self.order[i] for i in range(base + a, base + b)]]
+
+
+def mixture_quotas(weights: Sequence[float], global_batch: int) -> list[int]:
+  """Rows of each source in a global batch: global_batch * w / sum(w), rounded by largest
+  remainder (ties to the earlier source) so that they sum to global_batch.
+
+  Raises:
+    ValueError: a weight is not > 0, or a source's quota would be 0 rows.
+  """
+  w = np.asarray(weights, np.float64)
+  if not len(w) or (w <= 0).any() or not np.isfinite(w).all():
+    raise ValueError(f"source weights must be finite and > 0, got {list(weights)}")
+  exact = global_batch * w / w.sum()
+  quotas = np.floor(exact).astype(np.int64)
+  for i in np.argsort(-(exact - quotas), kind="stable")[: global_batch - int(quotas.sum())]:
+    quotas[i] += 1
+  if (quotas == 0).any():
+    i = int(np.argmin(quotas))
+    raise ValueError(
+      f"source {i}'s weight {w[i]:g} of {w.sum():g} gives it no row of a global batch of "
+      f"{global_batch}: raise its weight or the batch size"
+    )
+  return [int(q) for q in quotas]
+
+
+def _source_seed(seed: int, source: int) -> int:
+  """Source 0 shuffles with the run's seed (one source is the plain pipeline); the others with a
+  seed derived from (seed, source), so that no two sources share a permutation."""
+  if source == 0:
+    return seed
+  return int(np.random.SeedSequence([seed, source]).generate_state(1)[0])
+
+
 def _train_batches(
   sequences: Sequence[PreparedSequence],
   index: np.ndarray,
@@ -228,6 +287,8 @@ def _train_batches(
   what: str,
   batch_size: int,
   seed: int,
+  source_of: Sequence[int] | None,
+  weights: Sequence[float] | None,
   process_index: int,
   process_count: int,
   num_epochs: int | None,
@@ -235,18 +296,29 @@ def _train_batches(
   **augment,
 ) -> grain.IterDataset:
   """The shuffled, sharded stream of `_TrainBatch` batches over index (rows of `what`)."""
-  steps = len(index) // (batch_size * process_count)
+  global_batch = batch_size * process_count
+  steps = len(index) // global_batch
   if steps == 0:
     raise ValueError(f"{len(index)} {what} cannot fill one step of {process_count} x {batch_size}")
-  order = grain.MapDataset.range(len(index)).shuffle(seed=seed).repeat(num_epochs)
+  source_rows = _source_rows(index, source_of, len(sequences))
+  weights = [1.0] * len(source_rows) if weights is None else list(weights)
+  if len(weights) != len(source_rows):
+    raise ValueError(f"{len(weights)} weights for {len(source_rows)} sources")
+  sources, first = [], 0
+  for s, (rows, quota) in enumerate(zip(source_rows, mixture_quotas(weights, global_batch))):
+    if len(rows) < quota:
+      raise ValueError(
+        f"source {s} has {len(rows)} {what}, fewer than its {quota} rows of each global batch"
+      )
+    order = grain.MapDataset.range(len(rows)).shuffle(seed=_source_seed(seed, s)).repeat(None)
+    sources.append(_Source(rows, order, quota, first))
+    first += quota
   make = _TrainBatch(
     sequences,
-    index,
-    order,
+    sources,
     batch_size=batch_size,
     process_index=process_index,
     process_count=process_count,
-    steps=steps,
     seed=seed,
     **augment,
   )
@@ -260,6 +332,26 @@ def _train_batches(
   if worker_count > 0:
     it = it.mp_prefetch(grain.MultiprocessingOptions(num_workers=worker_count))
   return it
+
+
+def _source_rows(
+  index: np.ndarray, source_of: Sequence[int] | None, num_sequences: int
+) -> list[np.ndarray]:
+  """The rows of index (sequence, start) of each source, sources numbered 0 .. max(source_of)."""
+  if source_of is None:
+    return [index]
+  source_of = np.asarray(source_of, np.int64)
+  if source_of.shape != (num_sequences,) or (source_of < 0).any():
+    raise ValueError(
+      f"source_of must give a source >= 0 for each of the {num_sequences} sequences, got "
+      f"shape {source_of.shape}"
+    )
+  of_row = source_of[index[:, 0]]
+  rows = [index[of_row == s] for s in range(int(source_of.max()) + 1)]
+  empty = [s for s, r in enumerate(rows) if not len(r)]
+  if empty:
+    raise ValueError(f"source {empty[0]} has no whole window or segment")
+  return rows
 
 
 def _check_process(process_index: int, process_count: int) -> None:
@@ -278,6 +370,8 @@ def train_dataset(
   rotate: bool = True,
   bias_noise: float = 0.0,
   gravity_tilt_noise: float = 0.0,
+  source_of: Sequence[int] | None = None,
+  weights: Sequence[float] | None = None,
   process_index: int = 0,
   process_count: int = 1,
   num_epochs: int | None = None,
@@ -299,6 +393,8 @@ def train_dataset(
       U(+-bias_noise / 4) rad/s; 0 = off.
     gravity_tilt_noise: TLIO-style tilt of the window about a random horizontal axis by
       U(0, gravity_tilt_noise) rad; 0 = off.
+    source_of, weights: a mixture of datasets (the module docstring): the source (0, 1, ...) of
+      each sequence, (S,) ints, and one sampling weight > 0 per source; None: one source.
     process_index, process_count: this JAX process and how many there are (disjoint shards).
     num_epochs: epochs before the iterator ends; None = forever.
     worker_count: grain worker processes (0 = assemble batches in this process).
@@ -314,6 +410,8 @@ def train_dataset(
     what="windows",
     batch_size=batch_size,
     seed=seed,
+    source_of=source_of,
+    weights=weights,
     process_index=process_index,
     process_count=process_count,
     num_epochs=num_epochs,
@@ -341,6 +439,8 @@ def segment_dataset(
   rotate: bool = True,
   bias_noise: float = 0.0,
   gravity_tilt_noise: float = 0.0,
+  source_of: Sequence[int] | None = None,
+  weights: Sequence[float] | None = None,
   process_index: int = 0,
   process_count: int = 1,
   num_epochs: int | None = None,
@@ -369,6 +469,8 @@ def segment_dataset(
       U(+-bias_noise / 4) rad/s; 0 = off.
     gravity_tilt_noise: TLIO-style tilt of the segment about a random horizontal axis by
       U(0, gravity_tilt_noise) rad, one per segment; 0 = off.
+    source_of, weights: a mixture of datasets (the module docstring): the source (0, 1, ...) of
+      each sequence, (S,) ints, and one sampling weight > 0 per source; None: one source.
     process_index, process_count: this JAX process and how many there are (disjoint shards).
     num_epochs: epochs before the iterator ends; None = forever.
     worker_count: grain worker processes (0 = assemble batches in this process).
@@ -405,6 +507,8 @@ def segment_dataset(
     what="segments",
     batch_size=batch_size,
     seed=seed,
+    source_of=source_of,
+    weights=weights,
     process_index=process_index,
     process_count=process_count,
     num_epochs=num_epochs,

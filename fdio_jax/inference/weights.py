@@ -78,19 +78,28 @@ def export_weights(workdir: str | os.PathLike, out: str | os.PathLike) -> pathli
 def model_card(config: ExperimentConfig, manifest: dict, run: dict, reports: dict) -> str:
   """The markdown model card of a weights folder (module docstring), from the source run."""
   data, optim, train = config.data, config.optim, config.train
+  datasets = data.datasets()
   invocations = run.get("invocations") or [{}]
   machine = invocations[-1].get("machine") or {}
+  described = [
+    f"`{d.name}` (format `{d.format}`, train split `{d.train_split}`, validation split "
+    f"`{d.val_split}`, test split `{d.test_split}`"
+    + (f", sampling weight {d.weight:g}" if len(datasets) > 1 else "")
+    + ")"
+    for d in datasets
+  ]
   lines = [
-    f"# {manifest['model']} on {data.format} ({manifest['source_workdir']})",
+    f"# {manifest['model']} on {' + '.join(d.name for d in datasets)} "
+    f"({manifest['source_workdir']})",
     "",
     f"{manifest['params']:,} parameters; `{WEIGHTS_FILE}` {manifest['bytes'] / 1e6:.1f} MB, "
     f"SHA-256 `{manifest['sha256'][:16]}...`.",
     "",
     "## Training data and protocol",
     "",
-    f"- Data: format `{data.format}`, train split `{data.train_split}`, validation split "
-    f"`{data.val_split}` (it picked the checkpoint and drove the schedule), test split "
-    f"`{data.test_split}`.",
+    f"- Data: {'; '.join(described)}; the validation "
+    + (f"splits' {data.selection} MSE" if len(datasets) > 1 else "split")
+    + " picked the checkpoint and drove the schedule.",
     f"- Input: {config.model.window}-sample windows (200 Hz) every {data.stride} samples, gyro "
     f"(rad/s) and accelerometer (m/s^2) rotated by the `{data.orientation}` orientation into a "
     "gravity-aligned frame; output: the window's mean horizontal velocity (m/s) in that frame.",
@@ -141,7 +150,8 @@ def model_card(config: ExperimentConfig, manifest: dict, run: dict, reports: dic
     "",
     "## Known limits",
     "",
-    f"- Trained on one dataset (`{data.format}`) with one seed; scores over a few sequences "
+    f"- Trained on {len(datasets)} dataset{'s' if len(datasets) > 1 else ''} "
+    f"({', '.join(f'`{d.name}`' for d in datasets)}) with one seed; scores over a few sequences "
     "(the table's count) are noisy, and the validation split's are selection numbers (it "
     "picked the checkpoint), not a held-out test.",
     f"- The `{data.orientation}` orientation: "

@@ -35,6 +35,7 @@ from fdio_jax.choices import (
   Method,
   OrientationSource,
   Placement,
+  Selection,
   TrajectoryStatistics,
 )
 from fdio_jax.data.pipeline import segment_samples
@@ -43,6 +44,31 @@ from fdio_jax.data.record import RATE_HZ, STRIDE
 from fdio_jax.errors import ConfigError
 from fdio_jax.fields import check_fields, coerce, require
 from fdio_jax.models import ModelConfig, model_config, renamed_model_config
+
+
+@dataclasses.dataclass(frozen=True)
+class DataSource:
+  """One dataset of a run: where it is, its splits, and its share of the training batches.
+
+  Attributes:
+    name: its label in logs, reports and eval/ folders (e.g. "oxiod"); unique within a run.
+    format, root, train_split, val_split, test_split: as `DataConfig`'s fields of those names.
+    weight: sampling weight (> 0): the source's share of every global training batch is
+      weight / sum of the weights (`fdio_jax.data.pipeline`, "mixture").
+  """
+
+  name: str
+  format: str
+  root: str
+  train_split: str = "train"
+  val_split: str = "val"
+  test_split: str = "test"
+  weight: float = 1.0
+
+  def check(self, key: str = "data.sources") -> None:
+    require(bool(self.name), key, "a source needs a name")
+    require(self.format in FORMATS, f"{key}.format", f"expected one of {list(FORMATS)}")
+    require(self.weight > 0, f"{key}.weight", "must be > 0")
 
 
 @dataclasses.dataclass
@@ -54,6 +80,15 @@ class DataConfig:
       `root` on first use (`synthetic_walks` walks of `synthetic_minutes`, seed `synthetic_seed`).
     root: dataset root folder (relative paths are relative to the working directory).
     train_split, val_split, test_split: split names (packaged lists) or list files.
+    sources: several datasets trained together (`DataSource`s: format, root, splits, weight); when
+      given they replace format, root and the three splits, and `datasets()` lists them. Each
+      source is validated apart; `selection` makes the one validation number. From the command
+      line: ``--config.data.sources="({'name': 'oxiod', 'format': 'oxiod', 'root': 'R1'},
+      {'name': 'advio', 'format': 'advio', 'root': 'R2', 'weight': 0.5})"``.
+    selection: the validation number that drives the learning-rate schedule and picks the best
+      checkpoint: "mean", the mean of the sources' validation MSEs (each dataset counts alike,
+      whatever its length), or "pooled", the MSE over every validation window of all sources. The
+      same for one source.
     stride: samples between windows (10 = 20 Hz); a window's length is the model's
       (``model.window``, 200 = 1 s at 200 Hz).
     orientation: the frame the IMU is rotated into (`fdio_jax.choices.OrientationSource`):
@@ -88,9 +123,29 @@ class DataConfig:
   synthetic_walks: int = 10
   synthetic_minutes: float = 2.0
   synthetic_seed: int = 0
+  sources: tuple[DataSource, ...] = ()
+  selection: Selection = "mean"
+
+  def datasets(self) -> tuple[DataSource, ...]:
+    """The run's datasets: `sources`, or the one of format, root and the splits (named by its
+    format, weight 1)."""
+    if self.sources:
+      return self.sources
+    return (
+      DataSource(
+        name=self.format,
+        format=self.format,
+        root=self.root,
+        train_split=self.train_split,
+        val_split=self.val_split,
+        test_split=self.test_split,
+      ),
+    )
 
   def check(self) -> None:
     require(self.format in FORMATS, "data.format", f"expected one of {list(FORMATS)}")
+    names = [s.name for s in self.sources]
+    require(len(set(names)) == len(names), "data.sources", f"names must differ, got {names}")
     require(self.stride >= 1, "data.stride", "must be >= 1 sample")
     require(self.max_shift >= 0, "data.max_shift", "must be >= 0 samples")
     require(

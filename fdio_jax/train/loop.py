@@ -26,6 +26,7 @@ from jax.experimental import multihost_utils
 from tqdm import tqdm
 
 from fdio_jax import data as fdio_data
+from fdio_jax.choices import Selection
 from fdio_jax.data import pipeline
 from fdio_jax.data.readers import check_orientation_source
 from fdio_jax.data.record import RATE_HZ
@@ -55,18 +56,19 @@ class NonFiniteLoss(FdioError):
 
 
 def _prepare_data_root(config: ExperimentConfig) -> None:
-  """Generates the synthetic dataset once (by process 0, the others wait for it)."""
+  """Generates each synthetic dataset once (by process 0, the others wait for it)."""
   data = config.data
-  if data.format == "synthetic":
-    if jax.process_index() == 0:
+  synthetic = [d for d in data.datasets() if d.format == "synthetic"]
+  if synthetic and jax.process_index() == 0:
+    for dataset in synthetic:
       fdio_data.ensure_synthetic(
-        data.root,
+        dataset.root,
         sequences=data.synthetic_walks,
         minutes=data.synthetic_minutes,
         seed=data.synthetic_seed,
       )
-    if jax.process_count() > 1:
-      multihost_utils.sync_global_devices("fdio_synthetic_data")
+  if synthetic and jax.process_count() > 1:
+    multihost_utils.sync_global_devices("fdio_synthetic_data")
 
 
 class _Log:
@@ -130,22 +132,37 @@ class _Log:
       self.file.close()
 
 
-def _validate(fns, state, sequences, config: ExperimentConfig) -> float:
-  """Velocity MSE (m^2/s^2, mean over windows and both axes) over every validation window."""
+def _validate(fns, state, val_sets: dict[str, list], config: ExperimentConfig) -> dict[str, float]:
+  """Velocity MSE (m^2/s^2, mean over windows and both axes) over every validation window of each
+  dataset ({name: sequences}): {name: MSE}, and under "selection" the number that drives the
+  schedule (`selection_mse`)."""
   per_process = config.eval.batch_size // jax.process_count()
   lo = jax.process_index() * per_process
-  total_sq, total_n = 0.0, 0.0
-  for batch in pipeline.eval_batches(
-    sequences,
-    batch_size=config.eval.batch_size,
-    window=config.model.window,
-    stride=config.data.stride,
-  ):
-    local = {k: batch[k][lo : lo + per_process] for k in ("features", "targets", "mask")}
-    out = fns.eval_step(state, fns.shard_batch(local))
-    total_sq += float(out["sq_error_sum"])
-    total_n += float(out["count"])
-  return total_sq / (2.0 * total_n)
+  sums = {}
+  for name, sequences in val_sets.items():
+    total_sq, total_n = 0.0, 0.0
+    for batch in pipeline.eval_batches(
+      sequences,
+      batch_size=config.eval.batch_size,
+      window=config.model.window,
+      stride=config.data.stride,
+    ):
+      local = {k: batch[k][lo : lo + per_process] for k in ("features", "targets", "mask")}
+      out = fns.eval_step(state, fns.shard_batch(local))
+      total_sq += float(out["sq_error_sum"])
+      total_n += float(out["count"])
+    sums[name] = (total_sq, total_n)
+  mse = {name: sq / (2.0 * n) for name, (sq, n) in sums.items()}
+  return {**mse, "selection": selection_mse(sums, config.data.selection)}
+
+
+def selection_mse(sums: dict[str, tuple[float, float]], selection: Selection) -> float:
+  """The validation number of a run ((m/s)^2) from each dataset's (sum of squared errors over both
+  axes, windows): "mean", the mean of the datasets' MSEs; "pooled", the MSE of all their windows
+  together (`DataConfig.selection`). One dataset: its MSE either way."""
+  if selection == "mean":
+    return sum(sq / (2.0 * n) for sq, n in sums.values()) / len(sums)
+  return sum(sq for sq, _ in sums.values()) / (2.0 * sum(n for _, n in sums.values()))
 
 
 def _check_batch_sizes(config: ExperimentConfig) -> None:
@@ -170,7 +187,7 @@ class _Run:
   fns: StepFns
   ckpt: Checkpoints
   data_iter: Any
-  val_seqs: list
+  val_sets: dict[str, list]
   steps_per_epoch: int
   state: TrainState
   rng: jax.Array
@@ -266,12 +283,17 @@ def _set_up(
   if on_workdir_ready is not None:
     on_workdir_ready()
   _check_batch_sizes(config)
-  check_orientation_source(config.data.format, config.data.orientation)
+  datasets = config.data.datasets()
+  for dataset in datasets:
+    check_orientation_source(dataset.format, config.data.orientation)
   _prepare_data_root(config)
-  train_seqs = load_split(config, "train")
-  val_seqs = load_split(config, "val")
-  for subset in config.eval.test_subsets:  # a subset without a list fails now, not after training
-    fdio_data.sequence_names(config.data.root, config.data.format, subset)
+  train_sets = [load_split(config, "train", dataset=d) for d in datasets]
+  train_seqs = [s for sequences in train_sets for s in sequences]
+  source_of = [i for i, sequences in enumerate(train_sets) for _ in sequences]
+  val_sets = {d.name: load_split(config, "val", dataset=d) for d in datasets}
+  for dataset in datasets:  # a subset without a list fails now, not after training
+    for subset in config.eval.test_subsets:
+      fdio_data.sequence_names(dataset.root, dataset.format, subset)
   if is_main:
     save_mean_velocity(
       workdir,
@@ -304,6 +326,8 @@ def _set_up(
     rotate=dc.rotate,
     bias_noise=dc.bias_noise,
     gravity_tilt_noise=dc.gravity_tilt_noise,
+    source_of=source_of,
+    weights=[d.weight for d in datasets],
     process_index=jax.process_index(),
     process_count=num_proc,
     num_epochs=None,
@@ -345,7 +369,7 @@ def _set_up(
     fns=fns,
     ckpt=ckpt,
     data_iter=data_iter,
-    val_seqs=val_seqs,
+    val_sets=val_sets,
     steps_per_epoch=steps_per_epoch,
     state=state,
     rng=rng,
@@ -406,7 +430,8 @@ def _end_epoch(run: _Run, out: _Log, epoch_start: float) -> None:
   best kept apart when validation improved) and the epoch's log row, whose time runs from
   `epoch_start` (`time.perf_counter`) through validation and the checkpoint saves."""
   config, epoch = run.config, run.meta["epoch"]
-  val_mse = _validate(run.fns, run.state, run.val_seqs, config)
+  val = _validate(run.fns, run.state, run.val_sets, config)
+  val_mse = val["selection"]
   improved = val_mse < run.meta["best_val_mse"]
   run.state = run.fns.apply_plateau(run.state, jnp.asarray(val_mse, jnp.float32))
   lr = float(effective_lr(run.state))
@@ -426,6 +451,7 @@ def _end_epoch(run: _Run, out: _Log, epoch_start: float) -> None:
     "epoch": epoch,
     "step": int(run.state.step),
     "val_mse": val_mse,
+    **({f"val_mse/{name}": val[name] for name in run.val_sets} if len(run.val_sets) > 1 else {}),
     "lr": lr,
     "best_val_mse": meta["best_val_mse"],
     "best_epoch": meta["best_epoch"],
@@ -497,36 +523,41 @@ def train_and_evaluate(
 
 
 def final_evaluation(config: ExperimentConfig, workdir: pathlib.Path, model) -> dict:
-  """Evaluates `model` (the best state) on the validation split ("selection": it picked the
-  checkpoint), on the test split and on each of ``eval.test_subsets``, each of the last when
-  every sequence it lists is present.
+  """Evaluates `model` (the best state) on each dataset's validation split ("selection": it picked
+  the checkpoint), its test split and each of ``eval.test_subsets``, each of the last when every
+  sequence it lists is present.
 
   Returns:
-    {"selection": mean metrics on validation, "test": mean metrics on test or None, and one
-     entry per test subset (its name: mean metrics or None)}.
+    {"selection": mean metrics on validation, "test": mean metrics on test or None, and one entry
+     per test subset (its name: mean metrics or None)} for a run of one dataset; for several,
+    {dataset name: that dict}.
   """
-  data, ev = config.data, config.eval
-  out = {"selection": None, "test": None, **dict.fromkeys(ev.test_subsets)}
-  for key, split in (("selection", "val"), ("test", "test"), *((s, s) for s in ev.test_subsets)):
-    if key != "selection":
-      listed = data.test_split if key == "test" else split
-      missing = missing_sequences(data.root, data.format, listed)
-      if missing:
-        print(
-          f"test split {listed!r} not evaluated: {len(missing)} of its sequences are "
-          f"not under {data.root} (first: {', '.join(missing[:3])})",
-          flush=True,
-        )
-        continue
-    results, outdir = evaluate_model_on_split(
-      model,
-      config,
-      workdir,
-      split=split,
-      batch_size=ev.batch_size,
-      placement=ev.placement,
-      method=ev.method,
-    )
-    print(summary_line(results["metrics"]) + f"; report in {outdir}", flush=True)
-    out[key] = results["metrics"]["mean"]
-  return out
+  ev = config.eval
+  by_dataset = {}
+  for dataset in config.data.datasets():
+    out = {"selection": None, "test": None, **dict.fromkeys(ev.test_subsets)}
+    for key, split in (("selection", "val"), ("test", "test"), *((s, s) for s in ev.test_subsets)):
+      if key != "selection":
+        listed = dataset.test_split if key == "test" else split
+        missing = missing_sequences(dataset.root, dataset.format, listed)
+        if missing:
+          print(
+            f"{dataset.name}: test split {listed!r} not evaluated: {len(missing)} of its "
+            f"sequences are not under {dataset.root} (first: {', '.join(missing[:3])})",
+            flush=True,
+          )
+          continue
+      results, outdir = evaluate_model_on_split(
+        model,
+        config,
+        workdir,
+        dataset=dataset,
+        split=split,
+        batch_size=ev.batch_size,
+        placement=ev.placement,
+        method=ev.method,
+      )
+      print(summary_line(results["metrics"]) + f"; report in {outdir}", flush=True)
+      out[key] = results["metrics"]["mean"]
+    by_dataset[dataset.name] = out
+  return next(iter(by_dataset.values())) if len(by_dataset) == 1 else by_dataset

@@ -3,6 +3,7 @@ split: what `fdio evaluate` and the end of training both run."""
 
 from __future__ import annotations
 
+import dataclasses
 import datetime
 import json
 import os
@@ -23,7 +24,7 @@ from fdio_jax.models.base import eval_forward, eval_forward_with_sigma, has_sigm
 from fdio_jax.models.fdio import silence_branch as silenced_copy
 from fdio_jax.models.losses import mse
 from fdio_jax.train.checkpoint import restore_best
-from fdio_jax.train.config import ExperimentConfig, from_dict, read_config
+from fdio_jax.train.config import DataSource, ExperimentConfig, from_dict, read_config
 
 # The mean training-window velocity (the "mean_velocity" predictor), cached in the workdir so that
 # `fdio evaluate` need not read the training split again.
@@ -111,28 +112,52 @@ def move_run_aside(workdir: str | os.PathLike) -> pathlib.Path | None:
   return target
 
 
-def resolve_split(config, split: str) -> str:
-  """The split a role names ("train", "val", "test": the config's splits of that role); any other
-  name or list file is returned as it is."""
-  data = config.data
-  return {"train": data.train_split, "val": data.val_split, "test": data.test_split}.get(
-    split, split
-  )
+def dataset_of(config, *, root: str | None = None, fmt: str | None = None) -> DataSource:
+  """The dataset an evaluation reads: one of the run's (``config.data.datasets()``), or another.
 
+  With fmt None the run's only dataset (a run of several needs fmt to pick one); with fmt the
+  run's dataset of that format (of that format and root, where two share a format); root, where
+  given, replaces its root. A format the run never
+  trained on is a new dataset named by its format, its splits the packaged lists' names, and needs
+  root.
 
-def load_split(config, split: str, *, root: str | None = None, fmt: str | None = None) -> list:
-  """The `PreparedSequence`s of a split (as `resolve_split`), in the run's orientation source.
-
-  root, fmt: dataset root and reader format; default the config's.
+  Raises:
+    ConfigError: fmt None for a run of several datasets, or a new format without root.
   """
-  data = config.data
-  return [
-    prepare(r, orientation=data.orientation)
-    for r in load_sequences(
-      data.root if root is None else root,
-      data.format if fmt is None else fmt,
-      resolve_split(config, split),
+  datasets = config.data.datasets()
+  if fmt is None and len(datasets) > 1:
+    raise ConfigError(
+      f"this run trained on {len(datasets)} datasets ({', '.join(d.name for d in datasets)}): "
+      "pass --format (and --data) to pick the one to evaluate on"
     )
+  candidates = [d for d in datasets if fmt is None or d.format == fmt]
+  # Two datasets of one format (two simulated sets, say) are told apart by their roots.
+  own = next((d for d in candidates if root is None or d.root == str(root)), None)
+  own = own or next(iter(candidates), None)
+  if own is not None:
+    return own if root is None else dataclasses.replace(own, root=str(root))
+  if root is None:
+    raise ConfigError(f"--format {fmt}: this run never read a {fmt} dataset: pass its --data root")
+  return DataSource(name=fmt, format=fmt, root=str(root))
+
+
+def resolve_split(dataset: DataSource, split: str) -> str:
+  """The split a role names ("train", "val", "test": the dataset's splits of that role); any other
+  name or list file is returned as it is."""
+  return {
+    "train": dataset.train_split,
+    "val": dataset.val_split,
+    "test": dataset.test_split,
+  }.get(split, split)
+
+
+def load_split(config, split: str, *, dataset: DataSource | None = None) -> list:
+  """The `PreparedSequence`s of a split (as `resolve_split`) of a dataset (default: the run's
+  only one, `dataset_of`), in the run's orientation source."""
+  dataset = dataset_of(config) if dataset is None else dataset
+  return [
+    prepare(r, orientation=config.data.orientation)
+    for r in load_sequences(dataset.root, dataset.format, resolve_split(dataset, split))
   ]
 
 
@@ -142,10 +167,10 @@ def load_mean_velocity(config, workdir: str | os.PathLike) -> np.ndarray:
   path = pathlib.Path(workdir) / MEAN_VELOCITY_JSON
   if path.is_file():
     return np.asarray(json.loads(path.read_text())["mean_velocity_mps"], np.float64)
-  data = config.data
-  velocity = mean_window_velocity(
-    load_split(config, "train"), window=config.model.window, stride=data.stride
-  )
+  train = [
+    s for dataset in config.data.datasets() for s in load_split(config, "train", dataset=dataset)
+  ]
+  velocity = mean_window_velocity(train, window=config.model.window, stride=config.data.stride)
   save_mean_velocity(workdir, velocity)
   return velocity
 
@@ -156,14 +181,21 @@ def missing_sequences(root: str | os.PathLike, fmt: str, split: str) -> list[str
   return [n for n in sequence_names(root, fmt, split) if n not in present]
 
 
-def split_role(config, split: str) -> str:
-  """ "selection" for the split that picked the checkpoint (validation), "test" for the test
-  split and its parts (``eval.test_subsets``), "other" for anything else (`ROLES`)."""
-  data = config.data
-  resolved = resolve_split(config, split)
-  if resolved == data.val_split:
+def split_role(config, dataset: DataSource, split: str) -> str:
+  """ "selection" for a split that picked the checkpoint (the validation split of one of the run's
+  datasets), "test" for a test split and its parts (``eval.test_subsets``), "other" for anything
+  else (`ROLES`)."""
+  resolved = resolve_split(dataset, split)
+  if dataset in config.data.datasets() and resolved == dataset.val_split:
     return "selection"
-  return "test" if resolved in (data.test_split, *config.eval.test_subsets) else "other"
+  return "test" if resolved in (dataset.test_split, *config.eval.test_subsets) else "other"
+
+
+def report_label(config, dataset: DataSource, split: str) -> str:
+  """The report folder's name for a split of a dataset: the split's label (`split_label`) for a
+  run's only dataset, else prefixed with the dataset's name ("advio-test")."""
+  label = split_label(resolve_split(dataset, split))
+  return label if config.data.datasets() == (dataset,) else f"{dataset.name}-{label}"
 
 
 def evaluate_workdir(
@@ -181,7 +213,8 @@ def evaluate_workdir(
 
   Args:
     workdir: training workdir (config.json and a best checkpoint).
-    root, fmt, split, batch_size, placement, method: as `evaluate_model_on_split`.
+    root, fmt: the dataset (`dataset_of`); default the run's only one.
+    split, batch_size, placement, method: as `evaluate_model_on_split`.
     silence_branch: None, or "conv" / "mamba": evaluate the FDIO model with that branch's output
       zeroed (`fdio_jax.models.fdio.silence_branch`); the report goes to
       WORKDIR/eval/<split label>-without-<branch> and its metrics gain "silenced_branch": the
@@ -195,8 +228,7 @@ def evaluate_workdir(
     model,
     config,
     workdir,
-    root=root,
-    fmt=fmt,
+    dataset=dataset_of(config, root=root, fmt=fmt),
     split=split,
     batch_size=batch_size,
     placement=placement,
@@ -210,8 +242,7 @@ def evaluate_model_on_split(
   config,
   workdir: str | os.PathLike,
   *,
-  root: str | None = None,
-  fmt: str | None = None,
+  dataset: DataSource | None = None,
   split: str | None = None,
   batch_size: int = 1024,
   placement: Placement = DEFAULT_PLACEMENT,
@@ -231,7 +262,8 @@ def evaluate_model_on_split(
     config: the run's `ExperimentConfig` (data root, format, splits, window, stride, orientation).
     workdir: the run's workdir, or a weights folder (`fdio_jax.inference.export_weights`): it
       holds the mean training velocity; the report goes to WORKDIR/eval/<split label>.
-    root, fmt: dataset root and format; default the config's.
+    dataset: the dataset to read (`dataset_of`: one of the run's or another); default the run's
+      only one.
     split: "train", "val" or "test" (the config's split of that role), another split name, or a
       list file; default the config's validation split.
     batch_size: windows per forward pass. placement, method: reconstruction (`evaluate_sequences`).
@@ -241,16 +273,14 @@ def evaluate_model_on_split(
   Returns:
     (`evaluate_sequences`' results with "split", "split_list" and "role" added, the report folder).
   """
-  data = config.data
-  root = data.root if root is None else root
-  fmt = data.format if fmt is None else fmt
+  dataset = dataset_of(config) if dataset is None else dataset
   split = "val" if split is None else split
-  role = split_role(config, split)
-  resolved = resolve_split(config, split)
-  label = split_label(resolved)
-  sequences = load_split(config, split, root=root, fmt=fmt)
+  role = split_role(config, dataset, split)
+  resolved = resolve_split(dataset, split)
+  label = report_label(config, dataset, split)
+  sequences = load_split(config, split, dataset=dataset)
   mean_velocity = load_mean_velocity(config, workdir)
-  window, stride = config.model.window, data.stride
+  window, stride = config.model.window, config.data.stride
   scored = model if silence_branch is None else silenced_copy(model, silence_branch)
   with_sigma = has_sigma(scored)
   results = evaluate_sequences(
@@ -282,11 +312,13 @@ def evaluate_model_on_split(
       "output_change_rel": float(change),
     }
     label = f"{label}-without-{silence_branch}"
-  results["metrics"].update(split=label, split_list=str(resolved), role=role)
+  results["metrics"].update(
+    split=label, split_list=str(resolved), role=role, dataset=dataset.name, format=dataset.format
+  )
   outdir = (pathlib.Path(workdir) / "eval" if out is None else pathlib.Path(out)) / label
   write_report(
     results,
     outdir,
-    title=f"{pathlib.Path(workdir).name}: {config.model.name} on {fmt} {label} ({role})",
+    title=f"{pathlib.Path(workdir).name}: {config.model.name} on {dataset.format} {label} ({role})",
   )
   return results, outdir
