@@ -1,6 +1,8 @@
 """`fdio compare W1 W2 ... [--split NAME] [--out DIR]`: several evaluated runs in one table and
 plots; `fdio compare --results DIR [--split NAME] [--out DIR]`: the reproduction table of the run
-folders under DIR, grouped by model over seeds (`fdio_jax.eval.reproduction`).
+folders under DIR, grouped by model over seeds (`fdio_jax.eval.reproduction`);
+`fdio compare --cross DIR [DIR ...] [--out DIR]`: the cross-dataset table of the run folders under
+the DIRs, (model, training data) by each dataset's held-out split (`fdio_jax.eval.cross_dataset`).
 
 Reads W/eval/<split>/ as `fdio evaluate` wrote it for each workdir.
 """
@@ -21,6 +23,13 @@ def register(subparsers) -> None:
     default=None,
     help="instead of workdirs: a folder of run folders (e.g. results/oxiod) for "
     "the reproduction table, models over seeds",
+  )
+  parser.add_argument(
+    "--cross",
+    nargs="+",
+    default=None,
+    help="instead of workdirs: folders of run folders (e.g. results/oxiod results/advio "
+    "results/mix) for the cross-dataset table, training data by test data",
   )
   parser.add_argument(
     "--split",
@@ -72,13 +81,28 @@ def _reproduction(args: argparse.Namespace) -> int:
   return 0
 
 
+def _cross(args: argparse.Namespace) -> int:
+  from fdio_jax.eval.cross_dataset import cross_dataset_table, load_cross_runs
+
+  table = cross_dataset_table(load_cross_runs(args.cross))
+  print(table)
+  if args.out is not None:
+    out = pathlib.Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "cross_dataset.md").write_text(table + "\n")
+    print(f"table in {out / 'cross_dataset.md'}")
+  return 0
+
+
 def _compare(args: argparse.Namespace) -> int:
   from fdio_jax.eval import compare_runs, load_report
 
-  if (args.results is None) == (not args.workdirs):
-    raise FdioError("give either workdirs or --results DIR")
+  if sum((args.results is not None, args.cross is not None, bool(args.workdirs))) != 1:
+    raise FdioError("give one of: workdirs, --results DIR, --cross DIR [DIR ...]")
   if args.results is not None:
     return _reproduction(args)
+  if args.cross is not None:
+    return _cross(args)
 
   workdirs = [pathlib.Path(w) for w in args.workdirs]
   split = args.split if args.split is not None else _common_split(workdirs)

@@ -1,0 +1,120 @@
+"""The cross-dataset table: rows (model, training data), columns each dataset's held-out split.
+
+Each run folder is a training workdir as `fdio train` left it (config.json, eval/<label>/
+results.json; results/README.md); evaluations on datasets it did not train on are added with
+``fdio evaluate ... --format F --data ROOT --split S --out RUN/eval``. A results.json names its
+dataset's format (older ones, of one-dataset runs, take their run's format) and the split list it
+read. A cell gives, over the seeds of its row, the mean ATE (RoNIN convention, m) under the
+``start`` alignment, what a user gets (docs/evaluation.md), beside the zero-velocity predictor's
+(standing still) on the same walks, their ratio, and the median speed error (m/s).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import pathlib
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+
+from fdio_jax.errors import FdioError
+
+# (format, split list, header) of each column: the split a dataset is scored on. OxIOD's test list
+# is not in the shared copy, so its validation split stands in (the selection split of the runs
+# that trained on OxIOD: marked so in their cells).
+COLUMNS = (
+  ("oxiod", "val", "OxIOD val"),
+  ("advio", "test", "ADVIO test"),
+)
+
+
+def _training_data(config: Mapping) -> str:
+  """ "oxiod", "advio", "oxiod + advio": the names of a run's datasets (config.json as a dict)."""
+  sources = config["data"].get("sources") or [{"name": config["data"]["format"]}]
+  return " + ".join(s["name"] for s in sources)
+
+
+def _scores(run: pathlib.Path, config: Mapping) -> dict[tuple[str, str], dict]:
+  """{(format, split list): results.json} of every evaluation in run/eval."""
+  own_format = None if config["data"].get("sources") else config["data"]["format"]
+  out = {}
+  for path in sorted(run.glob("eval/*/results.json")):
+    metrics = json.loads(path.read_text())
+    fmt = metrics.get("format", own_format)
+    if fmt is not None and "silenced_branch" not in metrics:
+      out[(fmt, pathlib.PurePath(metrics.get("split_list", metrics["split"])).stem)] = metrics
+  return out
+
+
+def load_cross_runs(results_dirs: Sequence[str | os.PathLike]) -> list[dict]:
+  """Every run folder (one holding config.json) under the given folders: {"model", "seed",
+  "data" (`_training_data`), "folder", "scores" (`_scores`)}.
+
+  Raises:
+    FdioError: a folder holds no run.
+  """
+  runs = []
+  for results_dir in results_dirs:
+    folders = sorted(p.parent for p in pathlib.Path(results_dir).glob("*/config.json"))
+    if not folders:
+      raise FdioError(f"{results_dir}: no run folder (<run>/config.json)")
+    for folder in folders:
+      config = json.loads((folder / "config.json").read_text())
+      runs.append(
+        {
+          "model": config["model"]["name"],
+          "seed": config["train"]["seed"],
+          "data": _training_data(config),
+          "folder": folder,
+          "scores": _scores(folder, config),
+        }
+      )
+  return runs
+
+
+def _cell(metrics: list[dict]) -> str:
+  """ "ATE (zero ATE, ratio; speed err)" over seeds: means, with the spread of ATE where there
+  are several; "(sel)" where the split picked the checkpoint."""
+  if not metrics:
+    return "-"
+  ate = [m["mean"]["start"]["ate_ronin_m"] for m in metrics]
+  zero = [m["mean"]["baselines"]["zero_velocity"]["start"]["ate_ronin_m"] for m in metrics]
+  speed = [m["mean"]["speed_err_mps"] for m in metrics]
+  spread = f" +- {np.std(ate):.2f}" if len(ate) > 1 else ""
+  selected = " (sel)" if any(m.get("role") == "selection" for m in metrics) else ""
+  return (
+    f"{np.mean(ate):.2f}{spread} ({np.mean(zero):.2f}, {np.mean(ate) / np.mean(zero):.2f}x; "
+    f"{np.mean(speed):.2f} m/s){selected}"
+  )
+
+
+def cross_dataset_table(runs: list[dict]) -> str:
+  """The markdown table of `load_cross_runs`' runs, a row per (model, training data) over its
+  seeds, a column per dataset of `COLUMNS` (and a seed count)."""
+  rows: dict[tuple[str, str], list[dict]] = {}
+  for run in sorted(runs, key=lambda r: (r["model"], r["data"], r["seed"])):
+    rows.setdefault((run["model"], run["data"]), []).append(run)
+  lines = [
+    "| model | trained on | seeds | "
+    + " | ".join(
+      f"{header}: ATE start m (standing still, ratio; median speed err)" for _, _, header in COLUMNS
+    )
+    + " |",
+    "|---|---|---|" + "---|" * len(COLUMNS),
+  ]
+  for (model, data), group in rows.items():
+    cells = [
+      _cell([r["scores"][(fmt, split)] for r in group if (fmt, split) in r["scores"]])
+      for fmt, split, _ in COLUMNS
+    ]
+    seeds = ", ".join(str(r["seed"]) for r in group)
+    lines.append(f"| {model} | {data} | {seeds} | " + " | ".join(cells) + " |")
+  lines += [
+    "",
+    "ATE start: RoNIN convention (m), the track started at the true start and rotated once by the "
+    "start heading, never corrected (docs/evaluation.md); standing still: the zero-velocity "
+    "predictor on the same walks; (sel): that split picked the run's checkpoint, so it is not "
+    "held out for that run; '-': not evaluated.",
+  ]
+  return "\n".join(lines)
