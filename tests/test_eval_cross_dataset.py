@@ -65,11 +65,19 @@ def test_rows_by_model_and_data_columns_by_dataset(tmp_path, capsys):
       ("advio-test", "advio", "test", "test", 5.0, 50.0, 0.1),
     ],
   )
+  # A third seed scored on OxIOD alone: the ADVIO cell says which seeds it holds.
+  _run(
+    tmp_path / "oxiod" / "fdio-s2",
+    model="fdio",
+    seed=2,
+    data="oxiod",
+    evaluations=[("val", None, "val", "selection", 2.5, 2.5, 0.04)],
+  )
   table = cross_dataset_table(load_cross_runs([tmp_path / "oxiod", tmp_path / "mix"]))
   rows = {line.split(" | ")[1]: line for line in table.splitlines() if line.startswith("| fdio")}
   assert rows["oxiod"] == (
-    "| fdio | oxiod | 0, 1 | 2.50 +- 0.50 (2.50, 1.00x; 0.04 m/s) (sel) "
-    "| 25.00 +- 5.00 (50.00, 0.50x; 0.60 m/s) |"
+    "| fdio | oxiod | 0, 1, 2 | 2.50 +- 0.41 (2.50, 1.00x; 0.04 m/s) (sel) "
+    "| 25.00 +- 5.00 (50.00, 0.50x; 0.60 m/s) [seed 0, 1] |"
   )
   assert rows["oxiod + advio"] == (
     "| fdio | oxiod + advio | 0 | 2.20 (2.50, 0.88x; 0.05 m/s) (sel) "

@@ -73,9 +73,10 @@ def load_cross_runs(results_dirs: Sequence[str | os.PathLike]) -> list[dict]:
   return runs
 
 
-def _cell(metrics: list[dict]) -> str:
-  """ "ATE (zero ATE, ratio; speed err)" over seeds: means, with the spread of ATE where there
-  are several; "(sel)" where the split picked the checkpoint."""
+def _cell(metrics: list[dict], seeds: list[int], of: int) -> str:
+  """ "ATE (zero ATE, ratio; speed err)" over the seeds evaluated: means, with the spread of ATE
+  where there are several; "(sel)" where the split picked the checkpoint; the seeds named where
+  fewer than the row's `of` were evaluated."""
   if not metrics:
     return "-"
   ate = [m["mean"]["start"]["ate_ronin_m"] for m in metrics]
@@ -83,9 +84,10 @@ def _cell(metrics: list[dict]) -> str:
   speed = [m["mean"]["speed_err_mps"] for m in metrics]
   spread = f" +- {np.std(ate):.2f}" if len(ate) > 1 else ""
   selected = " (sel)" if any(m.get("role") == "selection" for m in metrics) else ""
+  partial = f" [seed {', '.join(map(str, seeds))}]" if len(seeds) < of else ""
   return (
     f"{np.mean(ate):.2f}{spread} ({np.mean(zero):.2f}, {np.mean(ate) / np.mean(zero):.2f}x; "
-    f"{np.mean(speed):.2f} m/s){selected}"
+    f"{np.mean(speed):.2f} m/s){selected}{partial}"
   )
 
 
@@ -104,10 +106,12 @@ def cross_dataset_table(runs: list[dict]) -> str:
     "|---|---|---|" + "---|" * len(COLUMNS),
   ]
   for (model, data), group in rows.items():
-    cells = [
-      _cell([r["scores"][(fmt, split)] for r in group if (fmt, split) in r["scores"]])
-      for fmt, split, _ in COLUMNS
-    ]
+    cells = []
+    for fmt, split, _ in COLUMNS:
+      done = [r for r in group if (fmt, split) in r["scores"]]
+      cells.append(
+        _cell([r["scores"][(fmt, split)] for r in done], [r["seed"] for r in done], len(group))
+      )
     seeds = ", ".join(str(r["seed"]) for r in group)
     lines.append(f"| {model} | {data} | {seeds} | " + " | ".join(cells) + " |")
   lines += [
@@ -115,6 +119,7 @@ def cross_dataset_table(runs: list[dict]) -> str:
     "ATE start: RoNIN convention (m), the track started at the true start and rotated once by the "
     "start heading, never corrected (docs/evaluation.md); standing still: the zero-velocity "
     "predictor on the same walks; (sel): that split picked the run's checkpoint, so it is not "
-    "held out for that run; '-': not evaluated.",
+    "held out for that run; [seed N]: only those of the row's seeds were evaluated there; '-': "
+    "not evaluated.",
   ]
   return "\n".join(lines)
