@@ -49,7 +49,7 @@ def test_clock_offset_aligns_arkit_with_the_gyro(measured, name):
   """After the offset (arkit.csv's first stamp, 0.29-0.33 s) ARKit's angular rate and the gyro's
   line up: the cross-correlation peaks within +-0.02 s (the offset itself is 60 samples)."""
   record, _ = measured[name]
-  assert 0.25 < record.meta["clock_offset_s"] < 0.35
+  assert 0.25 < record.meta["convention_checks"]["clock_offset_s"] < 0.35
   ark, gyro = _rates(record)
   lags = np.arange(-100, 101)
   m = len(ark) - 200
@@ -73,7 +73,7 @@ def _unmirrored_truth(advio_root, record) -> np.ndarray:
   """(N, 2) m: pose.csv's positions on the record's clock turned z-up by the proper rotation
   alone, without the reader's mirror."""
   _, pose = read_csv(advio_root / record.name / "ground-truth" / "pose.csv", header=False)
-  t = pose[:, 0] - record.meta["clock_offset_s"]
+  t = pose[:, 0] - record.meta["convention_checks"]["clock_offset_s"]
   p = np.stack([np.interp(record.t, t, pose[:, j]) for j in (1, 2, 3)], axis=1)
   return advio.Y_UP_TO_Z_UP.apply(p)[:, :2]
 
@@ -184,6 +184,9 @@ def test_check_cli_lists_excluded_walks_and_exits_0(advio_root, tmp_path, capsys
   assert [e["name"] for e in out["excluded"]] == ["advio-04"]
   assert "ARKit" in out["excluded"][0]["reason"]
   assert out["sequences"][0]["floor"]["device"]["frame"]["ate_ronin_m"] < 0.1
+  checks = out["sequences"][0]["convention_checks"]
+  assert 0.25 < checks["clock_offset_s"] < 0.35
+  assert abs(checks["specific_force_mps2"] - 9.8) < 0.2 and checks["arkit_imu_agreement"] >= 0.3
   assert main(["data", "check", str(root), "--format", "advio"]) == 0
   assert "EXCLUDED advio-04: ARKit's positions fail" in capsys.readouterr().out
   # A corrupt file still fails the check, beside the exclusion.

@@ -55,8 +55,10 @@ def summarise(
   training targets' track, `PreparedSequence.position`: the ground-truth xy, ARKit's for ADVIO),
   median_speed_mps (over 1 s windows), mean_world_specific_force (xyz m/s^2 in the attitude
   frame, z up), alignment_residual (deg, OxIOD) or None, start_yaw_deg (the
-  orientation-to-reference yaw of the first 2 s; ADVIO: of the first 10 m), warnings (list of
-  str). A sequence without ground truth (a user's recording, `readers.plain_csv`) is still
+  orientation-to-reference yaw of the first 2 s; ADVIO: of the first 10 m), convention_checks (the
+  values a reader's convention checks measured on the sequence, ADVIO's clock offset, rotated
+  specific force, ARKit-IMU agreement and heading yaw; None for the other readers), warnings (list
+  of str). A sequence without ground truth (a user's recording, `readers.plain_csv`) is still
   summarised from its IMU and device orientation, the specific-force warnings included; its
   path_length_m, median_speed_mps and start_yaw_deg are None and its warnings say "no ground
   truth".
@@ -137,6 +139,7 @@ def _summary(name: str, record: SequenceRecord, seq: PreparedSequence | None) ->
     "mean_world_specific_force": [float(v) for v in force],
     "alignment_residual": None if seq is None else seq.alignment_residual,
     "start_yaw_deg": yaw0,
+    "convention_checks": record.meta.get("convention_checks"),
     "warnings": warnings,
   }
 

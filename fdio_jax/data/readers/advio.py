@@ -263,6 +263,11 @@ def measure(root: pathlib.Path, name: str, *, fmt: str = FORMAT) -> tuple[Sequen
   head = t <= t[0] + HEADING_FIT_S
   heading_yaw, _ = frames.track_fit(gt_position[head, :2], ark_position[head, :2])
   world_force = orientation.apply(imu["acc"])
+  checks = Checks(
+    vertical_force=float(np.linalg.norm(mean_force)),
+    arkit_agreement=imu_agreement(ark_position[:, :2], world_force, t),
+    heading_yaw=heading_yaw,
+  )
   record = SequenceRecord(
     name=name,
     t=t,
@@ -276,14 +281,15 @@ def measure(root: pathlib.Path, name: str, *, fmt: str = FORMAT) -> tuple[Sequen
       "gt_path": str(files["pose"]),
       "format": fmt,
       "gt_frame": "own",
-      "clock_offset_s": float(offset),
+      # What `fdio data check` reports per walk beside its summary.
+      "convention_checks": {
+        "clock_offset_s": float(offset),
+        "specific_force_mps2": checks.vertical_force,
+        "arkit_imu_agreement": checks.arkit_agreement,
+        "heading_yaw_deg": float(np.degrees(heading_yaw)),
+      },
       **info,
     },
-  )
-  checks = Checks(
-    vertical_force=float(np.linalg.norm(mean_force)),
-    arkit_agreement=imu_agreement(ark_position[:, :2], world_force, t),
-    heading_yaw=heading_yaw,
   )
   return record, checks
 
