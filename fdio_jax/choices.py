@@ -35,6 +35,9 @@ ModelFrame = Literal["heading_agnostic", "canonical"]
 # The frame the IMU is rotated into (`fdio_jax.data.prepare`).
 OrientationSource = Literal["device", "reference"]
 
+# How a weights folder stores its floating-point arrays (`fdio_jax.inference.export_weights`).
+StorageDtype = Literal["float32", "float16"]
+
 # How a mixture's per-source validation MSEs become the one number that drives the schedule and
 # picks the best checkpoint (`fdio_jax.train.config.DataConfig.selection`).
 Selection = Literal["mean", "pooled"]

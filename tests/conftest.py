@@ -47,28 +47,28 @@ def shared_data_root() -> pathlib.Path | None:
   return None
 
 
-@pytest.fixture(scope="session")
-def oxiod_root() -> pathlib.Path:
-  """The real OxIOD copy; skipped where absent, failed where FDIO_REQUIRE_SHARED_DATA=1 (CI)."""
+def _shared_dataset(folder: str, what: str) -> pathlib.Path:
+  """The shared data's `folder`; skipped where absent, failed where FDIO_REQUIRE_SHARED_DATA=1
+  (CI)."""
   root = shared_data_root()
-  if root is None or not (root / "oxiod").is_dir():
-    message = "real OxIOD data not found: set FDIO_SHARED_DATA or place it at ../shared/data"
+  if root is None or not (root / folder).is_dir():
+    message = f"real {what} data not found: set FDIO_SHARED_DATA or place it at ../shared/data"
     if os.environ.get("FDIO_REQUIRE_SHARED_DATA") == "1":
       pytest.fail(message + " (FDIO_REQUIRE_SHARED_DATA=1: required here)")
     pytest.skip(message)
-  return root / "oxiod"
+  return root / folder
+
+
+@pytest.fixture(scope="session")
+def oxiod_root() -> pathlib.Path:
+  """The real OxIOD copy (`_shared_dataset`)."""
+  return _shared_dataset("oxiod", "OxIOD")
 
 
 @pytest.fixture(scope="session")
 def advio_root() -> pathlib.Path:
-  """The real ADVIO walks; skipped where absent, failed where FDIO_REQUIRE_SHARED_DATA=1 (CI)."""
-  root = shared_data_root()
-  if root is None or not (root / "advio").is_dir():
-    message = "real ADVIO data not found: set FDIO_SHARED_DATA or place it at ../shared/data"
-    if os.environ.get("FDIO_REQUIRE_SHARED_DATA") == "1":
-      pytest.fail(message + " (FDIO_REQUIRE_SHARED_DATA=1: required here)")
-    pytest.skip(message)
-  return root / "advio"
+  """The real ADVIO walks (`_shared_dataset`)."""
+  return _shared_dataset("advio", "ADVIO")
 
 
 @pytest.fixture(scope="session")

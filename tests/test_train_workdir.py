@@ -9,10 +9,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from flax import nnx
 from train_helpers import PRESET
 
 from fdio_jax.cli import main as fdio_main
 from fdio_jax.data import window_starts, window_targets
+from fdio_jax.errors import FdioError
 from fdio_jax.eval import METRIC_FIELDS, load_report
 from fdio_jax.inference import load_weights
 from fdio_jax.train.checkpoint import restore_best, restore_step
@@ -152,6 +154,38 @@ def test_weights_export_reloads_and_scores_as_the_workdir(workdir, tmp_path, cap
   (out / "weights.msgpack").write_bytes(blob[: len(blob) // 2])
   assert fdio_main(["evaluate", "--weights", str(out), "--out", str(tmp_path / "r2")]) == 2
   assert "weights.msgpack: cannot be read" in capsys.readouterr().err
+
+
+def test_float16_weights_take_half_the_bytes_and_load_as_the_network_float32(workdir, tmp_path):
+  full, half = tmp_path / "full", tmp_path / "half"
+  assert fdio_main(["export-weights", "--workdir", str(workdir), "--out", str(full)]) == 0
+  args = ["export-weights", "--workdir", str(workdir), "--out", str(half), "--dtype", "float16"]
+  assert fdio_main(args) == 0
+  manifest = json.loads((half / "weights.json").read_text())
+  assert (
+    manifest["dtype"] == "float16"
+    and json.loads((full / "weights.json").read_text())["dtype"] == "float32"
+  )
+  assert manifest["bytes"] < 0.6 * (full / "weights.msgpack").stat().st_size
+  model, config = load_weights(half)
+  reference, _ = load_weights(full)
+  params = jax.tree.leaves(nnx.state(model, nnx.Param))
+  assert params and all(p.dtype == jnp.float32 for p in params)
+  # Each stored value is the float32 one rounded to float16 (11 significant bits).
+  for got, want in zip(params, jax.tree.leaves(nnx.state(reference, nnx.Param))):
+    np.testing.assert_array_equal(np.asarray(got), np.asarray(want).astype(np.float16))
+  x = jnp.asarray(np.random.default_rng(1).normal(size=(8, config.model.window, 6)), jnp.float32)
+  np.testing.assert_allclose(np.asarray(model(x)), np.asarray(reference(x)), rtol=0.02, atol=2e-3)
+
+
+def test_float16_export_refuses_values_beyond_its_range(tmp_path):
+  from fdio_jax.inference.weights import _stored
+
+  tree = {"block": {"scale": np.array([1.0, 7e4], np.float32)}, "count": np.array(3)}
+  with pytest.raises(FdioError, match="block/scale holds values beyond float16's range"):
+    _stored(tree, "float16", tmp_path)
+  stored = _stored({"w": np.array([1.0, np.inf], np.float32)}, "float16", tmp_path)
+  assert stored["w"].dtype == np.float16 and np.isinf(stored["w"][1])
 
 
 def test_test_subsets_are_reported_apart_with_the_configured_rte(tmp_path, workdir):

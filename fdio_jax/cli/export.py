@@ -1,5 +1,5 @@
-"""`fdio export-weights --workdir W --out DIR` and `fdio export (--workdir W | --weights DIR) --out
-DIR`: what a user can take away from a trained model.
+"""`fdio export-weights --workdir W --out DIR [--dtype float16]` and `fdio export (--workdir W |
+--weights DIR) --out DIR`: what a user can take away from a trained model.
 
 `export-weights` writes the best checkpoint's eval-mode state (weights.msgpack), the resolved
 config, the mean training velocity, a manifest and a model card (`fdio_jax.inference.weights`).
@@ -17,6 +17,7 @@ import argparse
 import json
 import pathlib
 
+from fdio_jax.choices import StorageDtype, choices_of
 from fdio_jax.errors import FdioError
 
 
@@ -26,6 +27,12 @@ def register(subparsers) -> None:
   )
   parser.add_argument("--workdir", required=True, help="training workdir (its best checkpoint)")
   parser.add_argument("--out", required=True, help="the weights folder to write")
+  parser.add_argument(
+    "--dtype",
+    default="float32",
+    choices=choices_of(StorageDtype),
+    help="storage of the arrays: float32 (bit for bit, default) or float16 (half the size)",
+  )
   parser.set_defaults(func=_export_weights)
 
   parser = subparsers.add_parser(
@@ -44,7 +51,7 @@ def _export_weights(args: argparse.Namespace) -> int:
   workdir = pathlib.Path(args.workdir)
   if not workdir.is_dir():
     raise FdioError(f"--workdir {workdir}: not a directory")
-  out = export_weights(workdir, args.out)
+  out = export_weights(workdir, args.out, dtype=args.dtype)
   size = (out / "weights.msgpack").stat().st_size
   print(f"wrote {out} ({size / 1e6:.1f} MB of weights, model card {out / 'MODEL_CARD.md'})")
   return 0

@@ -2,13 +2,14 @@
 
 A weights folder holds
 - ``weights.msgpack``: the eval-mode model state (parameters and BatchNorm statistics; no optimizer
-  state, no RNG streams) as flax's msgpack of the state's pure dict;
+  state, no RNG streams) as flax's msgpack of the state's pure dict, its floating-point arrays in
+  float32 or, exported with ``dtype="float16"``, in half the bytes;
 - ``config.json``: the run's resolved experiment config (the model section rebuilds the network;
   the data section says how its windows were made);
 - ``mean_train_velocity.json``: the mean training-window velocity (the "mean_velocity" predictor
   that every evaluation reports beside the model);
-- ``weights.json``: a manifest (model, parameter count, SHA-256 of weights.msgpack, the source
-  run's commit, best epoch and validation MSE);
+- ``weights.json``: a manifest (model, parameter count, SHA-256, size and storage dtype of
+  weights.msgpack, the source run's commit, best epoch and validation MSE);
 - ``MODEL_CARD.md``: training data and protocol, the scores of the source run with their alignment
   and orientation source beside the zero-velocity predictor's, and the known limits.
 
@@ -24,8 +25,12 @@ import os
 import pathlib
 import shutil
 
+import jax
+import numpy as np
 from flax import serialization
 
+from fdio_jax.choices import StorageDtype
+from fdio_jax.errors import FdioError
 from fdio_jax.metrics_log import METRICS_JSONL, read_metrics
 from fdio_jax.models.summary import count_params
 from fdio_jax.train.checkpoint import WEIGHTS_FILE, restore_best, weights_state
@@ -34,23 +39,33 @@ from fdio_jax.train.workdir import MEAN_VELOCITY_JSON, load_mean_velocity
 
 MANIFEST_FILE = "weights.json"
 CARD_FILE = "MODEL_CARD.md"
+_FLOAT16_MAX = float(np.finfo(np.float16).max)
 
 
-def export_weights(workdir: str | os.PathLike, out: str | os.PathLike) -> pathlib.Path:
+def export_weights(
+  workdir: str | os.PathLike, out: str | os.PathLike, *, dtype: StorageDtype = "float32"
+) -> pathlib.Path:
   """Writes the best checkpoint of `workdir` as a weights folder `out` (module docstring).
 
   Args:
     workdir: a training workdir with config.json and a best checkpoint; its eval/*/results.json
       reports (written at the end of training or by `fdio evaluate`) go into the model card.
     out: the folder to write; created, or overwritten file by file if it exists.
+    dtype: how the floating-point arrays are stored: "float32", the trained values bit for bit,
+      or "float16", half the bytes (rounded to 11 significant bits; `load_weights` turns them back
+      into the network's float32). A value beyond float16's range (65504) is refused.
 
   Returns:
     The folder `out`.
+
+  Raises:
+    FdioError: dtype "float16" and a state value that float16 cannot hold.
   """
   workdir, out = pathlib.Path(workdir), pathlib.Path(out)
   model, config = restore_best(workdir)
+  state = _stored(weights_state(model).to_pure_dict(), dtype, workdir)
   out.mkdir(parents=True, exist_ok=True)
-  blob = serialization.msgpack_serialize(weights_state(model).to_pure_dict())
+  blob = serialization.msgpack_serialize(state)
   (out / WEIGHTS_FILE).write_bytes(blob)
   save_config(config, out / "config.json")
   # Computed (and cached in the workdir) for a run that predates the file.
@@ -64,6 +79,7 @@ def export_weights(workdir: str | os.PathLike, out: str | os.PathLike) -> pathli
     "params": count_params(model),
     "sha256": hashlib.sha256(blob).hexdigest(),
     "bytes": len(blob),
+    "dtype": dtype,
     "source_workdir": workdir.name,
     "source_commit": (run.get("invocations") or [{}])[0].get("commit"),
     "best_epoch": best["epoch"] if best else None,
@@ -73,6 +89,24 @@ def export_weights(workdir: str | os.PathLike, out: str | os.PathLike) -> pathli
   (out / MANIFEST_FILE).write_text(json.dumps(manifest, indent=2) + "\n")
   (out / CARD_FILE).write_text(model_card(config, manifest, run, _reports(workdir)))
   return out
+
+
+def _stored(tree: dict, dtype: StorageDtype, source: pathlib.Path) -> dict:
+  """The state's pure dict with its floating-point arrays as `dtype` (`export_weights`)."""
+
+  def cast(path, leaf):
+    leaf = np.asarray(leaf)
+    if leaf.dtype.kind != "f" or leaf.dtype == dtype:
+      return leaf
+    if dtype == "float16" and np.abs(leaf[np.isfinite(leaf)]).max(initial=0.0) > _FLOAT16_MAX:
+      name = "/".join(str(getattr(k, "key", k)) for k in path)
+      raise FdioError(
+        f"{source}: {name} holds values beyond float16's range ({_FLOAT16_MAX:g}): "
+        "export it as float32"
+      )
+    return leaf.astype(dtype)
+
+  return jax.tree_util.tree_map_with_path(cast, tree)
 
 
 def model_card(config: ExperimentConfig, manifest: dict, run: dict, reports: dict) -> str:

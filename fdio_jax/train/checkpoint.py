@@ -18,6 +18,7 @@ from typing import Any
 
 import grain
 import jax
+import numpy as np
 import orbax.checkpoint as ocp
 from flax import nnx, serialization
 from jax.experimental import multihost_utils
@@ -409,7 +410,8 @@ def load_weights(folder: str | os.PathLike) -> tuple[nnx.Module, ExperimentConfi
       f"{folder / WEIGHTS_FILE}: does not fit the {config.model.name} network of "
       f"{folder / 'config.json'} (first mismatch: {diff[0][0]})"
     )
-  template.replace_by_pure_dict(saved)
+  # A float16 folder (`export_weights(..., dtype="float16")`) comes back in the network's dtypes.
+  template.replace_by_pure_dict(_as_dtypes(saved, _flat_dtypes(template.to_pure_dict())))
   nnx.update(model, template)
   return model, config
 
@@ -423,6 +425,27 @@ def load_trained(folder: str | os.PathLike):
   """
   folder = pathlib.Path(folder)
   return load_weights(folder) if (folder / WEIGHTS_FILE).is_file() else restore_best(folder)
+
+
+def _flat_dtypes(tree: dict, prefix: str = "") -> dict[str, np.dtype]:
+  """{"/a/b": dtype} of every leaf of a nested dict (the paths of `_flat_shapes`)."""
+  out = {}
+  for key, value in tree.items():
+    path = f"{prefix}/{key}"
+    out.update(
+      _flat_dtypes(value, path) if isinstance(value, dict) else {path: np.asarray(value).dtype}
+    )
+  return out
+
+
+def _as_dtypes(tree: dict, dtypes: dict[str, np.dtype], prefix: str = "") -> dict:
+  """The nested dict `tree` with each leaf cast to its path's dtype in `dtypes`."""
+  return {
+    key: _as_dtypes(value, dtypes, f"{prefix}/{key}")
+    if isinstance(value, dict)
+    else np.asarray(value, dtypes[f"{prefix}/{key}"])
+    for key, value in tree.items()
+  }
 
 
 def _flat_shapes(tree: dict, prefix: str = "") -> dict[str, tuple]:
