@@ -22,6 +22,9 @@ from fdio_jax.train.state import init_state
 from fdio_jax.train.step import build_steps, make_mesh
 from fdio_jax.train.workdir import mean_window_velocity
 
+# End to end: 13 models trained for 120 steps each (the slow tier, pyproject.toml's markers).
+pytestmark = pytest.mark.slow
+
 FDIO_SMALL = {"widths": (16, 32, 64, 128)}  # the quickstart's widths
 # Narrow variants (full width is tested elsewhere); the same schedule for every model.
 SMALL = {

@@ -116,6 +116,7 @@ KILL_MOMENTS = ["after a checkpoint", "during the save of step 6"]
 
 
 @pytest.mark.parametrize("moment", KILL_MOMENTS)
+@pytest.mark.slow
 def test_resume_after_sigkill_matches_the_uninterrupted_run(
   tmp_path, data_root, uninterrupted, moment
 ):
@@ -228,6 +229,7 @@ def free_port():
     return s.getsockname()[1]
 
 
+@pytest.mark.slow
 def test_two_processes_agree_with_one(tmp_path, data_root):
   overrides = ("--config.train.epochs=1",)
   one_device = {"XLA_FLAGS": "--xla_force_host_platform_device_count=1"}

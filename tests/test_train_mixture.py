@@ -33,6 +33,7 @@ def mixed_run(tmp_path_factory):
   return base, config, summary
 
 
+@pytest.mark.slow
 def test_each_dataset_is_validated_and_the_schedule_follows_their_mean(mixed_run):
   base, config, summary = mixed_run
   epochs = [r for r in read_metrics(base / "run" / METRICS_JSONL) if r["type"] == "epoch"]
@@ -63,6 +64,7 @@ def test_selection_is_the_mean_of_the_datasets_or_of_all_their_windows():
   assert selection_mse({"a": (8.0, 2.0)}, "mean") == selection_mse({"a": (8.0, 2.0)}, "pooled")
 
 
+@pytest.mark.slow
 def test_evaluate_picks_one_of_the_run_datasets(mixed_run, capsys):
   base, config, _ = mixed_run
   with pytest.raises(ConfigError, match="trained on 2 datasets"):

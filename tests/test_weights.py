@@ -39,6 +39,7 @@ def test_weights_folder_is_intact_and_loads(folder):
     assert words in card, words
 
 
+@pytest.mark.slow
 def test_ronin_weights_score_what_their_card_says(oxiod_root, tmp_path, capsys):
   folder = WEIGHTS / "ronin_resnet18-oxiod-s0"
   code = fdio_main(
