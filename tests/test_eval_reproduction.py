@@ -128,7 +128,7 @@ def test_compare_cli_writes_the_table_and_refuses_mixed_arguments(results_dir, t
   assert (tmp_path / "reproduction.md").read_text() in capsys.readouterr().out
   assert (tmp_path / "val_mse.png").stat().st_size > 1000
   assert fdio_main(["compare"]) == 2
-  assert "either workdirs or --results" in capsys.readouterr().err
+  assert "give one of: workdirs, --results DIR, --cross DIR" in capsys.readouterr().err
   assert fdio_main(["compare", "--results", str(tmp_path / "none")]) == 2
   assert "no <run>/eval/val/results.json" in capsys.readouterr().err
 
