@@ -191,6 +191,7 @@ def test_sources_from_the_command_line_round_trip_and_replace_the_single_dataset
       "names must differ",
     ),
     ("('oxiod',)", "expected a DataSource"),
+    ("({'name': 'selection', 'format': 'oxiod', 'root': 'r'},)", "names the run's validation"),
   ],
 )
 def test_bad_sources_are_one_line_config_errors(sources, message):

@@ -67,6 +67,10 @@ class DataSource:
 
   def check(self, key: str = "data.sources") -> None:
     require(bool(self.name), key, "a source needs a name")
+    # Validation logs each source's MSE beside the selection number under these names.
+    require(
+      self.name != "selection", f"{key}.name", "'selection' names the run's validation number"
+    )
     require(self.format in FORMATS, f"{key}.format", f"expected one of {list(FORMATS)}")
     require(self.weight > 0, f"{key}.weight", "must be > 0")
 
