@@ -252,3 +252,16 @@ def test_ronin_preset_reports_seen_and_unseen_subjects_apart():
   (dataset,) = config.data.datasets()
   assert split_role(config, dataset, "test_seen") == split_role(config, dataset, "test_unseen")
   assert split_role(config, dataset, "test_seen") == "test"
+
+
+def test_a_dataset_read_from_another_root_stays_the_run_own():
+  from fdio_jax.train.workdir import dataset_of, report_label
+
+  config = default_config()
+  config.data.format, config.data.root = "oxiod", "a"
+  moved = dataset_of(config, root="elsewhere")
+  assert moved.root == "elsewhere" and split_role(config, moved, "val") == "selection"
+  assert report_label(config, moved, "val") == "val"
+  other = dataset_of(config, fmt="advio", root="b")
+  assert split_role(config, other, "val") == "other" and split_role(config, other, "test") == "test"
+  assert report_label(config, other, "test") == "advio-test"

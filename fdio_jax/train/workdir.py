@@ -186,7 +186,7 @@ def split_role(config, dataset: DataSource, split: str) -> str:
   datasets), "test" for a test split and its parts (``eval.test_subsets``), "other" for anything
   else (`ROLES`)."""
   resolved = resolve_split(dataset, split)
-  if dataset in config.data.datasets() and resolved == dataset.val_split:
+  if _is_own(config, dataset) and resolved == dataset.val_split:
     return "selection"
   return "test" if resolved in (dataset.test_split, *config.eval.test_subsets) else "other"
 
@@ -195,7 +195,17 @@ def report_label(config, dataset: DataSource, split: str) -> str:
   """The report folder's name for a split of a dataset: the split's label (`split_label`) for a
   run's only dataset, else prefixed with the dataset's name ("advio-test")."""
   label = split_label(resolve_split(dataset, split))
-  return label if config.data.datasets() == (dataset,) else f"{dataset.name}-{label}"
+  return (
+    label
+    if len(config.data.datasets()) == 1 and _is_own(config, dataset)
+    else (f"{dataset.name}-{label}")
+  )
+
+
+def _is_own(config, dataset: DataSource) -> bool:
+  """Whether `dataset` is one of the run's (by name and format: `dataset_of` may have given it
+  another root)."""
+  return any(d.name == dataset.name and d.format == dataset.format for d in config.data.datasets())
 
 
 def evaluate_workdir(
