@@ -232,8 +232,8 @@ class _Source:
 
   ``rows(step, lo, hi)`` gives the rows (sequence, start) this source puts at positions lo .. hi - 1
   of the global batch of `step` (its block is positions ``first .. first + quota - 1``): row i of
-  its block is its order's element ``(step // passes_steps) * L + (step % passes_steps) * quota +
-  i``, L = len(index), passes_steps = L // quota (the module docstring).
+  its block is its order's element ``(step // pass_steps) * L + (step % pass_steps) * quota +
+  i``, L = len(index), pass_steps = L // quota (the module docstring).
   """
 
   def __init__(self, index: np.ndarray, order, quota: int, first: int):
