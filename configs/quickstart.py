@@ -4,7 +4,7 @@ Command:   fdio train --config configs/quickstart.py --workdir runs/quickstart
 Hardware:  the project's 2-core CPU machine (no accelerator).
 Expected:  generates 10 one-minute walks (20 sequences: chest-fixed and freely carried devices)
            into runs/data/quickstart, trains 4 short epochs and evaluates the best checkpoint on
-           the validation split; see README "Quickstart" for the measured wall time and metrics.
+           the validation split; see docs/quickstart.md for the measured wall time and metrics.
 """
 
 from fdio_jax.models import model_config

@@ -23,7 +23,7 @@ Expected:  results/trajloss/synthetic/<model>-<arm>[-lr1e-5][-s<seed>]/ and the 
            From scratch: RoNIN ResNet (seeds 0-2) 2.353 +- 1.260 m with the terms against
            2.328 +- 1.703 m without, better on seeds 0 and 1, worse on seed 2; FDIO (seed 0)
            4.376 against 1.490 m, its terms trained mostly against BatchNorm's statistics of
-           the segment batch (benchmarks/segment_terms_by_mode.py, README); with
+           the segment batch (benchmarks/segment_terms_by_mode.py, results/trajloss/README.md); with
            --config.loss.trajectory_statistics=running 1.813 m.
 """
 

@@ -186,8 +186,8 @@ class LossConfig:
 
   ``trajectory_statistics`` picks the forward the trajectory terms integrate: "batch", the training
   forward itself (dropout on, BatchNorm normalising by the statistics of the batch, which a batch
-  of a few segments shares along each segment, so its error integrates: README "Training through
-  the integrator"); "running", a second forward of the same parameters in eval mode (BatchNorm's
+  of a few segments shares along each segment, so its error integrates: results/trajloss/README.md,
+  "The method"); "running", a second forward of the same parameters in eval mode (BatchNorm's
   running statistics, no dropout: the network the evaluation scores), the gradient flowing through
   both. The velocity term always takes the training forward.
   """
