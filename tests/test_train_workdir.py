@@ -178,6 +178,33 @@ def test_float16_weights_take_half_the_bytes_and_load_as_the_network_float32(wor
   np.testing.assert_allclose(np.asarray(model(x)), np.asarray(reference(x)), rtol=0.02, atol=2e-3)
 
 
+def test_a_weights_folder_converted_to_float16_is_the_float16_export(workdir, tmp_path, capsys):
+  full, direct, converted = tmp_path / "full", tmp_path / "direct", tmp_path / "converted"
+  assert fdio_main(["export-weights", "--workdir", str(workdir), "--out", str(full)]) == 0
+  half = ["--out", str(direct), "--dtype", "float16"]
+  assert fdio_main(["export-weights", "--workdir", str(workdir), *half]) == 0
+  args = ["export-weights", "--weights", str(full), "--out", str(converted), "--dtype", "float16"]
+  assert fdio_main(args) == 0
+  # The same bytes as exporting the workdir at float16: nothing is lost but the rounding.
+  assert (converted / "weights.msgpack").read_bytes() == (direct / "weights.msgpack").read_bytes()
+  source, manifest = (json.loads((d / "weights.json").read_text()) for d in (full, converted))
+  assert manifest["converted_from"] == {"sha256": source["sha256"], "dtype": "float32"}
+  assert {
+    k: v for k, v in manifest.items() if k not in ("sha256", "bytes", "dtype", "converted_from")
+  } == {k: v for k, v in source.items() if k not in ("sha256", "bytes", "dtype")}
+  card, source_card = ((d / "MODEL_CARD.md").read_text() for d in (converted, full))
+  assert f"`weights.msgpack` {manifest['bytes'] / 1e6:.1f} MB (float16)" in card
+  assert "Converted from the float32 export" in card and card.count("\n") == source_card.count("\n")
+  for name in ("config.json", "mean_train_velocity.json"):
+    assert (converted / name).read_text() == (full / name).read_text()
+  capsys.readouterr()
+  again = ["export-weights", "--weights", str(full), "--out", str(full), "--dtype", "float16"]
+  assert fdio_main(again) == 2
+  assert "write the converted weights to another folder" in capsys.readouterr().err
+  assert fdio_main(["export-weights", "--weights", str(tmp_path / "none"), "--out", "x"]) == 2
+  assert "--weights" in capsys.readouterr().err
+
+
 def test_float16_export_refuses_values_beyond_its_range(tmp_path):
   from fdio_jax.inference.weights import _stored
 

@@ -1,8 +1,9 @@
-"""`fdio export-weights --workdir W --out DIR [--dtype float16]` and `fdio export (--workdir W |
---weights DIR) --out DIR`: what a user can take away from a trained model.
+"""`fdio export-weights (--workdir W | --weights DIR) --out DIR [--dtype float16]` and
+`fdio export (--workdir W | --weights DIR) --out DIR`: what a user takes away from a trained model.
 
 `export-weights` writes the best checkpoint's eval-mode state (weights.msgpack), the resolved
-config, the mean training velocity, a manifest and a model card (`fdio_jax.inference.weights`).
+config, the mean training velocity, a manifest and a model card (`fdio_jax.inference.weights`);
+from a weights folder it writes that folder again at another storage dtype (`convert_weights`).
 `fdio evaluate --weights DIR` scores it; `fdio_jax.inference.load_weights(DIR)` rebuilds the model
 in Python.
 
@@ -23,9 +24,15 @@ from fdio_jax.errors import FdioError
 
 def register(subparsers) -> None:
   parser = subparsers.add_parser(
-    "export-weights", help="write a workdir's best model as a weights-only folder"
+    "export-weights",
+    help="write a workdir's best model as a weights-only folder, or a weights folder at another "
+    "storage dtype",
   )
-  parser.add_argument("--workdir", required=True, help="training workdir (its best checkpoint)")
+  source = parser.add_mutually_exclusive_group(required=True)
+  source.add_argument("--workdir", help="training workdir (its best checkpoint)")
+  source.add_argument(
+    "--weights", help="a weights folder to write again at --dtype (its workdir may be gone)"
+  )
   parser.add_argument("--out", required=True, help="the weights folder to write")
   parser.add_argument(
     "--dtype",
@@ -46,12 +53,14 @@ def register(subparsers) -> None:
 
 
 def _export_weights(args: argparse.Namespace) -> int:
-  from fdio_jax.inference import export_weights
+  from fdio_jax.inference import convert_weights, export_weights
 
-  workdir = pathlib.Path(args.workdir)
-  if not workdir.is_dir():
-    raise FdioError(f"--workdir {workdir}: not a directory")
-  out = export_weights(workdir, args.out, dtype=args.dtype)
+  flag, folder = ("--workdir", args.workdir) if args.workdir else ("--weights", args.weights)
+  folder = pathlib.Path(folder)
+  if not folder.is_dir():
+    raise FdioError(f"{flag} {folder}: not a directory")
+  write = export_weights if args.workdir else convert_weights
+  out = write(folder, args.out, dtype=args.dtype)
   size = (out / "weights.msgpack").stat().st_size
   print(f"wrote {out} ({size / 1e6:.1f} MB of weights, model card {out / 'MODEL_CARD.md'})")
   return 0

@@ -5,13 +5,14 @@ serialised eval-mode forward (`export`), tracks of whole recordings with or with
 from fdio_jax.inference.export import export_forward, load_exported
 from fdio_jax.inference.predict import PredictedTrack, predict_record, predict_to_folder
 from fdio_jax.inference.streaming import Emitted, Streamer
-from fdio_jax.inference.weights import export_weights
+from fdio_jax.inference.weights import convert_weights, export_weights
 from fdio_jax.train.checkpoint import load_weights
 
 __all__ = [
   "Emitted",
   "PredictedTrack",
   "Streamer",
+  "convert_weights",
   "export_forward",
   "export_weights",
   "load_exported",

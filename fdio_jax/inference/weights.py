@@ -33,7 +33,7 @@ from fdio_jax.choices import StorageDtype
 from fdio_jax.errors import FdioError
 from fdio_jax.metrics_log import METRICS_JSONL, read_metrics
 from fdio_jax.models.summary import count_params
-from fdio_jax.train.checkpoint import WEIGHTS_FILE, restore_best, weights_state
+from fdio_jax.train.checkpoint import WEIGHTS_FILE, load_weights, restore_best, weights_state
 from fdio_jax.train.config import ExperimentConfig, save_config
 from fdio_jax.train.workdir import MEAN_VELOCITY_JSON, load_mean_velocity
 
@@ -91,6 +91,74 @@ def export_weights(
   return out
 
 
+def convert_weights(
+  folder: str | os.PathLike, out: str | os.PathLike, *, dtype: StorageDtype
+) -> pathlib.Path:
+  """Writes weights folder `folder` again as `out` with its arrays stored as `dtype`.
+
+  For a folder whose training workdir is gone: the config, mean training velocity and model card
+  are carried over (the card's storage line rewritten), the manifest records the new file and the
+  one it came from (``converted_from``: SHA-256 and dtype). Going to float16 rounds as
+  `export_weights` does; going back to float32 cannot restore the bits that rounding dropped.
+
+  Args:
+    folder: a weights folder (`export_weights`); `load_weights` must accept it.
+    out: the folder to write (not `folder` itself).
+    dtype: "float32" or "float16", as in `export_weights`.
+
+  Returns:
+    The folder `out`.
+
+  Raises:
+    FdioError: `folder` is not a loadable weights folder, `out` is `folder`, or a value is beyond
+      float16's range.
+  """
+  folder, out = pathlib.Path(folder), pathlib.Path(out)
+  if out.resolve() == folder.resolve():
+    raise FdioError(f"{folder}: write the converted weights to another folder (--out)")
+  model, _ = load_weights(folder)  # checks the folder against the network its config builds
+  manifest = json.loads((folder / MANIFEST_FILE).read_text())
+  state = _stored(weights_state(model).to_pure_dict(), dtype, folder)
+  blob = serialization.msgpack_serialize(state)
+  out.mkdir(parents=True, exist_ok=True)
+  (out / WEIGHTS_FILE).write_bytes(blob)
+  for name in ("config.json", MEAN_VELOCITY_JSON):
+    shutil.copyfile(folder / name, out / name)
+  converted = {
+    **manifest,
+    "sha256": hashlib.sha256(blob).hexdigest(),
+    "bytes": len(blob),
+    "dtype": dtype,
+    "converted_from": {
+      "sha256": manifest["sha256"],
+      "dtype": manifest.get("dtype", "float32"),
+    },
+  }
+  (out / MANIFEST_FILE).write_text(json.dumps(converted, indent=2) + "\n")
+  card = (folder / CARD_FILE).read_text()
+  if _storage_line(manifest) not in card:
+    raise FdioError(f"{folder / CARD_FILE}: its storage line does not match {MANIFEST_FILE}")
+  (out / CARD_FILE).write_text(card.replace(_storage_line(manifest), _storage_line(converted)))
+  return out
+
+
+def _storage_line(manifest: dict) -> str:
+  """The model card's line on the stored file (`model_card`, `convert_weights`)."""
+  # A manifest from before the storage dtype was recorded (float32) keeps its line as written.
+  line = (
+    f"{manifest['params']:,} parameters; `{WEIGHTS_FILE}` {manifest['bytes'] / 1e6:.1f} MB"
+    + (f" ({manifest['dtype']})" if "dtype" in manifest else "")
+    + f", SHA-256 `{manifest['sha256'][:16]}...`."
+  )
+  if "converted_from" in manifest:
+    source = manifest["converted_from"]
+    line += (
+      f" Converted from the {source['dtype']} export (SHA-256 `{source['sha256'][:16]}...`) "
+      "by `fdio export-weights --weights`."
+    )
+  return line
+
+
 def _stored(tree: dict, dtype: StorageDtype, source: pathlib.Path) -> dict:
   """The state's pure dict with its floating-point arrays as `dtype` (`export_weights`)."""
 
@@ -126,8 +194,7 @@ def model_card(config: ExperimentConfig, manifest: dict, run: dict, reports: dic
     f"# {manifest['model']} on {' + '.join(d.name for d in datasets)} "
     f"({manifest['source_workdir']})",
     "",
-    f"{manifest['params']:,} parameters; `{WEIGHTS_FILE}` {manifest['bytes'] / 1e6:.1f} MB, "
-    f"SHA-256 `{manifest['sha256'][:16]}...`.",
+    _storage_line(manifest),
     "",
     "## Training data and protocol",
     "",
