@@ -17,7 +17,8 @@ from fdio_jax.data import window_starts, window_targets
 from fdio_jax.errors import FdioError
 from fdio_jax.eval import METRIC_FIELDS, load_report
 from fdio_jax.inference import load_weights
-from fdio_jax.train.checkpoint import restore_best, restore_step
+from fdio_jax.inference import weights as weights_module
+from fdio_jax.train.checkpoint import restore_best, restore_step, weights_state
 from fdio_jax.train.config import read_config
 from fdio_jax.train.workdir import evaluate_workdir, load_mean_velocity, load_split
 
@@ -156,29 +157,51 @@ def test_weights_export_reloads_and_scores_as_the_workdir(workdir, tmp_path, cap
   assert "weights.msgpack: cannot be read" in capsys.readouterr().err
 
 
-def test_float16_weights_take_half_the_bytes_and_load_as_the_network_float32(workdir, tmp_path):
+def test_float16_weights_round_the_large_arrays_and_load_as_the_network_float32(
+  workdir, tmp_path, monkeypatch
+):
+  # The tiny model's arrays are all below the real threshold: lower it so that most are rounded.
+  monkeypatch.setattr(weights_module, "FLOAT16_MIN_SIZE", 64)
   full, half = tmp_path / "full", tmp_path / "half"
   assert fdio_main(["export-weights", "--workdir", str(workdir), "--out", str(full)]) == 0
   args = ["export-weights", "--workdir", str(workdir), "--out", str(half), "--dtype", "float16"]
   assert fdio_main(args) == 0
   manifest = json.loads((half / "weights.json").read_text())
-  assert (
-    manifest["dtype"] == "float16"
-    and json.loads((full / "weights.json").read_text())["dtype"] == "float32"
-  )
-  assert manifest["bytes"] < 0.6 * (full / "weights.msgpack").stat().st_size
+  assert manifest["dtype"] == "float16" and manifest["float16_min_size"] == 64
+  assert json.loads((full / "weights.json").read_text())["dtype"] == "float32"
   model, config = load_weights(half)
   reference, _ = load_weights(full)
   params = jax.tree.leaves(nnx.state(model, nnx.Param))
   assert params and all(p.dtype == jnp.float32 for p in params)
-  # Each stored value is the float32 one rounded to float16 (11 significant bits).
-  for got, want in zip(params, jax.tree.leaves(nnx.state(reference, nnx.Param))):
-    np.testing.assert_array_equal(np.asarray(got), np.asarray(want).astype(np.float16))
+  # Two bytes saved per rounded value (and up to 3 per array on msgpack's length headers).
+  rounded = [a.size for a in jax.tree.leaves(weights_state(reference)) if a.size >= 64]
+  saved = (full / "weights.msgpack").stat().st_size - manifest["bytes"]
+  assert 2 * sum(rounded) <= saved <= 2 * sum(rounded) + 3 * len(rounded)
+  # A stored array of 64 values or more is the float32 one rounded to float16 (11 significant
+  # bits); a smaller one is kept bit for bit.
+  pairs = list(zip(params, jax.tree.leaves(nnx.state(reference, nnx.Param))))
+  assert any(p.size >= 64 for p, _ in pairs) and any(p.size < 64 for p, _ in pairs)
+  for got, want in pairs:
+    want = np.asarray(want)
+    expected = want.astype(np.float16) if want.size >= 64 else want
+    np.testing.assert_array_equal(np.asarray(got), expected)
   x = jnp.asarray(np.random.default_rng(1).normal(size=(8, config.model.window, 6)), jnp.float32)
   np.testing.assert_allclose(np.asarray(model(x)), np.asarray(reference(x)), rtol=0.02, atol=2e-3)
 
 
-def test_a_weights_folder_converted_to_float16_is_the_float16_export(workdir, tmp_path, capsys):
+def test_float16_storage_keeps_the_arrays_below_the_threshold_float32(tmp_path):
+  n = weights_module.FLOAT16_MIN_SIZE
+  values = np.random.default_rng(0).normal(size=n).astype(np.float32)
+  stored = weights_module._stored({"big": values, "small": values[: n - 1]}, "float16", tmp_path)
+  assert stored["big"].dtype == np.float16 and stored["small"].dtype == np.float32
+  np.testing.assert_array_equal(stored["small"], values[: n - 1])
+  np.testing.assert_array_equal(stored["big"], values.astype(np.float16))
+
+
+def test_a_weights_folder_converted_to_float16_is_the_float16_export(
+  workdir, tmp_path, capsys, monkeypatch
+):
+  monkeypatch.setattr(weights_module, "FLOAT16_MIN_SIZE", 64)  # as above: most arrays rounded
   full, direct, converted = tmp_path / "full", tmp_path / "direct", tmp_path / "converted"
   assert fdio_main(["export-weights", "--workdir", str(workdir), "--out", str(full)]) == 0
   half = ["--out", str(direct), "--dtype", "float16"]
@@ -189,9 +212,10 @@ def test_a_weights_folder_converted_to_float16_is_the_float16_export(workdir, tm
   assert (converted / "weights.msgpack").read_bytes() == (direct / "weights.msgpack").read_bytes()
   source, manifest = (json.loads((d / "weights.json").read_text()) for d in (full, converted))
   assert manifest["converted_from"] == {"sha256": source["sha256"], "dtype": "float32"}
-  assert {
-    k: v for k, v in manifest.items() if k not in ("sha256", "bytes", "dtype", "converted_from")
-  } == {k: v for k, v in source.items() if k not in ("sha256", "bytes", "dtype")}
+  storage = ("sha256", "bytes", "dtype", "float16_min_size", "converted_from")
+  assert {k: v for k, v in manifest.items() if k not in storage} == {
+    k: v for k, v in source.items() if k not in storage
+  }
   card, source_card = ((d / "MODEL_CARD.md").read_text() for d in (converted, full))
   assert f"`weights.msgpack` {manifest['bytes'] / 1e6:.1f} MB (float16)" in card
   assert "Converted from the float32 export" in card and card.count("\n") == source_card.count("\n")
@@ -206,12 +230,14 @@ def test_a_weights_folder_converted_to_float16_is_the_float16_export(workdir, tm
 
 
 def test_float16_export_refuses_values_beyond_its_range(tmp_path):
-  from fdio_jax.inference.weights import _stored
-
-  tree = {"block": {"scale": np.array([1.0, 7e4], np.float32)}, "count": np.array(3)}
+  n = weights_module.FLOAT16_MIN_SIZE
+  scale = np.ones(n, np.float32)
+  scale[1] = 7e4
+  tree = {"block": {"scale": scale}, "count": np.array(3)}
   with pytest.raises(FdioError, match="block/scale holds values beyond float16's range"):
-    _stored(tree, "float16", tmp_path)
-  stored = _stored({"w": np.array([1.0, np.inf], np.float32)}, "float16", tmp_path)
+    weights_module._stored(tree, "float16", tmp_path)
+  scale[1] = np.inf
+  stored = weights_module._stored({"w": scale}, "float16", tmp_path)
   assert stored["w"].dtype == np.float16 and np.isinf(stored["w"][1])
 
 

@@ -3,7 +3,8 @@
 A weights folder holds
 - ``weights.msgpack``: the eval-mode model state (parameters and BatchNorm statistics; no optimizer
   state, no RNG streams) as flax's msgpack of the state's pure dict, its floating-point arrays in
-  float32 or, exported with ``dtype="float16"``, in half the bytes;
+  float32 or, exported with ``dtype="float16"``, in about half the bytes (the large arrays
+  rounded to float16, the small ones kept float32: `FLOAT16_MIN_SIZE`);
 - ``config.json``: the run's resolved experiment config (the model section rebuilds the network;
   the data section says how its windows were made);
 - ``mean_train_velocity.json``: the mean training-window velocity (the "mean_velocity" predictor
@@ -40,6 +41,13 @@ from fdio_jax.train.workdir import MEAN_VELOCITY_JSON, load_mean_velocity
 MANIFEST_FILE = "weights.json"
 CARD_FILE = "MODEL_CARD.md"
 _FLOAT16_MAX = float(np.finfo(np.float16).max)
+# A float16 export rounds only the arrays of at least this many values (the weight matrices, which
+# hold the bytes). The small ones stay float32: biases, norm scales and running statistics, and
+# the input layer's kernel, where rounding becomes a bias on every window's velocity (the raw
+# accelerometer carries gravity's 9.8 m/s^2). Measured on weights/fdio-oxiod-s0, 64 OxIOD windows:
+# rounding everything moves the velocity by 2.1e-3 m/s RMS, mostly the stem's kernel and BatchNorm
+# mean; rounding the arrays of >= 4096 values, 9e-5 m/s, with 1 % of the values kept float32.
+FLOAT16_MIN_SIZE = 4096
 
 
 def export_weights(
@@ -52,7 +60,8 @@ def export_weights(
       reports (written at the end of training or by `fdio evaluate`) go into the model card.
     out: the folder to write; created, or overwritten file by file if it exists.
     dtype: how the floating-point arrays are stored: "float32", the trained values bit for bit,
-      or "float16", half the bytes (rounded to 11 significant bits; `load_weights` turns them back
+      or "float16", about half the bytes: the arrays of `FLOAT16_MIN_SIZE` values or more are
+      rounded to 11 significant bits, the smaller ones kept float32 (`load_weights` turns all back
       into the network's float32). A value beyond float16's range (65504) is refused.
 
   Returns:
@@ -77,9 +86,7 @@ def export_weights(
   manifest = {
     "model": config.model.name,
     "params": count_params(model),
-    "sha256": hashlib.sha256(blob).hexdigest(),
-    "bytes": len(blob),
-    "dtype": dtype,
+    **_storage(blob, dtype),
     "source_workdir": workdir.name,
     "source_commit": (run.get("invocations") or [{}])[0].get("commit"),
     "best_epoch": best["epoch"] if best else None,
@@ -125,10 +132,8 @@ def convert_weights(
   for name in ("config.json", MEAN_VELOCITY_JSON):
     shutil.copyfile(folder / name, out / name)
   converted = {
-    **manifest,
-    "sha256": hashlib.sha256(blob).hexdigest(),
-    "bytes": len(blob),
-    "dtype": dtype,
+    **{k: v for k, v in manifest.items() if k != "float16_min_size"},
+    **_storage(blob, dtype),
     "converted_from": {
       "sha256": manifest["sha256"],
       "dtype": manifest.get("dtype", "float32"),
@@ -159,12 +164,22 @@ def _storage_line(manifest: dict) -> str:
   return line
 
 
+def _storage(blob: bytes, dtype: StorageDtype) -> dict:
+  """The manifest's record of the stored file."""
+  return {
+    "sha256": hashlib.sha256(blob).hexdigest(),
+    "bytes": len(blob),
+    "dtype": dtype,
+    **({"float16_min_size": FLOAT16_MIN_SIZE} if dtype == "float16" else {}),
+  }
+
+
 def _stored(tree: dict, dtype: StorageDtype, source: pathlib.Path) -> dict:
   """The state's pure dict with its floating-point arrays as `dtype` (`export_weights`)."""
 
   def cast(path, leaf):
     leaf = np.asarray(leaf)
-    if leaf.dtype.kind != "f" or leaf.dtype == dtype:
+    if leaf.dtype.kind != "f" or leaf.dtype == dtype or leaf.size < FLOAT16_MIN_SIZE:
       return leaf
     if dtype == "float16" and np.abs(leaf[np.isfinite(leaf)]).max(initial=0.0) > _FLOAT16_MAX:
       name = "/".join(str(getattr(k, "key", k)) for k in path)
