@@ -13,7 +13,8 @@ from fdio_jax.inference import load_weights
 
 WEIGHTS = pathlib.Path(__file__).resolve().parents[1] / "weights"
 FOLDERS = sorted(p for p in WEIGHTS.iterdir() if (p / "weights.json").is_file())
-MAX_BYTES = 25e6
+# The house's budget for everything under weights/ (the tree must travel to an accelerator).
+MAX_TOTAL_BYTES = 20 * 2**20
 
 
 def test_the_reproduction_weights_are_committed():
@@ -23,11 +24,15 @@ def test_the_reproduction_weights_are_committed():
   }
 
 
+def test_the_weights_folders_fit_the_size_budget():
+  assert sum(p.stat().st_size for p in WEIGHTS.rglob("*") if p.is_file()) < MAX_TOTAL_BYTES
+
+
 @pytest.mark.parametrize("folder", FOLDERS, ids=lambda p: p.name)
 def test_weights_folder_is_intact_and_loads(folder):
   manifest = json.loads((folder / "weights.json").read_text())
   blob = (folder / "weights.msgpack").read_bytes()
-  assert len(blob) == manifest["bytes"] < MAX_BYTES
+  assert len(blob) == manifest["bytes"]
   assert hashlib.sha256(blob).hexdigest() == manifest["sha256"]
   model, config = load_weights(folder)
   assert config.model.name == manifest["model"]
@@ -62,5 +67,10 @@ def test_ronin_weights_score_what_their_card_says(oxiod_root, tmp_path, capsys):
     for line in (folder / "MODEL_CARD.md").read_text().splitlines()
     if line.startswith("| val (selection)")
   )
-  cells = [c.strip() for c in row.strip("|").split("|")]
-  assert cells[3:6] == [f"{mean[k]['ate_ronin_m']:.3f}" for k in ("start", "rigid", "frame")]
+  cells = [float(c) for c in row.strip("|").split("|")[3:6]]
+  scored = [mean[k]["ate_ronin_m"] for k in ("start", "rigid", "frame")]
+  if json.loads((folder / "weights.json").read_text()).get("dtype") == "float16":
+    # The card gives the float32 weights' scores; rounding to float16 moves them under 1 %.
+    np.testing.assert_allclose(scored, cells, rtol=0.01)
+  else:
+    assert cells == [round(s, 3) for s in scored]

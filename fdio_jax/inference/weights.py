@@ -155,6 +155,12 @@ def _storage_line(manifest: dict) -> str:
     + (f" ({manifest['dtype']})" if "dtype" in manifest else "")
     + f", SHA-256 `{manifest['sha256'][:16]}...`."
   )
+  if manifest.get("dtype") == "float16":
+    line += (
+      f" Its arrays of {manifest['float16_min_size']:,} values or more are stored rounded to "
+      "float16: the scores below are the float32 weights', and this storage moves them by under "
+      "1 % (measured: docs/inference.md)."
+    )
   if "converted_from" in manifest:
     source = manifest["converted_from"]
     line += (
