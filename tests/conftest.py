@@ -19,10 +19,9 @@ import shutil
 import tempfile
 
 import pytest
-from compile_flags import xla_flags
 
 # Must happen before JAX initialises its backends.
-os.environ.setdefault("XLA_FLAGS", xla_flags(4))
+os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=4")
 # Must happen before anything imports fdio_jax: `fdio_jax.array_types.typed` then checks the
 # annotated kernels' shapes and dtypes (jaxtyping + beartype) in every test, and only in tests.
 os.environ["FDIO_JAX_TYPECHECK"] = "1"

@@ -12,7 +12,6 @@ import sys
 
 import jax
 import pytest
-from compile_flags import xla_flags
 
 from fdio_jax.errors import ConfigError
 from fdio_jax.train.config import DistributedConfig
@@ -31,7 +30,7 @@ def _fresh_process(env: dict) -> subprocess.Popen:
   clean = {k: v for k, v in os.environ.items() if not k.startswith(("SLURM_", "FDIO_"))}
   return subprocess.Popen(
     [sys.executable, "-c", REPORT],
-    env={**clean, "XLA_FLAGS": xla_flags(1), **env},
+    env={**clean, "XLA_FLAGS": "--xla_force_host_platform_device_count=1", **env},
     stdout=subprocess.PIPE,
     stderr=subprocess.STDOUT,
     text=True,

@@ -12,7 +12,6 @@ import jax
 import numpy as np
 import orbax.checkpoint as ocp
 import pytest
-from compile_flags import xla_flags
 from flax import nnx
 from train_helpers import run_train, tiny_config, train_command
 
@@ -233,7 +232,7 @@ def free_port():
 @pytest.mark.slow
 def test_two_processes_agree_with_one(tmp_path, data_root):
   overrides = ("--config.train.epochs=1",)
-  one_device = {"XLA_FLAGS": xla_flags(1)}
+  one_device = {"XLA_FLAGS": "--xla_force_host_platform_device_count=1"}
   port = free_port()
   procs = [
     subprocess.Popen(
@@ -257,7 +256,7 @@ def test_two_processes_agree_with_one(tmp_path, data_root):
     tmp_path / "one",
     data_root,
     *overrides,
-    env={"XLA_FLAGS": xla_flags(2)},
+    env={"XLA_FLAGS": "--xla_force_host_platform_device_count=2"},
   )
   two, one = (metrics_rows(tmp_path / name, "train") for name in ("two", "one"))
   assert [r["step"] for r in two] == [r["step"] for r in one] == [1, 2, 3, 4]
