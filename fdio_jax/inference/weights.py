@@ -44,9 +44,7 @@ _FLOAT16_MAX = float(np.finfo(np.float16).max)
 # A float16 export rounds only the arrays of at least this many values (the weight matrices, which
 # hold the bytes). The small ones stay float32: biases, norm scales and running statistics, and
 # the input layer's kernel, where rounding becomes a bias on every window's velocity (the raw
-# accelerometer carries gravity's 9.8 m/s^2). Measured on weights/fdio-oxiod-s0, 64 OxIOD windows:
-# rounding everything moves the velocity by 2.1e-3 m/s RMS, mostly the stem's kernel and BatchNorm
-# mean; rounding the arrays of >= 4096 values, 9e-5 m/s, with 1 % of the values kept float32.
+# accelerometer carries gravity's 9.8 m/s^2). The scores this rule keeps: docs/inference.md.
 FLOAT16_MIN_SIZE = 4096
 
 
