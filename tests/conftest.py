@@ -73,16 +73,18 @@ def advio_root() -> pathlib.Path:
 
 @pytest.fixture(scope="session")
 def tiny_workdir(tmp_path_factory) -> pathlib.Path:
-  """One finished training workdir of tests/tiny_preset.py (3 synthetic walks, a width-8 FDIO,
-  12 steps), trained in-process once per suite run for every test that needs a trained model.
+  """One finished training workdir of tests/tiny_preset.py (3 synthetic walks, a two-stage width-8
+  FDIO, 12 steps), trained once per test process by `fdio train` in-process (so it holds run.json
+  as a user's would) for every test that needs a trained model; its data is ``PARENT/data``.
 
   Read-only by convention: a test that writes into a workdir copies this one first
   (`shutil.copytree`) or writes to a folder of its own (`--out`).
   """
-  from train_helpers import tiny_config
+  from train_helpers import train_command
 
-  from fdio_jax.train.loop import train_and_evaluate
+  from fdio_jax.cli import main as fdio_main
 
   base = tmp_path_factory.mktemp("tiny_workdir")
-  train_and_evaluate(tiny_config(base / "data"), base / "run")
+  command = train_command(base / "run", base / "data")[3:]  # after "python -m fdio_jax"
+  assert fdio_main(command) == 0
   return base / "run"

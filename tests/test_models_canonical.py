@@ -25,7 +25,7 @@ from fdio_jax.train.step import build_steps, make_mesh
 
 # Small backbones and a small frame network: the wrapper, not the widths, is tested.
 SMALL = {
-  "fdio": dict(widths=(8, 8, 8, 8), dropout=0.0),
+  "fdio": dict(widths=(8, 8), depths=(1, 1), dropout=0.0),
   "ronin_resnet18": dict(base_plane=8, trans_planes=8, fc_dim=32, dropout=0.0),
   "tlio_resnet": dict(base_plane=8, trans_planes=8, fc_dim=32, dropout=0.0),
   "rnin": dict(base_plane=8, code_planes=8, lstm_size=16, fc_dim=16, dropout=0.0),

@@ -14,7 +14,9 @@ from fdio_jax.models.fdio import FDE, FDIOConfig, silence_branch
 from fdio_jax.models.summary import count_params
 
 FDIO_NAMES = ("fdio", "fdio_conv_only", "fdio_mamba_only")
-SMALL = dict(widths=(8, 8, 16, 16))
+# Two stages (the paper has four: test_full_width_model_runs_jitted) hold every part of the model,
+# a stage transition included, at half the op-by-op compilation of the eager tests.
+SMALL = dict(widths=(8, 16), depths=(1, 1))
 
 
 @nnx.jit

@@ -22,24 +22,19 @@ from fdio_jax.train.loop import NonFiniteLoss, train_and_evaluate
 
 
 @pytest.fixture(scope="module")
-def data_root(tmp_path_factory):
-  from fdio_jax.data import ensure_synthetic
-
-  root = tmp_path_factory.mktemp("data") / "synthetic"
-  config = tiny_config(root)
-  ensure_synthetic(
-    root,
-    sequences=config.data.synthetic_walks,
-    minutes=config.data.synthetic_minutes,
-    seed=config.data.synthetic_seed,
-  )
-  return root
+def data_root(tiny_workdir):
+  """The synthetic walks the suite's tiny run trained on (conftest.py), shared read-only."""
+  return tiny_workdir.parent / "data"
 
 
 @pytest.fixture(scope="module")
-def uninterrupted(tmp_path_factory, data_root):
-  workdir = tmp_path_factory.mktemp("uninterrupted")
-  run_train(workdir, data_root)
+def uninterrupted(tmp_path_factory, tiny_workdir):
+  """A copy of the suite's tiny run (`fdio train` of tests/tiny_preset.py, never interrupted):
+  the reference the resumed runs must end at, bit for bit. A copy, as the rerun test adds to it."""
+  import shutil
+
+  workdir = tmp_path_factory.mktemp("uninterrupted") / "run"
+  shutil.copytree(tiny_workdir, workdir)
   return workdir
 
 
@@ -374,9 +369,7 @@ def test_a_checkpoint_of_another_layout_stops_and_moves_nothing(tmp_path, tiny_w
   workdir = tmp_path / "other_layout"
   shutil.copytree(tiny_workdir, workdir)
   before = _unchanged(workdir)
-  config = apply_overrides(
-    read_config(workdir / "config.json"), ["--config.model.widths=(8,8,8,16)"]
-  )
+  config = apply_overrides(read_config(workdir / "config.json"), ["--config.model.widths=(8,16)"])
   ckpt = Checkpoints(workdir, keep=3)
   try:
     with pytest.raises(FdioError, match="another layout .* Nothing was moved"):

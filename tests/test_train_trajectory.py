@@ -211,7 +211,7 @@ def test_init_from_takes_the_source_model_weights(tiny_workdir, tmp_path):
   # Another model, or another width of the same one, is refused by name.
   for base, override, message in (
     (default_config(), "--config.model.name=ronin_resnet18", "holds a fdio model"),
-    (source_config, "--config.model.widths=(8, 8, 8, 16)", "do not fit"),
+    (source_config, "--config.model.widths=(8, 16)", "do not fit"),
   ):
     other = apply_overrides(
       dataclasses.replace(base), [override, f"--config.train.init_from={tiny_workdir}"]

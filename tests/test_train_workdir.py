@@ -18,6 +18,7 @@ from fdio_jax.errors import FdioError
 from fdio_jax.eval import METRIC_FIELDS, load_report
 from fdio_jax.inference import load_weights
 from fdio_jax.inference import weights as weights_module
+from fdio_jax.models.base import eval_forward
 from fdio_jax.train.checkpoint import restore_best, restore_step, weights_state
 from fdio_jax.train.config import read_config
 from fdio_jax.train.workdir import evaluate_workdir, load_mean_velocity, load_split
@@ -128,11 +129,21 @@ def test_weights_export_reloads_and_scores_as_the_workdir(workdir, tmp_path, cap
   blob = (out / "weights.msgpack").read_bytes()
   assert manifest["model"] == "fdio" and manifest["bytes"] == len(blob)
   assert manifest["sha256"] == hashlib.sha256(blob).hexdigest()
-  # The reloaded model is the best checkpoint's, bit for bit, in eval mode.
-  model, config = load_weights(out)
+  # The reloaded model is the best checkpoint's, bit for bit (every parameter and running
+  # statistic), in eval mode (no dropout, running statistics).
+  model, _ = load_weights(out)
   best, _ = restore_best(workdir)
-  x = jnp.asarray(np.random.default_rng(0).normal(size=(5, config.model.window, 6)), jnp.float32)
-  np.testing.assert_array_equal(np.asarray(model(x)), np.asarray(best(x)))
+  reloaded, kept = weights_state(model), weights_state(best)
+  assert jax.tree.structure(reloaded) == jax.tree.structure(kept)
+  for a, b in zip(jax.tree.leaves(reloaded), jax.tree.leaves(kept)):
+    np.testing.assert_array_equal(a, b)
+  modes = [
+    getattr(node, flag)
+    for _, node in nnx.iter_graph(model)
+    for flag in ("deterministic", "use_running_average")
+    if isinstance(node, nnx.Module) and hasattr(node, flag)
+  ]
+  assert modes and all(modes)
   card = (out / "MODEL_CARD.md").read_text()
   val = json.loads((workdir / "eval" / "val" / "results.json").read_text())
   assert f"| {val['mean']['start']['ate_ronin_m']:.3f} |" in card and "Known limits" in card
@@ -186,7 +197,9 @@ def test_float16_weights_round_the_large_arrays_and_load_as_the_network_float32(
     expected = want.astype(np.float16) if want.size >= 64 else want
     np.testing.assert_array_equal(np.asarray(got), expected)
   x = jnp.asarray(np.random.default_rng(1).normal(size=(8, config.model.window, 6)), jnp.float32)
-  np.testing.assert_allclose(np.asarray(model(x)), np.asarray(reference(x)), rtol=0.02, atol=2e-3)
+  np.testing.assert_allclose(
+    np.asarray(eval_forward(model)(x)), np.asarray(eval_forward(reference)(x)), rtol=0.02, atol=2e-3
+  )
 
 
 def test_float16_storage_keeps_the_arrays_below_the_threshold_float32(tmp_path):
@@ -292,9 +305,8 @@ def test_evaluate_any_kept_step(tmp_path, workdir, capsys):
   assert reports[other]["mean"]["start"] != reports[best]["mean"]["start"]
   model, _ = restore_step(workdir, other)
   expected, _ = restore_best(workdir)
-  assert not np.allclose(
-    np.asarray(model(jnp.zeros((1, 200, 6)))), np.asarray(expected(jnp.zeros((1, 200, 6))))
-  )
+  pairs = zip(jax.tree.leaves(weights_state(model)), jax.tree.leaves(weights_state(expected)))
+  assert not all(np.array_equal(a, b) for a, b in pairs)
   capsys.readouterr()
   assert fdio_main(["evaluate", "--workdir", str(workdir), "--step", "7"]) == 2
   err = capsys.readouterr().err

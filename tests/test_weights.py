@@ -10,6 +10,7 @@ import pytest
 
 from fdio_jax.cli import main as fdio_main
 from fdio_jax.inference import load_weights
+from fdio_jax.models.base import eval_forward
 
 WEIGHTS = pathlib.Path(__file__).resolve().parents[1] / "weights"
 FOLDERS = sorted(p for p in WEIGHTS.iterdir() if (p / "weights.json").is_file())
@@ -37,7 +38,7 @@ def test_weights_folder_is_intact_and_loads(folder):
   model, config = load_weights(folder)
   assert config.model.name == manifest["model"]
   x = np.random.default_rng(0).normal(size=(3, config.model.window, 6)).astype(np.float32)
-  y = np.asarray(model(x))
+  y = np.asarray(eval_forward(model)(x))  # jitted, as evaluation runs it (eager compiles op by op)
   assert y.shape == (3, 2) and np.isfinite(y).all()
   card = (folder / "MODEL_CARD.md").read_text()
   for words in ("Training data and protocol", "zero-velocity", "Known limits", "rigid", "start"):

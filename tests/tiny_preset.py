@@ -1,4 +1,6 @@
-"""A preset small enough for tests: 3 synthetic 30 s walks, a width-8 FDIO, 3 epochs of 4 steps.
+"""A preset small enough for tests: 3 synthetic 30 s walks, a two-stage width-8 FDIO, 3 epochs of 4
+steps. Two stages (the paper has four) hold every part of the model while compiling in about half
+the time: the training tests are about the loop, not the architecture (test_models_fdio.py is).
 
 The data root is given on the command line: --config.data.root=DIR.
 """
@@ -13,7 +15,7 @@ def get_config():
   config.data.synthetic_walks = 3
   config.data.synthetic_minutes = 0.5
   config.data.synthetic_seed = 1
-  config.model = model_config("fdio", widths=(8, 8, 8, 8), dropout=0.1)
+  config.model = model_config("fdio", widths=(8, 8), depths=(1, 1), dropout=0.1)
   config.train.batch_size = 8
   config.train.epochs = 3
   config.train.max_steps_per_epoch = 4

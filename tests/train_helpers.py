@@ -8,7 +8,13 @@ import sys
 from fdio_jax.train.config import apply_overrides, load_config
 
 PRESET = pathlib.Path(__file__).with_name("tiny_preset.py")
-TINY_MODEL = {"widths": (8, 8, 8, 8), "dropout": 0.1}
+_PRESET_MODEL = load_config(PRESET).model
+# The preset's model, for tests that build it directly.
+TINY_MODEL = {
+  "widths": _PRESET_MODEL.widths,
+  "depths": _PRESET_MODEL.depths,
+  "dropout": _PRESET_MODEL.dropout,
+}
 
 
 def tiny_config(data_root: pathlib.Path, *overrides: str):
