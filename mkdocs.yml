@@ -89,6 +89,7 @@ nav:
   - API reference:
       - fdio_jax.ops: api/ops.md
       - fdio_jax.models: api/models.md
+      - fdio_jax.config: api/config.md
       - fdio_jax.data: api/data.md
       - fdio_jax.eval: api/eval.md
       - fdio_jax.train: api/train.md

@@ -114,9 +114,10 @@ class _JaxModel:
     import jax
     import jax.numpy as jnp
 
+    from fdio_jax.config import OptimConfig
+
     # The jitted eval-mode forward that evaluation runs (`predict_windows` calls it per batch).
     from fdio_jax.models.base import eval_forward
-    from fdio_jax.train.config import OptimConfig
     from fdio_jax.train.state import init_state
     from fdio_jax.train.step import build_steps, make_mesh
 
@@ -222,7 +223,7 @@ class _TorchModel:
   def __init__(self, twin, channels_first: bool, data: dict, s: Settings):
     import torch
 
-    from fdio_jax.train.config import OptimConfig
+    from fdio_jax.config import OptimConfig
 
     self.s, self.twin = s, twin
     layout = (lambda a: a.transpose(0, 2, 1).copy()) if channels_first else (lambda a: a)

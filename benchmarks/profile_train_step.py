@@ -34,8 +34,8 @@ import jax
 import numpy as np
 from timing import cpu_name
 
+from fdio_jax.config import OptimConfig
 from fdio_jax.models import build_model
-from fdio_jax.train.config import OptimConfig
 from fdio_jax.train.state import init_state
 from fdio_jax.train.step import build_steps, make_mesh
 

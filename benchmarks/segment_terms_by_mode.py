@@ -35,10 +35,10 @@ from flax import nnx
 from timing import cpu_name
 
 from fdio_jax.data import pipeline
+from fdio_jax.data.sources import load_split
 from fdio_jax.eval.trajectory_loss import LOSS_NAMES, trajectory_losses
 from fdio_jax.models.losses import squared_error
 from fdio_jax.train.checkpoint import restore_best
-from fdio_jax.train.workdir import load_split
 
 MODES = ("train", "batch-stats", "eval", "eval-unaugmented")
 

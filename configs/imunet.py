@@ -7,7 +7,7 @@ Data:      IMUNet's published train/test lists (packaged; one sequence listed in
 Expected:  not yet run by this project (the paper reports ATE 5.303 m / RTE 3.882 m for FDIO).
 """
 
-from fdio_jax.train.config import default_config
+from fdio_jax.config import default_config
 
 
 def get_config():

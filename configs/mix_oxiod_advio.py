@@ -22,7 +22,7 @@ Expected:  results/mix/<model>-s<seed>/ and the README's cross-dataset table (`f
 
 import pathlib
 
-from fdio_jax.train.config import DataSource, load_config
+from fdio_jax.config import DataSource, load_config
 
 
 def get_config():

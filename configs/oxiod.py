@@ -15,7 +15,7 @@ Expected:  results/oxiod/README.md, "FDIO at the paper's widths after one epoch"
            `fdio data check` gives the floor of each alignment).
 """
 
-from fdio_jax.train.config import default_config
+from fdio_jax.config import default_config
 
 
 def get_config():

@@ -10,7 +10,7 @@ Protocol:  the paper's training (Adam at 1e-4, learning rate decayed on plateau 
            and orientation as configs/repro_oxiod.py.
 """
 
-from fdio_jax.train.config import default_config
+from fdio_jax.config import default_config
 
 
 def get_config():

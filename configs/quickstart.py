@@ -7,8 +7,8 @@ Expected:  generates 10 one-minute walks (20 sequences: chest-fixed and freely c
            the validation split; see docs/quickstart.md for the measured wall time and metrics.
 """
 
+from fdio_jax.config import default_config
 from fdio_jax.models import model_config
-from fdio_jax.train.config import default_config
 
 
 def get_config():

@@ -15,7 +15,7 @@ Expected:  results/advio/<model>-s<seed>/ and the README's cross-dataset table (
 
 import pathlib
 
-from fdio_jax.train.config import load_config
+from fdio_jax.config import load_config
 
 
 def get_config():

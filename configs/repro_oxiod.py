@@ -17,7 +17,7 @@ Expected:  results/oxiod/<model>-s<seed>/ and the README's reproduction table (`
 See also:  configs/paper_oxiod.py, the paper's own schedule, for accelerators.
 """
 
-from fdio_jax.train.config import default_config
+from fdio_jax.config import default_config
 
 
 def get_config():

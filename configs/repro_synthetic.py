@@ -16,7 +16,7 @@ Protocol:  configs/repro_oxiod.py's, loaded from it (Adam 1e-3, plateau patience
 
 import pathlib
 
-from fdio_jax.train.config import load_config
+from fdio_jax.config import load_config
 
 
 def get_config():

@@ -7,7 +7,7 @@ Data:      RIDI's published train/test lists (packaged), val = 5 sequences held 
 Expected:  not yet run by this project (the paper reports ATE 1.750 m / RTE 1.996 m for FDIO).
 """
 
-from fdio_jax.train.config import default_config
+from fdio_jax.config import default_config
 
 
 def get_config():

@@ -8,7 +8,7 @@ Data:      no split lists are packaged for RNIN: pass list files (one sequence f
 Expected:  not yet run by this project (the paper reports ATE 3.002 m / RTE 2.166 m for FDIO).
 """
 
-from fdio_jax.train.config import default_config
+from fdio_jax.config import default_config
 
 
 def get_config():

@@ -9,7 +9,7 @@ Data:      RoNIN's released sequences under DIR/<name>/; splits: RoNIN's publish
 Expected:  not yet run by this project (the paper reports ATE 4.480 m / RTE 3.726 m for FDIO).
 """
 
-from fdio_jax.train.config import default_config
+from fdio_jax.config import default_config
 
 
 def get_config():

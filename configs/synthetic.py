@@ -9,7 +9,7 @@ Expected:  Adam 1e-4, reduce-on-plateau (factor 0.1, patience 10) on validation 
            measured for this preset yet.
 """
 
-from fdio_jax.train.config import default_config
+from fdio_jax.config import default_config
 
 
 def get_config():

@@ -14,7 +14,7 @@ Expected:  not yet run by this project (the paper does not evaluate on TLIO's da
 
 import math
 
-from fdio_jax.train.config import default_config
+from fdio_jax.config import default_config
 
 
 def get_config():

@@ -35,7 +35,7 @@ Expected:  results/trajloss/oxiod/<model>-<arm>[-lr1e-5]/ and the README's traje
 
 import pathlib
 
-from fdio_jax.train.config import load_config
+from fdio_jax.config import load_config
 
 
 def get_config():

@@ -30,7 +30,7 @@ Expected:  results/trajloss/synthetic/<model>-<arm>[-lr1e-5][-s<seed>]/ and the 
 import dataclasses
 import pathlib
 
-from fdio_jax.train.config import load_config
+from fdio_jax.config import load_config
 
 CONFIGS = pathlib.Path(__file__).parent
 

@@ -39,7 +39,7 @@ OrientationSource = Literal["device", "reference"]
 StorageDtype = Literal["float32", "float16"]
 
 # How a mixture's per-source validation MSEs become the one number that drives the schedule and
-# picks the best checkpoint (`fdio_jax.train.config.DataConfig.selection`).
+# picks the best checkpoint (`fdio_jax.data.config.DataConfig.selection`).
 Selection = Literal["mean", "pooled"]
 
 

@@ -5,6 +5,7 @@ import grain
 import numpy as np
 import pytest
 
+from fdio_jax.config import DataSource, apply_overrides, default_config, from_dict
 from fdio_jax.data import PreparedSequence, window_index, window_starts
 from fdio_jax.data.pipeline import (
   mixture_quotas,
@@ -13,7 +14,6 @@ from fdio_jax.data.pipeline import (
   train_dataset,
 )
 from fdio_jax.errors import ConfigError
-from fdio_jax.train.config import DataSource, apply_overrides, default_config, from_dict
 
 PLAIN = dict(max_shift=0, rotate=False)
 

@@ -15,12 +15,12 @@ from flax import nnx
 from test_baselines import small
 from test_eval_report import MEAN_VELOCITY, TinyModel, synthetic_sequences
 
+from fdio_jax.config import read_config
 from fdio_jax.data import window_centres, window_starts, window_targets
 from fdio_jax.eval import evaluate_predictions, evaluate_sequences, file_stem, write_report
 from fdio_jax.eval.report import write_tum
+from fdio_jax.eval.split import evaluate_model_on_split
 from fdio_jax.models.base import eval_copy, eval_forward_with_sigma, has_sigma
-from fdio_jax.train.config import read_config
-from fdio_jax.train.workdir import evaluate_model_on_split
 
 file_interface = pytest.importorskip("evo.tools.file_interface")
 from evo.core import metrics as evo_metrics  # noqa: E402

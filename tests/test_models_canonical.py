@@ -9,6 +9,7 @@ from baselines_helpers import synthetic_batch, train_losses
 from flax import nnx
 from scipy.spatial.transform import Rotation
 
+from fdio_jax.config import OptimConfig, apply_overrides, default_config
 from fdio_jax.errors import ConfigError
 from fdio_jax.models import build_model, model_config
 from fdio_jax.models.canonical import CanonicalFrame, CanonicalFrameWithSigma
@@ -19,7 +20,6 @@ from fdio_jax.ops.frames import (
   rotate_vectors,
   transform_window,
 )
-from fdio_jax.train.config import OptimConfig, apply_overrides, default_config
 from fdio_jax.train.state import init_state
 from fdio_jax.train.step import build_steps, make_mesh
 

@@ -1,16 +1,19 @@
 """What an installed package carries: every subpackage, the presets (found by name from anywhere),
 py.typed, and a `fdio train --help` that lists every config field."""
 
+import ast
 import dataclasses
+import importlib
 import pathlib
+import sys
 import tomllib
 
 import pytest
 import yaml
 
 from fdio_jax.cli import main as fdio_main
+from fdio_jax.config import default_config, describe_fields, load_config, preset_names
 from fdio_jax.errors import ConfigError
-from fdio_jax.train.config import default_config, describe_fields, load_config, preset_names
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 
@@ -74,3 +77,46 @@ def test_citation_file_names_the_paper_and_this_release():
   paper = cff["preferred-citation"]
   assert paper["title"].startswith("MambaIO") and paper["authors"][0]["family-names"] == "Zhang"
   assert paper["identifiers"][0]["value"] == "arXiv:2511.15645"
+
+
+# Who may import whom (module-level imports, read with `ast`): the layers below the trainer never
+# import it, so evaluation, the data and the config can be used without it.
+BELOW_TRAIN = (
+  "fdio_jax/config.py",
+  "fdio_jax/data",
+  "fdio_jax/eval",
+  "fdio_jax/models",
+  "fdio_jax/ops",
+)
+
+
+def _imported_modules(path: pathlib.Path) -> set[str]:
+  tree = ast.parse(path.read_text(encoding="utf-8"))
+  names = set()
+  for node in ast.walk(tree):
+    if isinstance(node, ast.ImportFrom) and node.module:
+      names.add(node.module)
+    elif isinstance(node, ast.Import):
+      names.update(alias.name for alias in node.names)
+  return names
+
+
+@pytest.mark.parametrize("where", BELOW_TRAIN)
+def test_the_layers_below_the_trainer_do_not_import_it(where):
+  root = REPO / where
+  files = [root] if root.is_file() else sorted(root.rglob("*.py"))
+  offenders = {
+    str(f.relative_to(REPO)): sorted(
+      m for m in _imported_modules(f) if m.startswith("fdio_jax.train")
+    )
+    for f in files
+  }
+  assert not {f: m for f, m in offenders.items() if m}
+
+
+def test_the_old_config_module_is_a_deprecated_alias():
+  sys.modules.pop("fdio_jax.train.config", None)
+  with pytest.warns(DeprecationWarning, match="import from fdio_jax.config"):
+    old = importlib.import_module("fdio_jax.train.config")
+  assert old.default_config is default_config and old.load_config is load_config
+  assert set(old.__all__) >= {"DataSource", "ExperimentConfig", "read_config"}

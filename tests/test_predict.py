@@ -10,12 +10,12 @@ import pytest
 from fdio_jax.cli import main as fdio_main
 from fdio_jax.data import load_sequences, prepare, window_starts
 from fdio_jax.data.record import SequenceRecord, resample
+from fdio_jax.data.sources import resolve_split
 from fdio_jax.errors import DataError
 from fdio_jax.eval import evaluate_sequences, file_stem
 from fdio_jax.inference import Streamer, predict_record
 from fdio_jax.models.base import eval_forward
 from fdio_jax.train.checkpoint import restore_best
-from fdio_jax.train.workdir import resolve_split
 
 
 @pytest.fixture(scope="module")

@@ -9,9 +9,7 @@ import pathlib
 import pytest
 
 from fdio_jax.cli import main as fdio_main
-from fdio_jax.data.readers import split_names
-from fdio_jax.errors import ConfigError
-from fdio_jax.train.config import (
+from fdio_jax.config import (
   apply_overrides,
   default_config,
   from_dict,
@@ -19,7 +17,10 @@ from fdio_jax.train.config import (
   read_config,
   save_config,
 )
-from fdio_jax.train.workdir import check_workdir_config, split_role
+from fdio_jax.data.readers import split_names
+from fdio_jax.data.sources import split_role
+from fdio_jax.errors import ConfigError
+from fdio_jax.train.workdir import check_workdir_config
 
 CONFIGS = pathlib.Path(__file__).resolve().parents[1] / "configs"
 RESULTS = pathlib.Path(__file__).resolve().parents[1] / "results"
@@ -179,7 +180,7 @@ def test_a_bad_model_option_is_one_line_before_any_work(tmp_path, capsys):
 
 def test_a_preset_is_checked_when_it_loads(tmp_path):
   (tmp_path / "bad.py").write_text(
-    "from fdio_jax.train.config import default_config\n\n"
+    "from fdio_jax.config import default_config\n\n"
     "def get_config():\n  config = default_config()\n  config.train.batch_size = -4\n"
     "  return config\n"
   )
@@ -255,7 +256,7 @@ def test_ronin_preset_reports_seen_and_unseen_subjects_apart():
 
 
 def test_a_dataset_read_from_another_root_stays_the_run_own():
-  from fdio_jax.train.workdir import dataset_of, report_label
+  from fdio_jax.data.sources import dataset_of, report_label
 
   config = default_config()
   config.data.format, config.data.root = "oxiod", "a"

@@ -13,13 +13,13 @@ import sys
 import jax
 import pytest
 
+from fdio_jax.config import DistributedConfig
 from fdio_jax.errors import ConfigError
-from fdio_jax.train.config import DistributedConfig
 from fdio_jax.train.distributed import initialize
 
 # Joins (or not), then prints: process count, this process's index, the global device count.
 REPORT = (
-  "import jax; from fdio_jax.train.config import DistributedConfig; "
+  "import jax; from fdio_jax.config import DistributedConfig; "
   "from fdio_jax.train.distributed import initialize; initialize(DistributedConfig()); "
   "print(jax.process_count(), jax.process_index(), jax.device_count())"
 )

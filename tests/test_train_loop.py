@@ -16,8 +16,8 @@ from flax import nnx
 from train_helpers import run_train, tiny_config, train_command
 
 from fdio_jax.cli import main as fdio_main
+from fdio_jax.config import read_config
 from fdio_jax.errors import FdioError
-from fdio_jax.train.config import read_config
 from fdio_jax.train.loop import NonFiniteLoss, train_and_evaluate
 
 
@@ -363,8 +363,8 @@ def test_a_checkpoint_of_another_layout_stops_and_moves_nothing(tmp_path, tiny_w
   """A state layout that changed (another width, as after a code change) is not corruption."""
   import shutil
 
+  from fdio_jax.config import apply_overrides
   from fdio_jax.train.checkpoint import Checkpoints
-  from fdio_jax.train.config import apply_overrides
 
   workdir = tmp_path / "other_layout"
   shutil.copytree(tiny_workdir, workdir)

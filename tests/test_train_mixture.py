@@ -8,10 +8,10 @@ import pytest
 from train_helpers import tiny_config
 
 from fdio_jax.cli import main as fdio_main
+from fdio_jax.data.sources import dataset_of
 from fdio_jax.errors import ConfigError
 from fdio_jax.metrics_log import METRICS_JSONL, read_metrics
 from fdio_jax.train.loop import selection_mse, train_and_evaluate
-from fdio_jax.train.workdir import dataset_of
 
 
 def _two_sources(root):

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from train_helpers import TINY_MODEL
 
+from fdio_jax.config import OptimConfig
 from fdio_jax.data import pipeline, prepare
 from fdio_jax.models import build_model
-from fdio_jax.train.config import OptimConfig
 from fdio_jax.train.state import effective_lr, init_state
 from fdio_jax.train.step import build_steps, make_mesh
 

@@ -12,18 +12,18 @@ import pytest
 from flax import nnx
 from train_helpers import TINY_MODEL, tiny_config
 
-from fdio_jax.data import pipeline, prepare
-from fdio_jax.errors import ConfigError
-from fdio_jax.eval import integrate_velocities
-from fdio_jax.models import build_model
-from fdio_jax.train.checkpoint import restore_best
-from fdio_jax.train.config import (
+from fdio_jax.config import (
   LossConfig,
   OptimConfig,
   apply_overrides,
   default_config,
   read_config,
 )
+from fdio_jax.data import pipeline, prepare
+from fdio_jax.errors import ConfigError
+from fdio_jax.eval import integrate_velocities
+from fdio_jax.models import build_model
+from fdio_jax.train.checkpoint import restore_best
 from fdio_jax.train.loop import _initial_weights, train_and_evaluate
 from fdio_jax.train.state import build_experiment_model, init_state
 from fdio_jax.train.step import build_steps, make_mesh

@@ -13,15 +13,17 @@ from flax import nnx
 from train_helpers import PRESET
 
 from fdio_jax.cli import main as fdio_main
+from fdio_jax.config import read_config
 from fdio_jax.data import window_starts, window_targets
+from fdio_jax.data.sources import load_split
 from fdio_jax.errors import FdioError
 from fdio_jax.eval import METRIC_FIELDS, load_report
+from fdio_jax.eval.mean_velocity import load_mean_velocity
 from fdio_jax.inference import load_weights
 from fdio_jax.inference import weights as weights_module
 from fdio_jax.models.base import eval_forward
 from fdio_jax.train.checkpoint import restore_best, restore_step, weights_state
-from fdio_jax.train.config import read_config
-from fdio_jax.train.workdir import evaluate_workdir, load_mean_velocity, load_split
+from fdio_jax.train.workdir import evaluate_workdir
 
 
 @pytest.fixture(scope="module")
@@ -317,10 +319,10 @@ def test_evaluate_any_kept_step(tmp_path, workdir, capsys):
 
 def test_evaluate_a_torch_checkpoint_equals_the_same_weights_in_python(tmp_path, workdir, capsys):
   torch = pytest.importorskip("torch")
+  from fdio_jax.config import default_config
+  from fdio_jax.eval.split import evaluate_model_on_split
   from fdio_jax.models import import_torch_state_dict, model_config
   from fdio_jax.models.torch_twins import ronin_resnet1d
-  from fdio_jax.train.config import default_config
-  from fdio_jax.train.workdir import evaluate_model_on_split
 
   twin = ronin_resnet1d(seed=0)
   checkpoint = tmp_path / "ronin_resnet.pt"

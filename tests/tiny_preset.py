@@ -5,8 +5,8 @@ the time: the training tests are about the loop, not the architecture (test_mode
 The data root is given on the command line: --config.data.root=DIR.
 """
 
+from fdio_jax.config import default_config
 from fdio_jax.models import model_config
-from fdio_jax.train.config import default_config
 
 
 def get_config():

@@ -5,7 +5,7 @@ import pathlib
 import subprocess
 import sys
 
-from fdio_jax.train.config import apply_overrides, load_config
+from fdio_jax.config import apply_overrides, load_config
 
 PRESET = pathlib.Path(__file__).with_name("tiny_preset.py")
 _PRESET_MODEL = load_config(PRESET).model

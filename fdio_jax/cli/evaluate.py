@@ -75,8 +75,9 @@ def register(subparsers) -> None:
 
 def _evaluate(args: argparse.Namespace) -> int:
   # Heavy imports (JAX, the model zoo, orbax) only when the subcommand runs.
+  from fdio_jax.data.sources import dataset_of
   from fdio_jax.eval.report import summary_line
-  from fdio_jax.train.workdir import dataset_of, evaluate_model_on_split
+  from fdio_jax.eval.split import evaluate_model_on_split
 
   if args.weights and args.out is None:
     raise FdioError("--weights needs --out (the report folder): a weights folder is not written to")

@@ -58,9 +58,9 @@ def load_model_source(args: argparse.Namespace):
 
 
 def _torch_source(args: argparse.Namespace):
+  from fdio_jax.config import check_config, default_config
   from fdio_jax.models import model_config
   from fdio_jax.models.torch_interop import load_torch_checkpoint
-  from fdio_jax.train.config import check_config, default_config
 
   name, sep, path = args.torch_checkpoint.partition(":")
   if not sep or not name or not path:

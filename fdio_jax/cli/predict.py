@@ -53,9 +53,9 @@ def _predict(args: argparse.Namespace) -> int:
 
   from fdio_jax.data import load_sequences
   from fdio_jax.data.readers import reader
+  from fdio_jax.data.sources import dataset_of, resolve_split
   from fdio_jax.inference import predict_to_folder
   from fdio_jax.models.base import eval_forward
-  from fdio_jax.train.workdir import dataset_of, resolve_split
 
   if args.batch_size < 1:
     raise FdioError(f"--batch-size must be positive, got {args.batch_size}")

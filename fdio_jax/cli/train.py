@@ -15,7 +15,7 @@ class _HelpWithFields(argparse.Action):
     super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, **kwargs)
 
   def __call__(self, parser, namespace, values, option_string=None):
-    from fdio_jax.train.config import describe_fields, preset_names
+    from fdio_jax.config import describe_fields, preset_names
 
     parser.epilog = (
       f"presets (--config NAME): {', '.join(preset_names())}\n\n"
@@ -56,7 +56,7 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-  from fdio_jax.train.config import apply_overrides, load_config
+  from fdio_jax.config import apply_overrides, load_config
   from fdio_jax.train.loop import train_and_evaluate
   from fdio_jax.train.runinfo import recorded_invocation
 

@@ -5,9 +5,12 @@ padded batches with masks); `batch` pads a split (in buckets of similar length) 
 jitted calls per batch; `evaluate` runs a model over every window of a split and scores it beside
 the trivial predictors; `floor` scores the true velocities (the best any network could do);
 `report` writes results.json, a markdown table, the figures and a folder of files per sequence
-(TUM trajectories for evo, a per-window CSV, time-series plots). Nothing here imports the trainer:
-`fdio_jax.train.workdir` runs all of it for a training workdir's best checkpoint (`fdio evaluate`,
-end of training). docs/evaluation.md says what each alignment and orientation source means.
+(TUM trajectories for evo, a per-window CSV, time-series plots); `split` runs all of it for a
+trained model on one split of a dataset (`fdio evaluate`, the end of training), beside the
+mean-velocity predictor of `mean_velocity`; `config` is the experiment config's eval section.
+Nothing here imports the trainer (`fdio_jax.train.workdir.evaluate_workdir` restores a workdir's
+best checkpoint and calls `split`). docs/evaluation.md says what each alignment and orientation
+source means.
 """
 
 from fdio_jax.eval.align import ALIGNMENTS, align_frame, align_rigid, align_start
@@ -43,6 +46,7 @@ from fdio_jax.eval.report import (
   write_report,
   write_sequence_files,
 )
+from fdio_jax.eval.split import evaluate_model_on_split
 from fdio_jax.eval.trajectory_loss import LOSS_NAMES, trajectory_losses
 
 __all__ = [
@@ -57,6 +61,7 @@ __all__ = [
   "align_start",
   "ate",
   "compare_runs",
+  "evaluate_model_on_split",
   "evaluate_predictions",
   "evaluate_sequences",
   "file_stem",

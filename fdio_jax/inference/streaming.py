@@ -106,7 +106,7 @@ class Streamer:
 
   @classmethod
   def from_model(cls, model, config, *, method: Method = DEFAULT_METHOD) -> Streamer:
-    """A streamer for a trained model and its experiment config (`fdio_jax.train.config`), e.g.
+    """A streamer for a trained model and its experiment config (`fdio_jax.config`), e.g.
     from `fdio_jax.inference.load_weights`; its batch-1 forward is compiled here, not on the
     first window."""
     if config.data.orientation != "device":

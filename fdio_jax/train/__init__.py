@@ -1,12 +1,12 @@
 """Training: typed configs, the training state, the jitted data-parallel step, orbax checkpoints,
 the resumable loop, and what a workdir holds (its evaluation, run record, mean velocity).
 
-Modules bottom up: `config` -> `state` -> `step` / `checkpoint` / `distributed` -> `workdir` ->
-`loop`; `runinfo` records each command run in a workdir.
+Modules bottom up: `state` -> `step` / `checkpoint` / `distributed` -> `workdir` -> `loop`;
+`runinfo` records each command run in a workdir. The experiment config they read is
+`fdio_jax.config` (its sections beside the code they configure), re-exported here.
 """
 
-from fdio_jax.train.checkpoint import restore_best
-from fdio_jax.train.config import (
+from fdio_jax.config import (
   DataConfig,
   DistributedConfig,
   EvalConfig,
@@ -19,8 +19,9 @@ from fdio_jax.train.config import (
   load_config,
   read_config,
 )
+from fdio_jax.train.checkpoint import restore_best
 from fdio_jax.train.loop import train_and_evaluate
-from fdio_jax.train.workdir import evaluate_model_on_split, evaluate_workdir
+from fdio_jax.train.workdir import evaluate_workdir
 
 __all__ = [
   "DataConfig",
@@ -32,7 +33,6 @@ __all__ = [
   "TrainConfig",
   "apply_overrides",
   "default_config",
-  "evaluate_model_on_split",
   "evaluate_workdir",
   "load_config",
   "read_config",

@@ -23,8 +23,8 @@ import orbax.checkpoint as ocp
 from flax import nnx, serialization
 from jax.experimental import multihost_utils
 
+from fdio_jax.config import ExperimentConfig, read_config
 from fdio_jax.errors import FdioError
-from fdio_jax.train.config import ExperimentConfig, read_config
 from fdio_jax.train.state import TrainState, build_experiment_model, init_state
 
 log = logging.getLogger(__name__)

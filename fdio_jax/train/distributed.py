@@ -6,8 +6,8 @@ import os
 
 import jax
 
+from fdio_jax.config import DistributedConfig
 from fdio_jax.errors import ConfigError
-from fdio_jax.train.config import DistributedConfig
 
 # What `jax.distributed.initialize()` raises before it starts anything (jax/_src/distributed.py):
 # when its auto-detection finds no cluster environment, and when this process has already used

@@ -27,26 +27,21 @@ from tqdm import tqdm
 
 from fdio_jax import data as fdio_data
 from fdio_jax.choices import Selection
+from fdio_jax.config import ExperimentConfig, save_config
 from fdio_jax.data import pipeline
 from fdio_jax.data.readers import check_orientation_source
 from fdio_jax.data.record import RATE_HZ
+from fdio_jax.data.sources import load_split, missing_sequences
 from fdio_jax.errors import ConfigError, FdioError
+from fdio_jax.eval.mean_velocity import mean_window_velocity, save_mean_velocity
 from fdio_jax.eval.report import summary_line
+from fdio_jax.eval.split import evaluate_model_on_split
 from fdio_jax.metrics_log import METRICS_JSONL, read_metrics
 from fdio_jax.train import distributed, summaries
 from fdio_jax.train.checkpoint import Checkpoints, load_trained
-from fdio_jax.train.config import ExperimentConfig, save_config
 from fdio_jax.train.state import TrainState, build_experiment_model, effective_lr, init_state
 from fdio_jax.train.step import StepFns, build_steps, make_mesh
-from fdio_jax.train.workdir import (
-  check_workdir_config,
-  evaluate_model_on_split,
-  load_split,
-  mean_window_velocity,
-  missing_sequences,
-  move_run_aside,
-  save_mean_velocity,
-)
+from fdio_jax.train.workdir import check_workdir_config, move_run_aside
 
 log = logging.getLogger(__name__)
 

@@ -12,8 +12,8 @@ import jax.numpy as jnp
 import optax
 from flax import nnx
 
+from fdio_jax.config import ExperimentConfig, OptimConfig
 from fdio_jax.models import build_model_from_config
-from fdio_jax.train.config import ExperimentConfig, OptimConfig
 
 
 @jax.tree_util.register_dataclass

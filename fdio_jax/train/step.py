@@ -24,11 +24,11 @@ import optax
 from flax import nnx
 
 from fdio_jax.choices import DEFAULT_METHOD, Method
+from fdio_jax.config import LossConfig, OptimConfig
 from fdio_jax.data.record import WINDOW
 from fdio_jax.eval.trajectory_loss import LOSS_NAMES, trajectory_losses
 from fdio_jax.models.base import eval_copy
 from fdio_jax.models.losses import squared_error
-from fdio_jax.train.config import LossConfig, OptimConfig
 from fdio_jax.train.state import TrainState, effective_lr, make_optimizer, make_plateau
 
 Batch = dict[str, jax.Array]

@@ -1,0 +1,36 @@
+"""The eval section of an experiment's config (`EvalConfig`): how the best checkpoint is scored at
+the end of training and by `fdio evaluate`. `fdio_jax.config.ExperimentConfig` holds it as
+``config.eval``."""
+
+from __future__ import annotations
+
+import dataclasses
+
+from fdio_jax.choices import DEFAULT_METHOD, DEFAULT_PLACEMENT, Method, Placement
+from fdio_jax.fields import require
+
+
+@dataclasses.dataclass
+class EvalConfig:
+  """The evaluation of the best checkpoint at the end of training (`fdio_jax.eval`): on the
+  validation split (marked "selection": it picked the checkpoint), on the test split and on each
+  of `test_subsets`, each when every sequence it lists is present.
+
+  Attributes:
+    placement, method: how window velocities become a trajectory
+      (`fdio_jax.eval.integrate_velocities`).
+    batch_size: windows per forward pass, also in the validation pass of every epoch.
+    rte_seconds: the RTE interval, s (RoNIN's: 60 s; TLIO reports 1 s).
+    test_subsets: parts of the test split reported apart, as the peers do (RoNIN:
+      ``("test_seen", "test_unseen")``, subjects in the training split or in none); role "test".
+  """
+
+  placement: Placement = DEFAULT_PLACEMENT
+  method: Method = DEFAULT_METHOD
+  batch_size: int = 1024
+  rte_seconds: float = 60.0
+  test_subsets: tuple[str, ...] = ()
+
+  def check(self) -> None:
+    require(self.batch_size >= 1, "eval.batch_size", "must be >= 1")
+    require(self.rte_seconds > 0, "eval.rte_seconds", "must be > 0 s")
