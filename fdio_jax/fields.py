@@ -19,11 +19,6 @@ from typing import Any, Literal
 from fdio_jax.errors import ConfigError
 
 
-def choices(literal: Any) -> tuple[str, ...]:
-  """The values of a ``Literal[...]`` alias, in order (what a CLI offers as its choices)."""
-  return typing.get_args(literal)
-
-
 def coerce(key: str, value: Any, hint: Any) -> Any:
   """`value` checked against the annotation `hint`, converted where unambiguous.
 

@@ -3,7 +3,7 @@
 import numpy as np
 
 from fdio_jax.data import PreparedSequence, SequenceRecord, prepare
-from fdio_jax.data.frames import rotate_z, to_world
+from fdio_jax.data.frames import rotate_z, rotations
 from fdio_jax.data.pipeline import train_dataset
 from fdio_jax.data.simulate import Walk, kinematics
 
@@ -26,7 +26,7 @@ def _record(seconds=20.0, seed=0):
 
 def test_rotation_keeps_norms_and_sends_gravity_up():
   rec = _record()
-  world = to_world(rec.orientation, rec.acc)
+  world = rotations(rec.orientation).apply(rec.acc)  # body -> world, (w, x, y, z) quaternions
   np.testing.assert_allclose(
     np.linalg.norm(world, axis=1), np.linalg.norm(rec.acc, axis=1), rtol=1e-12
   )

@@ -37,11 +37,6 @@ START_TRACK_M = 10.0
 OUTLIER_DEG = 20.0
 
 
-def to_world(orientation: np.ndarray, v_body: np.ndarray) -> np.ndarray:
-  """Rotate body-frame vectors (N, 3) into the world frame of orientation (N, 4) (w, x, y, z)."""
-  return rotations(orientation).apply(v_body)
-
-
 def world_features(record: SequenceRecord, orientation: Rotation) -> np.ndarray:
   """[gyro_world rad/s, acc_world m/s^2] (N, 6) float32: the record's IMU rotated by orientation
   (N rotations, body -> a z-up world)."""
