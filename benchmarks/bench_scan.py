@@ -32,7 +32,7 @@ machine's memory bandwidth measured in the same run (`timing.memory_bandwidth`, 
 d n products per step), so the fraction says how far a form is from the bound, not that it could
 reach 1.
 
-Baseline, in the same run: `fdio_jax.models.torch_twins.selective_scan`, PyTorch eager (one Python
+Baseline, in the same run: `tests/torch_twins.py`'s `selective_scan`, PyTorch eager (one Python
 step per time step), forward under `torch.no_grad` and forward+backward by autograd with the same
 g. It is timed with torch.set_num_threads(os.cpu_count()) and with 1 thread (--torch-threads), and
 each row's baseline is the faster of the two (the table says which), with OMP_WAIT_POLICY=PASSIVE
@@ -57,7 +57,9 @@ import argparse
 import datetime
 import json
 import os
+import pathlib
 import platform
+import sys
 import time
 
 # PyTorch's OpenMP threads busy-wait between parallel regions by default. On a loaded machine that
@@ -76,7 +78,11 @@ from matplotlib.figure import Figure
 from timing import compiled_memory, cpu_name, median_time, memory_bandwidth
 
 from fdio_jax import ops
-from fdio_jax.models import build_model, torch_twins
+from fdio_jax.models import build_model
+
+# The PyTorch twins live beside the tests that check them against our models.
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "tests"))
+import torch_twins  # noqa: E402
 
 ARG_NAMES = ("u", "delta", "A", "B", "C", "D")
 FDIO_INPUT = (128, 200, 6)

@@ -2,7 +2,7 @@
 
 For each model: windows/s of a full training step (forward, backward, Adam) at batch 128,
 inference windows/s at batch 1024 and the median latency of one window (batch 1), JAX against the
-PyTorch twin of the same architecture (`fdio_jax.models.torch_twins`, FDIO's built from the same
+PyTorch twin of the same architecture (`tests/torch_twins.py`, FDIO's built from the same
 config). JAX runs the project's own code paths: the jitted, state-donating train step of
 `fdio_jax.train.step` (Adam, the model's MSE loss, a one-device mesh) and the jitted eval-mode
 forward that `fdio_jax.eval` runs over a split. PyTorch runs the twin eagerly: train mode with
@@ -272,9 +272,12 @@ def _shared_twin(name: str, model):
   `model` is changed too: FDIO's BatchNorm statistics are randomised (fresh ones are the identity,
   under which the check could not see them mixed up); RoNIN's weights are replaced by the twin's.
   """
-  from fdio_jax.models import torch_twins
   from fdio_jax.models.fdio import FDIOConfig
   from fdio_jax.models.torch_interop import load_torch_state_dict
+
+  # The PyTorch twins live beside the tests that check them against our models.
+  sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "tests"))
+  import torch_twins
 
   if isinstance(getattr(model, "config", None), FDIOConfig):
     torch_twins.randomize_norms(model, seed=1)

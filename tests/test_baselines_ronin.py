@@ -24,7 +24,7 @@ def test_parameter_count_shape_and_window_check():
 def _torch_twin():
   """(torch, RoNIN's ResNet1D rebuilt in PyTorch), or a skip where torch is not installed."""
   torch = pytest.importorskip("torch")
-  from fdio_jax.models.torch_twins import ronin_resnet1d
+  from torch_twins import ronin_resnet1d
 
   return torch, ronin_resnet1d(seed=0)
 

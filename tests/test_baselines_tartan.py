@@ -211,7 +211,7 @@ def released_foundation_model(torch):
       h = self.model(x)
       return {p: head(h) for p, head in self.heads.items()}
 
-  from fdio_jax.models.torch_twins import randomize_batch_norms
+  from torch_twins import randomize_batch_norms
 
   torch.manual_seed(0)
   twin = FoundationModel()

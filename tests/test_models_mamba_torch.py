@@ -10,7 +10,7 @@ from fdio_jax import ops
 from fdio_jax.models.mamba import MambaVisionMixer
 
 torch = pytest.importorskip("torch")
-from fdio_jax.models import torch_twins  # noqa: E402  (imports torch: only after the skip)
+import torch_twins  # noqa: E402  (imports torch: only after the skip)
 
 
 def scan_inputs(dtype):

@@ -1,4 +1,4 @@
-"""FDIO and its ablations against their PyTorch twins (`fdio_jax.models.torch_twins`), eval mode,
+"""FDIO and its ablations against their PyTorch twins (`tests/torch_twins.py`), eval mode,
 shared weights, random BatchNorm statistics."""
 
 import jax
@@ -11,7 +11,7 @@ from fdio_jax.models import build_model
 from fdio_jax.models.fdio import FDIOConfig
 
 torch = pytest.importorskip("torch")
-from fdio_jax.models import torch_twins  # noqa: E402  (imports torch: only after the skip)
+import torch_twins  # noqa: E402  (imports torch: only after the skip)
 
 SMALL = dict(widths=(8, 8, 16, 16))
 

@@ -319,10 +319,11 @@ def test_evaluate_any_kept_step(tmp_path, workdir, capsys):
 
 def test_evaluate_a_torch_checkpoint_equals_the_same_weights_in_python(tmp_path, workdir, capsys):
   torch = pytest.importorskip("torch")
+  from torch_twins import ronin_resnet1d
+
   from fdio_jax.config import default_config
   from fdio_jax.eval.split import evaluate_model_on_split
   from fdio_jax.models import import_torch_state_dict, model_config
-  from fdio_jax.models.torch_twins import ronin_resnet1d
 
   twin = ronin_resnet1d(seed=0)
   checkpoint = tmp_path / "ronin_resnet.pt"
