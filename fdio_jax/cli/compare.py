@@ -1,8 +1,9 @@
 """`fdio compare W1 W2 ... [--split NAME] [--out DIR]`: several evaluated runs in one table and
 plots; `fdio compare --results DIR [--split NAME] [--out DIR]`: the reproduction table of the run
-folders under DIR, grouped by model over seeds (`fdio_jax.eval.reproduction`);
+folders under DIR, grouped by model over seeds (`fdio_jax.studies.reproduction`);
 `fdio compare --cross DIR [DIR ...] [--out DIR]`: the cross-dataset table of the run folders under
-the DIRs, (model, training data) by each dataset's held-out split (`fdio_jax.eval.cross_dataset`).
+the DIRs, (model, training data) by each dataset's held-out split
+(`fdio_jax.studies.cross_dataset`).
 
 Reads W/eval/<split>/ as `fdio evaluate` wrote it for each workdir.
 """
@@ -67,7 +68,7 @@ def _labels(workdirs: list[pathlib.Path], given: list[str] | None) -> list[str]:
 
 
 def _reproduction(args: argparse.Namespace) -> int:
-  from fdio_jax.eval.reproduction import load_runs, plot_validation_curves, reproduction_table
+  from fdio_jax.studies.reproduction import load_runs, plot_validation_curves, reproduction_table
 
   runs = load_runs(args.results, args.split or "val")
   table = reproduction_table(runs)
@@ -82,7 +83,7 @@ def _reproduction(args: argparse.Namespace) -> int:
 
 
 def _cross(args: argparse.Namespace) -> int:
-  from fdio_jax.eval.cross_dataset import cross_dataset_table, load_cross_runs
+  from fdio_jax.studies.cross_dataset import cross_dataset_table, load_cross_runs
 
   table = cross_dataset_table(load_cross_runs(args.cross))
   print(table)

@@ -7,7 +7,7 @@ import pytest
 
 from fdio_jax.cli import main as fdio_main
 from fdio_jax.errors import FdioError
-from fdio_jax.eval.cross_dataset import cross_dataset_table, load_cross_runs
+from fdio_jax.studies.cross_dataset import cross_dataset_table, load_cross_runs
 
 
 def _run(folder, *, model, seed, data, evaluations):

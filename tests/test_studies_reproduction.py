@@ -9,8 +9,8 @@ from fdio_jax.cli import main as fdio_main
 from fdio_jax.config import default_config, save_config
 from fdio_jax.data import window_starts, window_targets
 from fdio_jax.eval import evaluate_predictions, write_report
-from fdio_jax.eval.reproduction import load_runs, reproduction_table
 from fdio_jax.models import model_config
+from fdio_jax.studies.reproduction import load_runs, reproduction_table
 
 # Each run predicts the true window velocities (features' frame) scaled by this gain: the runs
 # differ, seeds of one model differ a little, and every score is a real one of the evaluator.
@@ -135,7 +135,7 @@ def test_compare_cli_writes_the_table_and_refuses_mixed_arguments(results_dir, t
 
 def test_trajectory_and_fine_tuned_runs_get_rows_of_their_own():
   from fdio_jax.config import apply_overrides
-  from fdio_jax.eval.reproduction import run_label
+  from fdio_jax.studies.reproduction import run_label
 
   def label(*overrides):
     return run_label(apply_overrides(default_config(), list(overrides)).to_dict())
