@@ -21,7 +21,7 @@ import pathlib
 
 import numpy as np
 
-from fdio_jax.data import frames
+from fdio_jax.data import world_frame
 from fdio_jax.data.readers import advio
 from fdio_jax.data.record import rotations
 
@@ -48,9 +48,9 @@ def main() -> None:
     force = rotations(record.orientation).apply(record.acc)
     felt = advio.velocity_changes(advio.felt_track(force, record.t))
     truth = record.gt_position[:, :2]
-    gt60 = _agreement(frames.rotate_z(truth, -checks.heading_yaw), felt)
+    gt60 = _agreement(world_frame.rotate_z(truth, -checks.heading_yaw), felt)
     arkit = _agreement(record.frame_position[:, :2], felt)
-    _, residual = frames.track_fit(truth, record.frame_position[:, :2])
+    _, residual = world_frame.track_fit(truth, record.frame_position[:, :2])
     path = float(np.linalg.norm(np.diff(truth, axis=0), axis=1).sum())
     imu_rms = float(np.sqrt(np.mean(np.sum(felt**2, axis=1))))
     reason = checks.exclusion()

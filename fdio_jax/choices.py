@@ -1,8 +1,8 @@
 """The package's closed choices, as `Literal` types with their defaults.
 
-Config fields are annotated with these (so `fdio_jax.fields` checks a value against them), the
-kernels take them, and the CLI offers ``choices_of(T)`` as its argparse choices. This module
-imports nothing heavy, so that ``fdio --help`` stays fast.
+Config fields are annotated with these (so `fdio_jax.config_fields` checks a value against
+them), the kernels take them, and the CLI offers ``choices_of(T)`` as its argparse choices. This
+module imports nothing heavy, so that ``fdio --help`` stays fast.
 """
 
 from __future__ import annotations

@@ -11,7 +11,7 @@ evaluation and resume.
 The model section is the model's own frozen config dataclass (`fdio_jax.models.ModelConfig`, e.g.
 `FDIOConfig` for "fdio"): ``--config.model.widths='(16, 32, 64, 128)'`` sets one of its fields,
 and ``--config.model.name=...`` switches to another model, keeping the fields changed from the old
-model's defaults. Every value is type-checked (`fdio_jax.fields`) and range-checked when the
+model's defaults. Every value is type-checked (`fdio_jax.config_fields`) and range-checked when the
 config is built, loaded or overridden, so a bad value is a one-line `ConfigError` before any work.
 config.json files of older versions (a model "options" block, ``data.window``,
 ``train.eval_batch_size``) are read into this schema.
@@ -30,12 +30,12 @@ import typing
 from typing import Any
 
 from fdio_jax.choices import TrajectoryStatistics
+from fdio_jax.config_fields import check_fields, coerce, require
 from fdio_jax.data.config import DataConfig, DataSource
 from fdio_jax.data.pipeline import segment_samples
 from fdio_jax.data.record import RATE_HZ
 from fdio_jax.errors import ConfigError
 from fdio_jax.eval.config import EvalConfig
-from fdio_jax.fields import check_fields, coerce, require
 from fdio_jax.models import ModelConfig, model_config, renamed_model_config
 
 __all__ = [

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from fdio_jax.cli import main
-from fdio_jax.data import frames, load_sequences, prepare
+from fdio_jax.data import load_sequences, prepare, world_frame
 from fdio_jax.data.readers import advio, check_orientation_source, split_names
 from fdio_jax.data.readers._io import read_csv
 from fdio_jax.data.record import RATE_HZ, rotations
@@ -85,11 +85,11 @@ def test_ground_truth_is_mirrored(advio_root, measured, name):
   record, _ = measured[name]
   ark = record.frame_position[:, :2]
   raw = _unmirrored_truth(advio_root, record)
-  _, rotation_raw = frames.track_fit(raw, ark)
-  _, reflection_raw = frames.track_fit(raw, ark * [1.0, -1.0])
+  _, rotation_raw = world_frame.track_fit(raw, ark)
+  _, reflection_raw = world_frame.track_fit(raw, ark * [1.0, -1.0])
   assert reflection_raw < 0.5 * rotation_raw, (reflection_raw, rotation_raw)
   truth = record.gt_position[:, :2]
-  _, rotation_mirrored = frames.track_fit(truth, ark)
+  _, rotation_mirrored = world_frame.track_fit(truth, ark)
   path = np.linalg.norm(np.diff(truth, axis=0), axis=1).sum()
   assert rotation_mirrored < 0.05 * path, (rotation_mirrored, path)
 
@@ -110,7 +110,7 @@ def test_rotated_specific_force_matches_the_reference_at_path_scale(measured, na
   record, checks = measured[name]
   force = rotations(record.orientation).apply(record.acc)
   force -= force.mean(axis=0)
-  felt = advio.lowpass(frames.rotate_z(force[:, :2], checks.heading_yaw), RATE_HZ, 0.2)
+  felt = advio.lowpass(world_frame.rotate_z(force[:, :2], checks.heading_yaw), RATE_HZ, 0.2)
   truth = advio.second_derivative(record.gt_position, RATE_HZ)[:, :2]
   seen = advio.lowpass(truth, RATE_HZ, 0.2)
   corr = np.corrcoef(felt.ravel(), seen.ravel())[0, 1]

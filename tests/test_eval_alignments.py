@@ -7,8 +7,8 @@ from eval_reference import ate_ronin, centre_trapezoid_positions, circular_mean,
 from test_data_readers import VICON_YAW, write_oxiod, write_ronin
 
 from fdio_jax.data import load_sequences, prepare, window_starts, window_targets
-from fdio_jax.data.frames import align_vicon, marker_to_imu
 from fdio_jax.data.simulate import Walk, kinematics
+from fdio_jax.data.world_frame import align_vicon, marker_to_imu
 from fdio_jax.errors import ConfigError
 from fdio_jax.eval import score_velocities
 

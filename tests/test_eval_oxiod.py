@@ -10,7 +10,7 @@ from eval_reference import ate_ronin, centre_trapezoid_positions, circular_mean,
 from scipy.spatial.transform import Rotation
 
 from fdio_jax.data import load_sequences, prepare, window_starts, window_targets
-from fdio_jax.data.frames import marker_to_imu
+from fdio_jax.data.world_frame import marker_to_imu
 from fdio_jax.eval import score_velocities
 
 

@@ -14,7 +14,7 @@ from fdio_jax.errors import ConfigError
 from fdio_jax.models import build_model, model_config
 from fdio_jax.models.canonical import CanonicalFrame, CanonicalFrameWithSigma
 from fdio_jax.models.summary import count_params
-from fdio_jax.ops.frames import (
+from fdio_jax.ops.o2 import (
   frame_features,
   orthonormal_frame,
   rotate_vectors,

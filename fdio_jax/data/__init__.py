@@ -1,7 +1,7 @@
 """IMU sequences: the peers' dataset readers, frames, windows, the grain pipeline, the simulator.
 
 Layers, bottom up: `record` (one validated 200 Hz sequence, the resampler) -> `readers` (one module
-per dataset layout) -> `frames` (body -> world rotation, OxIOD's Vicon alignment) -> `windows`
+per dataset layout) -> `world_frame` (body -> world rotation, OxIOD's Vicon alignment) -> `windows`
 (features, targets, window indexing) -> `pipeline` (grain datasets for training and evaluation).
 `simulate` writes synthetic dual-device walks in RoNIN's layout; `check` summarises a dataset.
 """

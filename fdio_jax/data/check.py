@@ -15,7 +15,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from fdio_jax.data import frames, sequence_names
+from fdio_jax.data import sequence_names, world_frame
 from fdio_jax.data.readers import reader
 from fdio_jax.data.record import SequenceRecord, rotations
 from fdio_jax.data.windows import PreparedSequence, prepare
@@ -102,7 +102,7 @@ def _summary(name: str, record: SequenceRecord, seq: PreparedSequence | None) ->
   """One sequence's summary (`summarise`); seq is None where the record has no ground truth."""
   t = record.t
   if seq is None:
-    features = frames.world_features(record, rotations(record.orientation))
+    features = world_frame.world_features(record, rotations(record.orientation))
   else:
     features = seq.features
   force = features[:, 3:].astype(np.float64).mean(axis=0)

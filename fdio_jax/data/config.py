@@ -7,9 +7,9 @@ from __future__ import annotations
 import dataclasses
 
 from fdio_jax.choices import OrientationSource, Selection
+from fdio_jax.config_fields import require
 from fdio_jax.data.readers import FORMATS
 from fdio_jax.data.record import STRIDE
-from fdio_jax.fields import require
 
 
 @dataclasses.dataclass(frozen=True)

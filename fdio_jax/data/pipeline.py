@@ -45,7 +45,6 @@ import grain
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from fdio_jax.data.frames import rotate_z
 from fdio_jax.data.record import RATE_HZ
 from fdio_jax.data.windows import (
   STRIDE,
@@ -55,6 +54,7 @@ from fdio_jax.data.windows import (
   window_index,
   window_starts,
 )
+from fdio_jax.data.world_frame import rotate_z
 
 # TLIO's augmentation ranges in the ratio gyro : acc bias = 0.05 rad/s : 0.2 m/s^2.
 _GYRO_PER_ACC_BIAS = 0.25

@@ -29,9 +29,9 @@ from scipy.interpolate import make_interp_spline
 from scipy.ndimage import gaussian_filter1d
 from scipy.spatial.transform import Rotation
 
-from fdio_jax.data.frames import yaw_rotation
 from fdio_jax.data.readers import synthetic_split_list
 from fdio_jax.data.record import GRAVITY, RATE_HZ, as_wxyz
+from fdio_jax.data.world_frame import yaw_rotation
 from fdio_jax.errors import DataError
 
 MODES = ("swing", "pocket", "bag", "front", "calling")

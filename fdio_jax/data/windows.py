@@ -13,7 +13,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from fdio_jax.data import frames
+from fdio_jax.data import world_frame
 from fdio_jax.data.readers import FORMATS, NO_REFERENCE_ORIENTATION, check_orientation_source
 from fdio_jax.data.record import STRIDE, WINDOW, SequenceRecord, rotations
 from fdio_jax.errors import DataError
@@ -41,8 +41,8 @@ class PreparedSequence:
     reference_position: (N, 2) float64 m, ground-truth xy in the dataset's world frame.
     frame_position: (N, 2) float64 m or None, ground-truth xy in the features' frame.
     start_yaw: rad, the yaw taking the features' frame onto the reference frame at the start
-      (`frames.start_yaw`, or from positions `frames.start_yaw_from_track`; 0 where the reader
-      aligned the orientation at the start itself):
+      (`world_frame.start_yaw`, or from positions `world_frame.start_yaw_from_track`; 0 where the
+      reader aligned the orientation at the start itself):
       v_ref = Rz(start_yaw) v_features.
     orientation_source: "device" or "reference" (`readers.ORIENTATION_SOURCES`).
     alignment_residual: RMS angle (deg) left by the Vicon -> attitude alignment (OxIOD), else None.
@@ -67,13 +67,13 @@ def prepare(record: SequenceRecord, *, orientation: str = "device") -> PreparedS
   """Rotate the IMU into the orientation source's frame and lay out the ground-truth tracks.
 
   orientation "device": features in the device's attitude frame. OxIOD (``meta["gt_frame"] ==
-  "vicon"``) gets its frame track from `frames.align_vicon` and its start yaw from the Vicon
-  orientation of the IMU (`frames.marker_to_imu`); readers whose ground truth is already in the
+  "vicon"``) gets its frame track from `world_frame.align_vicon` and its start yaw from the Vicon
+  orientation of the IMU (`world_frame.marker_to_imu`); readers whose ground truth is already in the
   orientation's world frame (aligned at the start, as the peers do) have no frame track and, where
   the ground-truth orientation is the IMU's own (the simulator, TLIO, RNIN), a start yaw from it.
   A record with its own track in the orientation's frame (`SequenceRecord.frame_position`, ADVIO:
   ARKit's positions) trains on it, and where no ground-truth orientation of the IMU exists its
-  start yaw is fitted from the two tracks' first metres (`frames.start_yaw_from_track`).
+  start yaw is fitted from the two tracks' first metres (`world_frame.start_yaw_from_track`).
 
   orientation "reference": features rotated by the ground-truth orientation of the IMU itself
   (OxIOD: Vicon composed with the solved marker-to-IMU rotation), so features, targets and the
@@ -94,7 +94,7 @@ def prepare(record: SequenceRecord, *, orientation: str = "device") -> PreparedS
   check_orientation_source(fmt, orientation)
   reference_xy = record.gt_position[:, :2].copy()
   vicon = record.meta.get("gt_frame") == "vicon"
-  marker = frames.marker_to_imu(record) if vicon else None
+  marker = world_frame.marker_to_imu(record) if vicon else None
   imu_truth = None  # ground-truth rotation of the IMU's own axes, body -> reference world
   if record.gt_orientation is not None and fmt in FORMATS and fmt not in NO_REFERENCE_ORIENTATION:
     imu_truth = rotations(record.gt_orientation)
@@ -110,7 +110,7 @@ def prepare(record: SequenceRecord, *, orientation: str = "device") -> PreparedS
     return PreparedSequence(
       name=record.name,
       t=record.t,
-      features=frames.world_features(record, imu_truth),
+      features=world_frame.world_features(record, imu_truth),
       reference_position=reference_xy,
       frame_position=reference_xy,
       start_yaw=0.0,
@@ -119,20 +119,20 @@ def prepare(record: SequenceRecord, *, orientation: str = "device") -> PreparedS
   device = rotations(record.orientation)
   frame_xy, residual = None, None
   if vicon:
-    alignment = frames.align_vicon(record, marker)
+    alignment = world_frame.align_vicon(record, marker)
     frame_xy, residual = alignment.position_xy, alignment.residual_deg
   elif record.frame_position is not None:
     frame_xy = record.frame_position[:, :2].copy()
   if imu_truth is not None:
-    yaw0 = frames.start_yaw(device, imu_truth, record.t)
+    yaw0 = world_frame.start_yaw(device, imu_truth, record.t)
   elif frame_xy is not None:
-    yaw0 = frames.start_yaw_from_track(frame_xy, reference_xy)
+    yaw0 = world_frame.start_yaw_from_track(frame_xy, reference_xy)
   else:
     yaw0 = 0.0
   return PreparedSequence(
     name=record.name,
     t=record.t,
-    features=frames.world_features(record, device),
+    features=world_frame.world_features(record, device),
     reference_position=reference_xy,
     frame_position=frame_xy,
     start_yaw=yaw0,

@@ -3,7 +3,8 @@
 Layers: `integrate`, `metrics` and `align` are pure JAX kernels for one sequence (vmapped over
 padded batches with masks); `batch` pads a split (in buckets of similar length) and runs them in two
 jitted calls per batch; `evaluate` runs a model over every window of a split and scores it beside
-the trivial predictors; `floor` scores the true velocities (the best any network could do);
+the trivial predictors; `ground_truth_floor` scores the true velocities (the best any network
+could do);
 `report` writes results.json, a markdown table, the figures and a folder of files per sequence
 (TUM trajectories for evo, a per-window CSV, time-series plots); `split` runs all of it for a
 trained model on one split of a dataset (`fdio evaluate`, the end of training), beside the
@@ -22,7 +23,7 @@ from fdio_jax.eval.evaluate import (
   predict_windows_with_sigma,
   score_velocities,
 )
-from fdio_jax.eval.floor import sequence_floors
+from fdio_jax.eval.ground_truth_floor import sequence_floors
 from fdio_jax.eval.integrate import (
   METHODS,
   PLACEMENTS,

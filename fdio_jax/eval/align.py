@@ -8,7 +8,7 @@ alignment (docs/evaluation.md):
 
 - "start" (the headline, what a user gets): the estimate starts at the reference's start position,
   rotated once by the orientation-to-reference yaw measured over the first seconds
-  (`fdio_jax.data.frames.start_yaw`) and never corrected later. The orientation estimate's yaw
+  (`fdio_jax.data.world_frame.start_yaw`) and never corrected later. The orientation estimate's yaw
   drift stays in the score.
 - "rigid": one rotation about z and one translation fitted over the whole sequence (Umeyama's
   least squares, `metrics.umeyama_2d`): the FDIO paper's "after global alignment". It hides a

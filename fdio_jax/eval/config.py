@@ -7,7 +7,7 @@ from __future__ import annotations
 import dataclasses
 
 from fdio_jax.choices import DEFAULT_METHOD, DEFAULT_PLACEMENT, Method, Placement
-from fdio_jax.fields import require
+from fdio_jax.config_fields import require
 
 
 @dataclasses.dataclass

@@ -24,8 +24,8 @@ from fdio_jax.data import (
   window_starts,
   window_targets,
 )
-from fdio_jax.data.frames import rotate_z
 from fdio_jax.data.record import RATE_HZ
+from fdio_jax.data.world_frame import rotate_z
 from fdio_jax.eval.align import ALIGNMENTS
 from fdio_jax.eval.batch import evaluate_batch, length_buckets, pad_batch
 from fdio_jax.models.losses import mse

@@ -12,7 +12,7 @@ phone's own attitude estimate for ``device``): x and y are horizontal, their yaw
 estimate's own and drifts with it; the track starts at (0, 0) m at the recording's first sample.
 Where the recording has ground truth, the figure also shows the track started at the true start
 and rotated once by the start yaw (the evaluation's "start" alignment,
-`fdio_jax.data.frames.start_yaw`), beside the true path.
+`fdio_jax.data.world_frame.start_yaw`), beside the true path.
 """
 
 from __future__ import annotations
@@ -28,8 +28,8 @@ import numpy as np
 
 from fdio_jax.choices import DEFAULT_METHOD, Method, OrientationSource
 from fdio_jax.data import STRIDE, WINDOW, SequenceRecord, prepare, window_centres, window_starts
-from fdio_jax.data.frames import rotate_z, world_features
 from fdio_jax.data.record import rotations
+from fdio_jax.data.world_frame import rotate_z, world_features
 from fdio_jax.errors import DataError
 from fdio_jax.eval import file_stem, plot_trajectory, predict_windows, window_centre_positions
 from fdio_jax.eval.evaluate import Forward

@@ -7,7 +7,7 @@ one (tests/test_predict.py checks it):
    vectors linearly, the orientation by slerp, between the two source samples around each grid
    time, so a sample's value never waits for more than the next source sample);
 2. rotation of gyro and specific force into the orientation's z-up world frame (the features of
-   `fdio_jax.data.frames.world_features`);
+   `fdio_jax.data.world_frame.world_features`);
 3. window k (samples k * stride .. k * stride + window - 1) runs through the batch-1 forward once
    sample k * stride + window has arrived, the same windows `fdio_jax.data.window_starts` makes;
 4. the position at window k's centre (its middle sample) follows from the "centre"

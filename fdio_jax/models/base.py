@@ -30,7 +30,7 @@ from flax import nnx
 
 from fdio_jax.array_types import ImuWindows, Scalar, Velocities
 from fdio_jax.choices import ModelFrame
-from fdio_jax.fields import check_fields, require
+from fdio_jax.config_fields import check_fields, require
 from fdio_jax.models.losses import mse
 
 
@@ -39,8 +39,9 @@ class ModelConfig:
   """The fields every model's config shares; each model's frozen config dataclass extends it.
 
   It is the model section of an experiment's config (``--config.model.FIELD=value``): every field
-  is type-checked (`fdio_jax.fields`) and range-checked (`check`, which subclasses extend) when the
-  config is built, so a bad option is a `ConfigError` naming it before any module is made.
+  is type-checked (`fdio_jax.config_fields`) and range-checked (`check`, which subclasses
+  extend) when the config is built, so a bad option is a `ConfigError` naming it before any
+  module is made.
 
   Attributes:
     name: the registry name (`fdio_jax.models.MODEL_NAMES`) whose defaults the config started
@@ -74,7 +75,7 @@ class ModelConfig:
     self.check()
 
   def check(self) -> None:
-    """Range checks; raises `ConfigError` naming the field (``fdio_jax.fields.require``)."""
+    """Range checks; raises `ConfigError` naming the field (``fdio_jax.config_fields.require``)."""
     require(self.window >= 1, "model.window", "must be >= 1 sample")
     require(
       self.in_channels >= 1 and self.out_dim >= 1,

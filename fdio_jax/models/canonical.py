@@ -5,7 +5,7 @@ Subequivariant Neural Inertial Odometry", ICLR 2025 (arXiv 2408.06321); public c
 RoyinaJayanth/EqNIO, ``RONIN/source/model_resnet1d_eq_frame_o2.py`` (``Eq_Motion_Model_o2``, the
 frame network) and ``RONIN/source/ronin_resnet.py`` (``preprocess_eq_o2_frame``, and the
 ``resnet18_eq_frame_o2`` sizes used below as defaults). The maths (the group action on a window,
-the frame's inputs, Gram-Schmidt) is in `fdio_jax.ops.frames`; docs/canonical_frame.md explains it.
+the frame's inputs, Gram-Schmidt) is in `fdio_jax.ops.o2`; docs/canonical_frame.md explains it.
 
 What it computes, for windows x (b, t, 6) in the heading-agnostic frame:
   F = frame_net(x)                 (b, 2, 2), an O(2) frame, equivariant: F(Q x) = Q F(x)
@@ -62,7 +62,7 @@ from flax import nnx
 from fdio_jax.array_types import ImuWindows, PlanarFrames, Velocities
 from fdio_jax.models.base import ModelConfig, Objective, VelocityModel, has_sigma
 from fdio_jax.models.torch_style import NORM_EPSILON, conv1d, torch_default_kernel_init
-from fdio_jax.ops.frames import (
+from fdio_jax.ops.o2 import (
   FRAME_SCALARS,
   FRAME_VECTORS,
   frame_features,

@@ -14,8 +14,8 @@ from flax import nnx
 
 from fdio_jax import ops
 from fdio_jax.choices import Branch, Branches, MixerNorm, Norm, ScanImpl, choices_of
+from fdio_jax.config_fields import require
 from fdio_jax.errors import ConfigError
-from fdio_jax.fields import require
 from fdio_jax.models.base import ModelConfig, VelocityModel
 from fdio_jax.models.canonical import CanonicalFrame
 from fdio_jax.models.layers import Conv1d, DepthwiseConv1d, Mlp, make_norm

@@ -141,7 +141,7 @@ import jax
 import jax.numpy as jnp
 from flax import nnx
 
-from fdio_jax.fields import require
+from fdio_jax.config_fields import require
 from fdio_jax.models.base import ModelConfig, VelocityModel
 from fdio_jax.models.ctin import torch_attention
 from fdio_jax.models.torch_style import (

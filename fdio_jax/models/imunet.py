@@ -39,7 +39,7 @@ import jax
 import jax.numpy as jnp
 from flax import nnx
 
-from fdio_jax.fields import require
+from fdio_jax.config_fields import require
 from fdio_jax.models.base import ModelConfig, VelocityModel
 from fdio_jax.models.resnet1d import conv_out_length, flatten_channel_major, max_pool_3_2
 from fdio_jax.models.torch_style import (

@@ -62,7 +62,7 @@ import jax
 import jax.numpy as jnp
 from flax import nnx
 
-from fdio_jax.fields import require
+from fdio_jax.config_fields import require
 from fdio_jax.models.base import VelocityModel
 from fdio_jax.models.resnet1d import ConvBN, RoninHeadConfig, TransitionFCHead, conv_out_length
 

@@ -65,7 +65,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import nnx
 
-from fdio_jax.fields import require
+from fdio_jax.config_fields import require
 from fdio_jax.models.base import VelocityModel
 from fdio_jax.models.mobilenetv4 import make_divisible, strided_length
 from fdio_jax.models.resnet1d import (

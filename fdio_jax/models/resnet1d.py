@@ -22,7 +22,7 @@ import numpy as np
 from flax import nnx
 from jax.typing import ArrayLike
 
-from fdio_jax.fields import require
+from fdio_jax.config_fields import require
 from fdio_jax.models.base import ModelConfig
 from fdio_jax.models.torch_style import batch_norm, conv1d
 

@@ -106,7 +106,7 @@ import jax
 import jax.numpy as jnp
 from flax import nnx
 
-from fdio_jax.fields import require
+from fdio_jax.config_fields import require
 from fdio_jax.models.base import Objective, VelocityModel
 from fdio_jax.models.losses import gaussian_nll, mean_of_gaussians, mse
 from fdio_jax.models.resnet1d import (

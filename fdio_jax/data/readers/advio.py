@@ -41,7 +41,7 @@ from scipy.integrate import cumulative_trapezoid
 from scipy.signal import butter, savgol_filter, sosfiltfilt
 from scipy.spatial.transform import Rotation
 
-from fdio_jax.data import frames
+from fdio_jax.data import world_frame
 from fdio_jax.data.readers._io import read_csv, require_file
 from fdio_jax.data.record import (
   RATE_HZ,
@@ -257,11 +257,13 @@ def measure(root: pathlib.Path, name: str, *, fmt: str = FORMAT) -> tuple[Sequen
     (level * device_to_w).apply(imu["acc"]) - [0.0, 0.0, np.linalg.norm(mean_force)], RATE_HZ
   )
   kinematic = lowpass(second_derivative(ark_position, RATE_HZ), RATE_HZ)
-  orientation = frames.yaw_rotation(frames.yaw_fit(kinematic, dynamic)) * level * device_to_w
+  orientation = (
+    world_frame.yaw_rotation(world_frame.yaw_fit(kinematic, dynamic)) * level * device_to_w
+  )
   # The mirror: z negated (y up), then y-up -> z-up.
   gt_position = Y_UP_TO_Z_UP.apply(truth["position"] * [1.0, 1.0, -1.0])
   head = t <= t[0] + HEADING_FIT_S
-  heading_yaw, _ = frames.track_fit(gt_position[head, :2], ark_position[head, :2])
+  heading_yaw, _ = world_frame.track_fit(gt_position[head, :2], ark_position[head, :2])
   world_force = orientation.apply(imu["acc"])
   checks = Checks(
     vertical_force=float(np.linalg.norm(mean_force)),

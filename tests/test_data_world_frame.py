@@ -3,9 +3,9 @@
 import numpy as np
 
 from fdio_jax.data import PreparedSequence, SequenceRecord, prepare
-from fdio_jax.data.frames import rotate_z, rotations
 from fdio_jax.data.pipeline import train_dataset
 from fdio_jax.data.simulate import Walk, kinematics
+from fdio_jax.data.world_frame import rotate_z, rotations
 
 
 def _record(seconds=20.0, seed=0):
