@@ -17,7 +17,7 @@ import pytest
 
 from fdio_jax.config import OptimConfig
 from fdio_jax.data import ensure_synthetic, load_sequences, pipeline, prepare
-from fdio_jax.eval.mean_velocity import mean_window_velocity
+from fdio_jax.eval.mean_train_velocity import mean_window_velocity
 from fdio_jax.models import MODEL_NAMES, build_model
 from fdio_jax.train.state import init_state
 from fdio_jax.train.step import build_steps, make_mesh

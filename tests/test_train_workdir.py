@@ -18,7 +18,7 @@ from fdio_jax.data import window_starts, window_targets
 from fdio_jax.data.sources import load_split
 from fdio_jax.errors import FdioError
 from fdio_jax.eval import METRIC_FIELDS, load_report
-from fdio_jax.eval.mean_velocity import load_mean_velocity
+from fdio_jax.eval.mean_train_velocity import load_mean_velocity
 from fdio_jax.inference import load_weights
 from fdio_jax.inference import weights as weights_module
 from fdio_jax.models.base import eval_forward

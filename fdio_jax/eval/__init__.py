@@ -8,7 +8,7 @@ could do);
 `report` writes results.json, a markdown table, the figures and a folder of files per sequence
 (TUM trajectories for evo, a per-window CSV, time-series plots); `split` runs all of it for a
 trained model on one split of a dataset (`fdio evaluate`, the end of training), beside the
-mean-velocity predictor of `mean_velocity`; `config` is the experiment config's eval section.
+mean-velocity predictor of `mean_train_velocity`; `config` is the experiment config's eval section.
 Nothing here imports the trainer (`fdio_jax.train.workdir.evaluate_workdir` restores a workdir's
 best checkpoint and calls `split`). docs/evaluation.md says what each alignment and orientation
 source means.

@@ -13,7 +13,7 @@ from fdio_jax.data.config import DataSource
 from fdio_jax.data.sources import dataset_of, load_split, report_label, resolve_split, split_role
 from fdio_jax.data.windows import window_starts
 from fdio_jax.eval.evaluate import evaluate_sequences, predict_windows
-from fdio_jax.eval.mean_velocity import load_mean_velocity
+from fdio_jax.eval.mean_train_velocity import load_mean_velocity
 from fdio_jax.eval.report import write_report
 from fdio_jax.models.base import eval_forward, eval_forward_with_sigma, has_sigma
 from fdio_jax.models.fdio import silence_branch as silenced_copy

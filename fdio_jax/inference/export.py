@@ -43,7 +43,7 @@ import numpy as np
 from fdio_jax.config import save_config
 from fdio_jax.data.record import RATE_HZ
 from fdio_jax.errors import FdioError
-from fdio_jax.eval.mean_velocity import MEAN_VELOCITY_JSON, load_mean_velocity
+from fdio_jax.eval.mean_train_velocity import MEAN_VELOCITY_JSON, load_mean_velocity
 from fdio_jax.models.base import eval_forward
 from fdio_jax.train.checkpoint import WEIGHTS_FILE, load_trained
 

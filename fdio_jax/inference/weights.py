@@ -33,7 +33,7 @@ from flax import serialization
 from fdio_jax.choices import StorageDtype
 from fdio_jax.config import ExperimentConfig, save_config
 from fdio_jax.errors import FdioError
-from fdio_jax.eval.mean_velocity import MEAN_VELOCITY_JSON, load_mean_velocity
+from fdio_jax.eval.mean_train_velocity import MEAN_VELOCITY_JSON, load_mean_velocity
 from fdio_jax.metrics_log import METRICS_JSONL, read_metrics
 from fdio_jax.models.summary import count_params
 from fdio_jax.train.checkpoint import WEIGHTS_FILE, load_weights, restore_best, weights_state

@@ -33,7 +33,7 @@ from fdio_jax.data.readers import check_orientation_source
 from fdio_jax.data.record import RATE_HZ
 from fdio_jax.data.sources import load_split, missing_sequences
 from fdio_jax.errors import ConfigError, FdioError
-from fdio_jax.eval.mean_velocity import mean_window_velocity, save_mean_velocity
+from fdio_jax.eval.mean_train_velocity import mean_window_velocity, save_mean_velocity
 from fdio_jax.eval.report import summary_line
 from fdio_jax.eval.split import evaluate_model_on_split
 from fdio_jax.metrics_log import METRICS_JSONL, read_metrics
