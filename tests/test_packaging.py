@@ -80,11 +80,12 @@ def test_citation_file_names_the_paper_and_this_release():
 
 
 # Who may import whom (module-level imports, read with `ast`): the layers below the trainer never
-# import it, so evaluation, the data and the config can be used without it.
+# import it, so inference, evaluation, the data and the config can be used without it.
 BELOW_TRAIN = (
   "fdio_jax/config.py",
   "fdio_jax/data",
   "fdio_jax/eval",
+  "fdio_jax/inference",
   "fdio_jax/models",
   "fdio_jax/ops",
 )

@@ -21,8 +21,9 @@ from fdio_jax.eval import METRIC_FIELDS, load_report
 from fdio_jax.eval.mean_train_velocity import load_mean_velocity
 from fdio_jax.inference import load_weights
 from fdio_jax.inference import weights as weights_module
+from fdio_jax.inference.weights import weights_state
 from fdio_jax.models.base import eval_forward
-from fdio_jax.train.checkpoint import restore_best, restore_step, weights_state
+from fdio_jax.train.checkpoint import restore_best, restore_step
 from fdio_jax.train.workdir import evaluate_workdir
 
 

@@ -59,8 +59,13 @@ def _export_weights(args: argparse.Namespace) -> int:
   folder = pathlib.Path(folder)
   if not folder.is_dir():
     raise FdioError(f"{flag} {folder}: not a directory")
-  write = export_weights if args.workdir else convert_weights
-  out = write(folder, args.out, dtype=args.dtype)
+  if args.workdir:
+    from fdio_jax.train.checkpoint import restore_best
+
+    model, config = restore_best(folder)
+    out = export_weights(model, config, folder, args.out, dtype=args.dtype)
+  else:
+    out = convert_weights(folder, args.out, dtype=args.dtype)
   size = (out / "weights.msgpack").stat().st_size
   print(f"wrote {out} ({size / 1e6:.1f} MB of weights, model card {out / 'MODEL_CARD.md'})")
   return 0
@@ -79,7 +84,10 @@ def _export_forward(args: argparse.Namespace) -> int:
   if found != kind:
     what = "a weights folder" if found == "weights" else "a training workdir"
     raise FdioError(f"{flag} {folder}: is {what}; use --{found}")
-  out = export_forward(folder, args.out)
+  from fdio_jax.train.checkpoint import load_trained
+
+  model, config = load_trained(folder)
+  out = export_forward(model, config, folder, args.out)
   platforms = ", ".join(json.loads((out / CONTRACT_FILE).read_text())["platforms"])
   print(
     f"wrote {out / EXPORT_FILE} ({(out / EXPORT_FILE).stat().st_size / 1e6:.1f} MB, for "

@@ -5,8 +5,7 @@ serialised eval-mode forward (`export`), tracks of whole recordings with or with
 from fdio_jax.inference.export import export_forward, load_exported
 from fdio_jax.inference.predict import PredictedTrack, predict_record, predict_to_folder
 from fdio_jax.inference.streaming import Emitted, Streamer
-from fdio_jax.inference.weights import convert_weights, export_weights
-from fdio_jax.train.checkpoint import load_weights
+from fdio_jax.inference.weights import convert_weights, export_weights, load_weights
 
 __all__ = [
   "Emitted",

@@ -39,13 +39,14 @@ from collections.abc import Callable
 import jax
 import jax.numpy as jnp
 import numpy as np
+from flax import nnx
 
-from fdio_jax.config import save_config
+from fdio_jax.config import ExperimentConfig, save_config
 from fdio_jax.data.record import RATE_HZ
 from fdio_jax.errors import FdioError
 from fdio_jax.eval.mean_train_velocity import MEAN_VELOCITY_JSON, load_mean_velocity
+from fdio_jax.inference.weights import WEIGHTS_FILE
 from fdio_jax.models.base import eval_forward
-from fdio_jax.train.checkpoint import WEIGHTS_FILE, load_trained
 
 EXPORT_FILE = "forward.jax_export"
 CONTRACT_FILE = "contract.json"
@@ -86,12 +87,16 @@ def source_kind(folder: str | os.PathLike) -> str:
   )
 
 
-def export_forward(source: str | os.PathLike, out: str | os.PathLike) -> pathlib.Path:
-  """Writes the eval-mode forward of `source`'s model as an export folder `out` (module docstring).
+def export_forward(
+  model: nnx.Module, config: ExperimentConfig, source: str | os.PathLike, out: str | os.PathLike
+) -> pathlib.Path:
+  """Writes the eval-mode forward of `model` as an export folder `out` (module docstring).
 
   Args:
-    source: a training workdir (its best checkpoint) or a weights folder (`fdio export-weights`),
-      told apart by what it holds (`source_kind`); only read.
+    model, config: the trained model of `source` and its config (`load_weights` for a weights
+      folder; `fdio_jax.train.checkpoint.load_trained` reads either kind).
+    source: the training workdir or weights folder (`fdio export-weights`) they come from, told
+      apart by what it holds (`source_kind`); its mean training velocity goes along; only read.
     out: the folder to write; created, or overwritten file by file if it exists.
 
   Returns:
@@ -104,7 +109,6 @@ def export_forward(source: str | os.PathLike, out: str | os.PathLike) -> pathlib
   """
   source, out = pathlib.Path(source), pathlib.Path(out)
   kind = source_kind(source)  # refuses anything else, naming what it lacks
-  model, config = load_trained(source)
   window, channels = config.model.window, config.model.in_channels
   spec = jax.ShapeDtypeStruct(jax.export.symbolic_shape(f"b, {window}, {channels}"), jnp.float32)
   exported = jax.export.export(jax.jit(eval_forward(model)), platforms=PLATFORMS)(spec)

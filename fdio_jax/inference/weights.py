@@ -14,8 +14,8 @@ A weights folder holds
 - ``MODEL_CARD.md``: training data and protocol, the scores of the source run with their alignment
   and orientation source beside the zero-velocity predictor's, and the known limits.
 
-`load_weights` (`fdio_jax.train.checkpoint`, so that training can start from such a folder:
-``train.init_from``) rebuilds the model from it; `fdio evaluate --weights DIR` scores it.
+`load_weights` rebuilds the model from it (training can start from such a folder too:
+``train.init_from``); `fdio evaluate --weights DIR` scores it.
 """
 
 from __future__ import annotations
@@ -28,15 +28,15 @@ import shutil
 
 import jax
 import numpy as np
-from flax import serialization
+from flax import nnx, serialization
 
 from fdio_jax.choices import StorageDtype
-from fdio_jax.config import ExperimentConfig, save_config
+from fdio_jax.config import ExperimentConfig, read_config, save_config
 from fdio_jax.errors import FdioError
 from fdio_jax.eval.mean_train_velocity import MEAN_VELOCITY_JSON, load_mean_velocity
 from fdio_jax.metrics_log import METRICS_JSONL, read_metrics
+from fdio_jax.models import build_model_from_config
 from fdio_jax.models.summary import count_params
-from fdio_jax.train.checkpoint import WEIGHTS_FILE, load_weights, restore_best, weights_state
 
 MANIFEST_FILE = "weights.json"
 CARD_FILE = "MODEL_CARD.md"
@@ -48,14 +48,65 @@ _FLOAT16_MAX = float(np.finfo(np.float16).max)
 FLOAT16_MIN_SIZE = 4096
 
 
+# A weights folder's state file (`export_weights` writes the folder).
+WEIGHTS_FILE = "weights.msgpack"
+
+
+def weights_state(model: nnx.Module) -> nnx.State:
+  """What a weights folder keeps of `model`: parameters and BatchNorm statistics. RNG streams are
+  reseeded for training and unused in eval mode, so they are not part of the weights."""
+  return nnx.state(model, nnx.Not(nnx.RngState))
+
+
+def load_weights(folder: str | os.PathLike) -> tuple[nnx.Module, ExperimentConfig]:
+  """The model of a weights folder, in eval mode, with the config it was trained under.
+
+  Raises:
+    FdioError: a file of the folder is missing, or weights.msgpack does not match the network
+      its config.json builds (names the folder, the file and the first mismatch).
+  """
+  folder = pathlib.Path(folder)
+  for name in ("config.json", WEIGHTS_FILE):
+    if not (folder / name).is_file():
+      raise FdioError(f"{folder}: no {name}; is this a weights folder (`fdio export-weights`)?")
+  config = read_config(folder / "config.json")
+  model = build_model_from_config(config.model, seed=config.train.seed)
+  model.eval()
+  template = weights_state(model)
+  try:
+    saved = serialization.msgpack_restore((folder / WEIGHTS_FILE).read_bytes())
+  except Exception as e:  # msgpack raises several unrelated types for a damaged file
+    raise FdioError(f"{folder / WEIGHTS_FILE}: cannot be read as msgpack ({e})") from e
+  expected = _flat_shapes(template.to_pure_dict())
+  found = _flat_shapes(saved)
+  if expected != found:
+    diff = sorted(set(expected.items()) ^ set(found.items()))
+    raise FdioError(
+      f"{folder / WEIGHTS_FILE}: does not fit the {config.model.name} network of "
+      f"{folder / 'config.json'} (first mismatch: {diff[0][0]})"
+    )
+  # A float16 folder (`export_weights(..., dtype="float16")`) comes back in the network's dtypes.
+  template.replace_by_pure_dict(_as_dtypes(saved, _flat_dtypes(template.to_pure_dict())))
+  nnx.update(model, template)
+  return model, config
+
+
 def export_weights(
-  workdir: str | os.PathLike, out: str | os.PathLike, *, dtype: StorageDtype = "float32"
+  model: nnx.Module,
+  config: ExperimentConfig,
+  workdir: str | os.PathLike,
+  out: str | os.PathLike,
+  *,
+  dtype: StorageDtype = "float32",
 ) -> pathlib.Path:
-  """Writes the best checkpoint of `workdir` as a weights folder `out` (module docstring).
+  """Writes `model`, the best checkpoint of `workdir`, as a weights folder `out` (module docstring).
 
   Args:
-    workdir: a training workdir with config.json and a best checkpoint; its eval/*/results.json
-      reports (written at the end of training or by `fdio evaluate`) go into the model card.
+    model, config: the workdir's best model and its config (`fdio_jax.train.restore_best`, which
+      reads the trainer's checkpoints: this module does not).
+    workdir: the training workdir they come from; its run.json, metrics.jsonl and
+      eval/*/results.json reports (written at the end of training or by `fdio evaluate`) go into
+      the manifest and the model card.
     out: the folder to write; created, or overwritten file by file if it exists.
     dtype: how the floating-point arrays are stored: "float32", the trained values bit for bit,
       or "float16", about half the bytes: the arrays of `FLOAT16_MIN_SIZE` values or more are
@@ -69,7 +120,6 @@ def export_weights(
     FdioError: dtype "float16" and a state value that float16 cannot hold.
   """
   workdir, out = pathlib.Path(workdir), pathlib.Path(out)
-  model, config = restore_best(workdir)
   state = _stored(weights_state(model).to_pure_dict(), dtype, workdir)
   out.mkdir(parents=True, exist_ok=True)
   blob = serialization.msgpack_serialize(state)
@@ -313,3 +363,36 @@ def _reports(workdir: pathlib.Path) -> dict[str, dict]:
     if "-without-" not in path.parent.name:
       reports[path.parent.name] = json.loads(path.read_text())
   return reports
+
+
+def _flat_dtypes(tree: dict, prefix: str = "") -> dict[str, np.dtype]:
+  """{"/a/b": dtype} of every leaf of a nested dict (the paths of `_flat_shapes`)."""
+  out = {}
+  for key, value in tree.items():
+    path = f"{prefix}/{key}"
+    out.update(
+      _flat_dtypes(value, path) if isinstance(value, dict) else {path: np.asarray(value).dtype}
+    )
+  return out
+
+
+def _as_dtypes(tree: dict, dtypes: dict[str, np.dtype], prefix: str = "") -> dict:
+  """The nested dict `tree` with each leaf cast to its path's dtype in `dtypes`."""
+  return {
+    key: _as_dtypes(value, dtypes, f"{prefix}/{key}")
+    if isinstance(value, dict)
+    else np.asarray(value, dtypes[f"{prefix}/{key}"])
+    for key, value in tree.items()
+  }
+
+
+def _flat_shapes(tree: dict, prefix: str = "") -> dict[str, tuple]:
+  out = {}
+  for key, value in tree.items():
+    path = f"{prefix}/{key}"
+    out.update(
+      _flat_shapes(value, path)
+      if isinstance(value, dict)
+      else {path: tuple(getattr(value, "shape", ()))}
+    )
+  return out

@@ -18,13 +18,13 @@ from typing import Any
 
 import grain
 import jax
-import numpy as np
 import orbax.checkpoint as ocp
-from flax import nnx, serialization
+from flax import nnx
 from jax.experimental import multihost_utils
 
-from fdio_jax.config import ExperimentConfig, read_config
+from fdio_jax.config import read_config
 from fdio_jax.errors import FdioError
+from fdio_jax.inference.weights import WEIGHTS_FILE, load_weights
 from fdio_jax.train.state import TrainState, build_experiment_model, init_state
 
 log = logging.getLogger(__name__)
@@ -373,49 +373,6 @@ def _restore_kept_step(workdir: pathlib.Path, step: int, target: dict) -> dict:
       manager.close()
 
 
-# A weights folder's state file (`fdio_jax.inference.export_weights` writes the folder).
-WEIGHTS_FILE = "weights.msgpack"
-
-
-def weights_state(model: nnx.Module) -> nnx.State:
-  """What a weights folder keeps of `model`: parameters and BatchNorm statistics. RNG streams are
-  reseeded for training and unused in eval mode, so they are not part of the weights."""
-  return nnx.state(model, nnx.Not(nnx.RngState))
-
-
-def load_weights(folder: str | os.PathLike) -> tuple[nnx.Module, ExperimentConfig]:
-  """The model of a weights folder, in eval mode, with the config it was trained under.
-
-  Raises:
-    FdioError: a file of the folder is missing, or weights.msgpack does not match the network
-      its config.json builds (names the folder, the file and the first mismatch).
-  """
-  folder = pathlib.Path(folder)
-  for name in ("config.json", WEIGHTS_FILE):
-    if not (folder / name).is_file():
-      raise FdioError(f"{folder}: no {name}; is this a weights folder (`fdio export-weights`)?")
-  config = read_config(folder / "config.json")
-  model = build_experiment_model(config)
-  model.eval()
-  template = weights_state(model)
-  try:
-    saved = serialization.msgpack_restore((folder / WEIGHTS_FILE).read_bytes())
-  except Exception as e:  # msgpack raises several unrelated types for a damaged file
-    raise FdioError(f"{folder / WEIGHTS_FILE}: cannot be read as msgpack ({e})") from e
-  expected = _flat_shapes(template.to_pure_dict())
-  found = _flat_shapes(saved)
-  if expected != found:
-    diff = sorted(set(expected.items()) ^ set(found.items()))
-    raise FdioError(
-      f"{folder / WEIGHTS_FILE}: does not fit the {config.model.name} network of "
-      f"{folder / 'config.json'} (first mismatch: {diff[0][0]})"
-    )
-  # A float16 folder (`export_weights(..., dtype="float16")`) comes back in the network's dtypes.
-  template.replace_by_pure_dict(_as_dtypes(saved, _flat_dtypes(template.to_pure_dict())))
-  nnx.update(model, template)
-  return model, config
-
-
 def load_trained(folder: str | os.PathLike):
   """The trained model of a weights folder (it holds weights.msgpack: `load_weights`) or of a
   training workdir (its best checkpoint: `restore_best`), in eval mode, with its config.
@@ -425,36 +382,3 @@ def load_trained(folder: str | os.PathLike):
   """
   folder = pathlib.Path(folder)
   return load_weights(folder) if (folder / WEIGHTS_FILE).is_file() else restore_best(folder)
-
-
-def _flat_dtypes(tree: dict, prefix: str = "") -> dict[str, np.dtype]:
-  """{"/a/b": dtype} of every leaf of a nested dict (the paths of `_flat_shapes`)."""
-  out = {}
-  for key, value in tree.items():
-    path = f"{prefix}/{key}"
-    out.update(
-      _flat_dtypes(value, path) if isinstance(value, dict) else {path: np.asarray(value).dtype}
-    )
-  return out
-
-
-def _as_dtypes(tree: dict, dtypes: dict[str, np.dtype], prefix: str = "") -> dict:
-  """The nested dict `tree` with each leaf cast to its path's dtype in `dtypes`."""
-  return {
-    key: _as_dtypes(value, dtypes, f"{prefix}/{key}")
-    if isinstance(value, dict)
-    else np.asarray(value, dtypes[f"{prefix}/{key}"])
-    for key, value in tree.items()
-  }
-
-
-def _flat_shapes(tree: dict, prefix: str = "") -> dict[str, tuple]:
-  out = {}
-  for key, value in tree.items():
-    path = f"{prefix}/{key}"
-    out.update(
-      _flat_shapes(value, path)
-      if isinstance(value, dict)
-      else {path: tuple(getattr(value, "shape", ()))}
-    )
-  return out
