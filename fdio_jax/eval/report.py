@@ -15,6 +15,7 @@ import os
 import pathlib
 import re
 from collections.abc import Mapping
+from typing import NamedTuple
 
 import numpy as np
 from matplotlib.figure import Figure
@@ -27,16 +28,49 @@ TRAJECTORIES_NPZ = "trajectories.npz"
 SEQUENCES_DIR = "sequences"
 WINDOWS_CSV = "windows.csv"
 
-# The headline table's columns: (alignment or None for a per-sequence field, key, header, decimals).
-_COLUMNS = (
-  ("start", "ate_ronin_m", "ATE start (m)", 3),
-  ("start", "rte_ronin_m", "RTE start (m)", 3),
-  ("start", "pde", "PDE start (%)", 2),
-  ("start", "heading_err_deg", "heading err start (deg)", 1),
-  ("rigid", "ate_ronin_m", "ATE rigid (m)", 3),
-  ("frame", "ate_ronin_m", "ATE frame (m)", 3),
-  (None, "vel_rmse_mps", "vel RMSE (m/s)", 3),
-  (None, "speed_err_mps", "speed err (m/s)", 3),
+
+class MetricColumn(NamedTuple):
+  """A score column of the project's tables: `key` of the alignment's metrics (None: a
+  per-sequence field), its header and its decimals."""
+
+  alignment: str | None
+  key: str
+  header: str
+  decimals: int
+
+
+# Every score column a table shows, once; each table picks its own (`metric_columns`).
+METRIC_COLUMNS = {
+  (c.alignment, c.key): c
+  for c in (
+    MetricColumn("start", "ate_ronin_m", "ATE start (m)", 3),
+    MetricColumn("start", "rte_ronin_m", "RTE start (m)", 3),
+    MetricColumn("start", "pde", "PDE start (%)", 2),
+    MetricColumn("start", "heading_err_deg", "heading err start (deg)", 1),
+    MetricColumn("rigid", "ate_ronin_m", "ATE rigid (m)", 3),
+    MetricColumn("rigid", "rte_ronin_m", "RTE rigid (m)", 3),
+    MetricColumn("frame", "ate_ronin_m", "ATE frame (m)", 3),
+    MetricColumn(None, "vel_rmse_mps", "vel RMSE (m/s)", 3),
+    MetricColumn(None, "speed_err_mps", "speed err (m/s)", 3),
+  )
+}
+
+
+def metric_columns(*which: tuple[str | None, str]) -> tuple[MetricColumn, ...]:
+  """The `METRIC_COLUMNS` of these (alignment, key) pairs, in this order."""
+  return tuple(METRIC_COLUMNS[w] for w in which)
+
+
+# The headline table's columns.
+_COLUMNS = metric_columns(
+  ("start", "ate_ronin_m"),
+  ("start", "rte_ronin_m"),
+  ("start", "pde"),
+  ("start", "heading_err_deg"),
+  ("rigid", "ate_ronin_m"),
+  ("frame", "ate_ronin_m"),
+  (None, "vel_rmse_mps"),
+  (None, "speed_err_mps"),
 )
 _PREDICTOR_LABELS = {
   "model": "model",

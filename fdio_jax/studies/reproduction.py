@@ -19,7 +19,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from fdio_jax.errors import FdioError
-from fdio_jax.eval.report import save_figure
+from fdio_jax.eval.report import metric_columns, save_figure
 from fdio_jax.metrics_log import METRICS_JSONL, read_metrics
 from fdio_jax.models import model_config
 
@@ -32,15 +32,15 @@ PAPER_OXIOD = {
   "fdio_mamba_only": (2.723, 1.167),
 }
 PAPER = {"oxiod": PAPER_OXIOD}
-# (header, alignment, field, decimals) of the score columns.
-_COLUMNS = (
-  ("ATE start (m)", "start", "ate_ronin_m", 3),
-  ("ATE rigid (m)", "rigid", "ate_ronin_m", 3),
-  ("ATE frame (m)", "frame", "ate_ronin_m", 3),
-  ("RTE start (m)", "start", "rte_ronin_m", 3),
-  ("RTE rigid (m)", "rigid", "rte_ronin_m", 3),
-  ("PDE start (%)", "start", "pde", 2),
-  ("heading err start (deg)", "start", "heading_err_deg", 1),
+# The score columns (alignment, field, header, decimals: `fdio_jax.eval.report.METRIC_COLUMNS`).
+_COLUMNS = metric_columns(
+  ("start", "ate_ronin_m"),
+  ("rigid", "ate_ronin_m"),
+  ("frame", "ate_ronin_m"),
+  ("start", "rte_ronin_m"),
+  ("rigid", "rte_ronin_m"),
+  ("start", "pde"),
+  ("start", "heading_err_deg"),
 )
 _BASE, _CHALLENGER = "ronin_resnet18", "fdio"
 
@@ -219,7 +219,7 @@ def model_means(runs: list[dict]) -> dict[str, dict[tuple[str, str], float]]:
   out: dict[str, dict[tuple[str, str], float]] = {}
   for label in dict.fromkeys(r["label"] for r in runs):
     mine = [r["metrics"]["mean"] for r in runs if r["label"] == label]
-    out[label] = {(a, f): _nanmean([_value(m, a, f) for m in mine]) for _, a, f, _ in _COLUMNS}
+    out[label] = {(a, f): _nanmean([_value(m, a, f) for m in mine]) for a, f, _, _ in _COLUMNS}
   return out
 
 
@@ -234,7 +234,7 @@ def reproduction_table(runs: list[dict]) -> str:
     raise FdioError(f"runs of several datasets in one table: {datasets}")
   dataset = datasets[0]
   first = runs[0]["metrics"]
-  header = ["model", "seeds", *[c[0] for c in _COLUMNS], "ATE start / zero"]
+  header = ["model", "seeds", *[c.header for c in _COLUMNS], "ATE start / zero"]
   lines = [
     f"Dataset {dataset}, split {first.get('split', '?')} ({first.get('role', 'other')}), "
     f"orientation {first['orientation']}, {first['num_sequences']} sequences; mean ± half "
@@ -253,7 +253,7 @@ def reproduction_table(runs: list[dict]) -> str:
         [
           label,
           ", ".join(str(r["seed"]) for r in mine),
-          *[_mean_spread([_value(m, a, f) for m in means], d) for _, a, f, d in _COLUMNS],
+          *[_mean_spread([_value(m, a, f) for m in means], d) for a, f, _, d in _COLUMNS],
           _mean_spread([np.nan if v is None else v for v in ratios], 2),
         ]
       )
@@ -262,14 +262,14 @@ def reproduction_table(runs: list[dict]) -> str:
   zero = first["mean"]["baselines"]["zero_velocity"]
   lines.append(
     "| zero velocity (stands still) | | "
-    + " | ".join(_mean_spread([_value(zero, a, f)], d) for _, a, f, d in _COLUMNS)
+    + " | ".join(_mean_spread([_value(zero, a, f)], d) for a, f, _, d in _COLUMNS)
     + " | 1.00 |"
   )
   means = model_means(runs)
   if _BASE in means and _CHALLENGER in means:
     gains = [
       100 * (means[_BASE][(a, f)] - means[_CHALLENGER][(a, f)]) / means[_BASE][(a, f)]
-      for _, a, f, _ in _COLUMNS
+      for a, f, _, _ in _COLUMNS
     ]
     lines.append(
       "| FDIO vs RoNIN ResNet (% lower) | | "
