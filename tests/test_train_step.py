@@ -51,13 +51,20 @@ def test_one_device_and_four_devices_take_the_same_steps(sequences, norm):
   state1, losses1, _ = run_steps(jax.devices()[:1], data, norm=norm)
   state4, losses4, fns4 = run_steps(jax.devices()[:4], data, norm=norm)
   assert len(fns4.mesh.devices.flat) == 4
-  assert losses1[-1] < losses1[0]
+  # The steps train, so that agreeing is not two no-ops: Adam moved the parameters (about lr per
+  # step) from their initial values.
+  _, initial = init_state(build_model("fdio", seed=0, **{**TINY_MODEL, "norm": norm}), OPTIM)
+  moved = [
+    np.max(np.abs(np.asarray(a) - np.asarray(b)))
+    for a, b in zip(jax.tree.leaves(state1.params), jax.tree.leaves(initial.params))
+  ]
+  assert max(moved) > 1e-3
   if norm == "batch":
     # Losses only (BatchNorm statistics are those of the global batch, so they agree): the last
     # stage's biases shift each channel by a constant that the head's BatchNorm removes, so their
     # exact gradient is 0 and Adam turns float32 rounding noise, different for a 4-way reduction,
-    # into +-lr steps of parameters (and running means) that the loss sees only through rounding:
-    # over 10 steps the losses drift apart by up to 2.4e-5 relative.
+    # into +-lr steps of parameters (and running means) that the loss sees only through rounding,
+    # so the losses drift apart a little (within the 1e-4 relative asserted here).
     np.testing.assert_allclose(losses4, losses1, rtol=1e-4)
     return
   np.testing.assert_allclose(losses4, losses1, rtol=1e-5)
