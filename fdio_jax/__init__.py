@@ -1,13 +1,16 @@
 """fdio_jax: Frequency Decomposed Inertial Odometry in JAX/Flax.
 
 Layers, bottom up; each imports only those before it:
-`ops` (pure jnp kernels: depthwise convs, the Laplacian split, the selective scan) ->
+`ops` (pure jnp kernels: depthwise convs, the Laplacian split, the selective scan, O(2) frames) ->
 `models` (Flax NNX modules and the model zoo) ->
-`data` (readers, frames, windows, grain pipeline, simulator) ->
-`eval` (integrator, metrics, alignments, reports; it scores velocities and never imports the
-trainer) ->
-`train` (configs, state, jitted step, checkpoints, the loop, a workdir's evaluation) ->
-`cli` (the `fdio` command). `errors` and `array_types` sit beside them all.
+`data` (readers, frames, windows, grain pipeline, simulator; the config's data section, splits) ->
+`eval` (integrator, metrics, alignments, a model scored on a split, reports; the eval section) ->
+`config` (the experiment config: every section, presets, overrides) ->
+`inference` (weights folders, jax.export, predict, the Streamer) ->
+`train` (state, jitted step, checkpoints, the loop, a workdir) ->
+`studies` (the committed studies' tables) ->
+`cli` (the `fdio` command). `errors`, `array_types`, `choices`, `config_fields` and
+`metrics_log` sit beside them all.
 """
 
 import importlib.metadata

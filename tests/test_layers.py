@@ -9,8 +9,8 @@ import pytest
 
 PACKAGE = pathlib.Path(__file__).resolve().parents[1] / "fdio_jax"
 # Bottom up; the helper modules below every layer import none of the layers.
-LAYERS = ("ops", "models", "data", "eval", "train", "inference", "cli")
-HELPERS = ("errors", "array_types", "choices", "fields", "metrics_log")
+LAYERS = ("ops", "models", "data", "eval", "config", "inference", "train", "studies", "cli")
+HELPERS = ("errors", "array_types", "choices", "config_fields", "metrics_log")
 # Imported inside functions on purpose: optional dependencies, absent from a plain install.
 OPTIONAL = ("torch", "beartype")
 MODULES = sorted(PACKAGE.rglob("*.py"))
@@ -47,7 +47,8 @@ def _imports(tree: ast.AST):
 
 def test_the_layers_are_the_packages():
   present = {p.name for p in PACKAGE.iterdir() if p.is_dir() and (p / "__init__.py").exists()}
-  assert present == set(LAYERS)
+  # Every layer is a subpackage but the experiment config, one module (config.py).
+  assert present | {"config"} == set(LAYERS) and (PACKAGE / "config.py").is_file()
 
 
 @pytest.mark.parametrize("path", MODULES, ids=lambda p: str(p.relative_to(PACKAGE)))

@@ -1,7 +1,6 @@
 """What an installed package carries: every subpackage, the presets (found by name from anywhere),
 py.typed, and a `fdio train --help` that lists every config field."""
 
-import ast
 import dataclasses
 import importlib
 import pathlib
@@ -77,42 +76,6 @@ def test_citation_file_names_the_paper_and_this_release():
   paper = cff["preferred-citation"]
   assert paper["title"].startswith("MambaIO") and paper["authors"][0]["family-names"] == "Zhang"
   assert paper["identifiers"][0]["value"] == "arXiv:2511.15645"
-
-
-# Who may import whom (module-level imports, read with `ast`): the layers below the trainer never
-# import it, so inference, evaluation, the data and the config can be used without it.
-BELOW_TRAIN = (
-  "fdio_jax/config.py",
-  "fdio_jax/data",
-  "fdio_jax/eval",
-  "fdio_jax/inference",
-  "fdio_jax/models",
-  "fdio_jax/ops",
-)
-
-
-def _imported_modules(path: pathlib.Path) -> set[str]:
-  tree = ast.parse(path.read_text(encoding="utf-8"))
-  names = set()
-  for node in ast.walk(tree):
-    if isinstance(node, ast.ImportFrom) and node.module:
-      names.add(node.module)
-    elif isinstance(node, ast.Import):
-      names.update(alias.name for alias in node.names)
-  return names
-
-
-@pytest.mark.parametrize("where", BELOW_TRAIN)
-def test_the_layers_below_the_trainer_do_not_import_it(where):
-  root = REPO / where
-  files = [root] if root.is_file() else sorted(root.rglob("*.py"))
-  offenders = {
-    str(f.relative_to(REPO)): sorted(
-      m for m in _imported_modules(f) if m.startswith("fdio_jax.train")
-    )
-    for f in files
-  }
-  assert not {f: m for f, m in offenders.items() if m}
 
 
 def test_the_old_config_module_is_a_deprecated_alias():

@@ -1,7 +1,8 @@
 """The datasets a run reads and their splits: which dataset an evaluation reads (`dataset_of`), the
 split a role names (`resolve_split`), its sequences prepared in the run's orientation source
 (`load_split`), its role in the run's protocol (`split_role`) and its report folder's name
-(`report_label`); and reading a split's sequences (`load_sequences`)."""
+(`report_label`); and reading a split's sequences (`load_sequences`). ``config`` is always the run's
+`fdio_jax.config.ExperimentConfig` (its data section, and the eval section's test subsets)."""
 
 from __future__ import annotations
 
@@ -9,7 +10,6 @@ import dataclasses
 import os
 import pathlib
 import sys
-from typing import TYPE_CHECKING
 
 from fdio_jax.data import simulate
 from fdio_jax.data.config import DataSource
@@ -17,9 +17,6 @@ from fdio_jax.data.readers import reader, split_names
 from fdio_jax.data.record import SequenceRecord
 from fdio_jax.data.windows import prepare
 from fdio_jax.errors import ConfigError, DataError, ExcludedSequence
-
-if TYPE_CHECKING:
-  from fdio_jax.config import ExperimentConfig
 
 # A split's role in a run (`split_role`): it picked the checkpoint, it is a test split, or neither.
 ROLES = ("selection", "test", "other")
@@ -84,9 +81,7 @@ def split_label(split: str) -> str:
   return path.stem if path.suffix or len(path.parts) > 1 else split
 
 
-def dataset_of(
-  config: ExperimentConfig, *, root: str | None = None, fmt: str | None = None
-) -> DataSource:
+def dataset_of(config, *, root: str | None = None, fmt: str | None = None) -> DataSource:
   """The dataset an evaluation reads: one of the run's (``config.data.datasets()``), or another.
 
   With fmt None the run's only dataset (a run of several needs fmt to pick one); with fmt the
@@ -125,7 +120,7 @@ def resolve_split(dataset: DataSource, split: str) -> str:
   }.get(split, split)
 
 
-def load_split(config: ExperimentConfig, split: str, *, dataset: DataSource | None = None) -> list:
+def load_split(config, split: str, *, dataset: DataSource | None = None) -> list:
   """The `PreparedSequence`s of a split (as `resolve_split`) of a dataset (default: the run's
   only one, `dataset_of`), in the run's orientation source."""
   dataset = dataset_of(config) if dataset is None else dataset
@@ -141,7 +136,7 @@ def missing_sequences(root: str | os.PathLike, fmt: str, split: str) -> list[str
   return [n for n in sequence_names(root, fmt, split) if n not in present]
 
 
-def split_role(config: ExperimentConfig, dataset: DataSource, split: str) -> str:
+def split_role(config, dataset: DataSource, split: str) -> str:
   """ "selection" for a split that picked the checkpoint (the validation split of one of the run's
   datasets), "test" for a test split and its parts (``eval.test_subsets``), "other" for anything
   else (`ROLES`)."""
@@ -151,7 +146,7 @@ def split_role(config: ExperimentConfig, dataset: DataSource, split: str) -> str
   return "test" if resolved in (dataset.test_split, *config.eval.test_subsets) else "other"
 
 
-def report_label(config: ExperimentConfig, dataset: DataSource, split: str) -> str:
+def report_label(config, dataset: DataSource, split: str) -> str:
   """The report folder's name for a split of a dataset: the split's label (`split_label`) for a
   run's only dataset, else prefixed with the dataset's name ("advio-test")."""
   label = split_label(resolve_split(dataset, split))
@@ -162,7 +157,7 @@ def report_label(config: ExperimentConfig, dataset: DataSource, split: str) -> s
   )
 
 
-def _is_own(config: ExperimentConfig, dataset: DataSource) -> bool:
+def _is_own(config, dataset: DataSource) -> bool:
   """Whether `dataset` is one of the run's (by name and format: `dataset_of` may have given it
   another root)."""
   return any(d.name == dataset.name and d.format == dataset.format for d in config.data.datasets())
