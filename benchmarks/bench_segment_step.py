@@ -48,9 +48,9 @@ def _worker(model_name: str, segments: int, windows: int, rounds: int) -> dict:
   import jax.numpy as jnp
   import numpy as np
 
-  from fdio_jax.config import load_config
+  from fdio_jax.config import build_experiment_model, load_config
   from fdio_jax.models import model_config
-  from fdio_jax.train.state import build_experiment_model, init_state
+  from fdio_jax.train.state import init_state
   from fdio_jax.train.step import build_steps, make_mesh
 
   rss_before = _max_rss_gb()

@@ -29,6 +29,8 @@ import pathlib
 import typing
 from typing import Any
 
+from flax import nnx
+
 from fdio_jax.choices import TrajectoryStatistics
 from fdio_jax.config_fields import check_fields, coerce, require
 from fdio_jax.data.config import DataConfig, DataSource
@@ -36,7 +38,7 @@ from fdio_jax.data.pipeline import segment_samples
 from fdio_jax.data.record import RATE_HZ
 from fdio_jax.errors import ConfigError
 from fdio_jax.eval.config import EvalConfig
-from fdio_jax.models import ModelConfig, model_config, renamed_model_config
+from fdio_jax.models import ModelConfig, build_model_from_config, model_config, renamed_model_config
 
 __all__ = [
   "DataConfig",
@@ -48,6 +50,7 @@ __all__ = [
   "OptimConfig",
   "TrainConfig",
   "apply_overrides",
+  "build_experiment_model",
   "check_config",
   "default_config",
   "describe_fields",
@@ -210,6 +213,11 @@ class ExperimentConfig:
 
 def default_config() -> ExperimentConfig:
   return ExperimentConfig()
+
+
+def build_experiment_model(config: ExperimentConfig) -> nnx.Module:
+  """The NNX model of `config` (``config.model``), initialised from ``config.train.seed``."""
+  return build_model_from_config(config.model, seed=config.train.seed)
 
 
 def check_config(config: ExperimentConfig) -> ExperimentConfig:

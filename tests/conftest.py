@@ -5,11 +5,9 @@ does not ask for a mesh runs on the first device as usual. Runtime shape checkin
 kernels (`fdio_jax.array_types.typed`) is switched on for the whole suite. XLA's persistent
 compilation cache lives in a fresh folder per suite run, shared with the `fdio train` subprocesses
 the end-to-end tests start (they inherit the environment), and keeps every compilation, however
-short: building a small FDIO eagerly compiles 93 initializer computations (0.2 s each here), and
-the same tiny model is trained about twenty times. Measured on the 2-core development machine
-with other jobs running: a tests/tiny_preset.py run 90 s -> 43 s; building a width-8 FDIO
-34.5 s -> 4.2 s in a second process. It never outlives the run, so no test reads what another
-commit compiled.
+short: building a small FDIO eagerly compiles its many initializer computations, and the same
+tiny model is trained by many tests and processes. It never outlives the run, so no test reads
+what another commit compiled.
 """
 
 import atexit

@@ -15,7 +15,7 @@ from fdio_jax.models.summary import count_params
 
 FDIO_NAMES = ("fdio", "fdio_conv_only", "fdio_mamba_only")
 # Two stages (the paper has four: test_full_width_model_runs_jitted) hold every part of the model,
-# a stage transition included, at half the op-by-op compilation of the eager tests.
+# a stage transition included, at a fraction of the eager tests' op-by-op compilation.
 SMALL = dict(widths=(8, 16), depths=(1, 1))
 
 

@@ -349,7 +349,8 @@ def test_an_unreadable_best_falls_back_to_the_previous_best(tmp_path, tiny_workd
 def _resume_state_of(config):
   import grain
 
-  from fdio_jax.train.state import build_experiment_model, init_state
+  from fdio_jax.config import build_experiment_model
+  from fdio_jax.train.state import init_state
 
   _, state = init_state(build_experiment_model(config), config.optim)
   return state, jax.random.key(0), iter(grain.MapDataset.range(4).to_iter_dataset())

@@ -16,6 +16,7 @@ from fdio_jax.config import (
   LossConfig,
   OptimConfig,
   apply_overrides,
+  build_experiment_model,
   default_config,
   read_config,
 )
@@ -25,7 +26,7 @@ from fdio_jax.eval import integrate_velocities
 from fdio_jax.models import build_model
 from fdio_jax.train.checkpoint import restore_best
 from fdio_jax.train.loop import _initial_weights, train_and_evaluate
-from fdio_jax.train.state import build_experiment_model, init_state
+from fdio_jax.train.state import init_state
 from fdio_jax.train.step import build_steps, make_mesh
 
 # Segments of 5 windows 1 s apart (5 s); the RTE term over 2 s.

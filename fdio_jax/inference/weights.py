@@ -31,11 +31,10 @@ import numpy as np
 from flax import nnx, serialization
 
 from fdio_jax.choices import StorageDtype
-from fdio_jax.config import ExperimentConfig, read_config, save_config
+from fdio_jax.config import ExperimentConfig, build_experiment_model, read_config, save_config
 from fdio_jax.errors import FdioError
 from fdio_jax.eval.mean_train_velocity import MEAN_VELOCITY_JSON, load_mean_velocity
 from fdio_jax.metrics_log import METRICS_JSONL, read_metrics
-from fdio_jax.models import build_model_from_config
 from fdio_jax.models.summary import count_params
 
 MANIFEST_FILE = "weights.json"
@@ -70,7 +69,7 @@ def load_weights(folder: str | os.PathLike) -> tuple[nnx.Module, ExperimentConfi
     if not (folder / name).is_file():
       raise FdioError(f"{folder}: no {name}; is this a weights folder (`fdio export-weights`)?")
   config = read_config(folder / "config.json")
-  model = build_model_from_config(config.model, seed=config.train.seed)
+  model = build_experiment_model(config)
   model.eval()
   template = weights_state(model)
   try:

@@ -1,5 +1,5 @@
-"""Training: typed configs, the training state, the jitted data-parallel step, orbax checkpoints,
-the resumable loop, and what a workdir holds (its evaluation, run record, mean velocity).
+"""Training: the training state, the jitted data-parallel step, orbax checkpoints, the resumable
+loop, and a workdir (its config check, restart, best-checkpoint evaluation and run record).
 
 Modules bottom up: `state` -> `step` / `checkpoint` / `distributed` -> `workdir` -> `loop`;
 `runinfo` records each command run in a workdir. The experiment config they read is

@@ -22,10 +22,10 @@ import orbax.checkpoint as ocp
 from flax import nnx
 from jax.experimental import multihost_utils
 
-from fdio_jax.config import read_config
+from fdio_jax.config import build_experiment_model, read_config
 from fdio_jax.errors import FdioError
 from fdio_jax.inference.weights import WEIGHTS_FILE, load_weights
-from fdio_jax.train.state import TrainState, build_experiment_model, init_state
+from fdio_jax.train.state import TrainState, init_state
 
 log = logging.getLogger(__name__)
 

@@ -27,7 +27,7 @@ from tqdm import tqdm
 
 from fdio_jax import data as fdio_data
 from fdio_jax.choices import Selection
-from fdio_jax.config import ExperimentConfig, save_config
+from fdio_jax.config import ExperimentConfig, build_experiment_model, save_config
 from fdio_jax.data import pipeline
 from fdio_jax.data.readers import check_orientation_source
 from fdio_jax.data.record import RATE_HZ
@@ -39,7 +39,7 @@ from fdio_jax.eval.split import evaluate_model_on_split
 from fdio_jax.metrics_log import METRICS_JSONL, read_metrics
 from fdio_jax.train import distributed, summaries
 from fdio_jax.train.checkpoint import Checkpoints, load_trained
-from fdio_jax.train.state import TrainState, build_experiment_model, effective_lr, init_state
+from fdio_jax.train.state import TrainState, effective_lr, init_state
 from fdio_jax.train.step import StepFns, build_steps, make_mesh
 from fdio_jax.train.workdir import check_workdir_config, move_run_aside
 

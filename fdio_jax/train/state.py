@@ -12,8 +12,7 @@ import jax.numpy as jnp
 import optax
 from flax import nnx
 
-from fdio_jax.config import ExperimentConfig, OptimConfig
-from fdio_jax.models import build_model_from_config
+from fdio_jax.config import OptimConfig
 
 
 @jax.tree_util.register_dataclass
@@ -33,11 +32,6 @@ class TrainState:
   opt_state: Any
   plateau: Any
   step: jax.Array
-
-
-def build_experiment_model(config: ExperimentConfig) -> nnx.Module:
-  """The NNX model of `config` (``config.model``), initialised from ``config.train.seed``."""
-  return build_model_from_config(config.model, seed=config.train.seed)
 
 
 def make_optimizer(optim: OptimConfig) -> optax.GradientTransformation:
