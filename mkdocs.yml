@@ -9,6 +9,8 @@ exclude_docs: |
   _hooks/
 hooks:
   - docs/_hooks/repo_pages.py
+  # the docstring examples of the public API run during the build
+  - docs/_hooks/doctests.py
 strict: true
 validation:
   omitted_files: warn

@@ -53,3 +53,19 @@ def train_losses(
     assert bool(finite) and bool(nonzero) and np.isfinite(float(loss))
     losses.append(float(loss))
   return losses
+
+
+def abstract_model(name: str, **overrides) -> nnx.Module:
+  """Model `name` at its shapes only (`nnx.eval_shape`: no initialiser runs, nothing compiles),
+  for parameter counts and output shapes of the full-size networks (test_models_full_width.py runs
+  them)."""
+  from fdio_jax.models import build_model
+
+  return nnx.eval_shape(lambda: build_model(name, **overrides))
+
+
+def abstract_output(model: nnx.Module, batch: int = 2, window: int = 200) -> jax.ShapeDtypeStruct:
+  """The shape and dtype of `model`'s eval-mode output on (batch, window, 6) windows."""
+  model.eval()
+  windows = jax.ShapeDtypeStruct((batch, window, 6), jnp.float32)
+  return nnx.eval_shape(lambda m, x: m(x), model, windows)

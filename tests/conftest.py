@@ -7,7 +7,11 @@ compilation cache lives in a fresh folder per suite run, shared with the `fdio t
 the end-to-end tests start (they inherit the environment), and keeps every compilation, however
 short: building a small FDIO eagerly compiles its many initializer computations, and the same
 tiny model is trained by many tests and processes. It never outlives the run, so no test reads
-what another commit compiled.
+what another commit compiled. XLA's expensive optimisation passes are switched off
+(``JAX_DISABLE_MOST_OPTIMIZATIONS``, inherited by the subprocesses too): the suite's programs are
+small and run a few times each, so compiling them is most of its time, and the switch cuts the
+compile of the tiny training step from 15.6 s to 9.8 s (2-core CPU) while leaving what a program
+computes to the same tolerances; the benchmarks and every command a user runs keep XLA's defaults.
 """
 
 import atexit
@@ -23,6 +27,7 @@ os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=4")
 # Must happen before anything imports fdio_jax: `fdio_jax.array_types.typed` then checks the
 # annotated kernels' shapes and dtypes (jaxtyping + beartype) in every test, and only in tests.
 os.environ["FDIO_JAX_TYPECHECK"] = "1"
+os.environ.setdefault("JAX_DISABLE_MOST_OPTIMIZATIONS", "1")
 if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
   _cache = tempfile.mkdtemp(prefix="fdio-jax-test-xla-cache-")
   atexit.register(shutil.rmtree, _cache, ignore_errors=True)
@@ -72,17 +77,29 @@ def advio_root() -> pathlib.Path:
 @pytest.fixture(scope="session")
 def tiny_workdir(tmp_path_factory) -> pathlib.Path:
   """One finished training workdir of tests/tiny_preset.py (3 synthetic walks, a two-stage width-8
-  FDIO, 12 steps), trained once per test process by `fdio train` in-process (so it holds run.json
-  as a user's would) for every test that needs a trained model; its data is ``PARENT/data``.
+  FDIO, 12 steps), trained by `fdio train` in-process (so it holds run.json as a user's would) for
+  every test that needs a trained model; its data is ``PARENT/data``.
+
+  Trained once per suite run: the first xdist worker to ask trains it under a file lock in the
+  run's shared temporary folder (pytest-xdist's recipe for a session fixture run once), the others
+  wait and read it.
 
   Read-only by convention: a test that writes into a workdir copies this one first
   (`shutil.copytree`) or writes to a folder of its own (`--out`).
   """
+  from filelock import FileLock
   from train_helpers import train_command
 
   from fdio_jax.cli import main as fdio_main
 
-  base = tmp_path_factory.mktemp("tiny_workdir")
-  command = train_command(base / "run", base / "data")[3:]  # after "python -m fdio_jax"
-  assert fdio_main(command) == 0
+  shared = tmp_path_factory.getbasetemp()
+  if os.environ.get("PYTEST_XDIST_WORKER"):
+    shared = shared.parent  # the folder all workers' base folders sit in
+  base, done = shared / "tiny_workdir", shared / "tiny_workdir.done"
+  with FileLock(str(shared / "tiny_workdir.lock")):
+    if not done.exists():
+      shutil.rmtree(base, ignore_errors=True)  # a run that died half way
+      command = train_command(base / "run", base / "data")[3:]  # after "python -m fdio_jax"
+      assert fdio_main(command) == 0
+      done.touch()
   return base / "run"

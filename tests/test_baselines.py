@@ -4,7 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from baselines_helpers import synthetic_batch, train_losses
+from baselines_helpers import abstract_model, abstract_output, synthetic_batch, train_losses
 from flax import nnx
 
 from fdio_jax.errors import ConfigError
@@ -41,12 +41,11 @@ def small(name, **overrides):
     ("deepils", {}, 2_290_226),
   ],
 )
-def test_parameter_counts_and_full_width_forward(name, overrides, expected):
-  model = build_model(name, **overrides)
+def test_parameter_counts_and_output_shape(name, overrides, expected):
+  model = abstract_model(name, **overrides)
   assert count_params(model) == expected
-  model.eval()
-  y = model(synthetic_batch(batch=2)[0])
-  assert y.shape == (2, overrides.get("out_dim", 2)) and bool(jnp.all(jnp.isfinite(y)))
+  y = abstract_output(model)
+  assert y.shape == (2, overrides.get("out_dim", 2)) and y.dtype == jnp.float32
 
 
 @pytest.mark.parametrize("name", sorted(SMALL))

@@ -3,7 +3,7 @@
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from baselines_helpers import synthetic_batch, train_losses
+from baselines_helpers import abstract_model, abstract_output, synthetic_batch, train_losses
 from flax import nnx
 
 from fdio_jax.errors import ConfigError
@@ -35,16 +35,15 @@ forward = nnx.jit(lambda model, x: model(x))
 decode = nnx.jit(lambda model, target, memory: model.decode(target, memory))
 
 
-def test_parameter_count_and_full_width_forward():
-  model = build_model("ctin")
+def test_parameter_count_and_output_shape():
+  model = abstract_model("ctin")
   # Counted from the layer list in the module docstring (d = 64, feed-forward 512, the two task
   # weights included). The paper's Table 3 gives 0.5571 M for widths it does not state; 512 is
   # the power-of-two feed-forward width that comes closest (256: 348,526; 1024: 744,814).
   assert count_params(model) == 480_622
   assert abs(count_params(model) - 557_100) / 557_100 < 0.15
-  model.eval()
-  y = model(synthetic_batch(batch=2)[0])
-  assert y.shape == (2, 2) and y.dtype == jnp.float32 and bool(jnp.all(jnp.isfinite(y)))
+  y = abstract_output(model)
+  assert y.shape == (2, 2) and y.dtype == jnp.float32
 
 
 def test_forward_backward_and_training():

@@ -3,7 +3,7 @@
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from baselines_helpers import synthetic_batch, train_losses
+from baselines_helpers import abstract_model, abstract_output, synthetic_batch, train_losses
 from flax import nnx
 
 from fdio_jax.errors import ConfigError
@@ -25,15 +25,14 @@ forward = nnx.jit(lambda model, x: model(x))
 forward_and_decode = nnx.jit(lambda model, x: (model(x), *model.decode(x)))
 
 
-def test_parameter_count_and_full_size_forward():
-  model = build_model("imot")
+def test_parameter_count_and_output_shape():
+  model = abstract_model("imot")
   # Counted from the layer list in the module docstring. The paper's Table 3 gives 14.49 M for
   # widths it does not state; the third-party card's build (Conditional-DETR cross-attention
   # projections, 2T-wide queries and keys) has 7,137,482.
   assert count_params(model) == 6_495_882
-  model.eval()
-  y = forward(model, synthetic_batch(batch=2)[0])
-  assert y.shape == (2, 2) and y.dtype == jnp.float32 and bool(jnp.all(jnp.isfinite(y)))
+  y = abstract_output(model)
+  assert y.shape == (2, 2) and y.dtype == jnp.float32
 
 
 def test_forward_backward_and_training():

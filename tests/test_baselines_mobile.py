@@ -11,7 +11,7 @@ import functools
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from baselines_helpers import synthetic_batch, train_losses
+from baselines_helpers import abstract_model, abstract_output, synthetic_batch, train_losses
 from flax import nnx
 
 from fdio_jax.errors import ConfigError
@@ -55,11 +55,11 @@ def trained_small(name):
     ("repvit_m0_6", {}, 2_911_154),
   ],
 )
-def test_parameter_counts_and_full_width_forward(name, overrides, expected):
-  model = full_width(name, **overrides)
+def test_parameter_counts_and_output_shape(name, overrides, expected):
+  model = abstract_model(name, **overrides)
   assert count_params(model) == expected
-  y = eval_forward(model)(synthetic_batch(batch=2)[0])
-  assert y.shape == (2, 2) and bool(jnp.all(jnp.isfinite(y)))
+  y = abstract_output(model)
+  assert y.shape == (2, 2) and y.dtype == jnp.float32
 
 
 @pytest.mark.parametrize("config", [MobileNetV4Config(), RepViTConfig()])

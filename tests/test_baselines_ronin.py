@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from baselines_helpers import synthetic_batch, train_losses
+from baselines_helpers import abstract_model, abstract_output, synthetic_batch, train_losses
 from flax import nnx
 
 from fdio_jax.models import build_model, import_torch_state_dict
@@ -12,13 +12,12 @@ from fdio_jax.models.torch_interop import load_torch_checkpoint, load_torch_stat
 
 
 def test_parameter_count_shape_and_window_check():
-  model = build_model("ronin_resnet18")
+  model = abstract_model("ronin_resnet18")
   # The parameter count of RoNIN's released ResNet1D.
   assert count_params(model) == 4_634_882
-  x, _ = synthetic_batch(batch=3)
-  assert model(x).shape == (3, 2)
+  assert abstract_output(model, batch=3).shape == (3, 2)
   with pytest.raises(ValueError, match=r"\(b, 200, 6\)"):
-    model(x[:, :100])
+    abstract_output(model, window=100)
 
 
 def _torch_twin():

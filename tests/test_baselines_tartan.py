@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from baselines_helpers import synthetic_batch, train_losses
+from baselines_helpers import abstract_model, abstract_output, synthetic_batch, train_losses
 from flax import nnx
 
 from fdio_jax.errors import ConfigError
@@ -45,20 +46,19 @@ def released_layer_count(lstm_size=128, lstm_layers=2, samples=40, heads=4, trun
   return n + heads * (3 + fc(lstm_size, 2) + fc(lstm_size, 3) + fc(lstm_size, 1))
 
 
-def test_parameter_count_is_the_released_models_and_full_size_forward_is_finite():
+def test_parameter_count_is_the_released_models_and_output_shapes():
   assert released_layer_count() == 5_698_346  # the third-party fixture's count of the release
-  model = build_model("tartan_imu")
+  model = abstract_model("tartan_imu")
   assert count_params(model) == released_layer_count()
-  # Shapes only (no initialisation): the trunk + human head variant.
+  # The trunk + human head variant.
   config = TartanIMUConfig(heads=("human",), trunk_fc_blocks=False)
   human_only = nnx.eval_shape(lambda: TartanIMU(config, rngs=nnx.Rngs(0)))
   assert count_params(human_only) == released_layer_count(heads=1, trunk_fc=False) == 4_605_193
-  model.eval()
-  x, _ = synthetic_batch(batch=2)
-  y = model(x)
-  assert y.shape == (2, 2) and y.dtype == jnp.float32 and bool(jnp.all(jnp.isfinite(y)))
-  mean, log_std = model.predict_sequence(x.reshape(1, 2, 200, 6), head="dog")
-  assert mean.shape == log_std.shape == (1, 2, 3) and bool(jnp.all(jnp.isfinite(mean)))
+  y = abstract_output(model)
+  assert y.shape == (2, 2) and y.dtype == jnp.float32
+  sequence = jax.ShapeDtypeStruct((1, 2, 200, 6), jnp.float32)
+  mean, log_std = nnx.eval_shape(lambda m, x: m.predict_sequence(x, head="dog"), model, sequence)
+  assert mean.shape == log_std.shape == (1, 2, 3)
 
 
 @pytest.mark.parametrize("objective", ["l1", "nll"])  # the default and the one using log sigma

@@ -5,6 +5,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from baselines_helpers import abstract_model, abstract_output
 from flax import nnx
 
 from fdio_jax import ops
@@ -14,7 +15,7 @@ from fdio_jax.models.fdio import FDE, FDIOConfig, silence_branch
 from fdio_jax.models.summary import count_params
 
 FDIO_NAMES = ("fdio", "fdio_conv_only", "fdio_mamba_only")
-# Two stages (the paper has four: test_full_width_model_runs_jitted) hold every part of the model,
+# Two stages (the paper has four: test_models_full_width.py runs them) hold every part of the model,
 # a stage transition included, at a fraction of the eager tests' op-by-op compilation.
 SMALL = dict(widths=(8, 16), depths=(1, 1))
 
@@ -34,12 +35,11 @@ def test_registry_lists_fdio_and_ablations():
 
 
 @pytest.mark.parametrize("name", FDIO_NAMES)
-def test_full_width_model_runs_jitted(name):
-  model = build_model(name)
+def test_full_width_model_has_the_papers_widths_and_output_shape(name):
+  model = abstract_model(name)
   assert model.config.widths == (64, 128, 256, 512)
-  graphdef, state = nnx.split(model)
-  y = jax.jit(lambda s, x: nnx.merge(graphdef, s)(x))(state, windows(2))
-  assert y.shape == (2, 2) and y.dtype == jnp.float32 and np.all(np.isfinite(y))
+  y = abstract_output(model)
+  assert y.shape == (2, 2) and y.dtype == jnp.float32
 
 
 def test_ablations_drop_the_other_branch():

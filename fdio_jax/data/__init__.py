@@ -8,12 +8,9 @@ per dataset layout) -> `world_frame` (body -> world rotation, OxIOD's Vicon alig
 
 from __future__ import annotations
 
-import os
-import pathlib
-
-from fdio_jax.data import simulate
 from fdio_jax.data.readers import FORMATS
 from fdio_jax.data.record import SequenceRecord
+from fdio_jax.data.simulate import ensure_synthetic
 from fdio_jax.data.sources import load_sequences, sequence_names
 from fdio_jax.data.windows import (
   STRIDE,
@@ -43,10 +40,3 @@ __all__ = [
   "window_starts",
   "window_targets",
 ]
-
-
-def ensure_synthetic(
-  root: str | os.PathLike, *, sequences: int = 10, minutes: float = 2.0, seed: int = 0
-) -> pathlib.Path:
-  """Generate the synthetic dual-device dataset at root once (see `simulate.ensure_synthetic`)."""
-  return simulate.ensure_synthetic(root, sequences=sequences, minutes=minutes, seed=seed)

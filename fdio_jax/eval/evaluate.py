@@ -464,6 +464,22 @@ def evaluate_sequences(
      False), "targets": {name: the (W, 2) true window velocities, m/s, features' frame
      (`fdio_jax.data.window_targets`, the training targets)}, "window_times": {name: (W,) float64
      window centre times (`fdio_jax.data.window_centres`), s from the sequence's first sample}}.
+
+  Examples:
+    Standing still (the zero-velocity predictor, as a forward) on the test walks of a small
+    simulated dataset: its ATE, and its ratio to the standing-still baseline, 1 by definition.
+
+    >>> import tempfile
+    >>> import numpy as np
+    >>> from fdio_jax.data import ensure_synthetic, load_sequences, prepare
+    >>> from fdio_jax.eval import evaluate_sequences
+    >>> root = ensure_synthetic(tempfile.mkdtemp() + "/walks", sequences=3, minutes=0.5)
+    >>> walks = [prepare(r) for r in load_sequences(root, "synthetic", "test")]
+    >>> standing_still = lambda x: np.zeros((len(x), 2), np.float32)
+    >>> report = evaluate_sequences(standing_still, walks, mean_velocity=np.zeros(2))
+    >>> mean = report["metrics"]["mean"]
+    >>> round(mean["start"]["ate_ronin_m"], 2), mean["ate_ratio_to_zero"]["start"]
+    (8.36, 1.0)
   """
   if not sequences:
     raise ValueError("evaluate_sequences needs at least one sequence")

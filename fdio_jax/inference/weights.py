@@ -63,6 +63,21 @@ def load_weights(folder: str | os.PathLike) -> tuple[nnx.Module, ExperimentConfi
   Raises:
     FdioError: a file of the folder is missing, or weights.msgpack does not match the network
       its config.json builds (names the folder, the file and the first mismatch).
+
+  Examples:
+    The published FDIO (from the repository's root), its window and its velocity for one window
+    of a phone standing still, flat (gravity's 9.81 m/s^2 on z):
+
+    >>> import numpy as np
+    >>> from fdio_jax.inference import load_weights
+    >>> from fdio_jax.models.base import eval_forward
+    >>> model, config = load_weights("weights/fdio-oxiod-s0")
+    >>> config.model.name, config.model.window
+    ('fdio', 200)
+    >>> still = np.zeros((1, 200, 6), np.float32)
+    >>> still[..., 5] = 9.81
+    >>> eval_forward(model)(still).shape
+    (1, 2)
   """
   folder = pathlib.Path(folder)
   for name in ("config.json", WEIGHTS_FILE):
@@ -76,7 +91,7 @@ def load_weights(folder: str | os.PathLike) -> tuple[nnx.Module, ExperimentConfi
     saved = serialization.msgpack_restore((folder / WEIGHTS_FILE).read_bytes())
   except Exception as e:  # msgpack raises several unrelated types for a damaged file
     raise FdioError(f"{folder / WEIGHTS_FILE}: cannot be read as msgpack ({e})") from e
-  expected = _flat_shapes(template.to_pure_dict())
+  expected = _flat_shapes(nnx.to_pure_dict(template))
   found = _flat_shapes(saved)
   if expected != found:
     diff = sorted(set(expected.items()) ^ set(found.items()))
@@ -85,7 +100,7 @@ def load_weights(folder: str | os.PathLike) -> tuple[nnx.Module, ExperimentConfi
       f"{folder / 'config.json'} (first mismatch: {diff[0][0]})"
     )
   # A float16 folder (`export_weights(..., dtype="float16")`) comes back in the network's dtypes.
-  template.replace_by_pure_dict(_as_dtypes(saved, _flat_dtypes(template.to_pure_dict())))
+  nnx.replace_by_pure_dict(template, _as_dtypes(saved, _flat_dtypes(nnx.to_pure_dict(template))))
   nnx.update(model, template)
   return model, config
 
@@ -119,7 +134,7 @@ def export_weights(
     FdioError: dtype "float16" and a state value that float16 cannot hold.
   """
   workdir, out = pathlib.Path(workdir), pathlib.Path(out)
-  state = _stored(weights_state(model).to_pure_dict(), dtype, workdir)
+  state = _stored(nnx.to_pure_dict(weights_state(model)), dtype, workdir)
   out.mkdir(parents=True, exist_ok=True)
   blob = serialization.msgpack_serialize(state)
   (out / WEIGHTS_FILE).write_bytes(blob)
@@ -172,7 +187,7 @@ def convert_weights(
     raise FdioError(f"{folder}: write the converted weights to another folder (--out)")
   model, _ = load_weights(folder)  # checks the folder against the network its config builds
   manifest = json.loads((folder / MANIFEST_FILE).read_text())
-  state = _stored(weights_state(model).to_pure_dict(), dtype, folder)
+  state = _stored(nnx.to_pure_dict(weights_state(model)), dtype, folder)
   blob = serialization.msgpack_serialize(state)
   out.mkdir(parents=True, exist_ok=True)
   (out / WEIGHTS_FILE).write_bytes(blob)

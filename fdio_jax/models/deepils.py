@@ -63,6 +63,17 @@ class SeparableConv(nnx.Module):
     return self.pointwise(self.depthwise(x))
 
 
+def _max_pool(x: jax.Array, axis: int) -> jax.Array:
+  """The maximum of `x` along `axis` (kept as a length-1 axis), taken at its argmax.
+
+  Its gradient goes to that one element, as PyTorch's max pooling sends it. `jnp.max`'s gradient
+  instead spreads over the elements equal to the maximum, found by comparing `x` with it again;
+  where XLA computes `x` twice and the two differ by a rounding (seen with its optimisations off),
+  no element is equal and that gradient is 0/0.
+  """
+  return jnp.take_along_axis(x, jnp.argmax(x, axis=axis, keepdims=True), axis=axis)
+
+
 class ChannelAttention(nnx.Module):
   """CBAM channel attention: (b, t, c) -> (b, 1, c) weights in (0, 1)."""
 
@@ -72,9 +83,7 @@ class ChannelAttention(nnx.Module):
 
   def __call__(self, x: jax.Array) -> jax.Array:
     mlp = lambda v: self.fc2(nnx.relu(self.fc1(v)))
-    return jax.nn.sigmoid(
-      mlp(jnp.mean(x, axis=1, keepdims=True)) + mlp(jnp.max(x, axis=1, keepdims=True))
-    )
+    return jax.nn.sigmoid(mlp(jnp.mean(x, axis=1, keepdims=True)) + mlp(_max_pool(x, axis=1)))
 
 
 class SpatialAttention(nnx.Module):
@@ -84,9 +93,7 @@ class SpatialAttention(nnx.Module):
     self.conv = ronin_conv1d(2, 1, kernel_size, rngs=rngs)
 
   def __call__(self, x: jax.Array) -> jax.Array:
-    pooled = jnp.concatenate(
-      [jnp.mean(x, axis=-1, keepdims=True), jnp.max(x, axis=-1, keepdims=True)], axis=-1
-    )
+    pooled = jnp.concatenate([jnp.mean(x, axis=-1, keepdims=True), _max_pool(x, axis=-1)], axis=-1)
     return jax.nn.sigmoid(self.conv(pooled))
 
 

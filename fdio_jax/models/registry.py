@@ -169,5 +169,19 @@ def build_model(name: str, *, seed: int = 0, **overrides: Any) -> nnx.Module:
 
   Returns:
     As `build_model_from_config`.
+
+  Examples:
+    A two-stage FDIO (the paper's has four, ``build_model("fdio")``), run in eval mode on three
+    windows of 200 samples (1 s at 200 Hz) of gyro and accelerometer:
+
+    >>> import numpy as np
+    >>> from fdio_jax.models import build_model
+    >>> from fdio_jax.models.base import eval_forward
+    >>> model = build_model("fdio", widths=(8, 8), depths=(1, 1), seed=0)
+    >>> model.config.widths
+    (8, 8)
+    >>> velocities = eval_forward(model)(np.zeros((3, 200, 6), np.float32))
+    >>> velocities.shape, velocities.dtype
+    ((3, 2), dtype('float32'))
   """
   return build_model_from_config(model_config(name, **overrides), seed=seed)

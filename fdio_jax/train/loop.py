@@ -226,7 +226,7 @@ def _initial_weights(state: TrainState, config: ExperimentConfig) -> TrainState:
   if theirs.name != mine.name:
     raise ConfigError(f"{key}: holds a {theirs.name} model, this run trains {mine.name}")
   _, params, _, stats = nnx.split(source, nnx.Param, nnx.RngState, ...)
-  shapes = lambda tree: [(a.shape, a.dtype) for a in jax.tree.leaves(tree.to_pure_dict())]
+  shapes = lambda tree: [(a.shape, a.dtype) for a in jax.tree.leaves(nnx.to_pure_dict(tree))]
   for part, ours, loaded in (
     ("parameters", state.params, params),
     ("statistics", state.stats, stats),
