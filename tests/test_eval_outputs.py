@@ -18,6 +18,7 @@ from test_eval_report import MEAN_VELOCITY, TinyModel, synthetic_sequences
 from fdio_jax.config import read_config
 from fdio_jax.data import window_centres, window_starts, window_targets
 from fdio_jax.eval import evaluate_predictions, evaluate_sequences, file_stem, write_report
+from fdio_jax.eval.config import EvalConfig
 from fdio_jax.eval.report import write_tum
 from fdio_jax.eval.split import evaluate_model_on_split
 from fdio_jax.models.base import eval_copy, eval_forward_with_sigma, has_sigma
@@ -197,7 +198,7 @@ def test_sigma_columns_exist_exactly_for_a_model_with_an_uncertainty_head(tlio, 
     seqs,
     mean_velocity=MEAN_VELOCITY,
     with_sigma=True,
-    batch_size=512,
+    evaluation=EvalConfig(batch_size=512),
   )
   write_report(results, tmp_path)
   for seq in seqs:
@@ -232,9 +233,8 @@ def test_workdir_evaluation_writes_sigmas_only_for_a_sigma_model(tiny_workdir, t
   fdio_csv = sorted((tiny_workdir / "eval" / "val" / "sequences").glob("*/windows.csv"))
   assert fdio_csv and all(_read_csv(p)[0] == CSV_COLUMNS for p in fdio_csv)
   config = read_config(tiny_workdir / "config.json")
-  results, outdir = evaluate_model_on_split(
-    tlio, config, tiny_workdir, batch_size=512, out=tmp_path
-  )
+  config.eval.batch_size = 512
+  results, outdir = evaluate_model_on_split(tlio, config, tiny_workdir, out=tmp_path)
   names = [r["name"] for r in results["metrics"]["sequences"]]
   assert set(results["sigmas"]) == set(names) == {p.parent.name for p in fdio_csv}
   for name in names:

@@ -12,6 +12,7 @@ from scipy.spatial.transform import Rotation
 from fdio_jax.data import load_sequences, prepare, window_starts, window_targets
 from fdio_jax.data.world_frame import marker_to_imu
 from fdio_jax.eval import score_velocities
+from fdio_jax.eval.config import EvalConfig
 
 
 @pytest.fixture(scope="module")
@@ -62,7 +63,9 @@ def test_reference_orientation_has_no_drift_floor(records):
 
 def test_ronin_placement_shows_its_floor(device):
   seqs, rows = device
-  ronin, _ = score_velocities(seqs, _true_velocities(seqs), placement="ronin")
+  ronin, _ = score_velocities(
+    seqs, _true_velocities(seqs), evaluation=EvalConfig(placement="ronin")
+  )
   # Measured here: about 0.28 m per sequence (walks of 160 m at 0.75 m/s), ten times the centre's.
   for r, c in zip(ronin, rows):
     assert r["frame"]["ate_ronin_m"] > 0.2

@@ -21,6 +21,7 @@ from fdio_jax.eval import (
   predict_windows,
   write_report,
 )
+from fdio_jax.eval.config import EvalConfig
 from fdio_jax.models.base import eval_forward
 
 
@@ -83,7 +84,9 @@ def evaluated():
   return (
     model,
     seqs,
-    evaluate_sequences(eval_forward(model), seqs, batch_size=64, mean_velocity=MEAN_VELOCITY),
+    evaluate_sequences(
+      eval_forward(model), seqs, evaluation=EvalConfig(batch_size=64), mean_velocity=MEAN_VELOCITY
+    ),
   )
 
 
@@ -181,7 +184,10 @@ def test_true_velocities_score_the_drift_only_under_start(evaluated):
 def test_sequences_without_a_frame_track_say_why():
   seqs = [dataclasses.replace(s, frame_position=None, start_yaw=0.0) for s in synthetic_sequences()]
   results = evaluate_sequences(
-    eval_forward(TinyModel()), seqs, batch_size=64, mean_velocity=MEAN_VELOCITY
+    eval_forward(TinyModel()),
+    seqs,
+    evaluation=EvalConfig(batch_size=64),
+    mean_velocity=MEAN_VELOCITY,
   )
   metrics = results["metrics"]
   assert metrics["mean"]["frame"] is None and "null" in metrics["frame_note"]
@@ -214,7 +220,10 @@ def test_report_files_round_trip(evaluated, tmp_path):
 def test_ronin_placement_is_recorded_and_differs(evaluated):
   model, seqs, centre = evaluated
   ronin = evaluate_sequences(
-    eval_forward(model), seqs, batch_size=64, placement="ronin", mean_velocity=MEAN_VELOCITY
+    eval_forward(model),
+    seqs,
+    evaluation=EvalConfig(batch_size=64, placement="ronin"),
+    mean_velocity=MEAN_VELOCITY,
   )
   assert ronin["metrics"]["placement"] == "ronin"
   assert (
@@ -226,7 +235,10 @@ def test_ronin_placement_is_recorded_and_differs(evaluated):
 def test_compare_cli_puts_runs_in_one_table(evaluated, tmp_path, capsys):
   model, seqs, results = evaluated
   other = evaluate_sequences(
-    eval_forward(TinyModel(seed=1)), seqs, batch_size=64, mean_velocity=MEAN_VELOCITY
+    eval_forward(TinyModel(seed=1)),
+    seqs,
+    evaluation=EvalConfig(batch_size=64),
+    mean_velocity=MEAN_VELOCITY,
   )
   for run, res in (("run_a", results), ("run_b", other)):
     write_report(res, tmp_path / run / "eval" / "val", title=run)

@@ -13,6 +13,7 @@ from fdio_jax.data.record import SequenceRecord, resample
 from fdio_jax.data.sources import resolve_split
 from fdio_jax.errors import DataError
 from fdio_jax.eval import evaluate_sequences, file_stem
+from fdio_jax.eval.config import EvalConfig
 from fdio_jax.inference import Streamer, predict_record
 from fdio_jax.models.base import eval_forward
 from fdio_jax.train.checkpoint import restore_best
@@ -31,7 +32,10 @@ def test_predicted_track_is_the_evaluations_start_aligned_reconstruction(trained
   model, config, records = trained
   forward = eval_forward(model)
   results = evaluate_sequences(
-    forward, [prepare(r) for r in records], mean_velocity=np.zeros(2), batch_size=64
+    forward,
+    [prepare(r) for r in records],
+    mean_velocity=np.zeros(2),
+    evaluation=EvalConfig(batch_size=64),
   )
   for record in records:
     track = predict_record(forward, record, batch_size=64)

@@ -18,6 +18,7 @@ from fdio_jax.data import window_starts, window_targets
 from fdio_jax.data.sources import load_split
 from fdio_jax.errors import FdioError
 from fdio_jax.eval import METRIC_FIELDS, load_report
+from fdio_jax.eval.config import EvalConfig
 from fdio_jax.eval.mean_train_velocity import load_mean_velocity
 from fdio_jax.inference import load_weights
 from fdio_jax.inference import weights as weights_module
@@ -99,7 +100,7 @@ def test_evaluate_cli_writes_a_consistent_report(workdir, capsys):
 
 
 def test_evaluate_workdir_defaults_to_the_validation_split(workdir):
-  results, outdir = evaluate_workdir(workdir, placement="ronin")
+  results, outdir = evaluate_workdir(workdir, evaluation=EvalConfig(placement="ronin"))
   assert outdir == workdir / "eval" / "val"
   saved = json.loads((outdir / "results.json").read_text())
   assert saved["placement"] == "ronin" == results["metrics"]["placement"]

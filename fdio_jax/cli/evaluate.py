@@ -13,6 +13,7 @@ per-sequence files.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 
 from fdio_jax.choices import (
   DEFAULT_METHOD,
@@ -86,8 +87,13 @@ def _evaluate(args: argparse.Namespace) -> int:
   if args.rte_seconds is not None and not args.rte_seconds > 0:
     raise FdioError(f"--rte-seconds must be positive, got {args.rte_seconds}")
   model, config, folder = load_model_source(args)
-  if args.rte_seconds is not None:
-    config.eval.rte_seconds = args.rte_seconds
+  config.eval = dataclasses.replace(
+    config.eval,
+    batch_size=args.batch_size,
+    placement=args.placement,
+    method=args.method,
+    rte_seconds=config.eval.rte_seconds if args.rte_seconds is None else args.rte_seconds,
+  )
   if args.step is not None and args.out is None:
     args.out = folder / "eval" / f"step-{args.step}"
   results, outdir = evaluate_model_on_split(
@@ -96,9 +102,6 @@ def _evaluate(args: argparse.Namespace) -> int:
     folder,
     dataset=dataset_of(config, root=args.data, fmt=args.fmt),
     split=args.split,
-    batch_size=args.batch_size,
-    placement=args.placement,
-    method=args.method,
     silence_branch=args.silence_branch,
     out=args.out,
   )

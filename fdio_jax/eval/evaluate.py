@@ -15,7 +15,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from fdio_jax.choices import DEFAULT_METHOD, DEFAULT_PLACEMENT, Method, Placement
 from fdio_jax.data import (
   STRIDE,
   WINDOW,
@@ -28,6 +27,7 @@ from fdio_jax.data.record import RATE_HZ
 from fdio_jax.data.world_frame import rotate_z
 from fdio_jax.eval.align import ALIGNMENTS
 from fdio_jax.eval.batch import evaluate_batch, length_buckets, pad_batch
+from fdio_jax.eval.config import EvalConfig
 from fdio_jax.models.losses import mse
 
 # A model as evaluation sees it: IMU windows (b, window, 6) -> velocities (b, 2) m/s.
@@ -176,10 +176,7 @@ def score_velocities(
   *,
   window: int = WINDOW,
   stride: int = STRIDE,
-  placement: Placement = DEFAULT_PLACEMENT,
-  method: Method = DEFAULT_METHOD,
-  rate_hz: float = RATE_HZ,
-  rte_seconds: float = 60.0,
+  evaluation: EvalConfig | None = None,
 ) -> tuple[list[dict], dict[str, dict]]:
   """Integrates window velocities and scores them against each sequence's tracks, every alignment.
 
@@ -187,7 +184,7 @@ def score_velocities(
     sequences: `fdio_jax.data.PreparedSequence`s.
     velocities: one (W_i, 2) array per sequence, m/s in the sequence's features' frame, for its
       windows `window_starts(len(t), window, stride)`.
-    window, stride, placement, method, rate_hz, rte_seconds: as `evaluate_sequences`.
+    window, stride, evaluation: as `evaluate_sequences`.
 
   Returns:
     (rows, trajectories): per sequence {alignment: {METRIC_FIELDS key: value, "heading_err_deg"}
@@ -195,8 +192,9 @@ def score_velocities(
     trajectories {name: {"t" (N,) float64 s from the first sample, "reference" (N, 2) m,
     "frame" (N, 2) m or None, "est_<alignment>" (N, 2) m or None}}.
   """
+  evaluation = EvalConfig() if evaluation is None else evaluation
   starts = [window_starts(len(s.t), window=window, stride=stride) for s in sequences]
-  rte_delta = int(round(rte_seconds * rate_hz))
+  rte_delta = int(round(evaluation.rte_seconds * RATE_HZ))
   est = [None] * len(sequences)
   metrics: dict[str, dict[str, np.ndarray]] = {}
   num_samples = np.zeros(len(sequences), np.int64)
@@ -218,8 +216,8 @@ def score_velocities(
       start_yaw=jnp.asarray([s.start_yaw for s in seqs], jnp.float32),
       stride=stride,
       window=window,
-      placement=placement,
-      method=method,
+      placement=evaluation.placement,
+      method=evaluation.method,
       rte_delta=rte_delta,
     )
     est_g = {k: np.asarray(v) for k, v in est_g.items()}
@@ -316,10 +314,7 @@ def evaluate_predictions(
   sigmas: Sequence[np.ndarray] | None = None,
   window: int = WINDOW,
   stride: int = STRIDE,
-  placement: Placement = DEFAULT_PLACEMENT,
-  method: Method = DEFAULT_METHOD,
-  rate_hz: float = RATE_HZ,
-  rte_seconds: float = 60.0,
+  evaluation: EvalConfig | None = None,
 ) -> dict:
   """Scores a model's window velocities beside the trivial predictors (`BASELINES`).
 
@@ -329,7 +324,7 @@ def evaluate_predictions(
     mean_velocity: (2,) m/s, the mean training-window velocity (the "mean_velocity" predictor).
     sigmas: the model's (W_i, 2) predicted sigmas of `predictions`, m/s, one array per sequence,
       or None for a model without an uncertainty head.
-    window, stride, placement, method, rate_hz, rte_seconds: as `evaluate_sequences`.
+    window, stride, evaluation: as `evaluate_sequences` (its batch_size is not used).
 
   Returns:
     As `evaluate_sequences`; "velocities" are `predictions`, "sigmas" are `sigmas`.
@@ -339,14 +334,8 @@ def evaluate_predictions(
   sources = sorted({s.orientation_source for s in sequences})
   if len(sources) != 1:
     raise ValueError(f"sequences mix orientation sources {sources}")
-  opts = dict(
-    window=window,
-    stride=stride,
-    placement=placement,
-    method=method,
-    rate_hz=rate_hz,
-    rte_seconds=rte_seconds,
-  )
+  evaluation = EvalConfig() if evaluation is None else evaluation
+  opts = dict(window=window, stride=stride, evaluation=evaluation)
   mean_velocity = np.asarray(mean_velocity, np.float32).reshape(2)
   starts = [window_starts(len(s.t), window=window, stride=stride) for s in sequences]
   rows, trajectories = score_velocities(sequences, predictions, **opts)
@@ -391,12 +380,12 @@ def evaluate_predictions(
     "metrics": {
       "orientation": sources[0],
       "orientation_meaning": ORIENTATION_MEANINGS[sources[0]],
-      "placement": placement,
-      "method": method,
+      "placement": evaluation.placement,
+      "method": evaluation.method,
       "window": window,
       "stride": stride,
-      "rate_hz": rate_hz,
-      "rte_delta_samples": int(round(rte_seconds * rate_hz)),
+      "rate_hz": RATE_HZ,
+      "rte_delta_samples": int(round(evaluation.rte_seconds * RATE_HZ)),
       "num_sequences": len(out_rows),
       "alignments": dict(ALIGNMENT_MEANINGS),
       "frame_note": None if has_frame else NO_FRAME_NOTE,
@@ -427,13 +416,9 @@ def evaluate_sequences(
   *,
   mean_velocity: np.ndarray,
   with_sigma: bool = False,
-  batch_size: int = 1024,
   window: int = WINDOW,
   stride: int = STRIDE,
-  placement: Placement = DEFAULT_PLACEMENT,
-  method: Method = DEFAULT_METHOD,
-  rate_hz: float = RATE_HZ,
-  rte_seconds: float = 60.0,
+  evaluation: EvalConfig | None = None,
 ) -> dict:
   """Evaluates a velocity model on prepared sequences, beside the trivial predictors.
 
@@ -442,16 +427,17 @@ def evaluate_sequences(
       frame -> (batch_size, 2) velocities, m/s (`predict_windows`); this module never builds or
       trains a model. With `with_sigma`, it returns (velocities, sigmas) pairs instead
       (`SigmaForward`, `fdio_jax.models.base.eval_forward_with_sigma`).
-    sequences: `fdio_jax.data.PreparedSequence`s (t (N,) s at rate_hz, features (N, 6), the
-      reference track (N, 2) m, the frame track where the reader has one, the start yaw).
+    sequences: `fdio_jax.data.PreparedSequence`s (t (N,) s at 200 Hz, the data package's
+      contract; features (N, 6), the reference track (N, 2) m, the frame track where the reader
+      has one, the start yaw).
     mean_velocity: (2,) m/s, mean training-window velocity (the "mean_velocity" predictor).
     with_sigma: whether `forward` is a `SigmaForward` (its sigmas go to "sigmas").
-    batch_size: windows per forward pass (fixed: the last batch is padded).
     window, stride: window length and spacing in samples, as in training.
-    placement, method: reconstruction (`integrate_velocities`); "centre" unless numbers must be
-      comparable with RoNIN's own reconstruction ("ronin").
-    rate_hz: sample rate of the sequences (200 Hz by the data package's contract).
-    rte_seconds: RTE interval (RoNIN: one minute).
+    evaluation: how to score (`EvalConfig`, default its defaults): ``batch_size``, windows per
+      forward pass (fixed: the last batch is padded); ``placement`` and ``method``, the
+      reconstruction (`integrate_velocities`; placement "centre" unless numbers must be
+      comparable with RoNIN's own reconstruction, "ronin"); ``rte_seconds``, the RTE interval
+      (RoNIN: one minute).
 
   Returns:
     {"metrics": JSON-serialisable dict: settings, the orientation source, what each alignment,
@@ -490,6 +476,8 @@ def evaluate_sequences(
         f"sequence {s.name!r} has {len(s.t)} samples: fewer than 2 windows of "
         f"{window} at stride {stride}"
       )
+  evaluation = EvalConfig() if evaluation is None else evaluation
+  batch_size = evaluation.batch_size
   features = [s.features for s in sequences]
   if with_sigma:
     preds, sigmas = predict_windows_with_sigma(
@@ -505,8 +493,5 @@ def evaluate_sequences(
     sigmas=sigmas,
     window=window,
     stride=stride,
-    placement=placement,
-    method=method,
-    rate_hz=rate_hz,
-    rte_seconds=rte_seconds,
+    evaluation=evaluation,
   )

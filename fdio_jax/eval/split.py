@@ -8,7 +8,7 @@ import pathlib
 
 import numpy as np
 
-from fdio_jax.choices import DEFAULT_METHOD, DEFAULT_PLACEMENT, Branch, Method, Placement
+from fdio_jax.choices import Branch
 from fdio_jax.data.config import DataSource
 from fdio_jax.data.sources import dataset_of, load_split, report_label, resolve_split, split_role
 from fdio_jax.data.windows import window_starts
@@ -27,16 +27,14 @@ def evaluate_model_on_split(
   *,
   dataset: DataSource | None = None,
   split: str | None = None,
-  batch_size: int = 1024,
-  placement: Placement = DEFAULT_PLACEMENT,
-  method: Method = DEFAULT_METHOD,
   silence_branch: Branch | None = None,
   out: str | os.PathLike | None = None,
 ) -> tuple[dict, pathlib.Path]:
   """Evaluates `model` (trained under `config`) on a split; writes the report.
 
   The sequences are prepared with the run's orientation source (``config.data.orientation``) and
-  scored beside the zero-velocity and mean-velocity predictors; the report names the split and
+  scored as its eval section says (``config.eval``: batch size, reconstruction, RTE interval),
+  beside the zero-velocity and mean-velocity predictors; the report names the split and
   its role (`split_role`: validation is "selection", since it picked the checkpoint). A model with
   an uncertainty head (`fdio_jax.models.base.has_sigma`: TLIO, RNIN-VIO) also reports its sigmas.
 
@@ -49,7 +47,6 @@ def evaluate_model_on_split(
       only one.
     split: "train", "val" or "test" (the config's split of that role), another split name, or a
       list file; default the config's validation split.
-    batch_size: windows per forward pass. placement, method: reconstruction (`evaluate_sequences`).
     silence_branch: as `evaluate_workdir`.
     out: the report's parent folder instead of WORKDIR/eval (the report goes to OUT/<label>).
 
@@ -71,12 +68,9 @@ def evaluate_model_on_split(
     sequences,
     mean_velocity=mean_velocity,
     with_sigma=with_sigma,
-    batch_size=batch_size,
     window=window,
     stride=stride,
-    placement=placement,
-    method=method,
-    rte_seconds=config.eval.rte_seconds,
+    evaluation=config.eval,
   )
   if silence_branch is not None:
     full = np.concatenate(
@@ -84,7 +78,7 @@ def evaluate_model_on_split(
         eval_forward(model),
         [s.features for s in sequences],
         [window_starts(len(s.t), window=window, stride=stride) for s in sequences],
-        batch_size=batch_size,
+        batch_size=config.eval.batch_size,
         window=window,
       )
     )

@@ -548,9 +548,6 @@ def final_evaluation(config: ExperimentConfig, workdir: pathlib.Path, model) -> 
         workdir,
         dataset=dataset,
         split=split,
-        batch_size=ev.batch_size,
-        placement=ev.placement,
-        method=ev.method,
       )
       print(summary_line(results["metrics"]) + f"; report in {outdir}", flush=True)
       out[key] = results["metrics"]["mean"]

@@ -9,10 +9,11 @@ import os
 import pathlib
 import shutil
 
-from fdio_jax.choices import DEFAULT_METHOD, DEFAULT_PLACEMENT, Branch, Method, Placement
+from fdio_jax.choices import Branch
 from fdio_jax.config import ExperimentConfig, from_dict, read_config
 from fdio_jax.data.sources import dataset_of
 from fdio_jax.errors import ConfigError
+from fdio_jax.eval.config import EvalConfig
 from fdio_jax.eval.split import evaluate_model_on_split
 from fdio_jax.train.checkpoint import restore_best
 
@@ -80,9 +81,7 @@ def evaluate_workdir(
   root: str | None = None,
   fmt: str | None = None,
   split: str | None = None,
-  batch_size: int = 1024,
-  placement: Placement = DEFAULT_PLACEMENT,
-  method: Method = DEFAULT_METHOD,
+  evaluation: EvalConfig | None = None,
   silence_branch: Branch | None = None,
 ) -> tuple[dict, pathlib.Path]:
   """Evaluates a workdir's best checkpoint on a split and writes the report (single process).
@@ -90,7 +89,8 @@ def evaluate_workdir(
   Args:
     workdir: training workdir (config.json and a best checkpoint).
     root, fmt: the dataset (`dataset_of`); default the run's only one.
-    split, batch_size, placement, method: as `evaluate_model_on_split`.
+    split: as `evaluate_model_on_split`.
+    evaluation: how to score (`EvalConfig`); default the run's own eval section.
     silence_branch: None, or "conv" / "mamba": evaluate the FDIO model with that branch's output
       zeroed (`fdio_jax.models.fdio.silence_branch`); the report goes to
       WORKDIR/eval/<split label>-without-<branch> and its metrics gain "silenced_branch": the
@@ -100,14 +100,13 @@ def evaluate_workdir(
     (`evaluate_sequences`' results, the report folder WORKDIR/eval/<split label>).
   """
   model, config = restore_best(workdir)
+  if evaluation is not None:
+    config.eval = evaluation
   return evaluate_model_on_split(
     model,
     config,
     workdir,
     dataset=dataset_of(config, root=root, fmt=fmt),
     split=split,
-    batch_size=batch_size,
-    placement=placement,
-    method=method,
     silence_branch=silence_branch,
   )
