@@ -7,11 +7,17 @@ compilation cache lives in a fresh folder per suite run, shared with the `fdio t
 the end-to-end tests start (they inherit the environment), and keeps every compilation, however
 short: building a small FDIO eagerly compiles its many initializer computations, and the same
 tiny model is trained by many tests and processes. It never outlives the run, so no test reads
-what another commit compiled. XLA's expensive optimisation passes are switched off
-(``JAX_DISABLE_MOST_OPTIMIZATIONS``, inherited by the subprocesses too): the suite's programs are
-small and run a few times each, so compiling them is most of its time, and the switch cuts the
-compile of the tiny training step from 15.6 s to 9.8 s (2-core CPU) while leaving what a program
-computes to the same tolerances; the benchmarks and every command a user runs keep XLA's defaults.
+what another commit compiled.
+
+In the fast tier XLA's expensive optimisation passes are switched off
+(``JAX_DISABLE_MOST_OPTIMIZATIONS``, inherited by the subprocesses too): its programs are small
+and run a few times each, so compiling them is most of its time, and the switch cuts the compile
+of the tiny training step from 15.6 s to 9.8 s (2-core CPU) while what a program computes stays
+within the tests' tolerances. The slow tier (``-m slow``) keeps XLA's defaults, as the benchmarks
+and every command a user runs do: it trains models end to end, and whether a model learns in a
+few hundred steps is what users' compilations must show (in the learning test the two
+roundings take TLIO down different paths: its validation MSE fell 7 % in 120 steps with the switch
+on, 38 % with XLA's defaults).
 """
 
 import atexit
@@ -39,6 +45,14 @@ import jax  # noqa: E402
 jax.config.update("jax_numpy_rank_promotion", "raise")
 
 REPO_ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+def pytest_configure(config):
+  markexpr = config.option.markexpr or ""
+  if "slow" in markexpr and "not slow" not in markexpr:
+    # The slow tier: XLA's defaults (module docstring), here and in the subprocesses.
+    os.environ["JAX_DISABLE_MOST_OPTIMIZATIONS"] = "0"
+    jax.config.update("jax_disable_most_optimizations", False)
 
 
 def shared_data_root() -> pathlib.Path | None:
