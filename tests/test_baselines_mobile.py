@@ -114,6 +114,8 @@ def test_repvit_reparameterized_form_equals_training_form():
   np.testing.assert_allclose(eval_forward(fused)(x), eval_forward(model)(x), rtol=1e-5, atol=1e-5)
 
 
+# The slow tier: the full-width network built and run (the narrow one above is the fast check).
+@pytest.mark.slow
 def test_full_width_repvit_reparameterizes():
   model = nnx.clone(full_width("repvit_m0_6"))
   # Non-trivial statistics and affine terms in every batch norm, without a training run.
