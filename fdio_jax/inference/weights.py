@@ -65,8 +65,8 @@ def load_weights(folder: str | os.PathLike) -> tuple[nnx.Module, ExperimentConfi
       its config.json builds (names the folder, the file and the first mismatch).
 
   Examples:
-    The published FDIO (from the repository's root), its window and its velocity for one window
-    of a phone standing still, flat (gravity's 9.81 m/s^2 on z):
+    The published FDIO (from the repository's root): its name and window, and one velocity
+    (m/s) for one window of a phone lying still and flat (gravity's 9.81 m/s^2 on z):
 
     >>> import numpy as np
     >>> from fdio_jax.inference import load_weights
