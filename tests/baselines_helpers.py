@@ -1,4 +1,5 @@
-"""Shared helpers of the baseline tests: synthetic learnable data and a few-step Adam loop."""
+"""Shared helpers of the baseline tests: synthetic learnable data, a few-step Adam loop, and the
+full-size networks at their shapes only."""
 
 from __future__ import annotations
 
@@ -7,6 +8,8 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 from flax import nnx
+
+from fdio_jax.models import build_model
 
 
 def synthetic_batch(
@@ -59,8 +62,6 @@ def abstract_model(name: str, **overrides) -> nnx.Module:
   """Model `name` at its shapes only (`nnx.eval_shape`: no initialiser runs, nothing compiles),
   for parameter counts and output shapes of the full-size networks (test_models_full_width.py runs
   them)."""
-  from fdio_jax.models import build_model
-
   return nnx.eval_shape(lambda: build_model(name, **overrides))
 
 

@@ -11,13 +11,12 @@ what another commit compiled.
 
 In the fast tier XLA's expensive optimisation passes are switched off
 (``JAX_DISABLE_MOST_OPTIMIZATIONS``, inherited by the subprocesses too): its programs are small
-and run a few times each, so compiling them is most of its time, and the switch cuts the compile
-of the tiny training step from 15.6 s to 9.8 s (2-core CPU) while what a program computes stays
-within the tests' tolerances. The slow tier (``-m slow``) keeps XLA's defaults, as the benchmarks
-and every command a user runs do: it trains models end to end, and whether a model learns in a
-few hundred steps is what users' compilations must show (in the learning test the two
-roundings take TLIO down different paths: its validation MSE fell 7 % in 120 steps with the switch
-on, 38 % with XLA's defaults).
+and run a few times each, so compiling them is most of its time, and the switch shortens every
+compilation while what a program computes stays within the tests' tolerances. The slow tier
+(``-m slow``) keeps XLA's defaults, as the benchmarks and every command a user runs do: it trains
+models end to end, and whether a model learns in a few hundred steps is what users' compilations
+must show (the two settings round differently, and a short training run can follow the rounding
+down another path).
 """
 
 import atexit
