@@ -58,11 +58,11 @@ def _model_in(mode: str, graphdef: nnx.GraphDef, state: nnx.State) -> nnx.Module
 
 def _segment_batches(config, sequences, *, batches: int, augmented: bool) -> list[dict]:
   dc, tc = config.data, config.train
-  dataset = pipeline.segment_dataset(
+  dataset = pipeline.train_dataset(
     sequences,
     batch_size=tc.batch_size,
     segment_windows=dc.segment_windows,
-    segment_stride=dc.segment_stride,
+    stride=dc.segment_stride,
     seed=tc.seed,
     window=config.model.window,
     max_shift=dc.max_shift if augmented else 0,

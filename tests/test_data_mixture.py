@@ -9,7 +9,6 @@ from fdio_jax.config import DataSource, apply_overrides, default_config, from_di
 from fdio_jax.data import PreparedSequence, window_index, window_starts
 from fdio_jax.data.pipeline import (
   mixture_quotas,
-  segment_dataset,
   steps_per_epoch,
   train_dataset,
 )
@@ -135,16 +134,13 @@ def test_mixture_process_shards_together_are_the_global_batch():
 def test_mixture_restores_exactly_and_segments_mix_too():
   seqs = _seqs((1500,)) + _seqs((2300,), tag0=1)
   kw = dict(batch_size=4, seed=3, source_of=[0, 1], weights=[1.0, 2.0])
-  for make, extra in (
-    (train_dataset, {}),
-    (segment_dataset, dict(segment_windows=3, segment_stride=200)),
-  ):
-    it = iter(make(seqs, **kw, **extra))
+  for extra in ({}, dict(segment_windows=3, stride=200)):
+    it = iter(train_dataset(seqs, **kw, **extra))
     for _ in range(4):
       next(it)
     state = it.get_state()
     expected = next(it)
-    again = iter(make(seqs, **kw, **extra))
+    again = iter(train_dataset(seqs, **kw, **extra))
     again.set_state(state)
     got = next(again)
     for key in expected:

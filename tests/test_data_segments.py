@@ -4,12 +4,12 @@ import numpy as np
 import pytest
 
 from fdio_jax.data import PreparedSequence
-from fdio_jax.data.pipeline import segment_dataset, segment_steps_per_epoch, train_dataset
+from fdio_jax.data.pipeline import steps_per_epoch, train_dataset
 
 K, STRIDE, WINDOW = 5, 40, 50
 SPAN = (K - 1) * STRIDE + WINDOW  # N = SPAN + 1 samples per segment
 LENGTHS = (1000, 700, 150, SPAN + 1)  # 20, 13, 0 (too short) and exactly 1 segment
-SEG = dict(segment_windows=K, segment_stride=STRIDE, window=WINDOW)
+SEG = dict(segment_windows=K, stride=STRIDE, window=WINDOW)
 ALL_AUG = dict(max_shift=5, rotate=True, bias_noise=0.2, gravity_tilt_noise=0.05)
 NO_AUG = dict(max_shift=0, rotate=False)
 
@@ -45,20 +45,20 @@ def _rows(batch):
 
 def _epoch(seqs, batch_size=4, **kw):
   kw = {**NO_AUG, **kw}
-  return list(segment_dataset(seqs, batch_size=batch_size, seed=0, num_epochs=1, **SEG, **kw))
+  return list(train_dataset(seqs, batch_size=batch_size, seed=0, num_epochs=1, **SEG, **kw))
 
 
 def test_segments_are_whole_time_ordered_windows_of_one_sequence():
   seqs = _seqs()
   max_shift = 7
-  batch = next(iter(segment_dataset(seqs, batch_size=16, seed=1, max_shift=max_shift, **SEG)))
+  batch = next(iter(train_dataset(seqs, batch_size=16, seed=1, max_shift=max_shift, **SEG)))
   n = SPAN + 1
   assert batch["features"].shape == (16, K, WINDOW, 6) and batch["features"].dtype == np.float32
   assert batch["targets"].shape == (16, K, 2) and batch["t"].shape == (16, n)
   assert batch["t"].dtype == np.float32
   np.testing.assert_array_equal(batch["num_windows"], np.full(16, K, np.int32))
   plain = next(
-    iter(segment_dataset(seqs, batch_size=16, seed=1, max_shift=max_shift, rotate=False, **SEG))
+    iter(train_dataset(seqs, batch_size=16, seed=1, max_shift=max_shift, rotate=False, **SEG))
   )
   seq, starts = _rows(plain)
   f = plain["features"]
@@ -87,7 +87,7 @@ def test_segments_are_whole_time_ordered_windows_of_one_sequence():
 
 def test_the_shift_keeps_the_segment_inside_its_sequence():
   seqs = _seqs((SPAN + 1, SPAN + 1, 2 * SPAN))  # one segment each, then two
-  it = iter(segment_dataset(seqs, batch_size=4, seed=0, max_shift=STRIDE - 1, rotate=False, **SEG))
+  it = iter(train_dataset(seqs, batch_size=4, seed=0, max_shift=STRIDE - 1, rotate=False, **SEG))
   for _ in range(10):
     seq, starts = _rows(next(it))
     np.testing.assert_array_equal(starts[seq < 2, 0], 0)
@@ -98,8 +98,8 @@ def test_the_shift_keeps_the_segment_inside_its_sequence():
 def test_one_yaw_per_segment():
   seqs = _seqs()
   kw = dict(batch_size=16, seed=2, max_shift=3, **SEG)
-  rotated = next(iter(segment_dataset(seqs, rotate=True, **kw)))
-  plain = next(iter(segment_dataset(seqs, rotate=False, **kw)))
+  rotated = next(iter(train_dataset(seqs, rotate=True, **kw)))
+  plain = next(iter(train_dataset(seqs, rotate=False, **kw)))
   a, p = rotated["targets"].astype(np.float64), plain["targets"].astype(np.float64)
   angle = np.arctan2(p[..., 0] * a[..., 1] - p[..., 1] * a[..., 0], (p * a).sum(-1))  # (B, K)
   assert np.ptp(angle[:, 0]) > 1.0  # the segments got different yaws
@@ -118,12 +118,12 @@ def test_one_yaw_per_segment():
 def test_bias_and_tilt_are_one_per_segment():
   seqs = _seqs()
   kw = dict(batch_size=8, seed=3, **NO_AUG, **SEG)
-  plain = next(iter(segment_dataset(seqs, **kw)))["features"].astype(np.float64)
-  biased = next(iter(segment_dataset(seqs, bias_noise=0.2, **kw)))["features"]
+  plain = next(iter(train_dataset(seqs, **kw)))["features"].astype(np.float64)
+  biased = next(iter(train_dataset(seqs, bias_noise=0.2, **kw)))["features"]
   offset = biased - plain  # (B, K, window, 6): one constant per segment and channel
   np.testing.assert_allclose(offset, np.broadcast_to(offset[:, :1, :1], offset.shape), atol=2e-4)
   assert np.abs(offset[:, 0, 0, 3:]).max() > 0.05
-  tilted = next(iter(segment_dataset(seqs, gravity_tilt_noise=0.05, **kw)))["features"]
+  tilted = next(iter(train_dataset(seqs, gravity_tilt_noise=0.05, **kw)))["features"]
   for b in range(len(plain)):
     g, g2 = plain[b, ..., 3:6].reshape(-1, 3), tilted[b, ..., 3:6].reshape(-1, 3)
     r = np.linalg.lstsq(g, g2, rcond=None)[0]  # one matrix explains the whole segment
@@ -134,9 +134,9 @@ def test_bias_and_tilt_are_one_per_segment():
 def test_processes_share_the_global_batch_and_get_disjoint_segments():
   seqs = _seqs()
   kw = dict(seed=5, **ALL_AUG, **SEG)
-  whole = next(iter(segment_dataset(seqs, batch_size=8, **kw)))
+  whole = next(iter(train_dataset(seqs, batch_size=8, **kw)))
   shards = [
-    next(iter(segment_dataset(seqs, batch_size=4, process_index=p, process_count=2, **kw)))
+    next(iter(train_dataset(seqs, batch_size=4, process_index=p, process_count=2, **kw)))
     for p in range(2)
   ]
   for key in ("features", "targets", "t", "num_windows"):
@@ -151,19 +151,19 @@ def test_processes_share_the_global_batch_and_get_disjoint_segments():
   assert (
     len(drawn[0])
     == len(drawn[1])
-    == 4 * segment_steps_per_epoch(seqs, batch_size=4, process_count=2, **SEG)
+    == 4 * steps_per_epoch(seqs, batch_size=4, process_count=2, **SEG)
   )
   assert not drawn[0] & drawn[1]
 
 
 def test_restore_yields_exactly_the_next_batches():
   seqs = _seqs()
-  it = iter(segment_dataset(seqs, batch_size=4, seed=3, **ALL_AUG, **SEG))
+  it = iter(train_dataset(seqs, batch_size=4, seed=3, **ALL_AUG, **SEG))
   for _ in range(3):
     next(it)
   state = it.get_state()
   expected = [next(it) for _ in range(2)]
-  again = iter(segment_dataset(seqs, batch_size=4, seed=3, **ALL_AUG, **SEG))
+  again = iter(train_dataset(seqs, batch_size=4, seed=3, **ALL_AUG, **SEG))
   again.set_state(state)
   for want in expected:
     got = next(again)
@@ -173,7 +173,7 @@ def test_restore_yields_exactly_the_next_batches():
 
 def test_one_epoch_draws_every_step_once_skipping_short_sequences():
   seqs = _seqs()
-  steps = segment_steps_per_epoch(seqs, batch_size=4, **SEG)
+  steps = steps_per_epoch(seqs, batch_size=4, **SEG)
   assert steps == (20 + 13 + 0 + 1) // 4
   batches = _epoch(seqs, batch_size=4)
   assert len(batches) == steps
@@ -185,17 +185,15 @@ def test_one_epoch_draws_every_step_once_skipping_short_sequences():
 
 def test_no_whole_segment_raises_with_the_length_needed():
   with pytest.raises(ValueError, match=r"needs 211 samples \(1.05 s at 200 Hz\).*longest.* 210"):
-    segment_dataset(_seqs((150, SPAN)), batch_size=1, seed=0, **SEG)
-  assert segment_steps_per_epoch(_seqs((150,)), batch_size=1, **SEG) == 0
+    train_dataset(_seqs((150, SPAN)), batch_size=1, seed=0, **SEG)
+  assert steps_per_epoch(_seqs((150,)), batch_size=1, **SEG) == 0
 
 
 def test_the_window_pipeline_is_the_single_window_case():
   seqs = _seqs()
   kw = dict(seed=4, window=WINDOW, **ALL_AUG)
   windows = next(iter(train_dataset(seqs, batch_size=8, stride=7, **kw)))
-  segments = next(
-    iter(segment_dataset(seqs, batch_size=8, segment_windows=1, segment_stride=7, **kw))
-  )
+  segments = next(iter(train_dataset(seqs, batch_size=8, segment_windows=1, stride=7, **kw)))
   np.testing.assert_array_equal(windows["features"], segments["features"][:, 0])
   np.testing.assert_array_equal(windows["targets"], segments["targets"][:, 0])
   assert set(windows) == {"features", "targets"}

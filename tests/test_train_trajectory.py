@@ -47,8 +47,8 @@ def sequences(tmp_path_factory):
 
 def segment_batch(sequences, batch_size=4, step=0):
   it = iter(
-    pipeline.segment_dataset(
-      sequences, batch_size=batch_size, segment_windows=K, segment_stride=SEGMENT_STRIDE, seed=0
+    pipeline.train_dataset(
+      sequences, batch_size=batch_size, segment_windows=K, stride=SEGMENT_STRIDE, seed=0
     )
   )
   for _ in range(step):

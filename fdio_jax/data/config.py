@@ -70,7 +70,7 @@ class DataConfig:
     bias_noise, gravity_tilt_noise: TLIO's augmentation (m/s^2 acc bias range, tilt in rad); off.
     segment_windows: 0, training batches of independent windows (the peers' sampling); K >= 2,
       batches of segments of K consecutive windows of one sequence, `segment_stride` samples apart
-      (`fdio_jax.data.pipeline.segment_dataset`: one shift, yaw, tilt and bias per segment), what
+      (`fdio_jax.data.pipeline.train_dataset`: one shift, yaw, tilt and bias per segment), what
       the trajectory losses (`LossConfig`) integrate; ``train.batch_size`` then counts segments.
     segment_stride: samples between a segment's windows and between segment starts (200 = 1 s).
     worker_count: grain worker processes for the training pipeline (0: in-process).

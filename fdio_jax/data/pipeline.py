@@ -9,9 +9,10 @@ Training draws rows of a global index, each (sequence, first start s0) of a *seg
 one sequence, window k starting at sample s0 + k * segment_stride (segment_stride 200: windows 1 s
 apart at 200 Hz). Segments are whole: the starts s0 of a sequence run 0, segment_stride, ... while
 the last window's target sample s0 + (K - 1) * segment_stride + window exists, and a sequence too
-short for one contributes none. `segment_dataset` yields them for the trajectory losses
-(`fdio_jax.eval.trajectory_loss`); `train_dataset`, the window pipeline, is the case K = 1 with the
-starts spaced `stride`, its batches squeezed to (B, window, 6) windows and (B, 2) targets.
+short for one contributes none. `train_dataset` yields them for the trajectory losses
+(`fdio_jax.eval.trajectory_loss`) with segment_windows K; the window pipeline is the case K = 1
+(segment_windows None), the starts spaced `stride`, its batches squeezed to (B, window, 6) windows
+and (B, 2) targets.
 
 The index is a `grain.MapDataset`, shuffled per epoch by grain from the seed
 (``shuffle(seed).repeat(epochs)``: epoch e uses a permutation derived from (seed, e)); each epoch's
@@ -89,37 +90,22 @@ def _segment_index(
   )
 
 
-def segment_steps_per_epoch(
-  sequences: Sequence[PreparedSequence],
-  *,
-  batch_size: int,
-  segment_windows: int,
-  segment_stride: int,
-  window: int = WINDOW,
-  process_count: int = 1,
-) -> int:
-  """Training steps per epoch of `segment_dataset`: segments // (batch_size * process_count)."""
-  index = _segment_index(sequences, segment_windows, segment_stride, window)
-  return len(index) // (batch_size * process_count)
-
-
 def steps_per_epoch(
   sequences: Sequence[PreparedSequence],
   *,
   batch_size: int,
   window: int = WINDOW,
   stride: int = STRIDE,
+  segment_windows: int | None = None,
   process_count: int = 1,
 ) -> int:
-  """Training steps per epoch: windows // (batch_size * process_count), remainder dropped."""
-  return segment_steps_per_epoch(
-    sequences,
-    batch_size=batch_size,
-    segment_windows=1,
-    segment_stride=stride,
-    window=window,
-    process_count=process_count,
-  )
+  """Training steps per epoch of `train_dataset`: its rows // (batch_size * process_count).
+
+  The rows are the windows (segment_windows None) or the whole segments of segment_windows
+  windows, starts spaced stride samples; an epoch's remainder is dropped.
+  """
+  index = _segment_index(sequences, segment_windows or 1, stride, window)
+  return len(index) // (batch_size * process_count)
 
 
 class _TrainBatch:
@@ -280,60 +266,6 @@ def _source_seed(seed: int, source: int) -> int:
   return int(np.random.SeedSequence([seed, source]).generate_state(1)[0])
 
 
-def _train_batches(
-  sequences: Sequence[PreparedSequence],
-  index: np.ndarray,
-  *,
-  what: str,
-  batch_size: int,
-  seed: int,
-  source_of: Sequence[int] | None,
-  weights: Sequence[float] | None,
-  process_index: int,
-  process_count: int,
-  num_epochs: int | None,
-  worker_count: int,
-  **augment,
-) -> grain.IterDataset:
-  """The shuffled, sharded stream of `_TrainBatch` batches over index (rows of `what`)."""
-  global_batch = batch_size * process_count
-  steps = len(index) // global_batch
-  if steps == 0:
-    raise ValueError(f"{len(index)} {what} cannot fill one step of {process_count} x {batch_size}")
-  source_rows = _source_rows(index, source_of, len(sequences))
-  weights = [1.0] * len(source_rows) if weights is None else list(weights)
-  if len(weights) != len(source_rows):
-    raise ValueError(f"{len(weights)} weights for {len(source_rows)} sources")
-  sources, first = [], 0
-  for s, (rows, quota) in enumerate(zip(source_rows, mixture_quotas(weights, global_batch))):
-    if len(rows) < quota:
-      raise ValueError(
-        f"source {s} has {len(rows)} {what}, fewer than its {quota} rows of each global batch"
-      )
-    order = grain.MapDataset.range(len(rows)).shuffle(seed=_source_seed(seed, s)).repeat(None)
-    sources.append(_Source(rows, order, quota, first))
-    first += quota
-  make = _TrainBatch(
-    sequences,
-    sources,
-    batch_size=batch_size,
-    process_index=process_index,
-    process_count=process_count,
-    seed=seed,
-    **augment,
-  )
-  step_ids = (
-    grain.MapDataset.range(steps).repeat(None)
-    if num_epochs is None
-    else grain.MapDataset.range(steps * num_epochs)
-  )
-  # map_with_index sees the global step number, which is all a batch depends on.
-  it = step_ids.map_with_index(make).to_iter_dataset()
-  if worker_count > 0:
-    it = it.mp_prefetch(grain.MultiprocessingOptions(num_workers=worker_count))
-  return it
-
-
 def _source_rows(
   index: np.ndarray, source_of: Sequence[int] | None, num_sequences: int
 ) -> list[np.ndarray]:
@@ -366,6 +298,7 @@ def train_dataset(
   seed: int,
   window: int = WINDOW,
   stride: int = STRIDE,
+  segment_windows: int | None = None,
   max_shift: int = 5,
   rotate: bool = True,
   bias_noise: float = 0.0,
@@ -377,21 +310,31 @@ def train_dataset(
   num_epochs: int | None = None,
   worker_count: int = 0,
 ) -> grain.IterDataset:
-  """Shuffled, augmented batches of windows for this process (see the module docstring).
+  """Shuffled, augmented training batches of windows or segments for this process.
 
-  The window pipeline: `segment_dataset`'s stream with one window per segment, segment starts
-  spaced `stride`, each batch squeezed to windows and their targets.
+  With segment_windows None, batches of single windows, their starts spaced stride (the
+  velocity-regression pipeline). With segment_windows K, batches of segments for the trajectory
+  losses: K consecutive windows of one sequence, window k starting at sample s0 + k * stride, the
+  segment starts s0 on a grid spaced stride from 0 as long as the whole segment fits (sequences
+  too short for one contribute none). Every random draw is one per row (window or segment), applied
+  identically to a segment's K windows. Sharding, shuffling and mixtures: the module docstring.
 
   Args:
     sequences: prepared sequences (200 Hz).
-    batch_size: windows per batch on this process (global batch / process_count).
+    batch_size: rows (windows or segments) per batch on this process (global batch /
+      process_count).
     seed: shuffling and augmentation seed; the same seed gives the same stream.
-    window, stride: window length and start spacing in samples.
-    max_shift: random shift of each start, uniform in [-max_shift, max_shift] samples.
-    rotate: RoNIN's random rotation about z, U[0, 2 pi), of gyro xy, acc xy and target.
-    bias_noise: TLIO-style constant bias per window: acc U(+-bias_noise) m/s^2, gyro
+    window: window length in samples.
+    stride: samples between consecutive window starts, or with segments between consecutive
+      segment starts s0 and between the windows of a segment (200: windows 1 s apart).
+    segment_windows: K, windows per segment (>= 1), or None for single windows.
+    max_shift: random shift of each row's start, uniform in [-max_shift, max_shift] samples,
+      clipped so that the row stays inside its sequence.
+    rotate: RoNIN's random rotation about z, U[0, 2 pi), one per row, of gyro xy, acc xy and the
+      target(s).
+    bias_noise: TLIO-style constant bias per row: acc U(+-bias_noise) m/s^2, gyro
       U(+-bias_noise / 4) rad/s; 0 = off.
-    gravity_tilt_noise: TLIO-style tilt of the window about a random horizontal axis by
+    gravity_tilt_noise: TLIO-style tilt of the row about a random horizontal axis by
       U(0, gravity_tilt_noise) rad; 0 = off.
     source_of, weights: a mixture of datasets (the module docstring): the source (0, 1, ...) of
       each sequence, (S,) ints, and one sampling weight > 0 per source; None: one source.
@@ -400,83 +343,9 @@ def train_dataset(
     worker_count: grain worker processes (0 = assemble batches in this process).
 
   Returns:
-    A `grain.IterDataset` of dicts {"features": (B, window, 6) float32, "targets": (B, 2) float32};
-    its iterators have ``get_state``/``set_state`` and save with ``grain.checkpoint``.
-  """
-  _check_process(process_index, process_count)
-  return _train_batches(
-    sequences,
-    _segment_index(sequences, 1, stride, window),
-    what="windows",
-    batch_size=batch_size,
-    seed=seed,
-    source_of=source_of,
-    weights=weights,
-    process_index=process_index,
-    process_count=process_count,
-    num_epochs=num_epochs,
-    worker_count=worker_count,
-    segment_windows=1,
-    segment_stride=stride,
-    window=window,
-    max_shift=max_shift,
-    rotate=rotate,
-    bias_noise=bias_noise,
-    gravity_tilt_noise=gravity_tilt_noise,
-    squeeze=True,
-  )
-
-
-def segment_dataset(
-  sequences: Sequence[PreparedSequence],
-  *,
-  batch_size: int,
-  segment_windows: int,
-  segment_stride: int,
-  seed: int,
-  window: int = WINDOW,
-  max_shift: int = 5,
-  rotate: bool = True,
-  bias_noise: float = 0.0,
-  gravity_tilt_noise: float = 0.0,
-  source_of: Sequence[int] | None = None,
-  weights: Sequence[float] | None = None,
-  process_index: int = 0,
-  process_count: int = 1,
-  num_epochs: int | None = None,
-  worker_count: int = 0,
-) -> grain.IterDataset:
-  """Shuffled, augmented batches of segments for this process (see the module docstring).
-
-  A segment is K = segment_windows consecutive windows of one sequence, window k starting at
-  sample s0 + k * segment_stride; its segment starts s0 lie on a grid spaced segment_stride from 0,
-  as long as the whole segment fits (sequences too short for one contribute none). Every random
-  draw is one per segment, applied identically to its K windows.
-
-  Args:
-    sequences: prepared sequences (200 Hz).
-    batch_size: segments per batch on this process (global batch / process_count).
-    segment_windows: K, windows per segment (>= 1).
-    segment_stride: samples between the starts of consecutive windows of a segment, and between
-      consecutive segment starts s0 of the index (200: windows 1 s apart).
-    seed: shuffling and augmentation seed; the same seed gives the same stream.
-    window: window length in samples.
-    max_shift: random shift of each segment start s0, uniform in [-max_shift, max_shift] samples,
-      clipped so that the segment stays inside its sequence.
-    rotate: RoNIN's random rotation about z, U[0, 2 pi), one per segment, of gyro xy, acc xy and
-      all K targets.
-    bias_noise: TLIO-style constant bias per segment: acc U(+-bias_noise) m/s^2, gyro
-      U(+-bias_noise / 4) rad/s; 0 = off.
-    gravity_tilt_noise: TLIO-style tilt of the segment about a random horizontal axis by
-      U(0, gravity_tilt_noise) rad, one per segment; 0 = off.
-    source_of, weights: a mixture of datasets (the module docstring): the source (0, 1, ...) of
-      each sequence, (S,) ints, and one sampling weight > 0 per source; None: one source.
-    process_index, process_count: this JAX process and how many there are (disjoint shards).
-    num_epochs: epochs before the iterator ends; None = forever.
-    worker_count: grain worker processes (0 = assemble batches in this process).
-
-  Returns:
-    A `grain.IterDataset` of dicts, N = (K - 1) * segment_stride + window + 1:
+    A `grain.IterDataset` of dicts; its iterators have ``get_state``/``set_state`` and save with
+    ``grain.checkpoint``. Single windows: {"features": (B, window, 6) float32, "targets": (B, 2)
+    float32 m/s}. Segments, N = (K - 1) * stride + window + 1 (`segment_samples`):
     - "features": (B, K, window, 6) float32 [gyro_world xyz rad/s, acc_world xyz m/s^2], the
       attitude frame (z up) after the segment's augmentation;
     - "targets": (B, K, 2) float32 m/s, each window's mean velocity (pos[s + window] - pos[s]) /
@@ -485,43 +354,67 @@ def segment_dataset(
       (t[s0 + i] - t[s0], computed in float64);
     - "num_windows": (B,) int32, K for every segment (segments are whole; the trajectory losses
       accept padded ones).
-    Its iterators have ``get_state``/``set_state`` and save with ``grain.checkpoint``.
 
   Raises:
     ValueError: if no sequence holds one whole segment (the message says how long one is), the
-      segments cannot fill one step, or process_index is outside [0, process_count).
+      rows cannot fill one step, a source cannot fill its quota, or process_index is outside
+      [0, process_count).
   """
   _check_process(process_index, process_count)
-  index = _segment_index(sequences, segment_windows, segment_stride, window)
-  if not len(index):
-    need = segment_samples(segment_windows, segment_stride, window)
+  k = segment_windows or 1
+  index = _segment_index(sequences, k, stride, window)
+  what = "windows" if segment_windows is None else "segments"
+  if segment_windows is not None and not len(index):
+    need = segment_samples(segment_windows, stride, window)
     longest = max((len(s.t) for s in sequences), default=0)
     raise ValueError(
       f"no sequence holds one segment of {segment_windows} windows of {window} samples spaced "
-      f"{segment_stride}: a segment needs {need} samples ({need / RATE_HZ:.2f} s at 200 Hz), "
+      f"{stride}: a segment needs {need} samples ({need / RATE_HZ:.2f} s at 200 Hz), "
       f"the longest sequence has {longest} ({longest / RATE_HZ:.2f} s)"
     )
-  return _train_batches(
+  global_batch = batch_size * process_count
+  steps = len(index) // global_batch
+  if steps == 0:
+    raise ValueError(f"{len(index)} {what} cannot fill one step of {process_count} x {batch_size}")
+  source_rows = _source_rows(index, source_of, len(sequences))
+  weights = [1.0] * len(source_rows) if weights is None else list(weights)
+  if len(weights) != len(source_rows):
+    raise ValueError(f"{len(weights)} weights for {len(source_rows)} sources")
+  sources, first = [], 0
+  for s, (rows, quota) in enumerate(zip(source_rows, mixture_quotas(weights, global_batch))):
+    if len(rows) < quota:
+      raise ValueError(
+        f"source {s} has {len(rows)} {what}, fewer than its {quota} rows of each global batch"
+      )
+    order = grain.MapDataset.range(len(rows)).shuffle(seed=_source_seed(seed, s)).repeat(None)
+    sources.append(_Source(rows, order, quota, first))
+    first += quota
+  make = _TrainBatch(
     sequences,
-    index,
-    what="segments",
+    sources,
     batch_size=batch_size,
-    seed=seed,
-    source_of=source_of,
-    weights=weights,
-    process_index=process_index,
-    process_count=process_count,
-    num_epochs=num_epochs,
-    worker_count=worker_count,
-    segment_windows=segment_windows,
-    segment_stride=segment_stride,
+    segment_windows=k,
+    segment_stride=stride,
     window=window,
     max_shift=max_shift,
     rotate=rotate,
     bias_noise=bias_noise,
     gravity_tilt_noise=gravity_tilt_noise,
-    squeeze=False,
+    process_index=process_index,
+    process_count=process_count,
+    seed=seed,
+    squeeze=segment_windows is None,
   )
+  step_ids = (
+    grain.MapDataset.range(steps).repeat(None)
+    if num_epochs is None
+    else grain.MapDataset.range(steps * num_epochs)
+  )
+  # map_with_index sees the global step number, which is all a batch depends on.
+  it = step_ids.map_with_index(make).to_iter_dataset()
+  if worker_count > 0:
+    it = it.mp_prefetch(grain.MultiprocessingOptions(num_workers=worker_count))
+  return it
 
 
 def eval_batches(

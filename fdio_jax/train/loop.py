@@ -297,14 +297,14 @@ def _set_up(
 
   tc, dc = config.train, config.data
   num_proc = jax.process_count()
-  sampling = dict(batch_size=tc.batch_size // num_proc, window=config.model.window)
-  if dc.segment_windows:
-    sampling.update(segment_windows=dc.segment_windows, segment_stride=dc.segment_stride)
-    make_dataset, count_steps = pipeline.segment_dataset, pipeline.segment_steps_per_epoch
-  else:
-    sampling.update(stride=dc.stride)
-    make_dataset, count_steps = pipeline.train_dataset, pipeline.steps_per_epoch
-  steps_per_epoch = count_steps(train_seqs, **sampling, process_count=num_proc)
+  sampling = dict(
+    batch_size=tc.batch_size // num_proc,
+    window=config.model.window,
+    # Segments (the trajectory losses) or single windows, each with its own start spacing.
+    stride=dc.segment_stride if dc.segment_windows else dc.stride,
+    segment_windows=dc.segment_windows or None,
+  )
+  steps_per_epoch = pipeline.steps_per_epoch(train_seqs, **sampling, process_count=num_proc)
   if tc.max_steps_per_epoch is not None:
     steps_per_epoch = min(steps_per_epoch, tc.max_steps_per_epoch)
   if steps_per_epoch < 1:
@@ -313,7 +313,7 @@ def _set_up(
       span = pipeline.segment_samples(dc.segment_windows, dc.segment_stride, config.model.window)
       unit = f"whole segments ({span} samples, {span / RATE_HZ:.1f} s, each)"
     raise ConfigError(f"the training split has too few {unit} for one batch of {tc.batch_size}")
-  dataset = make_dataset(
+  dataset = pipeline.train_dataset(
     train_seqs,
     **sampling,
     seed=tc.seed,

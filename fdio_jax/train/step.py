@@ -1,7 +1,7 @@
 """The jitted, data-parallel train, eval and plateau steps over a `TrainState`.
 
 A training batch is either independent windows, {"features": (B, T, 6), "targets": (B, 2)}, or
-segments (`fdio_jax.data.pipeline.segment_dataset`), {"features": (B, K, T, 6), "targets":
+segments (`fdio_jax.data.pipeline.train_dataset`), {"features": (B, K, T, 6), "targets":
 (B, K, 2), "t": (B, N) s, "num_windows": (B,)}: the model's own objective is then taken over all
 B * K windows and the trajectory terms of `LossConfig` over the B segments, weighted and summed.
 
