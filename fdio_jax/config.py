@@ -29,6 +29,7 @@ import pathlib
 import typing
 from typing import Any
 
+import jax
 from flax import nnx
 
 from fdio_jax.choices import TrajectoryStatistics
@@ -56,6 +57,7 @@ __all__ = [
   "describe_fields",
   "from_dict",
   "load_config",
+  "model_to_restore",
   "preset_names",
   "read_config",
   "save_config",
@@ -218,6 +220,21 @@ def default_config() -> ExperimentConfig:
 def build_experiment_model(config: ExperimentConfig) -> nnx.Module:
   """The NNX model of `config` (``config.model``), initialised from ``config.train.seed``."""
   return build_model_from_config(config.model, seed=config.train.seed)
+
+
+def model_to_restore(config: ExperimentConfig) -> nnx.Module:
+  """The model of `config` with its RNG streams set and no initialised weights, for a restore.
+
+  Its parameters and BatchNorm statistics are `jax.ShapeDtypeStruct` leaves of the shapes and
+  dtypes `build_experiment_model` gives them (`nnx.eval_shape`: no initialiser runs, which at the
+  paper's widths takes tens of seconds eagerly on a CPU); its RNG streams are the ones that
+  function seeds, key for key (a jitted build that returns only them, so XLA drops the
+  initialisers as unused). A restore (`nnx.update`) then fills the other leaves.
+  """
+  build = lambda: build_experiment_model(config)
+  model = nnx.eval_shape(build)
+  nnx.update(model, jax.jit(lambda: nnx.state(build(), nnx.RngState))())
+  return model
 
 
 def check_config(config: ExperimentConfig) -> ExperimentConfig:

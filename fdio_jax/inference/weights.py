@@ -31,7 +31,7 @@ import numpy as np
 from flax import nnx, serialization
 
 from fdio_jax.choices import StorageDtype
-from fdio_jax.config import ExperimentConfig, build_experiment_model, read_config, save_config
+from fdio_jax.config import ExperimentConfig, model_to_restore, read_config, save_config
 from fdio_jax.errors import FdioError
 from fdio_jax.eval.mean_train_velocity import MEAN_VELOCITY_JSON, load_mean_velocity
 from fdio_jax.metrics_log import METRICS_JSONL, read_metrics
@@ -84,7 +84,7 @@ def load_weights(folder: str | os.PathLike) -> tuple[nnx.Module, ExperimentConfi
     if not (folder / name).is_file():
       raise FdioError(f"{folder}: no {name}; is this a weights folder (`fdio export-weights`)?")
   config = read_config(folder / "config.json")
-  model = build_experiment_model(config)
+  model = model_to_restore(config)
   model.eval()
   template = weights_state(model)
   try:
@@ -385,7 +385,7 @@ def _flat_dtypes(tree: dict, prefix: str = "") -> dict[str, np.dtype]:
   for key, value in tree.items():
     path = f"{prefix}/{key}"
     out.update(
-      _flat_dtypes(value, path) if isinstance(value, dict) else {path: np.asarray(value).dtype}
+      _flat_dtypes(value, path) if isinstance(value, dict) else {path: np.dtype(value.dtype)}
     )
   return out
 

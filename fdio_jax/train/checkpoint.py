@@ -22,7 +22,7 @@ import orbax.checkpoint as ocp
 from flax import nnx
 from jax.experimental import multihost_utils
 
-from fdio_jax.config import build_experiment_model, read_config
+from fdio_jax.config import model_to_restore, read_config
 from fdio_jax.errors import FdioError
 from fdio_jax.inference.weights import WEIGHTS_FILE, load_weights
 from fdio_jax.train.state import TrainState, init_state
@@ -321,7 +321,12 @@ def restore_step(workdir: str | os.PathLike, step: int | None):
   if not (workdir / "config.json").is_file():
     raise FdioError(f"{workdir}: no config.json; is this a training workdir?")
   config = read_config(workdir / "config.json")
-  graphdef, template = init_state(build_experiment_model(config), config.optim)
+  # The restore's target, shapes only: the model's weights and a step-0 train state are never
+  # initialised (`model_to_restore`); only the RNG streams, which checkpoints do not hold, are real.
+  graphdef, params, rngs, stats = nnx.split(model_to_restore(config), nnx.Param, nnx.RngState, ...)
+  template = jax.eval_shape(
+    lambda p, r, s: init_state(nnx.merge(graphdef, p, r, s), config.optim)[1], params, rngs, stats
+  )
   target = _abstract(_saved_tree(template, jax.random.key(0)))
   if step is None:
     if not (workdir / "best").is_dir():
@@ -336,7 +341,7 @@ def restore_step(workdir: str | os.PathLike, step: int | None):
   else:
     tree = _restore_kept_step(workdir, step, target)
   state, _ = _restored_state(tree, template)
-  model = nnx.merge(graphdef, state.params, state.rngs, state.stats)
+  model = nnx.merge(graphdef, state.params, rngs, state.stats)
   model.eval()
   return model, config
 
