@@ -37,8 +37,11 @@ def _rotate(xy: np.ndarray, angle) -> np.ndarray:
 
 
 def _split(count: int, minutes_min: float, minutes_max: float, seed: int = 0):
-  """Sequences of random length: (t (N,) s, starts (W,), vel (W, 2) m/s in the features' frame,
-  reference (N, 2) m, frame (N, 2) m: the walk in the features' frame, start yaw rad)."""
+  """Sequences of random length, each a walk in a reference frame and in the features' frame.
+
+  Each: (t (N,) s, starts (W,), vel (W, 2) m/s in the features' frame, reference (N, 2) m,
+  frame (N, 2) m: the walk in the features' frame, start yaw rad).
+  """
   rng = np.random.default_rng(seed)
   seqs = []
   for n in rng.integers(int(minutes_min * 60 * RATE_HZ), int(minutes_max * 60 * RATE_HZ), count):

@@ -660,8 +660,10 @@ def best_forms_table(rows):
 
 
 def write_report(meta, rows, out):
-  """bench_scan.md (the goal's line, the fastest forms, every row) and the plot, into `out`; sets
-  meta["summary"] (`fdio_summary`)."""
+  """Write bench_scan.md and the plot into `out`; sets meta["summary"] (`fdio_summary`).
+
+  bench_scan.md holds the goal's line, the fastest forms and every row.
+  """
   summary = fdio_summary(rows, meta["auto_impl"])
   meta["summary"] = summary
   bandwidth = meta["bandwidth_bytes_per_s"]

@@ -176,8 +176,11 @@ class _JaxModel:
 
 
 class _StreamDriver:
-  """A `Streamer` fed a phone lying still (identity orientation, gravity up, noise on every axis)
-  at 200 Hz, primed so that each `step` (one push of a stride of samples) completes one window."""
+  """A `Streamer` fed a still phone at 200 Hz, primed so that each `step` completes one window.
+
+  The phone lies still: identity orientation, gravity up, noise on every axis; a `step` is one push
+  of a stride of samples.
+  """
 
   def __init__(self, streamer, stride: int, s: Settings):
     import numpy as np

@@ -59,8 +59,10 @@ def family(op_name: str) -> str:
 
 
 def entry_instructions(hlo_text: str) -> dict[str, tuple[str, str]]:
-  """{instruction name: (op_name, result shape)} of the ENTRY computation of an optimised HLO
-  module's text."""
+  """{instruction name: (op_name, result shape)} of the ENTRY computation of an optimised HLO.
+
+  `hlo_text` is the optimised HLO module's text.
+  """
   out, inside = {}, False
   for line in hlo_text.splitlines():
     if _ENTRY.match(line):

@@ -44,8 +44,11 @@ MODES = ("train", "batch-stats", "eval", "eval-unaugmented")
 
 
 def _model_in(mode: str, graphdef: nnx.GraphDef, state: nnx.State) -> nnx.Module:
-  """A copy of the trained model in `mode` with Variables of its own: a plain merge would share
-  the statistics with `state`, and training mode would then update them for every later mode."""
+  """A copy of the trained model in `mode` with Variables of its own.
+
+  A plain merge would share the statistics with `state`, and training mode would then update them
+  for every later mode.
+  """
   model = nnx.merge(graphdef, state, copy=True)
   if mode in ("train", "batch-stats"):
     model.train()
