@@ -1,5 +1,6 @@
-"""Reproduction, CPU protocol, simulated data: the schedule of configs/repro_oxiod.py on one fixed
-dual-device dataset of the built-in simulator.
+"""Reproduction, CPU protocol, simulated data: configs/repro_oxiod.py's schedule on simulated walks.
+
+The schedule of configs/repro_oxiod.py on one fixed dual-device dataset of the built-in simulator.
 
 Command:   fdio train --config configs/repro_synthetic.py \
                --workdir runs/repro/synthetic/<model>-s<seed> \

@@ -1,5 +1,6 @@
-"""Trajectory losses, OxIOD: a velocity-trained model trained on along 60 s segments, with the
-trajectory terms (this preset) or without them (the control arm, same segments and steps).
+"""Trajectory losses, OxIOD: a velocity-trained model trained along 60 s segments.
+
+With the trajectory terms (this preset) or without them (the control arm, same segments and steps).
 
 Commands:  trajectory arm:
              fdio train --config configs/trajloss_oxiod.py --workdir runs/trajloss/oxiod/fdio-traj

@@ -1,5 +1,8 @@
-"""Trajectory losses, simulated data: configs/trajloss_oxiod.py's segments, weights and schedule on
-the reproduction's simulated dataset, fine-tuning that dataset's velocity-only run.
+"""Trajectory losses, simulated data: fine-tuning the reproduction's simulated velocity-only run.
+
+configs/trajloss_oxiod.py's segments, weights and schedule on the reproduction's simulated dataset,
+fine-tuning that dataset's velocity-only run.
+
 
 Commands:  first the velocity-only run it starts from (issue 11's protocol):
              fdio train --config configs/repro_synthetic.py --workdir runs/repro/synthetic/fdio-s0
