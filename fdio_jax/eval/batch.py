@@ -82,8 +82,10 @@ def length_buckets(lengths: Sequence[int], count: int) -> list[np.ndarray]:
 
 
 def _aligned(est, reference, frame, start_yaw, num_samples):
-  """One sequence's estimate (N, 2) m under every alignment of `align.ALIGNMENTS`, and the rigid
-  fit's angle (rad)."""
+  """One sequence's estimate under every alignment of `align.ALIGNMENTS`, and the rigid fit's angle.
+
+  Each estimate is (N, 2) m; the angle is in rad.
+  """
   mask = jnp.arange(est.shape[0]) < num_samples
   rigid, rigid_yaw = align_rigid(est, reference, mask)
   return {

@@ -1,6 +1,8 @@
-"""The eval section of an experiment's config (`EvalConfig`): how the best checkpoint is scored at
-the end of training and by `fdio evaluate`. `fdio_jax.config.ExperimentConfig` holds it as
-``config.eval``."""
+"""The eval section of an experiment's config (`EvalConfig`): how the best checkpoint is scored.
+
+The same scoring runs at the end of training and in `fdio evaluate`.
+`fdio_jax.config.ExperimentConfig` holds it as ``config.eval``.
+"""
 
 from __future__ import annotations
 
@@ -12,9 +14,10 @@ from fdio_jax.config_fields import require
 
 @dataclasses.dataclass
 class EvalConfig:
-  """The evaluation of the best checkpoint at the end of training (`fdio_jax.eval`): on the
-  validation split (marked "selection": it picked the checkpoint), on the test split and on each
-  of `test_subsets`, each when every sequence it lists is present.
+  """The evaluation of the best checkpoint at the end of training (`fdio_jax.eval`).
+
+  On the validation split (marked "selection": it picked the checkpoint), on the test split and on
+  each of `test_subsets`, each when every sequence it lists is present.
 
   Attributes:
     placement, method: how window velocities become a trajectory

@@ -1,5 +1,7 @@
-"""Run a model over every window of a split, reconstruct the trajectories, score them under every
-alignment (`align`) beside the trivial predictors that a model must beat.
+"""Run a model over every window of a split, reconstruct the trajectories and score them.
+
+The trajectories are scored under every alignment (`align`) beside the trivial predictors that a
+model must beat.
 
 The forward pass is one jitted function of a fixed batch shape (the last batch is padded by
 repeating its last window), so a split costs one compilation; the reconstruction and the metrics run
@@ -96,8 +98,10 @@ def _window_outputs(
   batch_size: int,
   window: int,
 ) -> list[list[np.ndarray]]:
-  """`forward`'s outputs for every window: per output of its tuple, one (W_i, k) array per
-  sequence (`predict_windows`' arguments)."""
+  """`forward`'s outputs for every window: per output of its tuple, one (W_i, k) array per sequence.
+
+  The arguments are `predict_windows`'.
+  """
   index = window_index(starts)
   flat_features = np.concatenate(features).astype(np.float32)
   offset = np.concatenate([[0], np.cumsum([len(f) for f in features])[:-1]]).astype(np.int64)
@@ -142,8 +146,9 @@ def predict_windows_with_sigma(
   batch_size: int = 1024,
   window: int = WINDOW,
 ) -> tuple[list[np.ndarray], list[np.ndarray]]:
-  """As `predict_windows` for a model with an uncertainty head: (velocities, sigmas), one (W_i, 2)
-  float32 array (m/s, the features' frame) per sequence each.
+  """As `predict_windows` for a model with an uncertainty head: (velocities, sigmas).
+
+  Each is one (W_i, 2) float32 array (m/s, the features' frame) per sequence.
 
   forward: (batch_size, window, 6) float32 windows -> ((batch_size, 2) velocities, (batch_size, 2)
     sigmas), m/s (`fdio_jax.models.base.eval_forward_with_sigma`).
@@ -274,8 +279,10 @@ def score_velocities(
 
 
 def _mean(values: list) -> float | None:
-  """Mean of the non-None values; None if any is None or there are none (a partial mean would
-  compare unlike sets of sequences)."""
+  """Mean of the non-None values; None if any is None or there are none.
+
+  A partial mean would compare unlike sets of sequences.
+  """
   if not values or any(v is None for v in values):
     return None
   return _finite_or_none(float(np.mean(values)))

@@ -83,8 +83,10 @@ def _edge_slice(x: jax.Array, start: int, size: int) -> jax.Array:
 
 
 def _every(x: jax.Array, start: int, stride: int, num: int) -> jax.Array:
-  """x[min(start + k * stride, len(x) - 1)] for k in range(num): a strided slice, not a gather
-  (XLA's CPU gather is a scalar loop)."""
+  """x[min(start + k * stride, len(x) - 1)] for k in range(num), as a strided slice, not a gather.
+
+  XLA's CPU gather is a scalar loop.
+  """
   return _edge_slice(jnp.concatenate([x[start::stride], x[-1:]]), 0, num)
 
 

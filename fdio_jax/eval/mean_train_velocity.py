@@ -1,5 +1,7 @@
-"""The mean-velocity predictor's constant: a run's mean training-window velocity, and the workdir
-file that keeps it (so that `fdio evaluate` need not read the training split again)."""
+"""The mean-velocity predictor's constant: a run's mean training-window velocity, and its file.
+
+The workdir file keeps it so that `fdio evaluate` need not read the training split again.
+"""
 
 from __future__ import annotations
 
@@ -20,8 +22,10 @@ MEAN_VELOCITY_JSON = "mean_train_velocity.json"
 def mean_window_velocity(
   sequences: Sequence, *, window: int = WINDOW, stride: int = STRIDE
 ) -> np.ndarray:
-  """(2,) float64 m/s: the mean target velocity over every window of `PreparedSequence`s, in their
-  features' frames and without augmentation (the constant that fits them best in MSE)."""
+  """(2,) float64 m/s: the mean target velocity over every window of `PreparedSequence`s.
+
+  In their features' frames and without augmentation: the constant that fits them best in MSE.
+  """
   targets = [
     window_targets(s, window_starts(len(s.t), window=window, stride=stride), window=window)
     for s in sequences
@@ -36,8 +40,11 @@ def save_mean_velocity(workdir: str | os.PathLike, velocity: np.ndarray) -> None
 
 
 def load_mean_velocity(config, workdir: str | os.PathLike) -> np.ndarray:
-  """The run's mean training-window velocity (2,) m/s: from the workdir, or computed once from the
-  training split (and saved) for a workdir that predates the file."""
+  """The run's mean training-window velocity (2,) m/s, read from the workdir or computed once.
+
+  Read from the workdir, or computed once from the training split (and saved) for a workdir that
+  predates the file.
+  """
   path = pathlib.Path(workdir) / MEAN_VELOCITY_JSON
   if path.is_file():
     return np.asarray(json.loads(path.read_text())["mean_velocity_mps"], np.float64)

@@ -207,8 +207,9 @@ def _approx_mean(x: jax.Array, count: jax.Array) -> jax.Array:
 
 
 def _masked_sums(*terms: tuple[jax.Array, jax.Array], block: int = 128) -> tuple[jax.Array, ...]:
-  """Sums of several (N,) terms over their (N,) bool masks, in one variadic reduction: one pass
-  over the samples (separate sums cost a pass each, measured 6x slower on CPU).
+  """Sums of several (N,) terms over their (N,) bool masks, in one variadic reduction.
+
+  One pass over the samples (separate sums cost a pass each, measured 6x slower on CPU).
 
   Summed in blocks of `block` samples, then over the blocks: a single running float32 sum over
   10^5 samples drifts by 1e-4 relative (the path length, for one), blocked sums stay near 1e-6, at

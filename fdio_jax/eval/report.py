@@ -30,8 +30,10 @@ WINDOWS_CSV = "windows.csv"
 
 
 class MetricColumn(NamedTuple):
-  """A score column of the project's tables: `key` of the alignment's metrics (None: a
-  per-sequence field), its header and its decimals."""
+  """A score column of the project's tables: the metric, its header and its decimals.
+
+  The metric is `key` of the alignment's metrics (None: a per-sequence field).
+  """
 
   alignment: str | None
   key: str
@@ -134,8 +136,11 @@ def _settings_line(metrics: Mapping) -> str:
 
 
 def summary_line(metrics: Mapping) -> str:
-  """One line for a terminal: the split and orientation, the three alignments' mean ATE, the ratio
-  to standing still and the heading error."""
+  """One line for a terminal of the split's scores.
+
+  The split and orientation, the three alignments' mean ATE, the ratio to standing still and the
+  heading error.
+  """
   mean = metrics["mean"]
   zero = mean["baselines"]["zero_velocity"]
   parts = []
@@ -224,8 +229,11 @@ def plot_trajectory(
   gt: np.ndarray | None,
   estimates: Mapping[str, tuple[np.ndarray, str]],
 ) -> None:
-  """Top view of the true path (None: there is none) and each estimate ({label: (est (N, 2) m,
-  legend suffix)}); the start marker is the true start, else the first estimate's."""
+  """Top view of the true path (where there is one) and each estimate, with a start marker.
+
+  `gt` None: there is none. `estimates`: {label: (est (N, 2) m, legend suffix)}. The start marker
+  is the true start, else the first estimate's.
+  """
   fig = Figure(figsize=(6.4, 6.0))
   ax = fig.add_subplot()
   if gt is not None:
@@ -296,8 +304,9 @@ def _summary_figures(outdir: pathlib.Path, runs: Mapping[str, Mapping]) -> None:
 
 
 def write_tum(path: pathlib.Path, t: np.ndarray, xy: np.ndarray) -> None:
-  """A planar track as a TUM trajectory file (evo's ``tum`` format): one pose per line,
-  "timestamp tx ty tz qx qy qz qw", space-separated, no header.
+  """A planar track as a TUM trajectory file (evo's ``tum`` format).
+
+  One pose per line, "timestamp tx ty tz qx qy qz qw", space-separated, no header.
 
   t: (N,) s; xy: (N, 2) m. Written as 3-D poses: tz = 0 and the identity orientation
   (qx qy qz qw = 0 0 0 1): a track of positions has no heading to write.
@@ -313,8 +322,11 @@ def plot_velocity(
   target: np.ndarray,
   sigma: np.ndarray | None,
 ) -> None:
-  """vx and vy of every window against its centre time: predicted (with a +-1 sigma band where the
-  model has one) and the target. t (W,) s; predicted, target, sigma (W, 2) m/s."""
+  """vx and vy of every window against its centre time: predicted and the target.
+
+  The prediction has a +-1 sigma band where the model has one. t (W,) s; predicted, target, sigma
+  (W, 2) m/s.
+  """
   fig = Figure(figsize=(8.0, 5.0))
   axes = fig.subplots(2, 1, sharex=True)
   for k, ax in enumerate(axes):
@@ -365,9 +377,10 @@ def _windows_table(results: Mapping, name: str) -> tuple[np.ndarray, list[str], 
 
 
 def write_sequence_files(results: Mapping, outdir: str | os.PathLike) -> None:
-  """Writes OUTDIR/sequences/<file_stem(name)>/ for each sequence of an `evaluate_sequences`
-  result (docs/evaluation.md). Times are s from the sequence's first sample; positions m, in the
-  reference track's frame except the frame files (the features' frame).
+  """Writes OUTDIR/sequences/<file_stem(name)>/ for each sequence of an `evaluate_sequences` result.
+
+  The files are described in docs/evaluation.md. Times are s from the sequence's first sample;
+  positions m, in the reference track's frame except the frame files (the features' frame).
 
   Files:
     reference.tum, est_start.tum, est_rigid.tum: the reference track and the estimate under the

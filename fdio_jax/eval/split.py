@@ -1,5 +1,7 @@
-"""A trained model scored on one split of a dataset beside the trivial predictors, its report
-written: what `fdio evaluate` and the end of training both run."""
+"""A trained model scored on one split beside the trivial predictors, and its report written.
+
+One split of a dataset; what `fdio evaluate` and the end of training both run.
+"""
 
 from __future__ import annotations
 
