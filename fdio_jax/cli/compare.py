@@ -1,6 +1,8 @@
-"""`fdio compare W1 W2 ... [--split NAME] [--out DIR]`: several evaluated runs in one table and
-plots; `fdio compare --results DIR [--split NAME] [--out DIR]`: the reproduction table of the run
-folders under DIR, grouped by model over seeds (`fdio_jax.studies.reproduction`);
+"""`fdio compare`: evaluated runs side by side, or the reproduction or the cross-dataset table.
+
+`fdio compare W1 W2 ... [--split NAME] [--out DIR]`: several evaluated runs in one table and plots;
+`fdio compare --results DIR [--split NAME] [--out DIR]`: the reproduction table of the run folders
+under DIR, grouped by model over seeds (`fdio_jax.studies.reproduction`);
 `fdio compare --cross DIR [DIR ...] [--out DIR]`: the cross-dataset table of the run folders under
 the DIRs, (model, training data) by each dataset's held-out split
 (`fdio_jax.studies.cross_dataset`).

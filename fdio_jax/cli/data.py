@@ -1,5 +1,6 @@
-"""`fdio data check ROOT --format F [--split FILE] [--json] [--strict]`: validate and summarise a
-dataset.
+"""`fdio data check`: validate and summarise a dataset.
+
+`fdio data check ROOT --format F [--split FILE] [--json] [--strict]`.
 
 Every sequence is read and prepared; a bad one (any `DataError`: a file that cannot be read or
 parsed, a value beyond the physical limits of docs/data_limits.md) is reported with its file,

@@ -1,4 +1,6 @@
-"""`fdio evaluate (--workdir W [--step N] | --weights DIR | --torch-checkpoint NAME:FILE)
+"""`fdio evaluate`: score a trained model over every window of a split.
+
+`fdio evaluate (--workdir W [--step N] | --weights DIR | --torch-checkpoint NAME:FILE)
 [--data ROOT --format F --split S --out OUT]`.
 
 Runs a trained model over every window of a split: a workdir's best checkpoint (or the kept

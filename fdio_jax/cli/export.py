@@ -1,5 +1,7 @@
-"""`fdio export-weights (--workdir W | --weights DIR) --out DIR [--dtype float16]` and
-`fdio export (--workdir W | --weights DIR) --out DIR`: what a user takes away from a trained model.
+"""`fdio export-weights` and `fdio export`: what a user takes away from a trained model.
+
+`fdio export-weights (--workdir W | --weights DIR) --out DIR [--dtype float16]` and
+`fdio export (--workdir W | --weights DIR) --out DIR`.
 
 `export-weights` writes the best checkpoint's eval-mode state (weights.msgpack), the resolved
 config, the mean training velocity, a manifest and a model card (`fdio_jax.inference.weights`);

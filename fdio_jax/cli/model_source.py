@@ -1,6 +1,9 @@
-"""The trained model a subcommand runs: ``--workdir W`` (its best checkpoint, or a kept step),
-``--weights DIR`` (a weights folder, `fdio export-weights`), or, for `fdio evaluate`,
-``--torch-checkpoint NAME:FILE`` (a PyTorch checkpoint of a peer, e.g. RoNIN's released one)."""
+"""The trained model a subcommand runs: a workdir, a weights folder or a peer's PyTorch checkpoint.
+
+``--workdir W`` (its best checkpoint, or a kept step), ``--weights DIR`` (a weights folder,
+`fdio export-weights`), or, for `fdio evaluate`, ``--torch-checkpoint NAME:FILE`` (a PyTorch
+checkpoint of a peer, e.g. RoNIN's released one).
+"""
 
 from __future__ import annotations
 
@@ -11,8 +14,10 @@ from fdio_jax.errors import FdioError
 
 
 def add_model_source(parser: argparse.ArgumentParser, *, torch_checkpoint: bool = False) -> None:
-  """Adds the required, mutually exclusive ``--workdir`` / ``--weights`` pair (and
-  ``--torch-checkpoint`` beside them if asked), and ``--step`` for a workdir."""
+  """Adds the required, mutually exclusive ``--workdir`` / ``--weights`` pair, and ``--step``.
+
+  ``--torch-checkpoint`` goes beside the pair if asked; ``--step`` is for a workdir.
+  """
   source = parser.add_mutually_exclusive_group(required=True)
   source.add_argument("--workdir", help="training workdir (its best checkpoint, or --step)")
   source.add_argument("--weights", help="a weights folder (`fdio export-weights`)")
@@ -33,8 +38,9 @@ def add_model_source(parser: argparse.ArgumentParser, *, torch_checkpoint: bool 
 
 
 def load_model_source(args: argparse.Namespace):
-  """(eval-ready model, experiment config, the folder) of the source the arguments name; the
-  folder holds (or receives) the mean training velocity: the workdir, the weights folder, or
+  """(eval-ready model, experiment config, the folder) of the source the arguments name.
+
+  The folder holds (or receives) the mean training velocity: the workdir, the weights folder, or
   ``--out`` for a PyTorch checkpoint.
 
   Raises:

@@ -1,5 +1,7 @@
-"""`fdio predict (--workdir W | --weights DIR) [--data ROOT --format F] [--split S | --sequence
-NAME] --out DIR`: a trained model's trajectory of every recording, ground truth or not.
+"""`fdio predict`: a trained model's trajectory of every recording, ground truth or not.
+
+`fdio predict (--workdir W | --weights DIR) [--data ROOT --format F] [--split S | --sequence NAME]
+--out DIR`.
 
 Writes, per sequence, OUT/<name>.csv (time_s, x_m, y_m, vx_mps, vy_mps: one row per window, at
 its centre, in the z-up heading-agnostic world frame of the orientation the model was trained

@@ -7,9 +7,11 @@ import logging
 
 
 class _HelpWithFields(argparse.Action):
-  """-h / --help: the usage, then every config field with its type and default and the preset
-  names. They are read from the config module only when asked for, so that building the parser
-  (`fdio --help`, every other subcommand) imports no JAX."""
+  """-h / --help: the usage, then every config field (type and default) and the preset names.
+
+  They are read from the config module only when asked for, so that building the parser
+  (`fdio --help`, every other subcommand) imports no JAX.
+  """
 
   def __init__(self, option_strings, dest, **kwargs):
     super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, **kwargs)
