@@ -113,16 +113,18 @@ class LossConfig:
 
 @dataclasses.dataclass
 class OptimConfig:
-  """The paper's schedule: Adam at `lr`, decayed by PyTorch's ReduceLROnPlateau rule (mode "min",
-  relative threshold, as RoNIN and FDIO use it) on the per-epoch validation MSE, and training
-  stops when the lr reaches `min_lr`.
+  """The paper's schedule: Adam at `lr`, decayed on plateaus of the validation MSE until `min_lr`.
+
+  The lr decays by PyTorch's ReduceLROnPlateau rule (mode "min", relative threshold, as RoNIN and
+  FDIO use it) on the per-epoch validation MSE, and training stops when the lr reaches `min_lr`.
 
   The rule: an epoch improves iff ``val < best * (1 - plateau_rtol)`` (then best = val and the
   count of bad epochs restarts at 0), otherwise the count grows by one; the lr is multiplied by
   `plateau_factor`, floored at `min_lr`, when the count exceeds `plateau_patience`, i.e. on the
   (plateau_patience + 1)-th consecutive bad epoch; the count then restarts, and during the next
   `plateau_cooldown` epochs bad epochs are not counted. `grad_clip` (global norm, None: off) is not
-  in the paper."""
+  in the paper.
+  """
 
   lr: float = 1e-4
   plateau_factor: float = 0.1
@@ -147,15 +149,18 @@ class OptimConfig:
 
 @dataclasses.dataclass
 class TrainConfig:
-  """Loop settings. `batch_size` is global (split over processes and devices): windows, or segments
-  where ``data.segment_windows`` > 0; `epochs` is the paper's 40 at most; `max_steps_per_epoch`
-  caps an epoch (None: every window or segment once); checkpoints every `checkpoint_every` steps and
-  at each epoch's end, the last `keep_checkpoints` kept, the best-validation state kept apart. The
-  validation pass runs at ``eval.batch_size``. `init_from`: a training workdir (its best
-  checkpoint) or a weights folder (`fdio export-weights`) whose model weights (parameters and
-  BatchNorm statistics; not the optimizer) start a new run, e.g. to fine-tune; it must hold the same
-  model with parameters of the same shapes (other model fields, such as dropout or TLIO's
-  objective, may differ). A run that resumes from its own checkpoint ignores it."""
+  """Loop settings.
+
+  `batch_size` is global (split over processes and devices): windows, or segments where
+  ``data.segment_windows`` > 0; `epochs` is the paper's 40 at most; `max_steps_per_epoch` caps an
+  epoch (None: every window or segment once); checkpoints every `checkpoint_every` steps and at each
+  epoch's end, the last `keep_checkpoints` kept, the best-validation state kept apart. The
+  validation pass runs at ``eval.batch_size``. `init_from`: a training workdir (its best checkpoint)
+  or a weights folder (`fdio export-weights`) whose model weights (parameters and BatchNorm
+  statistics; not the optimizer) start a new run, e.g. to fine-tune; it must hold the same model
+  with parameters of the same shapes (other model fields, such as dropout or TLIO's objective, may
+  differ). A run that resumes from its own checkpoint ignores it.
+  """
 
   seed: int = 0
   batch_size: int = 128
@@ -178,10 +183,12 @@ class TrainConfig:
 
 @dataclasses.dataclass
 class DistributedConfig:
-  """`jax.distributed.initialize` settings (`fdio_jax.train.distributed.initialize`, rules in
-  docs/multihost.md): None fields come from FDIO_COORDINATOR_ADDRESS / FDIO_NUM_PROCESSES /
+  """`jax.distributed.initialize` settings (`fdio_jax.train.distributed.initialize`).
+
+  Rules in docs/multihost.md: None fields come from FDIO_COORDINATOR_ADDRESS / FDIO_NUM_PROCESSES /
   FDIO_PROCESS_ID; with none of the three anywhere, from a cluster launcher JAX detects (SLURM,
-  Open MPI, Kubernetes, Cloud TPU); single-process outside one."""
+  Open MPI, Kubernetes, Cloud TPU); single-process outside one.
+  """
 
   coordinator_address: str | None = None
   num_processes: int | None = None
@@ -327,8 +334,10 @@ def load_config(path_or_name: str | os.PathLike) -> ExperimentConfig:
 
 
 def describe_fields(config: ExperimentConfig | None = None) -> str:
-  """Every ``--config.section.field`` of `config` (default: `default_config()`), one per line
-  with its type and value, by section; the model section lists the fields of `config`'s model."""
+  """Every ``--config.section.field`` of `config`, one per line with its type and value, by section.
+
+  `config` defaults to `default_config()`; the model section lists the fields of `config`'s model.
+  """
   config = default_config() if config is None else config
   lines = []
   for section in dataclasses.fields(config):

@@ -73,8 +73,10 @@ def coerce(key: str, value: Any, hint: Any) -> Any:
 
 
 def _coerce_dataclass(key: str, value: Any, hint: type) -> Any:
-  """A dataclass `hint` from an instance or a dict of its fields (unknown or missing ones refused),
-  every field coerced; the class's own ``check()`` runs where it has one."""
+  """A dataclass `hint` from an instance or a dict of its fields, every field coerced.
+
+  Unknown or missing fields are refused; the class's own ``check()`` runs where it has one.
+  """
   if isinstance(value, hint):
     value = dataclasses.asdict(value)
   if not isinstance(value, dict):

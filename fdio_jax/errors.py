@@ -24,9 +24,10 @@ class DataError(FdioError):
 
 
 class ExcludedSequence(DataError):
-  """A sequence whose files read fine but which breaks its dataset's conventions, measured (e.g. an
-  ADVIO walk whose ARKit tracking was lost): refused by name with the reason, and skipped by
-  `fdio_jax.data.load_sequences` and `fdio data check` rather than failing them.
+  """A sequence whose files read fine but which breaks its dataset's conventions, measured.
+
+  E.g. an ADVIO walk whose ARKit tracking was lost. It is refused by name with the reason, and
+  skipped by `fdio_jax.data.load_sequences` and `fdio data check` rather than failing them.
 
   The message names the file, the field ``excluded`` and the reason, e.g.
   ``.../advio-23/iphone/arkit.csv: excluded: advio-23: ARKit's orientation lost (...)``.

@@ -19,9 +19,12 @@ METRICS_JSONL = "metrics.jsonl"
 
 
 def latest_rows(rows: Iterable[Mapping]) -> list[Mapping]:
-  """`rows` less those a resume made stale: per row type, a row whose step is not past the
-  previous one of its type starts a resumed invocation, and the earlier rows of that type at or
-  after its step are dropped (as TensorBoard drops a tag's points when its step goes back)."""
+  """`rows` less those a resume made stale.
+
+  Per row type, a row whose step is not past the previous one of its type starts a resumed
+  invocation, and the earlier rows of that type at or after its step are dropped (as TensorBoard
+  drops a tag's points when its step goes back).
+  """
   kept: list[Mapping] = []
   last: dict[str, int] = {}
   for row in rows:
@@ -34,8 +37,10 @@ def latest_rows(rows: Iterable[Mapping]) -> list[Mapping]:
 
 
 def read_metrics(path: str | os.PathLike) -> list[dict]:
-  """The rows of a metrics.jsonl as the run's history has them (`latest_rows`: what a resume
-  logged again appears once, the later row); [] if there is no such file."""
+  """The rows of a metrics.jsonl as the run's history has them; [] if there is no such file.
+
+  As `latest_rows` keeps them: what a resume logged again appears once, the later row.
+  """
   path = pathlib.Path(path)
   if not path.is_file():
     return []
