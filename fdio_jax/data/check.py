@@ -29,9 +29,12 @@ _SPEED_RANGE = (0.2, 2.5)
 
 @dataclasses.dataclass
 class Report:
-  """Per-sequence summaries (the dicts of `--json`), the failures (DataError messages) and the
-  sequences that read but break their dataset's conventions (`ExcludedSequence`: {name, reason}),
-  which are not failures."""
+  """Per-sequence summaries, the failures and the excluded sequences of a dataset's check.
+
+  The summaries are the dicts of `--json`, the failures DataError messages; the excluded sequences
+  read but break their dataset's conventions (`ExcludedSequence`: {name, reason}), and are not
+  failures.
+  """
 
   sequences: list[dict]
   errors: list[str]
@@ -168,9 +171,11 @@ def _cell(value: float | None, spec: str) -> str:
 
 
 def format_table(report: Report) -> str:
-  """The report as a fixed-width table (with the floor's ATE where summaries carry one), the
-  excluded sequences and the failures listed after it; "-" where a value is None (no ground
-  truth, no Vicon alignment, no floor)."""
+  """The report as a fixed-width table, the excluded sequences and the failures listed after it.
+
+  The table has the floor's ATE where summaries carry one; "-" where a value is None (no ground
+  truth, no Vicon alignment, no floor).
+  """
   with_floor = any("floor" in s for s in report.sequences)
   floor_head = "".join(f" {h:>9}" for _, _, h in _FLOOR_COLUMNS) if with_floor else ""
   head = (

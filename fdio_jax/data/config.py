@@ -1,6 +1,9 @@
-"""The data section of an experiment's config: the datasets a run reads (`DataSource`), how their
-windows are made and sampled (`DataConfig`). `fdio_jax.config.ExperimentConfig` holds it as
-``config.data``; `fdio_jax.data.sources` resolves its splits."""
+"""The data section of an experiment's config: the datasets a run reads, and their windows.
+
+The datasets a run reads (`DataSource`), how their windows are made and sampled (`DataConfig`).
+`fdio_jax.config.ExperimentConfig` holds it as ``config.data``; `fdio_jax.data.sources` resolves
+its splits.
+"""
 
 from __future__ import annotations
 
@@ -97,8 +100,10 @@ class DataConfig:
   selection: Selection = "mean"
 
   def datasets(self) -> tuple[DataSource, ...]:
-    """The run's datasets: `sources`, or the one of format, root and the splits (named by its
-    format, weight 1)."""
+    """The run's datasets: `sources`, or the one of format, root and the splits.
+
+    That one is named by its format, with weight 1.
+    """
     if self.sources:
       return self.sources
     return (

@@ -215,9 +215,12 @@ def _first(mask: np.ndarray) -> int:
 
 
 def check_limits(src: str, gt_src: str, fields: dict[str, np.ndarray]) -> None:
-  """Refuse arrays beyond the physical limits (the table above): fields "t" (N,) s, "gyro" (N, 3)
-  rad/s, "acc" (N, 3) m/s^2 and optionally "gt_position" (N, 3) m, the last at 200 Hz (its speed
-  is taken over `WINDOW` samples); errors name src, those of the ground truth gt_src."""
+  """Refuse arrays beyond the physical limits (the table above).
+
+  Fields "t" (N,) s, "gyro" (N, 3) rad/s, "acc" (N, 3) m/s^2 and optionally "gt_position" (N, 3) m,
+  the last at 200 Hz (its speed is taken over `WINDOW` samples); errors name src, those of the
+  ground truth gt_src.
+  """
   t = fields["t"]
   for field, limit, unit in (("acc", MAX_ACC, "m/s^2"), ("gyro", MAX_GYRO, "rad/s")):
     with np.errstate(over="ignore"):  # a norm overflowing to inf is beyond the limit all the same
@@ -266,9 +269,11 @@ def check_limits(src: str, gt_src: str, fields: dict[str, np.ndarray]) -> None:
 
 
 def _dropouts(path: str | os.PathLike, field: str, t: np.ndarray, p: np.ndarray):
-  """The rows of a ground-truth position p (M, 3) m at times t (M,) s that are not dropouts
-  (`DROPOUT_STEP`), as a (M,) bool mask, and the number of dropouts; a dropout longer than
-  `MAX_GAP_S` raises `DataError`."""
+  """The rows of a ground-truth position that are not dropouts, and the number of dropouts.
+
+  p (M, 3) m at times t (M,) s; dropouts per `DROPOUT_STEP`; the rows as a (M,) bool mask. A
+  dropout longer than `MAX_GAP_S` raises `DataError`.
+  """
   at_origin = (p == 0).all(axis=1)
   keep = np.ones(len(p), bool)
   edges = np.diff(np.concatenate([[0], at_origin.astype(np.int8), [0]]))

@@ -123,8 +123,10 @@ class Walk:
 
   @staticmethod
   def _mode_pose(mode: str, phi, a) -> tuple[np.ndarray, Rotation]:
-    """MD offset in the torso's heading frame (N, 3) m and rotation relative to the torso's yaw,
-    at gait phase `phi` (N,) rad and amplitude `a` (N,) (`gait`)."""
+    """MD offset in the torso's heading frame and rotation relative to the torso's yaw, in `mode`.
+
+    The offset is (N, 3) m, at gait phase `phi` (N,) rad and amplitude `a` (N,) (`gait`).
+    """
     z = np.zeros_like(phi)
     if mode == "swing":  # arm pendulum at the stride frequency, elbow/wrist at harmonics
       th = a * (
@@ -210,11 +212,13 @@ class Walk:
 
 
 def _log_near(rotations: Rotation, reference: Rotation) -> np.ndarray:
-  """Rotation vectors (N, 3) rad of `rotations`, each on the branch of the log nearer to
-  `reference` (one rotation, taken the short way round): scipy's principal log (angle <= pi)
-  unless the quaternion's other sign lies in the reference's hemisphere, then the same rotation
-  the other way round (angle 2 pi - angle). Continuous in time wherever the rotations stay within
-  pi of the reference, also where their angle crosses pi."""
+  """Rotation vectors (N, 3) rad of `rotations`, each on the branch of the log nearer `reference`.
+
+  `reference` is one rotation, taken the short way round. The branch: scipy's principal log
+  (angle <= pi) unless the quaternion's other sign lies in the reference's hemisphere, then the
+  same rotation the other way round (angle 2 pi - angle). Continuous in time wherever the rotations
+  stay within pi of the reference, also where their angle crosses pi.
+  """
   principal = rotations.as_rotvec()
   flip = rotations.as_quat(canonical=True) @ reference.as_quat(canonical=True).reshape(4) < 0
   angle = np.linalg.norm(principal, axis=1, keepdims=True)

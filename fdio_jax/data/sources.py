@@ -1,8 +1,11 @@
-"""The datasets a run reads and their splits: which dataset an evaluation reads (`dataset_of`), the
-split a role names (`resolve_split`), its sequences prepared in the run's orientation source
-(`load_split`), its role in the run's protocol (`split_role`) and its report folder's name
-(`report_label`); and reading a split's sequences (`load_sequences`). ``config`` is always the run's
-`fdio_jax.config.ExperimentConfig` (its data section, and the eval section's test subsets)."""
+"""The datasets a run reads and their splits.
+
+Which dataset an evaluation reads (`dataset_of`), the split a role names (`resolve_split`), its
+sequences prepared in the run's orientation source (`load_split`), its role in the run's protocol
+(`split_role`) and its report folder's name (`report_label`); and reading a split's sequences
+(`load_sequences`). ``config`` is always the run's `fdio_jax.config.ExperimentConfig` (its data
+section, and the eval section's test subsets).
+"""
 
 from __future__ import annotations
 
@@ -111,8 +114,10 @@ def dataset_of(config, *, root: str | None = None, fmt: str | None = None) -> Da
 
 
 def resolve_split(dataset: DataSource, split: str) -> str:
-  """The split a role names ("train", "val", "test": the dataset's splits of that role); any other
-  name or list file is returned as it is."""
+  """The split a role names; any other name or list file is returned as it is.
+
+  The roles "train", "val" and "test" name the dataset's splits of that role.
+  """
   return {
     "train": dataset.train_split,
     "val": dataset.val_split,
@@ -121,8 +126,11 @@ def resolve_split(dataset: DataSource, split: str) -> str:
 
 
 def load_split(config, split: str, *, dataset: DataSource | None = None) -> list:
-  """The `PreparedSequence`s of a split (as `resolve_split`) of a dataset (default: the run's
-  only one, `dataset_of`), in the run's orientation source."""
+  """The `PreparedSequence`s of a split of a dataset, in the run's orientation source.
+
+  The split as `resolve_split` resolves it; the dataset by default the run's only one
+  (`dataset_of`).
+  """
   dataset = dataset_of(config) if dataset is None else dataset
   return [
     prepare(r, orientation=config.data.orientation)
@@ -137,9 +145,12 @@ def missing_sequences(root: str | os.PathLike, fmt: str, split: str) -> list[str
 
 
 def split_role(config, dataset: DataSource, split: str) -> str:
-  """ "selection" for a split that picked the checkpoint (the validation split of one of the run's
+  """A split's role in the run's protocol: "selection", "test" or "other" (`ROLES`).
+
+  "selection" for a split that picked the checkpoint (the validation split of one of the run's
   datasets), "test" for a test split and its parts (``eval.test_subsets``), "other" for anything
-  else (`ROLES`)."""
+  else.
+  """
   resolved = resolve_split(dataset, split)
   if _is_own(config, dataset) and resolved == dataset.val_split:
     return "selection"
@@ -147,8 +158,11 @@ def split_role(config, dataset: DataSource, split: str) -> str:
 
 
 def report_label(config, dataset: DataSource, split: str) -> str:
-  """The report folder's name for a split of a dataset: the split's label (`split_label`) for a
-  run's only dataset, else prefixed with the dataset's name ("advio-test")."""
+  """The report folder's name for a split of a dataset.
+
+  The split's label (`split_label`) for a run's only dataset, else prefixed with the dataset's
+  name ("advio-test").
+  """
   label = split_label(resolve_split(dataset, split))
   return (
     label
@@ -158,6 +172,8 @@ def report_label(config, dataset: DataSource, split: str) -> str:
 
 
 def _is_own(config, dataset: DataSource) -> bool:
-  """Whether `dataset` is one of the run's (by name and format: `dataset_of` may have given it
-  another root)."""
+  """Whether `dataset` is one of the run's, by name and format.
+
+  `dataset_of` may have given it another root.
+  """
   return any(d.name == dataset.name and d.format == dataset.format for d in config.data.datasets())

@@ -150,9 +150,11 @@ def window_starts(num_samples: int, *, window: int = WINDOW, stride: int = STRID
 
 
 def window_centres(t: np.ndarray, starts: np.ndarray, *, window: int = WINDOW) -> np.ndarray:
-  """(W,) float64 s: the centre time of each window, that of its target interval's middle sample
-  t[s + window // 2] (the mean of the two middle ones for an odd window), where the "centre"
-  reconstruction places its velocity (`fdio_jax.eval.integrate_velocities`).
+  """(W,) float64 s: the centre time of each window.
+
+  That of its target interval's middle sample t[s + window // 2] (the mean of the two middle ones
+  for an odd window), where the "centre" reconstruction places its velocity
+  (`fdio_jax.eval.integrate_velocities`).
 
   t: (N,) s of one sequence; starts: (W,) window starts (`window_starts`).
   """

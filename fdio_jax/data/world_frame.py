@@ -38,8 +38,10 @@ OUTLIER_DEG = 20.0
 
 
 def world_features(record: SequenceRecord, orientation: Rotation) -> np.ndarray:
-  """[gyro_world rad/s, acc_world m/s^2] (N, 6) float32: the record's IMU rotated by orientation
-  (N rotations, body -> a z-up world)."""
+  """[gyro_world rad/s, acc_world m/s^2] (N, 6) float32: the record's IMU rotated by orientation.
+
+  `orientation`: N rotations, body -> a z-up world.
+  """
   return np.concatenate(
     [orientation.apply(record.gyro), orientation.apply(record.acc)], axis=1
   ).astype(np.float32)
@@ -166,8 +168,11 @@ def yaw_fit(target: np.ndarray, source: np.ndarray) -> float:
 
 
 def track_fit(target_xy: np.ndarray, source_xy: np.ndarray) -> tuple[float, float]:
-  """(yaw rad, RMS residual m) of the rigid 2-D fit (a rotation about +z and a translation) of
-  the track source_xy (N, 2) m onto target_xy (N, 2) m: target ~ Rz(yaw) source + c."""
+  """(yaw rad, RMS residual m) of the rigid 2-D fit of the track source_xy onto target_xy.
+
+  The fit is a rotation about +z and a translation, target ~ Rz(yaw) source + c; source_xy and
+  target_xy are (N, 2) m.
+  """
   a = np.pad(target_xy - target_xy.mean(axis=0), ((0, 0), (0, 1)))
   b = np.pad(source_xy - source_xy.mean(axis=0), ((0, 0), (0, 1)))
   yaw = yaw_fit(a, b)
@@ -178,8 +183,9 @@ def track_fit(target_xy: np.ndarray, source_xy: np.ndarray) -> tuple[float, floa
 def start_yaw_from_track(
   frame_xy: np.ndarray, reference_xy: np.ndarray, *, metres: float = START_TRACK_M
 ) -> float:
-  """The start yaw (rad) from positions, where no ground-truth orientation of the IMU exists: the
-  rigid 2-D fit (`track_fit`) of the track in the features' frame onto the reference over the
+  """The start yaw (rad) from positions, where no ground-truth orientation of the IMU exists.
+
+  The rigid 2-D fit (`track_fit`) of the track in the features' frame onto the reference over the
   samples until the reference has covered `metres` of path (the whole walk if it never does),
   v_ref = Rz(yaw) v_frame, never corrected later.
 

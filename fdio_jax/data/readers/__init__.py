@@ -105,8 +105,10 @@ def synthetic_split_list(root: pathlib.Path, split: str) -> pathlib.Path:
 
 
 def split_names(root: pathlib.Path, fmt: str, split: str | os.PathLike) -> list[str]:
-  """Names of a split: a path to a list file, or a split name looked up in the packaged lists
-  (``fdio_jax/data/splits/<fmt>/<split>.txt``; for ``synthetic``, `synthetic_split_list`).
+  """Names of a split: a path to a list file, or a split name looked up in the packaged lists.
+
+  The packaged lists: ``fdio_jax/data/splits/<fmt>/<split>.txt``; for ``synthetic``,
+  `synthetic_split_list`.
 
   Raises:
     DataError: a missing list file, or a split name the format has no packaged list of.

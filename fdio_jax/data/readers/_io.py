@@ -26,8 +26,10 @@ def require_file(path: pathlib.Path) -> pathlib.Path:
 
 
 def read_text(path: pathlib.Path) -> str:
-  """The UTF-8 text of a file; a missing or unreadable file, or bytes that are not UTF-8 (the
-  error names the line of the first bad byte), raise `DataError`."""
+  """The UTF-8 text of a file; a missing or unreadable file, or bytes not UTF-8, raise `DataError`.
+
+  For bytes that are not UTF-8, the error names the line of the first bad byte.
+  """
   require_file(path)
   try:
     with open(path, "rb") as f:

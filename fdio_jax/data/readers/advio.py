@@ -184,23 +184,30 @@ def second_derivative(p: np.ndarray, rate: float) -> np.ndarray:
 
 
 def velocity_changes(xy: np.ndarray, window: int = WINDOW, stride: int = STRIDE) -> np.ndarray:
-  """(W, 2) m/s: v(s + window) - v(s) for the window-mean velocities v of a track xy (N, 2) m at
-  200 Hz, every stride samples (the change between two consecutive 1 s training targets)."""
+  """(W, 2) m/s: the change between two consecutive 1 s training targets of a track, every stride.
+
+  v(s + window) - v(s) for the window-mean velocities v of a track xy (N, 2) m at 200 Hz, every
+  stride samples.
+  """
   s = np.arange(0, len(xy) - 2 * window, stride)
   return (xy[s + 2 * window] - 2 * xy[s + window] + xy[s]) * (RATE_HZ / window)
 
 
 def felt_track(world_force: np.ndarray, t: np.ndarray) -> np.ndarray:
-  """(N, 2) m: the horizontal specific force (N, 3) m/s^2 in a z-up frame at times t (N,) s, less
-  its mean (gravity's share and biases), integrated twice from rest: the track the IMU felt, whose
-  `velocity_changes` are free of the unknown integration constants."""
+  """(N, 2) m: the track the IMU felt, its horizontal specific force integrated twice from rest.
+
+  The horizontal specific force (N, 3) m/s^2 in a z-up frame at times t (N,) s, less its mean
+  (gravity's share and biases), integrated twice from rest; the track's `velocity_changes` are
+  free of the unknown integration constants.
+  """
   a = world_force[:, :2] - world_force[:, :2].mean(axis=0)
   return cumulative_trapezoid(cumulative_trapezoid(a, t, axis=0, initial=0), t, axis=0, initial=0)
 
 
 def imu_agreement(track_xy: np.ndarray, world_force: np.ndarray, t: np.ndarray) -> float:
-  """How well a track's 1 s window-velocity changes agree with what the IMU felt: the
-  correlation (x and y pooled) of its `velocity_changes` with those of `felt_track`.
+  """How well a track's 1 s window-velocity changes agree with what the IMU felt.
+
+  The correlation (x and y pooled) of its `velocity_changes` with those of `felt_track`.
 
   Args:
     track_xy: (N, 2) m in the features' frame. world_force: (N, 3) m/s^2, the specific force
@@ -211,8 +218,10 @@ def imu_agreement(track_xy: np.ndarray, world_force: np.ndarray, t: np.ndarray) 
 
 
 def measure(root: pathlib.Path, name: str, *, fmt: str = FORMAT) -> tuple[SequenceRecord, Checks]:
-  """Read one walk with every convention applied -> (200 Hz `SequenceRecord`, `Checks`), without
-  refusing the walks that break them (`read` does)."""
+  """Read one walk with every convention applied -> (200 Hz `SequenceRecord`, `Checks`).
+
+  The walks that break them are not refused (`read` does).
+  """
   files = paths(root, name)
   acc_bias, gyro_bias = biases(name)
   t_gyro, gyro = _table(files["gyro"], "gyro")
@@ -297,8 +306,10 @@ def measure(root: pathlib.Path, name: str, *, fmt: str = FORMAT) -> tuple[Sequen
 
 
 def read(root: pathlib.Path, name: str, *, fmt: str = FORMAT) -> SequenceRecord:
-  """Read one ADVIO walk -> 200 Hz `SequenceRecord` (module docstring), or raise
-  `ExcludedSequence` for a walk that breaks the conventions (`Checks.exclusion`)."""
+  """Read one ADVIO walk -> 200 Hz `SequenceRecord` (module docstring).
+
+  Raises `ExcludedSequence` for a walk that breaks the conventions (`Checks.exclusion`).
+  """
   record, checks = measure(root, name, fmt=fmt)
   reason = checks.exclusion()
   if reason is not None:

@@ -54,8 +54,10 @@ def path_of(root: pathlib.Path, name: str) -> pathlib.Path:
 
 
 def _header(path: pathlib.Path, names: list[str]) -> None:
-  """Refuse a header that does not name each column once with known names (`read_csv` has
-  checked that it names as many columns as the rows have)."""
+  """Refuse a header that does not name each column once with known names.
+
+  `read_csv` has checked that it names as many columns as the rows have.
+  """
   repeated = sorted(n for n, c in collections.Counter(names).items() if c > 1)
   if repeated:
     raise DataError(path, ",".join(repeated), "column given more than once")
