@@ -1,6 +1,8 @@
-"""Using a trained model without its training workdir: weights-only exports (`weights`), the
-serialised eval-mode forward (`export`), tracks of whole recordings with or without ground truth
-(`predict`) and real-time inference (`streaming`)."""
+"""Using a trained model without its training workdir.
+
+Weights-only exports (`weights`), the serialised eval-mode forward (`export`), tracks of whole
+recordings with or without ground truth (`predict`) and real-time inference (`streaming`).
+"""
 
 from fdio_jax.inference.export import export_forward, load_exported
 from fdio_jax.inference.predict import PredictedTrack, predict_record, predict_to_folder

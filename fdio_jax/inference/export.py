@@ -65,7 +65,9 @@ OUTPUT_CHANNELS = (("velocity_x", "m/s"), ("velocity_y", "m/s"))
 
 
 def source_kind(folder: str | os.PathLike) -> str:
-  """ "weights" for a weights folder (`fdio_jax.inference.export_weights`: weights.msgpack beside
+  """The kind of a model folder: "weights" or "workdir".
+
+  "weights" for a weights folder (`fdio_jax.inference.export_weights`: weights.msgpack beside
   config.json), "workdir" for a training workdir (config.json and a best/ checkpoint folder).
 
   Raises:
@@ -153,8 +155,9 @@ def export_forward(
 
 
 def load_exported(folder: str | os.PathLike) -> Callable[[jax.Array], jax.Array]:
-  """The forward of an export folder, checked against its contract; builds no model (JAX, JSON
-  and NumPy only).
+  """The forward of an export folder, checked against its contract; builds no model.
+
+  JAX, JSON and NumPy only.
 
   Returns:
     forward(windows) -> velocities: windows (b, window, 6) array, cast to float32 [gyro rad/s,

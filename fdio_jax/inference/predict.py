@@ -175,9 +175,12 @@ def predict_to_folder(
   out: str | os.PathLike,
   **options,
 ) -> list[PredictedTrack]:
-  """`predict_record` on each record (`options` are its keywords); writes into `out`, per
-  sequence, ``<stem>.csv`` (`write_track_csv`) and ``<stem>.png`` (`plot_track`), the stem being
-  `fdio_jax.eval.file_stem` of its name, and `SUMMARY_FILE` (every track's `summary`)."""
+  """`predict_record` on each record (`options` are its keywords), the tracks written into `out`.
+
+  Writes into `out`, per sequence, ``<stem>.csv`` (`write_track_csv`) and ``<stem>.png``
+  (`plot_track`), the stem being `fdio_jax.eval.file_stem` of its name, and `SUMMARY_FILE` (every
+  track's `summary`).
+  """
   out = pathlib.Path(out)
   out.mkdir(parents=True, exist_ok=True)
   tracks = []

@@ -106,9 +106,11 @@ class Streamer:
 
   @classmethod
   def from_model(cls, model, config, *, method: Method = DEFAULT_METHOD) -> Streamer:
-    """A streamer for a trained model and its experiment config (`fdio_jax.config`), e.g.
-    from `fdio_jax.inference.load_weights`; its batch-1 forward is compiled here, not on the
-    first window."""
+    """A streamer for a trained model and its experiment config (`fdio_jax.config`).
+
+    E.g. from `fdio_jax.inference.load_weights`; its batch-1 forward is compiled here, not on the
+    first window.
+    """
     if config.data.orientation != "device":
       raise ConfigError(
         f"this model was trained with data.orientation={config.data.orientation!r}: a stream "

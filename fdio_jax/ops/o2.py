@@ -38,8 +38,10 @@ FRAME_SCALARS = 9
 
 
 def safe_norm(x: AnyArray, axis: int) -> AnyArray:
-  """Euclidean norm along `axis`, floored at `NORM_FLOOR`: finite value and gradient at zero
-  (jnp.linalg.norm's gradient at the zero vector is NaN)."""
+  """Euclidean norm along `axis`, floored at `NORM_FLOOR`: finite value and gradient at zero.
+
+  jnp.linalg.norm's gradient at the zero vector is NaN.
+  """
   return jnp.sqrt(jnp.maximum(jnp.sum(x * x, axis=axis), NORM_FLOOR**2))
 
 
@@ -62,8 +64,9 @@ def planar_determinant(q: PlanarFrames) -> Float[AnyArray, "*batch"]:
 
 @typed
 def transform_window(window: ImuWindowsAnyBatch, q: PlanarFrames) -> ImuWindowsAnyBatch:
-  """The window as the O(2) element `q` (*batch, 2, 2) moves it (module docstring): horizontal
-  acceleration ``q a_xy`` (a_z kept), angular velocity ``det(q) (q w_xy, w_z)``.
+  """The window as the O(2) element `q` (*batch, 2, 2) moves it (module docstring).
+
+  Horizontal acceleration ``q a_xy`` (a_z kept), angular velocity ``det(q) (q w_xy, w_z)``.
 
   With q = F^T for a frame F, it gives the window in F's coordinates (F is orthogonal).
   """
@@ -117,11 +120,12 @@ def frame_features(
 
 @typed
 def orthonormal_frame(vectors: Float[AnyArray, "*batch 2 2"]) -> PlanarFrames:
-  """Gram-Schmidt on two horizontal vectors (the columns of `vectors`): the frame (*batch, 2, 2)
-  whose first axis is u1 = v1 / |v1| and second u2 = s R90 u1, s = sign(v1 x v2) (+1 where the
-  cross product is 0). In the plane that is exactly Gram-Schmidt's second vector, written so
-  that the frame is orthonormal with det s = +-1 whenever v1 != 0, however close v2 is to v1's
-  direction. Equivariant: Q applied to both vectors gives Q times the frame, for Q in O(2).
+  """Gram-Schmidt on two horizontal vectors (the columns of `vectors`): the frame (*batch, 2, 2).
+
+  Its first axis is u1 = v1 / |v1| and second u2 = s R90 u1, s = sign(v1 x v2) (+1 where the cross
+  product is 0). In the plane that is exactly Gram-Schmidt's second vector, written so that the
+  frame is orthonormal with det s = +-1 whenever v1 != 0, however close v2 is to v1's direction.
+  Equivariant: Q applied to both vectors gives Q times the frame, for Q in O(2).
   """
   v1, v2 = vectors[..., 0], vectors[..., 1]
   u1 = v1 / safe_norm(v1, axis=-1)[..., None]
