@@ -48,8 +48,9 @@ def _scores(run: pathlib.Path, config: Mapping) -> dict[tuple[str, str], dict]:
 
 
 def load_cross_runs(results_dirs: Sequence[str | os.PathLike]) -> list[dict]:
-  """Every run folder (one holding config.json) under the given folders: {"model", "seed",
-  "data" (`_training_data`), "folder", "scores" (`_scores`)}.
+  """Every run folder (one holding config.json) under the given folders.
+
+  Each as {"model", "seed", "data" (`_training_data`), "folder", "scores" (`_scores`)}.
 
   Raises:
     FdioError: a folder holds no run.
@@ -74,9 +75,11 @@ def load_cross_runs(results_dirs: Sequence[str | os.PathLike]) -> list[dict]:
 
 
 def _cell(metrics: list[dict], seeds: list[int], of: int) -> str:
-  """ "ATE (zero ATE, ratio; speed err)" over the seeds evaluated: means, with the spread of ATE
-  where there are several; "(sel)" where the split picked the checkpoint; the seeds named where
-  fewer than the row's `of` were evaluated."""
+  """A table cell, "ATE (zero ATE, ratio; speed err)", over the seeds evaluated.
+
+  Means, with the spread of ATE where there are several; "(sel)" where the split picked the
+  checkpoint; the seeds named where fewer than the row's `of` were evaluated.
+  """
   if not metrics:
     return "-"
   ate = [m["mean"]["start"]["ate_ronin_m"] for m in metrics]
@@ -92,8 +95,11 @@ def _cell(metrics: list[dict], seeds: list[int], of: int) -> str:
 
 
 def cross_dataset_table(runs: list[dict]) -> str:
-  """The markdown table of `load_cross_runs`' runs, a row per (model, training data) over its
-  seeds, a column per dataset of `COLUMNS` (and a seed count)."""
+  """The markdown table of `load_cross_runs`' runs.
+
+  A row per (model, training data) over its seeds, a column per dataset of `COLUMNS` (and a seed
+  count).
+  """
   rows: dict[tuple[str, str], list[dict]] = {}
   for run in sorted(runs, key=lambda r: (r["model"], r["data"], r["seed"])):
     rows.setdefault((run["model"], run["data"]), []).append(run)

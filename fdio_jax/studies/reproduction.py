@@ -1,5 +1,6 @@
-"""The reproduction table: committed runs grouped by model, mean and spread over seeds, beside the
-zero-velocity predictor, FDIO's improvement over RoNIN ResNet and the paper's numbers.
+"""The reproduction table: committed runs grouped by model, mean and spread over seeds.
+
+Beside the zero-velocity predictor, FDIO's improvement over RoNIN ResNet and the paper's numbers.
 
 A results folder holds one folder per run, as `fdio train` left its workdir (config.json, run.json,
 eval/<split>/results.json; results/README.md). The model and seed are read from each run's
@@ -46,14 +47,16 @@ _BASE, _CHALLENGER = "ronin_resnet18", "fdio"
 
 
 def run_label(config: Mapping) -> str:
-  """The table row a run's resolved config (config.json as a dict) belongs to: its model with the
-  fields it changed from the model's defaults ("ronin_resnet18 (dropout 0)"), and how it trained
-  where that differs from the plain velocity runs: on segments with the trajectory terms' weights
-  ("fdio + ate 0.02, rte 0.1", "..., running statistics" where the terms took the eval-mode
-  forward) or without them ("fdio, velocity on segments"), and the folder it
-  started from (`train.init_from`) with the fine-tune's learning rate (fine-tuning protocols
-  differ in it; seeds of one protocol share the row), or "from scratch" with its learning rate for
-  a segment run that started from nothing."""
+  """The table row a run's resolved config (config.json as a dict) belongs to.
+
+  Its model with the fields it changed from the model's defaults ("ronin_resnet18 (dropout 0)"), and
+  how it trained where that differs from the plain velocity runs: on segments with the trajectory
+  terms' weights ("fdio + ate 0.02, rte 0.1", "..., running statistics" where the terms took the
+  eval-mode forward) or without them ("fdio, velocity on segments"), and the folder it started from
+  (`train.init_from`) with the fine-tune's learning rate (fine-tuning protocols differ in it; seeds
+  of one protocol share the row), or "from scratch" with its learning rate for a segment run that
+  started from nothing.
+  """
   # Both through JSON, so that tuples and lists compare equal.
   model = json.loads(json.dumps(config["model"]))
   defaults = json.loads(json.dumps(dataclasses.asdict(model_config(model["name"]))))
@@ -126,8 +129,10 @@ def load_runs(results_dir: str | os.PathLike, split: str = "val") -> list[dict]:
 
 
 def _epoch_medians(train_rows: list[dict], prefix: str) -> dict[int, dict[str, float]]:
-  """{epoch: {key: median over the epoch's logged steps}} for the keys starting with `prefix`;
-  epochs that logged none are left out."""
+  """{epoch: {key: median over the epoch's logged steps}} for the keys starting with `prefix`.
+
+  Epochs that logged none are left out.
+  """
   out: dict[int, dict[str, float]] = {}
   for epoch in sorted({r["epoch"] for r in train_rows}):
     mine = [r for r in train_rows if r["epoch"] == epoch]
@@ -140,8 +145,10 @@ def _epoch_medians(train_rows: list[dict], prefix: str) -> dict[int, dict[str, f
 def _per_epoch_table(
   caption: str, medians: dict[int, dict[str, float]], columns: list[str], fmt: str
 ) -> list[str]:
-  """Markdown lines: `caption`, then a row per epoch of `medians` with its `columns` (n/a where
-  absent)."""
+  """Markdown lines: `caption`, then a row per epoch of `medians` with its `columns`.
+
+  A column is n/a where absent.
+  """
   lines = ["", caption, "", "| " + " | ".join(["epoch", *columns]) + " |"]
   lines.append("|" + "---|" * (len(columns) + 1))
   for epoch, values in medians.items():
@@ -151,8 +158,11 @@ def _per_epoch_table(
 
 
 def gradient_table(runs: list[dict]) -> str:
-  """Markdown: per run with gradient groups (FDIO's branches), the median gradient norm of each
-  group and of the whole model per epoch; empty when no run logged groups."""
+  """Markdown: per run with gradient groups, the median gradient norms per epoch.
+
+  Per run with gradient groups (FDIO's branches), the median gradient norm of each group and of the
+  whole model per epoch; empty when no run logged groups.
+  """
   lines = []
   for r in runs:
     groups = sorted({k for norms in r["grad_norms"].values() for k in norms if k != "grad_norm"})
@@ -163,11 +173,14 @@ def gradient_table(runs: list[dict]) -> str:
 
 
 def trajectory_term_table(runs: list[dict]) -> str:
-  """Markdown: per segment run, the median of each logged trajectory term (m^2, over the training
-  forward's or, with running statistics, the eval-mode forward's velocities; `fdio_jax.train.step`)
-  per epoch, whatever the term's weight, beside the whole model's median gradient norm (so the
-  step the terms take is read next to their size for every model, groups or not); empty when no
-  run trained on segments."""
+  """Markdown: per segment run, the median of each logged trajectory term (m^2) per epoch.
+
+  Per segment run, the median of each logged trajectory term (m^2, over the training forward's or,
+  with running statistics, the eval-mode forward's velocities; `fdio_jax.train.step`) per epoch,
+  whatever the term's weight, beside the whole model's median gradient norm (so the step the terms
+  take is read next to their size for every model, groups or not); empty when no run trained on
+  segments.
+  """
   lines = []
   for r in runs:
     terms = sorted({k for values in r["trajectory_terms"].values() for k in values})
@@ -224,11 +237,13 @@ def model_means(runs: list[dict]) -> dict[str, dict[tuple[str, str], float]]:
 
 
 def reproduction_table(runs: list[dict]) -> str:
-  """The markdown table of `load_runs`' runs: a row per label (`run_label`: the model, and its
-  trajectory terms and starting point where it has them; mean ± half-range over seeds), the
-  zero-velocity predictor, FDIO's improvement over RoNIN ResNet, the paper's numbers where the
-  dataset has them, the per-epoch tables of `gradient_table` and `trajectory_term_table`, and each
-  run's command and commit."""
+  """The markdown table of `load_runs`' runs.
+
+  A row per label (`run_label`: the model, and its trajectory terms and starting point where it has
+  them; mean ± half-range over seeds), the zero-velocity predictor, FDIO's improvement over RoNIN
+  ResNet, the paper's numbers where the dataset has them, the per-epoch tables of `gradient_table`
+  and `trajectory_term_table`, and each run's command and commit.
+  """
   datasets = sorted({r["dataset"] for r in runs})
   if len(datasets) != 1:
     raise FdioError(f"runs of several datasets in one table: {datasets}")
