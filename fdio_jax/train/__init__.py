@@ -1,5 +1,7 @@
-"""Training: the training state, the jitted data-parallel step, orbax checkpoints, the resumable
-loop, and a workdir (its config check, restart, best-checkpoint evaluation and run record).
+"""Training: the training state, its step, its checkpoints, the loop and a workdir.
+
+The training state, the jitted data-parallel step, orbax checkpoints, the resumable loop, and a
+workdir (its config check, restart, best-checkpoint evaluation and run record).
 
 Modules bottom up: `state` -> `step` / `checkpoint` / `distributed` -> `workdir` -> `loop`;
 `runinfo` records each command run in a workdir. The experiment config they read is

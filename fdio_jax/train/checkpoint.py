@@ -87,9 +87,11 @@ _NOT_CORRUPTION = (MemoryError, PermissionError, IsADirectoryError, NotADirector
 
 
 def _is_corruption(error: Exception) -> bool:
-  """True for what a truncated, partial or damaged checkpoint raises (orbax raises many types:
-  missing files, undecodable JSON or msgpack, tensorstore read errors); False for errors of the
-  machine (`_NOT_CORRUPTION`, and I/O errors other than a missing file)."""
+  """True for what a truncated, partial or damaged checkpoint raises; False for machine errors.
+
+  Orbax raises many types: missing files, undecodable JSON or msgpack, tensorstore read errors.
+  The errors of the machine: `_NOT_CORRUPTION`, and I/O errors other than a missing file.
+  """
   if isinstance(error, _NOT_CORRUPTION):
     return False
   return not isinstance(error, OSError) or isinstance(error, FileNotFoundError)
@@ -214,8 +216,10 @@ class Checkpoints:
 def _restore_if_same_layout(
   manager: ocp.CheckpointManager, step: int, target: dict, args: ocp.args.Composite
 ) -> tuple[Any, str | None]:
-  """(restored, None) when `step`'s saved state has `target`'s layout (read from orbax's metadata
-  first, so nothing of another layout is loaded), else (None, how the layouts differ)."""
+  """(restored, None) when `step`'s saved state has `target`'s layout, else (None, how they differ).
+
+  The layout is read from orbax's metadata first, so nothing of another layout is loaded.
+  """
   path = pathlib.Path(manager.directory) / str(step) / "state"
   saved = ocp.StandardCheckpointHandler().metadata(path)
   difference = _layout_difference(saved, target)
@@ -225,8 +229,10 @@ def _restore_if_same_layout(
 def _restore_newest_readable(
   manager: ocp.CheckpointManager, target: dict, args: ocp.args.Composite
 ) -> tuple[Any, list[int]]:
-  """Restores (with `args`) the newest step of `manager` whose files are intact, after checking
-  that its saved state has `target`'s layout (read from orbax's metadata first).
+  """Restores (with `args`) the newest step of `manager` whose files are intact.
+
+  Before restoring a step it checks that its saved state has `target`'s layout (read from orbax's
+  metadata first).
 
   Returns:
     (restored, unreadable): the restored items, or None when no step is readable, and the newer
@@ -268,8 +274,9 @@ def _restore_newest_readable(
 
 
 def _restore_best_tree(manager: ocp.CheckpointManager, target: dict) -> dict:
-  """The saved tree of the newest readable best checkpoint (`_restore_newest_readable`: a damaged
-  newer one is reported and the one before it used; nothing is moved).
+  """The saved tree of the newest readable best checkpoint (`_restore_newest_readable`).
+
+  A damaged newer one is reported and the one before it used; nothing is moved.
 
   Raises:
     FdioError: naming the folder, when it holds no best checkpoint or none is readable, and as
@@ -374,8 +381,10 @@ def _restore_kept_step(workdir: pathlib.Path, step: int, target: dict) -> dict:
 
 
 def load_trained(folder: str | os.PathLike):
-  """The trained model of a weights folder (it holds weights.msgpack: `load_weights`) or of a
-  training workdir (its best checkpoint: `restore_best`), in eval mode, with its config.
+  """The trained model of a weights folder or of a training workdir, in eval mode, with its config.
+
+  A weights folder holds weights.msgpack (`load_weights`); of a training workdir, its best
+  checkpoint (`restore_best`).
 
   Raises:
     FdioError: `folder` is neither, or its model cannot be loaded (the loaders name the file).

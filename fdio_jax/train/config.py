@@ -1,6 +1,9 @@
-"""Deprecated: the experiment config moved to `fdio_jax.config` (below training, evaluation and
-inference, which all read it). This alias keeps presets written against the old path loading for
-one release, with a DeprecationWarning; import from `fdio_jax.config` instead."""
+"""Deprecated: the experiment config moved to `fdio_jax.config`.
+
+It now sits below training, evaluation and inference, which all read it. This alias keeps presets
+written against the old path loading for one release, with a DeprecationWarning; import from
+`fdio_jax.config` instead.
+"""
 
 import warnings
 

@@ -67,9 +67,12 @@ def _prepare_data_root(config: ExperimentConfig) -> None:
 
 
 class _Log:
-  """metrics.jsonl, its TensorBoard event files (tensorboard/), curves.png (redrawn at each epoch
-  end) and progress output, written by process 0 only. The event files and the figure are extras:
-  when they cannot be written, a warning says why and training goes on."""
+  """The run's logs: metrics.jsonl, its TensorBoard event files, curves.png and progress output.
+
+  The event files go in tensorboard/, curves.png is redrawn at each epoch end; all are written by
+  process 0 only. The event files and the figure are extras: when they cannot be written, a
+  warning says why and training goes on.
+  """
 
   def __init__(self, workdir: pathlib.Path, total_steps: int, initial_step: int, config: dict):
     self.active = jax.process_index() == 0
@@ -128,9 +131,11 @@ class _Log:
 
 
 def _validate(fns, state, val_sets: dict[str, list], config: ExperimentConfig) -> dict[str, float]:
-  """Velocity MSE (m^2/s^2, mean over windows and both axes) over every validation window of each
-  dataset ({name: sequences}): {name: MSE}, and under "selection" the number that drives the
-  schedule (`selection_mse`)."""
+  """Velocity MSE (m^2/s^2) over every validation window of each dataset: {name: MSE}.
+
+  The mean over windows and both axes; `val_sets` is {name: sequences}. Under "selection", the
+  number that drives the schedule (`selection_mse`).
+  """
   per_process = config.eval.batch_size // jax.process_count()
   lo = jax.process_index() * per_process
   sums = {}
@@ -152,9 +157,12 @@ def _validate(fns, state, val_sets: dict[str, list], config: ExperimentConfig) -
 
 
 def selection_mse(sums: dict[str, tuple[float, float]], selection: Selection) -> float:
-  """The validation number of a run ((m/s)^2) from each dataset's (sum of squared errors over both
-  axes, windows): "mean", the mean of the datasets' MSEs; "pooled", the MSE of all their windows
-  together (`DataConfig.selection`). One dataset: its MSE either way."""
+  """The validation number of a run ((m/s)^2), from each dataset's squared errors and windows.
+
+  From each dataset's (sum of squared errors over both axes, windows): "mean", the mean of the
+  datasets' MSEs; "pooled", the MSE of all their windows together (`DataConfig.selection`). One
+  dataset: its MSE either way.
+  """
   if selection == "mean":
     return sum(sq / (2.0 * n) for sq, n in sums.values()) / len(sums)
   return sum(sq for sq, _ in sums.values()) / (2.0 * sum(n for _, n in sums.values()))
@@ -174,8 +182,11 @@ def _check_batch_sizes(config: ExperimentConfig) -> None:
 
 @dataclasses.dataclass
 class _Run:
-  """What `_set_up` builds for a run and its epochs advance: the compiled steps, the data, the
-  checkpoints, and the state that changes (`state`, `rng`, `meta`)."""
+  """What `_set_up` builds for a run and its epochs advance.
+
+  The compiled steps, the data, the checkpoints, and the state that changes (`state`, `rng`,
+  `meta`).
+  """
 
   config: ExperimentConfig
   workdir: pathlib.Path
@@ -190,9 +201,11 @@ class _Run:
 
 
 def _refuse_a_history_without_checkpoints(workdir: pathlib.Path) -> None:
-  """Raise `FdioError` if `workdir` has trained (a non-empty metrics.jsonl) but holds no readable
-  checkpoint: starting again from step 0 would append a second run to the first one's metrics and
-  keep its best/, silently mixing the two."""
+  """Raise `FdioError` if `workdir` has trained but holds no readable checkpoint.
+
+  Trained: a non-empty metrics.jsonl. Starting again from step 0 would append a second run to the
+  first one's metrics and keep its best/, silently mixing the two.
+  """
   history = workdir / "metrics.jsonl"
   if history.is_file() and history.stat().st_size > 0:
     raise FdioError(
@@ -204,8 +217,9 @@ def _refuse_a_history_without_checkpoints(workdir: pathlib.Path) -> None:
 
 
 def _initial_weights(state: TrainState, config: ExperimentConfig) -> TrainState:
-  """`state` with the parameters and BatchNorm statistics of ``train.init_from``'s model: a
-  training workdir's best checkpoint, or a weights folder (it has weights.msgpack).
+  """`state` with the parameters and BatchNorm statistics of ``train.init_from``'s model.
+
+  That model: a training workdir's best checkpoint, or a weights folder (it has weights.msgpack).
 
   The source must be the same model with parameters of the same shapes; its other model fields
   may differ (TLIO's objective, a dropout rate), and are printed. The optimizer starts afresh.
@@ -260,10 +274,13 @@ def _set_up(
   restart: bool,
   on_workdir_ready: Callable[[], None] | None,
 ) -> _Run:
-  """Checks the config, saves it, loads the data, builds the steps and restores the latest
-  checkpoint if the workdir has one (after moving the old run aside if `restart`); calls
-  `on_workdir_ready` on every process once the config is accepted, before anything else is
-  written."""
+  """Checks and saves the config, loads the data, builds the steps and restores a checkpoint.
+
+  The latest checkpoint is restored if the workdir has one (after moving the old run aside if
+  `restart`).
+  Calls `on_workdir_ready` on every process once the config is accepted, before anything else is
+  written.
+  """
   distributed.initialize(config.distributed)
   is_main = jax.process_index() == 0
   if restart:
@@ -373,8 +390,9 @@ def _set_up(
 
 
 def _train_epoch(run: _Run, out: _Log) -> None:
-  """The train steps left in the current epoch, logged every `log_every` steps and at its end,
-  with a checkpoint every `checkpoint_every` steps inside it.
+  """The train steps left in the current epoch, logged every `log_every` steps and at its end.
+
+  With a checkpoint every `checkpoint_every` steps inside it.
 
   Raises:
     NonFiniteLoss: a step's loss or gradient was not finite (its update was not applied).
@@ -421,9 +439,12 @@ def _train_epoch(run: _Run, out: _Log) -> None:
 
 
 def _end_epoch(run: _Run, out: _Log, epoch_start: float) -> None:
-  """Validation, one plateau update of the learning rate, the stopping rule, the checkpoints (the
+  """An epoch's end: validation, the plateau and stopping rules, the checkpoints and the log row.
+
+  Validation, one plateau update of the learning rate, the stopping rule, the checkpoints (the
   best kept apart when validation improved) and the epoch's log row, whose time runs from
-  `epoch_start` (`time.perf_counter`) through validation and the checkpoint saves."""
+  `epoch_start` (`time.perf_counter`) through validation and the checkpoint saves.
+  """
   config, epoch = run.config, run.meta["epoch"]
   val = _validate(run.fns, run.state, run.val_sets, config)
   val_mse = val["selection"]
@@ -518,9 +539,10 @@ def train_and_evaluate(
 
 
 def final_evaluation(config: ExperimentConfig, workdir: pathlib.Path, model) -> dict:
-  """Evaluates `model` (the best state) on each dataset's validation split ("selection": it picked
-  the checkpoint), its test split and each of ``eval.test_subsets``, each of the last when every
-  sequence it lists is present.
+  """Evaluates `model` (the best state) on each dataset's validation and test splits.
+
+  On each dataset's validation split ("selection": it picked the checkpoint), its test split and
+  each of ``eval.test_subsets``, each of the last when every sequence it lists is present.
 
   Returns:
     {"selection": mean metrics on validation, "test": mean metrics on test or None, and one entry

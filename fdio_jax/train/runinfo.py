@@ -1,5 +1,6 @@
-"""`run.json`: how a workdir's run was produced, so that a result copied out of it names its
-command.
+"""`run.json`: how a workdir's run was produced.
+
+It is kept so that a result copied out of the workdir names its command.
 
 One entry per invocation of `fdio train` on the workdir (a resumed run has several): the command
 line, the source commit of the fdio_jax that ran (and whether its tree had uncommitted changes),
@@ -29,8 +30,10 @@ RUN_FILE = "run.json"
 
 
 def source_commit() -> dict:
-  """{"commit": HEAD of the git tree holding this fdio_jax, "dirty": bool}; None values when the
-  package is not in a git checkout (an installed wheel) or git is absent."""
+  """{"commit": HEAD of the git tree holding this fdio_jax, "dirty": bool}.
+
+  None values when the package is not in a git checkout (an installed wheel) or git is absent.
+  """
   here = pathlib.Path(__file__).resolve().parent
 
   def git(*args: str) -> str | None:
@@ -144,8 +147,10 @@ class Invocation:
 
 
 def _last_training_write(workdir: pathlib.Path) -> datetime.datetime | None:
-  """UTC time of the newest write to metrics.jsonl or checkpoints/ (what training writes as it
-  goes), None if neither exists."""
+  """UTC time of the newest write to metrics.jsonl or checkpoints/, None if neither exists.
+
+  Those are what training writes as it goes.
+  """
   folder = workdir / "checkpoints"
   paths = [workdir / "metrics.jsonl", folder, *(folder.iterdir() if folder.is_dir() else ())]
   times = [p.stat().st_mtime for p in paths if p.exists()]

@@ -1,5 +1,7 @@
-"""The training state and its constructors: the model an experiment builds, Adam with an injectable
-learning rate, and PyTorch's plateau rule. Checkpoints, the step and the loop all start here.
+"""The training state and its constructors.
+
+The model an experiment builds, Adam with an injectable learning rate, and PyTorch's plateau rule.
+Checkpoints, the step and the loop all start here.
 """
 
 from __future__ import annotations
@@ -45,8 +47,9 @@ def make_optimizer(optim: OptimConfig) -> optax.GradientTransformation:
 
 
 def make_plateau(optim: OptimConfig) -> optax.GradientTransformationExtraArgs:
-  """PyTorch's ReduceLROnPlateau (mode "min", threshold_mode "rel"), as used by RoNIN and FDIO,
-  built from optax's reduce_on_plateau; it scales the lr and is fed one validation loss per epoch
+  """PyTorch's ReduceLROnPlateau (mode "min", threshold_mode "rel"), as used by RoNIN and FDIO.
+
+  Built from optax's reduce_on_plateau; it scales the lr and is fed one validation loss per epoch
   (accumulation_size=1), so counts are in epochs.
 
   PyTorch cuts when its count of consecutive bad epochs exceeds `patience` (on the

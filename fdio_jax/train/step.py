@@ -93,8 +93,11 @@ def make_mesh(devices: list[jax.Device] | None = None) -> jax.sharding.Mesh:
 
 
 def _group_norms(grads: nnx.State, groups) -> dict[str, jax.Array]:
-  """{"grad_norm_<group>": global norm of the gradients of the group's parameters} for each group
-  (`VelocityModel.GRADIENT_GROUPS`) that has parameters in this model."""
+  """{"grad_norm_<group>": global norm of the group's gradients} for each group with parameters.
+
+  The norm is over the gradients of the group's parameters; the groups are
+  `VelocityModel.GRADIENT_GROUPS`, each that has parameters in this model.
+  """
   flat = nnx.to_flat_state(grads)
   norms = {}
   for group, names in groups.items():

@@ -65,8 +65,10 @@ def scalar_tags(row: Mapping) -> dict[str, float]:
 
 
 def flat_scalars(config: Mapping) -> dict[str, bool | int | float | str]:
-  """{"section.field": value} of a config dict's (`ExperimentConfig.to_dict`) scalar fields; None,
-  lists and tuples are left out (the hyperparameter plugin takes numbers, strings, booleans)."""
+  """{"section.field": value} of a config dict's (`ExperimentConfig.to_dict`) scalar fields.
+
+  None, lists and tuples are left out (the hyperparameter plugin takes numbers, strings, booleans).
+  """
   out = {}
   for section, fields in config.items():
     for key, value in fields.items():
@@ -119,8 +121,10 @@ class TensorBoardLog:
 
 
 def plot_curves(rows: Iterable[Mapping], path: pathlib.Path) -> None:
-  """Draws `path` (PNG) from metrics.jsonl's rows (as `fdio_jax.metrics_log.read_metrics` gives
-  them: a resume's repeated steps once), over the global step:
+  """Draws `path` (PNG) from metrics.jsonl's rows, over the global step.
+
+  The rows as `fdio_jax.metrics_log.read_metrics` gives them: a resume's repeated steps once.
+  The curves:
   the training loss of every logged step (the config's objective: (m/s)^2 for the velocity MSE),
   the velocity MSE in (m/s)^2 (of each epoch's validation, and of the logged training batches),
   and the learning rate (log scale: each logged step's, and each epoch's after the plateau rule).

@@ -1,5 +1,8 @@
-"""A training workdir: one experiment's (`check_workdir_config`), set aside whole on a restart
-(`move_run_aside`), and its best checkpoint evaluated on a split (`evaluate_workdir`)."""
+"""A training workdir: checked, set aside on a restart, and its best checkpoint evaluated.
+
+One experiment's (`check_workdir_config`), set aside whole on a restart (`move_run_aside`), and its
+best checkpoint evaluated on a split (`evaluate_workdir`).
+"""
 
 from __future__ import annotations
 
@@ -50,9 +53,10 @@ def check_workdir_config(config: ExperimentConfig, workdir: str | os.PathLike) -
 
 
 def move_run_aside(workdir: str | os.PathLike) -> pathlib.Path | None:
-  """Moves everything a run left in `workdir` (checkpoints/, best/, metrics.jsonl, config.json,
-  run.json, eval/, ...) into ``WORKDIR/previous/<UTC time>/``, deleting nothing, so that the
-  workdir starts a new run (`fdio train --restart`).
+  """Moves everything a run left in `workdir` into ``WORKDIR/previous/<UTC time>/``.
+
+  Everything: checkpoints/, best/, metrics.jsonl, config.json, run.json, eval/, ...; deleting
+  nothing, so that the workdir starts a new run (`fdio train --restart`).
 
   Returns:
     The folder the old run now lives in, or None if there was nothing to move.
