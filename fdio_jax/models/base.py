@@ -139,12 +139,17 @@ class VelocityModel(nnx.Module):
 
 @runtime_checkable
 class SigmaModel(Protocol):
-  """A velocity model with an uncertainty head (TLIO's, RNIN-VIO's): besides ``model(x)`` it gives
-  the standard deviation of each predicted velocity component (a diagonal Gaussian)."""
+  """A velocity model with an uncertainty head (TLIO's, RNIN-VIO's).
+
+  Besides ``model(x)`` it gives the standard deviation of each predicted velocity component (a
+  diagonal Gaussian).
+  """
 
   def velocity_and_sigma(self, x: ImuWindows) -> tuple[Velocities, Velocities]:
-    """(b, window, 6) windows -> (velocity (b, 2) m/s, as ``model(x)``; sigma (b, 2) m/s, the
-    predicted standard deviation of each component, same frame)."""
+    """(b, window, 6) windows -> (velocity (b, 2) m/s, as ``model(x)``; sigma (b, 2) m/s).
+
+    Sigma: the predicted standard deviation of each component, in the same frame.
+    """
     ...
 
 
@@ -154,8 +159,10 @@ def has_sigma(model: nnx.Module) -> bool:
 
 
 def _jitted_eval(model: nnx.Module, method: str) -> Callable:
-  """``getattr(model, method)`` of an eval-mode copy of `model` as one jitted function of the
-  windows, every output cast to float32."""
+  """``getattr(model, method)`` of an eval-mode copy of `model` as one jitted function of windows.
+
+  Every output is cast to float32.
+  """
   graphdef, state = nnx.split(eval_copy(model))
 
   @jax.jit
@@ -167,17 +174,20 @@ def _jitted_eval(model: nnx.Module, method: str) -> Callable:
 
 
 def eval_forward(model: nnx.Module) -> Callable[[ImuWindows], Velocities]:
-  """`model` in eval mode (running statistics, no dropout) as one jitted function, windows
-  (b, window, 6) -> (b, 2) float32 velocities in m/s; `model` itself is untouched. What
-  evaluation (`fdio_jax.eval.evaluate_sequences`) and the inference benchmarks run."""
+  """`model` in eval mode (running statistics, no dropout) as one jitted function.
+
+  Windows (b, window, 6) -> (b, 2) float32 velocities in m/s; `model` itself is untouched. What
+  evaluation (`fdio_jax.eval.evaluate_sequences`) and the inference benchmarks run.
+  """
   return _jitted_eval(model, "__call__")
 
 
 def eval_forward_with_sigma(
   model: nnx.Module,
 ) -> Callable[[ImuWindows], tuple[Velocities, Velocities]]:
-  """As `eval_forward` for a `SigmaModel`: windows (b, window, 6) -> (velocity (b, 2), sigma
-  (b, 2)), float32 m/s, in the windows' frame.
+  """As `eval_forward` for a `SigmaModel`: windows -> (velocity, sigma), in the windows' frame.
+
+  Windows (b, window, 6) -> (velocity (b, 2), sigma (b, 2)), float32 m/s.
 
   Raises:
     TypeError: if `model` has no uncertainty head (`has_sigma`).
@@ -188,8 +198,10 @@ def eval_forward_with_sigma(
 
 
 def eval_copy(model: nnx.Module) -> nnx.Module:
-  """`model` in eval mode (running statistics, no dropout) as new module objects sharing its
-  parameters and statistics; `model` itself keeps its mode."""
+  """`model` in eval mode (running statistics, no dropout) as new module objects.
+
+  They share its parameters and statistics; `model` itself keeps its mode.
+  """
   # merge() builds new module objects, so switching them to eval mode leaves the caller's as it is.
   graphdef, state = nnx.split(model)
   copy = nnx.merge(graphdef, state)

@@ -74,8 +74,11 @@ from fdio_jax.ops.o2 import (
 
 
 def _linear(c_in: int, c_out: int, rngs: nnx.Rngs) -> nnx.Linear:
-  """PyTorch's ``nn.Linear(c_in, c_out, bias=False)`` on the last axis. On vector features
-  (..., 2, c) it mixes channels with the same weights for both components: O(2)-equivariant."""
+  """PyTorch's ``nn.Linear(c_in, c_out, bias=False)`` on the last axis.
+
+  On vector features (..., 2, c) it mixes channels with the same weights for both components:
+  O(2)-equivariant.
+  """
   return nnx.Linear(c_in, c_out, use_bias=False, kernel_init=torch_default_kernel_init, rngs=rngs)
 
 
@@ -85,9 +88,12 @@ def _scale_norm(channels: int, rngs: nnx.Rngs) -> nnx.LayerNorm:
 
 
 class GatedNonlinearity(nnx.Module):
-  """EqNIO's ``NonLinearity``: vectors (..., 2, c) and scalars (..., s_in) -> vectors (..., 2, c)
-  and scalars (..., s_out). Invariant gates [|v|, s] -> Linear -> ReLU -> LayerNorm scale the unit
-  vectors; the remaining outputs are the new scalars (none when s_out = 0)."""
+  """EqNIO's ``NonLinearity``: invariant gates scale the unit vectors and give the new scalars.
+
+  Vectors (..., 2, c) and scalars (..., s_in) -> vectors (..., 2, c) and scalars (..., s_out).
+  Invariant gates [|v|, s] -> Linear -> ReLU -> LayerNorm scale the unit vectors; the remaining
+  outputs are the new scalars (none when s_out = 0).
+  """
 
   def __init__(self, vectors: int, scalars_in: int, scalars_out: int, *, rngs: nnx.Rngs):
     self.vectors = vectors
@@ -102,8 +108,10 @@ class GatedNonlinearity(nnx.Module):
 
 
 class VectorLayerNorm(nnx.Module):
-  """EqNIO's ``VNLayerNorm``: (..., 2, c) -> (..., 2, c), each unit vector scaled by the layer
-  norm (over channels) of the vector norms."""
+  """EqNIO's ``VNLayerNorm``: each unit vector scaled by the layer norm of the vector norms.
+
+  (..., 2, c) -> (..., 2, c); the layer norm is over channels.
+  """
 
   def __init__(self, channels: int, *, rngs: nnx.Rngs):
     self.norm = _scale_norm(channels, rngs)
@@ -114,8 +122,10 @@ class VectorLayerNorm(nnx.Module):
 
 
 class ReplicateConv(nnx.Module):
-  """Conv over time with PyTorch's ``padding="same", padding_mode="replicate"``: (..., t, c_in)
-  -> (..., t, c_out), edge samples repeated ((k - 1) // 2 before, k // 2 after), no bias."""
+  """Conv over time with PyTorch's ``padding="same", padding_mode="replicate"``, no bias.
+
+  (..., t, c_in) -> (..., t, c_out), edge samples repeated ((k - 1) // 2 before, k // 2 after).
+  """
 
   def __init__(self, c_in: int, c_out: int, kernel_size: int, *, rngs: nnx.Rngs):
     self.pad = ((kernel_size - 1) // 2, kernel_size // 2)
@@ -171,8 +181,11 @@ class CanonicalFrameNet(nnx.Module):
 
 
 class CanonicalFrame(VelocityModel):
-  """A zoo model inside EqNIO's canonical frame: (b, t, 6) windows [gyro rad/s, acc m/s^2,
-  heading-agnostic frame] -> (b, 2) velocity in m/s in the same frame, O(2)-equivariant."""
+  """A zoo model inside EqNIO's canonical frame, O(2)-equivariant.
+
+  (b, t, 6) windows [gyro rad/s, acc m/s^2, heading-agnostic frame] -> (b, 2) velocity in m/s in
+  the same frame.
+  """
 
   def __init__(self, backbone: VelocityModel, config: ModelConfig, *, rngs: nnx.Rngs):
     self.config = config
@@ -197,8 +210,10 @@ class CanonicalFrame(VelocityModel):
     return rotate_vectors(frame, self.backbone(x_canonical))
 
   def loss(self, x: ImuWindows, target: Velocities) -> Objective:
-    """The backbone's objective in the canonical frame (module docstring); the velocity it
-    returns is rotated back into the windows' frame."""
+    """The backbone's objective in the canonical frame (module docstring).
+
+    The velocity it returns is rotated back into the windows' frame.
+    """
     frame, x_canonical = self.canonical(x)
     target_canonical = rotate_vectors(jnp.swapaxes(frame, -1, -2), target.astype(jnp.float32))
     objective = self.backbone.loss(x_canonical, target_canonical)
@@ -209,9 +224,11 @@ class CanonicalFrameWithSigma(CanonicalFrame):
   """`CanonicalFrame` around a backbone with an uncertainty head (`SigmaModel`)."""
 
   def velocity_and_sigma(self, x: ImuWindows) -> tuple[Velocities, Velocities]:
-    """((b, 2) velocity, as ``model(x)``; (b, 2) sigma, m/s, in the windows' frame): the standard
-    deviation of each world component of the backbone's diagonal Gaussian rotated by F,
-    sqrt(sum_j F_ij^2 sigma_j^2)."""
+    """((b, 2) velocity, as ``model(x)``; (b, 2) sigma, m/s, in the windows' frame).
+
+    Sigma: the standard deviation of each world component of the backbone's diagonal Gaussian
+    rotated by F, sqrt(sum_j F_ij^2 sigma_j^2).
+    """
     frame, x_canonical = self.canonical(x)
     velocity, sigma = self.backbone.velocity_and_sigma(x_canonical)
     variance = rotate_vectors(frame * frame, sigma * sigma)

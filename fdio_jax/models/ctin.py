@@ -1,6 +1,7 @@
-"""CTIN: a CoT-style attention ResNet encoder over the IMU window, a Transformer decoder over
-time, velocity and covariance heads, trained on the paper's multi-task loss (task weights fixed
-by default).
+"""CTIN: a CoT-style attention ResNet encoder, a Transformer decoder, velocity and covariance heads.
+
+The encoder runs over the IMU window, the decoder over time; trained on the paper's multi-task loss
+(task weights fixed by default).
 
 Source: B. Rao, E. Kazemi, Y. Ding, D. M. Shila, F. M. Tucker, L. Wang, "CTIN: Robust Contextual
 Transformer Network for Inertial Navigation", AAAI 2022 (arXiv 2112.02143). There is no official
@@ -150,8 +151,9 @@ torch_attention_qkv_init = nnx.initializers.variance_scaling(0.5, "fan_in", "uni
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
 class CTINConfig(ModelConfig):
-  """CTIN hyper-parameters (defaults: the paper's Ns = 1, Nt = 4 and dropouts; widths chosen, see
-  the module docstring).
+  """CTIN hyper-parameters (defaults: the paper's Ns = 1, Nt = 4 and dropouts).
+
+  The widths are chosen, see the module docstring.
 
   Attributes:
     width: channels of the embeddings, the encoder and the decoder (d_model).
@@ -240,8 +242,10 @@ def torch_attention(width: int, num_heads: int, *, dropout: float, rngs: nnx.Rng
 
 
 def torch_lstm(in_features: int, hidden: int, *, unroll: int | bool, rngs: nnx.Rngs) -> LSTM:
-  """RNIN-VIO's `LSTM` module (PyTorch's layout) with PyTorch's default initialisation instead of
-  RNIN-VIO's: every weight and bias U(+-1/sqrt(hidden)). (b, s, in) -> (b, s, hidden)."""
+  """RNIN-VIO's `LSTM` module (PyTorch's layout) with PyTorch's default initialisation.
+
+  Instead of RNIN-VIO's: every weight and bias U(+-1/sqrt(hidden)). (b, s, in) -> (b, s, hidden).
+  """
   lstm = LSTM(in_features, hidden, unroll=unroll, rngs=rngs)
   uniform = torch_default_bias_init(hidden)
   for param in (lstm.w_ih, lstm.w_hh, lstm.b_ih, lstm.b_hh):
@@ -282,8 +286,10 @@ def local_aggregate(values: jax.Array, weights: jax.Array) -> jax.Array:
 
 
 class LocalSelfAttention(nnx.Module):
-  """CoTNet's CotLayer in 1D: static context C1 from grouped keys, dynamic context C2 from values
-  attended with weights computed from [input, C1], fused by split attention. (b, t, d) -> (b, t, d).
+  """CoTNet's CotLayer in 1D: a static and a dynamic context, fused by split attention.
+
+  Static context C1 from grouped keys, dynamic context C2 from values attended with weights
+  computed from [input, C1], fused by split attention. (b, t, d) -> (b, t, d).
   """
 
   def __init__(
@@ -331,8 +337,10 @@ class LocalSelfAttention(nnx.Module):
 
 
 class SpatialEncoderBlock(nnx.Module):
-  """CTIN's encoder layer: a ResNet bottleneck with `LocalSelfAttention` as its spatial layer and
-  global self-attention before its last 1x1 conv; (b, t, d) -> (b, t, d)."""
+  """CTIN's encoder layer: a ResNet bottleneck with `LocalSelfAttention` as its spatial layer.
+
+  Global self-attention comes before its last 1x1 conv; (b, t, d) -> (b, t, d).
+  """
 
   def __init__(self, config: CTINConfig, *, rngs: nnx.Rngs):
     d = config.width
@@ -393,8 +401,11 @@ class Head(nnx.Module):
 
 
 class CTIN(VelocityModel):
-  """CTIN: (b, window, 6) IMU [gyro rad/s, acc m/s^2] in the heading-agnostic frame -> (b, 2) mean
-  velocity (m/s, same frame); also per-step velocities and sigmas (`predict_sequence`)."""
+  """CTIN: (b, window, 6) IMU [gyro rad/s, acc m/s^2] -> (b, 2) mean velocity (m/s).
+
+  The IMU in the heading-agnostic frame, the velocity in the same frame; also per-step velocities
+  and sigmas (`predict_sequence`).
+  """
 
   def __init__(self, config: CTINConfig, *, rngs: nnx.Rngs):
     self.config = config
@@ -428,23 +439,29 @@ class CTIN(VelocityModel):
     return jnp.concatenate([self.lstm_forward(x), backward], axis=-1) + self.positional[...][None]
 
   def decode(self, target: jax.Array, memory: jax.Array) -> jax.Array:
-    """Temporal decoder: (b, t, d) target sequence, (b, t_m, d) memory -> (b, t, d); step t of
-    the target sequence attends to its steps <= t (causal mask) and to all of the memory."""
+    """Temporal decoder: (b, t, d) target sequence, (b, t_m, d) memory -> (b, t, d).
+
+    Step t of the target sequence attends to its steps <= t (causal mask) and to all of the memory.
+    """
     mask = jnp.tril(jnp.ones((target.shape[1],) * 2, dtype=bool))[None, None]
     for layer in self.decoder:
       target = layer(target, memory, mask)
     return target
 
   def predict_sequence(self, x: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """The paper's per-step outputs: (b, window, 6) -> (velocity (b, window, 2) m/s, log sigma
-    (b, window, 2), sigma in m/s), in the input's frame."""
+    """The paper's per-step outputs, in the input's frame.
+
+    (b, window, 6) -> (velocity (b, window, 2) m/s, log sigma (b, window, 2), sigma in m/s).
+    """
     self.check_windows(x, self.config.window, self.config.in_channels)
     hidden = self.decode(self.temporal_embedding(x), self.encode(x))
     return self.velocity_head(hidden), self.log_std_head(hidden)
 
   def predict(self, x: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """(b, window, 6) -> (mean velocity (b, 2) m/s, log sigma (b, 2)), float32: the per-step
-    velocities' mean, and the log of the per-step sigmas' mean (computed in log space)."""
+    """(b, window, 6) -> (mean velocity (b, 2) m/s, log sigma (b, 2)), float32.
+
+    The per-step velocities' mean, and the log of the per-step sigmas' mean (computed in log space).
+    """
     velocities, log_stds = self.predict_sequence(x)
     velocities, log_stds = velocities.astype(jnp.float32), log_stds.astype(jnp.float32)
     log_std = jax.nn.logsumexp(log_stds, axis=1) - math.log(log_stds.shape[1])
@@ -454,14 +471,18 @@ class CTIN(VelocityModel):
     return self.predict(x)[0]
 
   def velocity_and_sigma(self, x: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """(b, window, 6) -> (velocity (b, 2) m/s, its sigma (b, 2) m/s, the one the CNL scores)
-    (`fdio_jax.models.base.SigmaModel`)."""
+    """(b, window, 6) -> (velocity (b, 2) m/s, its sigma (b, 2) m/s, the one the CNL scores).
+
+    The method of `fdio_jax.models.base.SigmaModel`.
+    """
     mean, log_std = self.predict(x)
     return mean, jnp.exp(log_std)
 
   def loss(self, x: jax.Array, target: jax.Array) -> Objective:
-    """Eq. 7's multi-task loss (or the IVL alone, per `config.objective`) on (b, 2) target
-    velocities in m/s; terms in the module docstring."""
+    """Eq. 7's multi-task loss (or the IVL alone, per `config.objective`).
+
+    On (b, 2) target velocities in m/s; terms in the module docstring.
+    """
     mean, log_std = self.predict(x)
     target = target.astype(jnp.float32)
     duration = self.config.window / self.config.rate_hz  # s

@@ -125,8 +125,10 @@ class AttentionBlock(nnx.Module):
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
 class DeepILSConfig(ResNetConfig, RoninHeadConfig):
-  """DeepILS hyper-parameters (defaults: the source's ``main.py`` network); `ModelConfig`'s
-  shared fields (window, channels) beside them."""
+  """DeepILS hyper-parameters (defaults: the source's ``main.py`` network).
+
+  `ModelConfig`'s shared fields (window, channels) beside them.
+  """
 
 
 class DeepILS(VelocityModel):

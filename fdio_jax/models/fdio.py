@@ -24,11 +24,13 @@ from fdio_jax.models.mamba import MambaVisionMixer
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
 class FDIOConfig(ModelConfig):
-  """FDIO's architecture. Fixed by the paper: the LP (averaging kernel k=5, stride 2, nearest
-  upsampling, residual high band), MSC (depthwise k=1,3,7 -> concat -> SE -> pointwise), the
-  MambaVision mixer on the low band, the fusion conv, four stages of widths [64, 128, 256, 512], and
-  the ablations. Everything else the paper leaves open; each choice below says why. FDIO is fully
-  convolutional: the shared `ModelConfig.window` only sets the length the data pipeline cuts.
+  """FDIO's architecture.
+
+  Fixed by the paper: the LP (averaging kernel k=5, stride 2, nearest upsampling, residual high
+  band), MSC (depthwise k=1,3,7 -> concat -> SE -> pointwise), the MambaVision mixer on the low
+  band, the fusion conv, four stages of widths [64, 128, 256, 512], and the ablations. Everything
+  else the paper leaves open; each choice below says why. FDIO is fully convolutional: the shared
+  `ModelConfig.window` only sets the length the data pipeline cuts.
 
   Attributes:
     widths: channels of the four stages (the paper's [64, 128, 256, 512]).

@@ -1,5 +1,7 @@
-"""iMoT: a Transformer over channel tokens (each IMU channel's 1 s series is one token), decoded by
-learnable query motion particles whose refined velocities a dynamic scoring mechanism combines.
+"""iMoT: a Transformer over channel tokens, decoded by learnable query motion particles.
+
+Each IMU channel's 1 s series is one token; a dynamic scoring mechanism combines the particles'
+refined velocities.
 
 Source: S. M. Nguyen, L. D. Tran, D. V. Le, P. J. M. Havinga, "iMoT: Inertial Motion Transformer
 for Inertial Navigation", AAAI 2025, 39(6), pp. 6209-6217 (arXiv 2412.12190). There is no official
@@ -157,8 +159,10 @@ MODALITY_TOKENS = 3 * AXES  # raw, trend and seasonal tokens of one modality's a
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
 class IMoTConfig(ModelConfig):
-  """iMoT hyper-parameters (defaults: the paper's N = M = 2, P = 128, k1 = 9, k2 = 3; the rest
-  chosen, see the module docstring). The token dimension is the window (T = 200 at 200 Hz).
+  """iMoT hyper-parameters (defaults: the paper's N = M = 2, P = 128, k1 = 9, k2 = 3).
+
+  The rest are chosen, see the module docstring. The token dimension is the window (T = 200 at
+  200 Hz).
 
   Attributes:
     encoder_layers: encoder layers (the paper's N).
@@ -214,8 +218,10 @@ class IMoTConfig(ModelConfig):
 
 
 def moving_average(x: jax.Array, kernel: int) -> jax.Array:
-  """Centred moving average over the last axis, edge (replicate) padded, length-preserving:
-  (..., t) -> (..., t), out[i] = mean(x[i - (k-1)/2 .. i + (k-1)/2]), `kernel` odd."""
+  """Centred moving average over the last axis, edge (replicate) padded, length-preserving.
+
+  (..., t) -> (..., t), out[i] = mean(x[i - (k-1)/2 .. i + (k-1)/2]), `kernel` odd.
+  """
   half = (kernel - 1) // 2
   padded = jnp.pad(x, [(0, 0)] * (x.ndim - 1) + [(half, half)], mode="edge")
   t = x.shape[-1]
@@ -223,8 +229,10 @@ def moving_average(x: jax.Array, kernel: int) -> jax.Array:
 
 
 def decouple(raw: jax.Array, kernels: tuple[int, ...]) -> tuple[jax.Array, jax.Array]:
-  """The PSD: (trend, seasonal) of (..., t) series, trend = MA_kn(...MA_k1(raw)), seasonal =
-  raw - trend, both (..., t) in raw's units."""
+  """The PSD: (trend, seasonal) of (..., t) series, both (..., t) in raw's units.
+
+  trend = MA_kn(...MA_k1(raw)), seasonal = raw - trend.
+  """
   trend = raw
   for kernel in kernels:
     trend = moving_average(trend, kernel)
@@ -232,16 +240,20 @@ def decouple(raw: jax.Array, kernels: tuple[int, ...]) -> tuple[jax.Array, jax.A
 
 
 def sinusoidal_encoding(positions: jax.Array, features: int) -> jax.Array:
-  """Vaswani / DAB-DETR sine encoding: (...,) positions -> (..., features), features even:
-  [sin(p w_0), cos(p w_0), sin(p w_1), ...], w_i = 1e4^(-2 i / features)."""
+  """Vaswani / DAB-DETR sine encoding: (...,) positions -> (..., features), features even.
+
+  [sin(p w_0), cos(p w_0), sin(p w_1), ...], w_i = 1e4^(-2 i / features).
+  """
   frequencies = 1e4 ** (-2.0 * jnp.arange(features // 2) / features)
   angles = positions[..., None] * frequencies.reshape((1,) * positions.ndim + (-1,))
   return jnp.stack([jnp.sin(angles), jnp.cos(angles)], axis=-1).reshape(*positions.shape, features)
 
 
 class Mlp(nnx.Module):
-  """Linear(in -> hidden), ReLU, Linear(hidden -> out), PyTorch's default init: (..., in) ->
-  (..., out)."""
+  """Linear(in -> hidden), ReLU, Linear(hidden -> out), PyTorch's default init.
+
+  (..., in) -> (..., out).
+  """
 
   def __init__(self, in_features: int, hidden: int, out_features: int, *, rngs: nnx.Rngs):
     self.fc1 = torch_linear(in_features, hidden, rngs=rngs)
@@ -271,9 +283,12 @@ def layer_norm(width: int, *, rngs: nnx.Rngs) -> nnx.LayerNorm:
 def cross_attention(
   width: int, num_heads: int, *, dropout: float, rngs: nnx.Rngs
 ) -> nnx.MultiHeadAttention:
-  """Eq. 6's attention: (b, n_q, 2 width) queries, (b, n_k, 2 width) keys, (b, n_k, width) values
-  -> (b, n_q, width); all three projected to `width` features (num_heads heads), nn.Linear's
-  default weights, zero biases. `dropout` drops attention weights in train mode."""
+  """Eq. 6's attention, its queries, keys and values all projected to `width` features.
+
+  (b, n_q, 2 width) queries, (b, n_k, 2 width) keys, (b, n_k, width) values -> (b, n_q, width);
+  all three projected to `width` features (num_heads heads), nn.Linear's default weights, zero
+  biases. `dropout` drops attention weights in train mode.
+  """
   attention = nnx.MultiHeadAttention(
     num_heads,
     2 * width,
@@ -298,8 +313,11 @@ def cross_attention(
 
 
 class AdaptivePositionalEncoding(nnx.Module):
-  """APE: Ẽ = [MLP_a(Ã_a) * E, MLP_g(Ã_g) * E], E the sine encoding of the axis index tiled over
-  raw / trend / seasonal: (b, 18, T) tokens -> (b, 18, T) encodings (unitless)."""
+  """APE: Ẽ = [MLP_a(Ã_a) * E, MLP_g(Ã_g) * E]: (b, 18, T) tokens -> (b, 18, T) encodings.
+
+  E is the sine encoding of the axis index tiled over raw / trend / seasonal; the encodings are
+  unitless.
+  """
 
   def __init__(self, width: int, *, rngs: nnx.Rngs):
     self.acc_mlp = Mlp(width, width, width, rngs=rngs)
@@ -316,8 +334,10 @@ class AdaptivePositionalEncoding(nnx.Module):
 
 
 class AdaptiveSpatialChannel(nnx.Module):
-  """ASC: acc | gyro tokens concatenated in time, a conv across tokens, a sigmoid channel gate, a
-  per-token Linear + GELU: (b, 18, T) -> (b, 18, T)."""
+  """ASC: a conv across tokens, a sigmoid channel gate, a per-token Linear + GELU.
+
+  The acc | gyro tokens are first concatenated in time; (b, 18, T) -> (b, 18, T).
+  """
 
   def __init__(self, width: int, kernel: int, *, rngs: nnx.Rngs):
     self.conv = conv1d(2 * width, 2 * width, kernel, use_bias=True, rngs=rngs)
@@ -336,8 +356,10 @@ class AdaptiveSpatialChannel(nnx.Module):
 
 
 class EncoderLayer(nnx.Module):
-  """PSD, APE, self-attention and FFN with ASC on both residuals, post-LN: (b, 6, T) raw tokens
-  [acc xyz, gyro xyz] -> (tokens (b, 18, T), this layer's Ẽ (b, 18, T))."""
+  """PSD, APE, self-attention and FFN with ASC on both residuals, post-LN.
+
+  (b, 6, T) raw tokens [acc xyz, gyro xyz] -> (tokens (b, 18, T), this layer's Ẽ (b, 18, T)).
+  """
 
   def __init__(self, config: IMoTConfig, *, rngs: nnx.Rngs):
     d, p = config.window, config.dropout
@@ -366,16 +388,19 @@ def raw_tokens(tokens: jax.Array) -> jax.Array:
 
 
 def decoupled_tokens(raw: jax.Array, kernels: tuple[int, ...]) -> jax.Array:
-  """The PSD's tokens: (b, 6, T) raw [acc xyz, gyro xyz] -> (b, 18, T) [acc raw, trend, seasonal,
-  gyro raw, trend, seasonal], 3 axes each, in the raw tokens' units."""
+  """The PSD's tokens: (b, 6, T) raw [acc xyz, gyro xyz] -> (b, 18, T), in the raw tokens' units.
+
+  The 18 tokens: [acc raw, trend, seasonal, gyro raw, trend, seasonal], 3 axes each.
+  """
   trend, seasonal = decouple(raw, kernels)
   parts = [a[:, m * AXES : (m + 1) * AXES] for m in range(2) for a in (raw, trend, seasonal)]
   return jnp.concatenate(parts, axis=1)
 
 
 class DecoderLayer(nnx.Module):
-  """Particle self-attention, scaled query position, acc and gyro cross-attentions, MLP fusion, FFN,
-  post-LN.
+  """Particle self-attention, scaled query position, acc and gyro cross-attentions, fusion, FFN.
+
+  The fusion is an MLP; post-LN.
 
   (b, P, T) content C and particle encoding E_v, (b, 18, T) encoder tokens and their Ẽ ->
   (b, P, T) content.
@@ -412,8 +437,11 @@ class DecoderLayer(nnx.Module):
 
 
 class IMoT(VelocityModel):
-  """iMoT: (b, window, 6) IMU [gyro rad/s, acc m/s^2] in the heading-agnostic frame -> (b, 2)
-  velocity (m/s, same frame), the DSM's combination of the refined motion particles."""
+  """iMoT: (b, window, 6) IMU [gyro rad/s, acc m/s^2] -> (b, 2) velocity (m/s).
+
+  The IMU in the heading-agnostic frame, the velocity in the same frame: the DSM's combination of
+  the refined motion particles.
+  """
 
   def __init__(self, config: IMoTConfig, *, rngs: nnx.Rngs):
     self.config = config
@@ -429,8 +457,10 @@ class IMoT(VelocityModel):
     self.scoring = Mlp(config.particles, config.particles, config.particles, rngs=rngs)
 
   def encode(self, x: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """(b, window, 6) [gyro, acc] -> (tokens (b, 18, T), Ẽ (b, 18, T)) of the last encoder layer;
-    the first layer's PSD tokenises the raw [acc, gyro] channels."""
+    """(b, window, 6) [gyro, acc] -> (tokens (b, 18, T), Ẽ (b, 18, T)) of the last encoder layer.
+
+    The first layer's PSD tokenises the raw [acc, gyro] channels.
+    """
     self.check_windows(x, self.config.window, self.config.in_channels)
     raw = jnp.swapaxes(x[..., [3, 4, 5, 0, 1, 2]], 1, 2)  # (b, 6, T): acc before gyro
     for layer in self.encoder:
@@ -448,8 +478,10 @@ class IMoT(VelocityModel):
     return self.particle_position(jnp.concatenate(codes, axis=-1))
 
   def decode(self, x: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """(b, window, 6) windows -> (refined particles (b, P, 2) m/s, DSM scores (b, 2, P), each
-    axis's scores non-negative and summing to 1 over the particles)."""
+    """(b, window, 6) windows -> (refined particles (b, P, 2) m/s, DSM scores (b, 2, P)).
+
+    Each axis's scores are non-negative and sum to 1 over the particles.
+    """
     memory, encoding = self.encode(x)
     b, d = x.shape[0], self.config.window
     particles = jnp.broadcast_to(self.particles[...], (b, *self.particles.shape))

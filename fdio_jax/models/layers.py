@@ -1,5 +1,8 @@
-"""Small parameter-owning layers of FDIO and its Mamba mixer; the maths is in `fdio_jax.ops`, the
-PyTorch conventions (padding, norm settings, default inits) in `fdio_jax.models.torch_style`."""
+"""Small parameter-owning layers of FDIO and its Mamba mixer.
+
+The maths is in `fdio_jax.ops`, the PyTorch conventions (padding, norm settings, default inits) in
+`fdio_jax.models.torch_style`.
+"""
 
 from __future__ import annotations
 

@@ -1,5 +1,6 @@
-"""The error measures of the model zoo, written once: squared error, MSE, the Gaussian NLL and the
-distribution of a mean of Gaussian estimates.
+"""The error measures of the model zoo, written once.
+
+Squared error, MSE, the Gaussian NLL and the distribution of a mean of Gaussian estimates.
 
 `squared_error` and `mse` take NumPy or JAX arrays and compute in NumPy when both arguments are
 NumPy arrays (so the evaluation keeps float64), in JAX otherwise (the models' losses, under jit);

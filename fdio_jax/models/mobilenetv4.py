@@ -68,16 +68,20 @@ from fdio_jax.models.resnet1d import ConvBN, RoninHeadConfig, TransitionFCHead, 
 
 
 def make_divisible(value: float, divisor: int = 8, *, round_limit: float = 0.9) -> int:
-  """The channel count nearest `value` that `divisor` divides, at least `divisor`, and not below
-  ``round_limit x value`` (TF's ``make_divisible``, RepViT's ``_make_divisible``; timm's SE uses
-  round_limit 0)."""
+  """The channel count nearest `value` that `divisor` divides, at least `divisor`.
+
+  It is not below ``round_limit x value`` (TF's ``make_divisible``, RepViT's ``_make_divisible``;
+  timm's SE uses round_limit 0).
+  """
   rounded = max(divisor, int(value + divisor / 2) // divisor * divisor)
   return rounded + divisor if rounded < round_limit * value else rounded
 
 
 def goog_conv_init(groups: int) -> nnx.initializers.Initializer:
-  """timm's ``_init_weight_goog`` for a conv kernel (k, in / groups, out): N(0, 2 / fan_out) with
-  fan_out = k x out / groups (so k for a depthwise conv)."""
+  """timm's ``_init_weight_goog`` for a conv kernel (k, in / groups, out): N(0, 2 / fan_out).
+
+  fan_out = k x out / groups (so k for a depthwise conv).
+  """
 
   def init(key, shape, dtype=jnp.float32):
     kernel_size, _, out_channels = shape
@@ -151,8 +155,10 @@ class ConvBNReLU(nnx.Module):
 
 
 class UniversalInvertedBottleneck(nnx.Module):
-  """MobileNetV4's UIB (TF's ``UniversalInvertedBottleneckBlock`` with middle_dw_downsample, no
-  layer scale, no ending depthwise): see the module docstring.
+  """MobileNetV4's UIB (universal inverted bottleneck): see the module docstring.
+
+  TF's ``UniversalInvertedBottleneckBlock`` with middle_dw_downsample, no layer scale, no ending
+  depthwise.
 
   (b, t, in_channels) -> (b, ceil(t / stride), out_channels).
   """
@@ -196,8 +202,10 @@ class UniversalInvertedBottleneck(nnx.Module):
 
 
 def strided_length(length: int, layers: tuple[tuple[int, int], ...]) -> int:
-  """Time length (samples) after convs given as (kernel, stride) pairs, each padded
-  (kernel - 1) // 2 at both ends."""
+  """Time length (samples) after convs given as (kernel, stride) pairs.
+
+  Each conv is padded (kernel - 1) // 2 at both ends.
+  """
   for kernel, stride in layers:
     length = conv_out_length(length, kernel, stride, (kernel - 1) // 2)
   return length
@@ -234,8 +242,10 @@ class MobileNetV4Config(RoninHeadConfig):
 
 
 class MobileNetV4(VelocityModel):
-  """MobileNetV4-Conv-Small (1D) + RoNIN's head: (b, window, 6) IMU [gyro rad/s, acc m/s^2] in
-  the heading-agnostic frame -> (b, 2) velocity in m/s, same frame."""
+  """MobileNetV4-Conv-Small (1D) + RoNIN's head: (b, window, 6) IMU -> (b, 2) velocity in m/s.
+
+  The IMU [gyro rad/s, acc m/s^2] in the heading-agnostic frame, the velocity in the same frame.
+  """
 
   def __init__(self, config: MobileNetV4Config, *, rngs: nnx.Rngs):
     self.config = config

@@ -128,8 +128,9 @@ def model_config(name: str, **overrides: Any) -> ModelConfig:
 
 
 def renamed_model_config(config: ModelConfig, name: str) -> ModelConfig:
-  """`name`'s defaults with the fields `config` changed from its own model's defaults carried over
-  (how ``--config.model.name`` switches model without losing, e.g., a preset's widths).
+  """`name`'s defaults with the fields `config` changed from its own model's defaults carried over.
+
+  How ``--config.model.name`` switches model without losing, e.g., a preset's widths.
 
   Raises:
     ConfigError: as `model_config`, e.g. a changed field that the new model does not have.

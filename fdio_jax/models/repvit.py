@@ -118,9 +118,11 @@ class RepVGGDW1d(nnx.Module):
     return self.bn(self.conv(x) + self.conv1(x) + x)
 
   def fuse(self) -> nnx.Conv:
-    """One depthwise conv (k taps, with bias) equal to this module in eval mode: the k1 kernel and
-    the identity join the folded k-tap kernel at its centre tap, the biases add, and the outer BN
-    folds in (the source's ``RepVGGDW.fuse``); all in float64, cast once."""
+    """One depthwise conv (k taps, with bias) equal to this module in eval mode.
+
+    The k1 kernel and the identity join the folded k-tap kernel at its centre tap, the biases add,
+    and the outer BN folds in (the source's ``RepVGGDW.fuse``); all in float64, cast once.
+    """
     kernel, bias = self.conv.folded()
     # Depthwise kernels are (k, 1, c): the 1x1 branch and the identity act on the centre tap.
     kernel[kernel.shape[0] // 2] += np.asarray(self.conv1.kernel[...][0], np.float64) + 1.0
@@ -221,8 +223,10 @@ class RepViTConfig(RoninHeadConfig):
   depths: tuple[int, ...] = (2, 3, 10, 2)
 
   def output_length(self) -> int:
-    """Time length of the last feature map: the two stride-2 stem convs, then each stage's
-    stride-2 block (200 -> 7)."""
+    """Time length of the last feature map (200 -> 7).
+
+    After the two stride-2 stem convs, then each stage's stride-2 block.
+    """
     strides = (2, 2) + tuple(
       s.stride for s in block_specs(self.widths, self.depths) if s.stride > 1
     )
@@ -244,9 +248,11 @@ class RepViTConfig(RoninHeadConfig):
 
 
 class RepViT(VelocityModel):
-  """RepViT (1D) + RoNIN's head: (b, window, 6) IMU [gyro rad/s, acc m/s^2] in the
-  heading-agnostic frame -> (b, 2) velocity in m/s, same frame. Training form; `reparameterize`
-  gives the inference form."""
+  """RepViT (1D) + RoNIN's head: (b, window, 6) IMU -> (b, 2) velocity in m/s.
+
+  The IMU [gyro rad/s, acc m/s^2] in the heading-agnostic frame, the velocity in the same frame.
+  Training form; `reparameterize` gives the inference form.
+  """
 
   def __init__(self, config: RepViTConfig, *, rngs: nnx.Rngs):
     self.config = config
@@ -286,8 +292,9 @@ def _fuse_children(module: nnx.Module) -> None:
 
 
 def reparameterize(model: RepViT) -> RepViT:
-  """The inference form of `model`: its ConvBN and RepVGGDW branches folded into single biased
-  convs with its running BN statistics (the source's ``utils.replace_batchnorm``).
+  """The inference form of `model`: its ConvBN and RepVGGDW branches folded into single convs.
+
+  Single biased convs, with its running BN statistics (the source's ``utils.replace_batchnorm``).
 
   Returns a new model in eval mode, equal to ``eval_copy(model)`` on (b, window, 6) windows up to
   float rounding (same (b, 2) m/s velocities); `model` itself is untouched. Every batch norm is

@@ -98,9 +98,10 @@ class RoninHeadConfig(FCHeadConfig):
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
 class ResNetConfig(FCHeadConfig):
-  """The fields of every model built on `ResNet1DTrunk` (RoNIN's ResNet1D layout), with their
-  range checks; each such model's config extends it (and may change a default). Its fully
-  connected head's fields are `FCHeadConfig`'s.
+  """The fields of every model built on `ResNet1DTrunk` (RoNIN's ResNet1D layout).
+
+  With their range checks; each such model's config extends it (and may change a default). Its
+  fully connected head's fields are `FCHeadConfig`'s.
 
   Attributes:
     base_plane: channels of the stem and of the first residual group (doubled per group).
@@ -123,9 +124,12 @@ class ResNetConfig(FCHeadConfig):
 def fold_batch_norm(
   kernel: ArrayLike, bias: ArrayLike, bn: nnx.BatchNorm
 ) -> tuple[np.ndarray, np.ndarray]:
-  """(kernel (k, in / groups, out), bias (out,)) of a conv followed by `bn` in eval mode, as the
-  kernel and bias of one conv: BN(conv(x) + bias) = conv'(x) + bias'. In NumPy float64: a one-off
-  transform, exact up to the final cast, and free of per-shape XLA compilations."""
+  """(kernel, bias) of a conv followed by `bn` in eval mode, as the kernel and bias of one conv.
+
+  kernel (k, in / groups, out), bias (out,): BN(conv(x) + bias) = conv'(x) + bias'. In NumPy
+  float64: a one-off transform, exact up to the final cast, and free of per-shape XLA
+  compilations.
+  """
   as64 = lambda a: np.asarray(a, np.float64)
   scale = as64(bn.scale[...]) / np.sqrt(as64(bn.var[...]) + bn.epsilon)
   folded_bias = (as64(bias) - as64(bn.mean[...])) * scale + as64(bn.bias[...])
@@ -133,9 +137,11 @@ def fold_batch_norm(
 
 
 def biased_conv_like(conv: nnx.Conv, kernel: ArrayLike, bias: ArrayLike) -> nnx.Conv:
-  """A conv with `conv`'s geometry (kernel size, stride, padding, groups) and dtype holding
-  `kernel` (k, in / groups, out) and `bias` (out,): the inference form of a structurally
-  re-parameterised block."""
+  """A conv with `conv`'s geometry and dtype holding `kernel` and `bias`.
+
+  The geometry: kernel size, stride, padding, groups; `kernel` (k, in / groups, out) and `bias`
+  (out,). The inference form of a structurally re-parameterised block.
+  """
   dtype = conv.kernel[...].dtype
   return nnx.Conv(
     conv.in_features,
@@ -188,14 +194,19 @@ class ConvBN(nnx.Module):
     return self.bn(self.conv(x))
 
   def folded(self) -> tuple[np.ndarray, np.ndarray]:
-    """(kernel (k, in / groups, out), bias (out,)) of the one conv this module equals in eval mode,
-    in float64: kernel x gamma / sigma and beta - mu x gamma / sigma (sigma = sqrt(running var +
-    eps)), RepViT's ``Conv2d_BN.fuse``."""
+    """(kernel, bias) of the one conv this module equals in eval mode, in float64.
+
+    kernel (k, in / groups, out), bias (out,): kernel x gamma / sigma and beta - mu x gamma / sigma
+    (sigma = sqrt(running var + eps)), RepViT's ``Conv2d_BN.fuse``.
+    """
     return fold_batch_norm(self.conv.kernel[...], np.zeros(self.conv.out_features), self.bn)
 
   def fuse(self) -> nnx.Conv:
-    """The eval-mode equivalent: one conv with bias (`folded`), with this module's conv's kernel
-    size, stride, padding and groups: (b, t, in) -> (b, t_out, out) as this module."""
+    """The eval-mode equivalent: one conv with bias (`folded`).
+
+    With this module's conv's kernel size, stride, padding and groups: (b, t, in) -> (b, t_out, out)
+    as this module.
+    """
     return biased_conv_like(self.conv, *self.folded())
 
 
@@ -348,8 +359,10 @@ class TransitionFCHead(nnx.Module):
   def from_config(
     cls, in_planes: int, config: RoninHeadConfig, *, length: int, rngs: nnx.Rngs
   ) -> TransitionFCHead:
-    """The head of `config` (its trans_planes, fc_dim, dropout, out_dim) on a backbone's
-    (b, length, in_planes) output."""
+    """The head of `config` on a backbone's (b, length, in_planes) output.
+
+    From its trans_planes, fc_dim, dropout, out_dim.
+    """
     return cls(
       in_planes,
       config.out_dim,

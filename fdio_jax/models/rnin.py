@@ -163,8 +163,11 @@ class RNIN(VelocityModel):
     )
 
   def predict_sequence(self, xs: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """The source's sequence form: (b, s, sub_window, 6) consecutive windows -> per-step
-    (mean velocity (b, s, 2) in m/s, log sigma (b, s, 2))."""
+    """The source's sequence form: consecutive windows -> per-step (mean velocity, log sigma).
+
+    (b, s, sub_window, 6) consecutive windows -> per-step (mean velocity (b, s, 2) in m/s,
+    log sigma (b, s, 2)).
+    """
     b, s, t, c = xs.shape
     if (t, c) != (self.sub_window, self.config.in_channels):
       raise ValueError(
@@ -185,15 +188,19 @@ class RNIN(VelocityModel):
     return jnp.mean(self.predict(x)[0], axis=1)
 
   def _window_distribution(self, x: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """(b, window, 6) -> (the window's mean velocity (b, 2) m/s, the log of its variance (b, 2),
-    log m^2/s^2): the mean of the sub-window means, whose variance is sum_i sigma_i^2 / S^2
-    (independent per-step errors, `mean_of_gaussians`); float32."""
+    """(b, window, 6) -> (the window's mean velocity (b, 2) m/s, the log of its variance (b, 2)).
+
+    The log variance is in log m^2/s^2. The mean of the sub-window means, whose variance is
+    sum_i sigma_i^2 / S^2 (independent per-step errors, `mean_of_gaussians`); float32.
+    """
     means, log_stds = self.predict(x)
     return mean_of_gaussians(means.astype(jnp.float32), log_stds.astype(jnp.float32))
 
   def velocity_and_sigma(self, x: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """(b, window, 6) -> (velocity (b, 2) m/s, the sigma of the window's mean (b, 2) m/s, the one
-    the NLL objective scores) (`fdio_jax.models.base.SigmaModel`)."""
+    """(b, window, 6) -> (velocity (b, 2) m/s, the sigma of the window's mean (b, 2) m/s).
+
+    The sigma is the one the NLL objective scores. The method of `fdio_jax.models.base.SigmaModel`.
+    """
     mean, log_var = self._window_distribution(x)
     return mean, jnp.exp(0.5 * log_var)
 

@@ -18,8 +18,9 @@ def count_params(model: nnx.Module) -> int:
 
 
 def mflops_per_window(name: str, **overrides) -> float:
-  """MFLOPs of one forward pass of the named model on one (1, window, in_channels) window in eval
-  mode (`forward_mflops` of the model built from ``model_config(name, **overrides)``).
+  """MFLOPs of one eval-mode forward pass of the named model on one (1, window, in_channels) window.
+
+  `forward_mflops` of the model built from ``model_config(name, **overrides)``.
 
   `overrides` are fields of the model's config, ``window`` among them (200 by default). Loops are
   unrolled for the count (`scan_unroll=True` where the model has it: FDIO's selective scans, the
@@ -34,10 +35,12 @@ def mflops_per_window(name: str, **overrides) -> float:
 
 
 def forward_mflops(model: nnx.Module, window: int, in_channels: int) -> float:
-  """MFLOPs of one eval-mode forward pass of `model` on one (1, window, in_channels) window,
-  counted by XLA's cost analysis of the compiled forward (CPU here). For a model as it is rather
+  """MFLOPs of one eval-mode forward pass of `model` on one (1, window, in_channels) window.
+
+  Counted by XLA's cost analysis of the compiled forward (CPU here). For a model as it is rather
   than as its config builds it, e.g. RepViT's fused inference form (`repvit.reparameterize`). A
-  loop the model does not unroll (``scan_unroll``) is counted once, whatever its trip count."""
+  loop the model does not unroll (``scan_unroll``) is counted once, whatever its trip count.
+  """
   graphdef, state = nnx.split(eval_copy(model))
   forward = lambda state, x: nnx.merge(graphdef, state)(x)
   x = jax.ShapeDtypeStruct((1, window, in_channels), jnp.float32)

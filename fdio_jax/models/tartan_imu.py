@@ -276,9 +276,12 @@ class TartanIMU(VelocityModel):
   def predict_sequence(
     self, xs: jax.Array, head: Platform | None = None
   ) -> tuple[jax.Array, jax.Array]:
-    """The source's sequence form: (b, s, sub_window, 6) consecutive sub-windows (200 Hz, this
-    frame) -> per-step (mean velocity (b, s, 3) [x, y, z] m/s, log sigma (b, s, 3)) of `head`
-    (default `output_head`); the LSTM runs over the s steps from a zero state."""
+    """The source's sequence form: consecutive sub-windows -> per-step (mean velocity, log sigma).
+
+    (b, s, sub_window, 6) consecutive sub-windows (200 Hz, this frame) -> per-step (mean velocity
+    (b, s, 3) [x, y, z] m/s, log sigma (b, s, 3)) of `head` (default `output_head`); the LSTM runs
+    over the s steps from a zero state.
+    """
     b, s, t, c = xs.shape
     if (t, c) != (self.sub_window, self.config.in_channels):
       raise ValueError(
@@ -287,8 +290,10 @@ class TartanIMU(VelocityModel):
     return self.heads[head or self.config.output_head](self._features(xs))
 
   def predict(self, x: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """(b, window, 6) -> the output head's per-sub-window (mean velocity (b, S, 2) m/s, log sigma
-    (b, S, 2)), horizontal axes."""
+    """(b, window, 6) -> the output head's per-sub-window horizontal (mean velocity, log sigma).
+
+    Mean velocity (b, S, 2) m/s, log sigma (b, S, 2), the horizontal axes.
+    """
     self.check_windows(x, self.config.window, self.config.in_channels)
     mean, log_std = self.predict_sequence(
       x.reshape(x.shape[0], self.config.num_sub_windows, self.sub_window, -1)
@@ -299,16 +304,22 @@ class TartanIMU(VelocityModel):
     return jnp.mean(self.predict(x)[0], axis=1)
 
   def _window_distribution(self, x: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """(b, window, 6) -> (the window's mean velocity (b, 2) m/s, the log of its variance (b, 2),
-    log m^2/s^2): the mean of the S sub-window means, variance sum_i sigma_i^2 / S^2
-    (`mean_of_gaussians`), each log sigma clamped to [-10, 10] as the source's NLL does; float32."""
+    """(b, window, 6) -> (the window's mean velocity (b, 2) m/s, the log of its variance (b, 2)).
+
+    The log variance is in log m^2/s^2. The mean of the S sub-window means, variance
+    sum_i sigma_i^2 / S^2 (`mean_of_gaussians`), each log sigma clamped to [-10, 10] as the
+    source's NLL does; float32.
+    """
     means, log_stds = self.predict(x)
     log_stds = jnp.clip(log_stds.astype(jnp.float32), -LOG_STD_CLAMP, LOG_STD_CLAMP)
     return mean_of_gaussians(means.astype(jnp.float32), log_stds)
 
   def velocity_and_sigma(self, x: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """(b, window, 6) -> (velocity (b, 2) m/s, sigma of the window's mean (b, 2) m/s, the one the
-    NLL objective scores; meaningful only when trained with it) (`base.SigmaModel`)."""
+    """(b, window, 6) -> (velocity (b, 2) m/s, sigma of the window's mean (b, 2) m/s).
+
+    The sigma is the one the NLL objective scores, meaningful only when trained with it. The method
+    of `base.SigmaModel`.
+    """
     mean, log_var = self._window_distribution(x)
     return mean, jnp.exp(0.5 * log_var)
 

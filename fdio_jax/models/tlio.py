@@ -87,8 +87,10 @@ class TLIOResNet(VelocityModel):
     return self.predict(x)[0]
 
   def velocity_and_sigma(self, x: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """(b, window, 6) -> (velocity (b, 2) m/s, sigma = exp(log sigma) (b, 2) m/s)
-    (`fdio_jax.models.base.SigmaModel`)."""
+    """(b, window, 6) -> (velocity (b, 2) m/s, sigma = exp(log sigma) (b, 2) m/s).
+
+    The method of `fdio_jax.models.base.SigmaModel`.
+    """
     mean, log_std = self.predict(x)
     return mean, jnp.exp(log_std)
 

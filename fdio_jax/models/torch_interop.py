@@ -56,8 +56,11 @@ class _Reader:
     return array
 
   def ignore(self, prefix: str) -> None:
-    """Counts the keys starting with `prefix` as used: parts of the source's network that the
-    model was configured without (e.g. Tartan IMU's other platform heads)."""
+    """Counts the keys starting with `prefix` as used.
+
+    Parts of the source's network that the model was configured without (e.g. Tartan IMU's other
+    platform heads).
+    """
     self._used.update(k for k in self._arrays if k.startswith(prefix))
 
   def check_all_used(self) -> None:
@@ -128,8 +131,10 @@ def _load_ronin_resnet(model: RoninResNet, reader: _Reader) -> None:
 
 
 def _load_lstm(layer: LSTM, reader: _Reader, key: str) -> None:
-  """One layer of a PyTorch nn.LSTM: weight_ih / weight_hh (4h, in) -> (in, 4h), the same gate
-  order (i, f, g, o); both biases kept apart, as PyTorch's."""
+  """One layer of a PyTorch nn.LSTM: weight_ih / weight_hh (4h, in) -> (in, 4h).
+
+  The same gate order (i, f, g, o); both biases kept apart, as PyTorch's.
+  """
   n_in, four_h = layer.w_ih[...].shape
   layer.w_ih[...] = jnp.asarray(reader.take(key.format("weight_ih"), (four_h, n_in)).T)
   layer.w_hh[...] = jnp.asarray(reader.take(key.format("weight_hh"), (four_h, four_h // 4)).T)
@@ -138,12 +143,15 @@ def _load_lstm(layer: LSTM, reader: _Reader, key: str) -> None:
 
 
 def _load_tartan_imu(model: TartanIMU, reader: _Reader) -> None:
-  """The released Foundation_Model (superxslam/TartanIMU): ``model.input_block.{0,1}`` -> stem;
-  ``model.residual_groups.{g}.{b}.convs.{0,1,3,4}`` -> conv1, bn1, conv2, bn2 (``.downsample``
-  likewise); ``model.resnet_post_pro`` -> post; ``model.lstm.*_l{i}`` -> lstm[i];
-  ``model.output_block{1,2}`` -> trunk_fc_blocks; ``heads.{p}.velocity_scale`` (1, 3) and the
-  FcBlocks ``output_block1`` (xy), ``output_block1_z`` (z), ``output_block2`` (log sigma). The
-  keys of heads and trunk FcBlocks the model was built without are ignored."""
+  """The released Foundation_Model (superxslam/TartanIMU), loaded into `model` key by key.
+
+  ``model.input_block.{0,1}`` -> stem; ``model.residual_groups.{g}.{b}.convs.{0,1,3,4}`` -> conv1,
+  bn1, conv2, bn2 (``.downsample`` likewise); ``model.resnet_post_pro`` -> post;
+  ``model.lstm.*_l{i}`` -> lstm[i]; ``model.output_block{1,2}`` -> trunk_fc_blocks;
+  ``heads.{p}.velocity_scale`` (1, 3) and the FcBlocks ``output_block1`` (xy), ``output_block1_z``
+  (z), ``output_block2`` (log sigma). The keys of heads and trunk FcBlocks the model was built
+  without are ignored.
+  """
   _load_conv(model.trunk.stem_conv, reader, "model.input_block.0")
   _load_bn(model.trunk.stem_bn, reader, "model.input_block.1")
   for g, group in enumerate(model.trunk.groups):
@@ -229,8 +237,11 @@ def import_torch_state_dict(
 
 
 def load_torch_checkpoint(name: str, path: str | os.PathLike, **kwargs: Any) -> nnx.Module:
-  """Reads a PyTorch ``.pt`` checkpoint (a state dict, or RoNIN's ``{"model_state_dict": ...}``)
-  and returns `import_torch_state_dict(name, state_dict, **kwargs)`. Needs torch installed."""
+  """Reads a PyTorch ``.pt`` checkpoint into the named model (`import_torch_state_dict`).
+
+  The checkpoint: a state dict, or RoNIN's ``{"model_state_dict": ...}``; returns
+  `import_torch_state_dict(name, state_dict, **kwargs)`. Needs torch installed.
+  """
   try:
     import torch
   except ImportError as e:

@@ -90,8 +90,10 @@ def conv1d(
 
 
 def torch_linear(in_features: int, out_features: int, *, rngs: nnx.Rngs) -> nnx.Linear:
-  """PyTorch's default ``nn.Linear(in_features, out_features)``: (..., in) -> (..., out), weight
-  and bias U(+-1/sqrt(in_features))."""
+  """PyTorch's default ``nn.Linear(in_features, out_features)``: (..., in) -> (..., out).
+
+  Weight and bias U(+-1/sqrt(in_features)).
+  """
   return nnx.Linear(
     in_features,
     out_features,
