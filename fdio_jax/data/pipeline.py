@@ -62,8 +62,11 @@ _GYRO_PER_ACC_BIAS = 0.25
 
 
 def segment_samples(segment_windows: int, segment_stride: int, window: int = WINDOW) -> int:
-  """Samples a segment covers, its first sample through its last window's target sample:
-  (K - 1) * segment_stride + window + 1, the length N of a segment batch's "t"."""
+  """Samples a segment covers, N = (K - 1) * segment_stride + window + 1.
+
+  From its first sample through its last window's target sample: the length of a segment batch's
+  "t".
+  """
   return _segment_span(segment_windows, segment_stride, window) + 1
 
 
@@ -236,8 +239,9 @@ class _Source:
 
 
 def mixture_quotas(weights: Sequence[float], global_batch: int) -> list[int]:
-  """Rows of each source in a global batch: global_batch * w / sum(w), rounded by largest
-  remainder (ties to the earlier source) so that they sum to global_batch.
+  """Rows of each source in a global batch: global_batch * w / sum(w), by largest remainder.
+
+  Ties go to the earlier source, so that the quotas sum to global_batch.
 
   Raises:
     ValueError: a weight is not > 0, or a source's quota would be 0 rows.
@@ -259,8 +263,11 @@ def mixture_quotas(weights: Sequence[float], global_batch: int) -> list[int]:
 
 
 def _source_seed(seed: int, source: int) -> int:
-  """Source 0 shuffles with the run's seed (one source is the plain pipeline); the others with a
-  seed derived from (seed, source), so that no two sources share a permutation."""
+  """The shuffling seed of a source: the run's seed for source 0, one derived for the others.
+
+  Source 0 keeps the run's seed (one source is then the plain pipeline); the others shuffle with a
+  seed derived from (seed, source), so that no two sources share a permutation.
+  """
   if source == 0:
     return seed
   return int(np.random.SeedSequence([seed, source]).generate_state(1)[0])

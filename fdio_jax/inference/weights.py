@@ -52,8 +52,11 @@ WEIGHTS_FILE = "weights.msgpack"
 
 
 def weights_state(model: nnx.Module) -> nnx.State:
-  """What a weights folder keeps of `model`: parameters and BatchNorm statistics. RNG streams are
-  reseeded for training and unused in eval mode, so they are not part of the weights."""
+  """What a weights folder keeps of `model`: parameters and BatchNorm statistics.
+
+  RNG streams are reseeded for training and unused in eval mode, so they are not part of the
+  weights.
+  """
   return nnx.state(model, nnx.Not(nnx.RngState))
 
 
