@@ -1,5 +1,7 @@
-"""Shared helpers of the baseline tests: synthetic learnable data, a few-step Adam loop, and the
-full-size networks at their shapes only."""
+"""Shared helpers of the baseline tests.
+
+Synthetic learnable data, a few-step Adam loop, and the full-size networks at their shapes only.
+"""
 
 from __future__ import annotations
 
@@ -59,9 +61,11 @@ def train_losses(
 
 
 def abstract_model(name: str, **overrides) -> nnx.Module:
-  """Model `name` at its shapes only (`nnx.eval_shape`: no initialiser runs, nothing compiles),
-  for parameter counts and output shapes of the full-size networks (test_models_full_width.py runs
-  them)."""
+  """Model `name` at its shapes only (`nnx.eval_shape`: no initialiser runs, nothing compiles).
+
+  For parameter counts and output shapes of the full-size networks (test_models_full_width.py runs
+  them).
+  """
   return nnx.eval_shape(lambda: build_model(name, **overrides))
 
 

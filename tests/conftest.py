@@ -64,8 +64,10 @@ def shared_data_root() -> pathlib.Path | None:
 
 
 def _shared_dataset(folder: str, what: str) -> pathlib.Path:
-  """The shared data's `folder`; skipped where absent, failed where FDIO_REQUIRE_SHARED_DATA=1
-  (CI)."""
+  """The shared data's `folder`; skipped where absent.
+
+  Failed where FDIO_REQUIRE_SHARED_DATA=1 (CI).
+  """
   root = shared_data_root()
   if root is None or not (root / folder).is_dir():
     message = f"real {what} data not found: set FDIO_SHARED_DATA or place it at ../shared/data"
@@ -89,9 +91,10 @@ def advio_root() -> pathlib.Path:
 
 @pytest.fixture(scope="session")
 def tiny_workdir(tmp_path_factory) -> pathlib.Path:
-  """One finished training workdir of tests/tiny_preset.py (3 synthetic walks, a two-stage width-8
-  FDIO, 12 steps), trained by `fdio train` in-process (so it holds run.json as a user's would) for
-  every test that needs a trained model; its data is ``PARENT/data``.
+  """One finished training workdir of tests/tiny_preset.py for the tests that need a trained model.
+
+  3 synthetic walks, a two-stage width-8 FDIO, 12 steps, trained by `fdio train` in-process (so it
+  holds run.json as a user's would); its data is ``PARENT/data``.
 
   Trained once per suite run: the first xdist worker to ask trains it under a file lock in the
   run's shared temporary folder (pytest-xdist's recipe for a session fixture run once), the others

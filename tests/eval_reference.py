@@ -8,10 +8,12 @@ import numpy as np
 def centre_trapezoid_positions(
   t: np.ndarray, vel: np.ndarray, *, stride: int = 10, window: int = 200
 ) -> np.ndarray:
-  """Positions (N, 2) m from the origin at t[0] of window velocities (W, 2) m/s placed at the
-  centres of their target intervals t[s] .. t[s + window] (the middle sample, or the mean of the
-  two middle ones), linear between centres, held before the first and after the last, integrated
-  exactly."""
+  """Positions (N, 2) m from the origin at t[0] of window velocities (W, 2) m/s, integrated exactly.
+
+  The velocities are placed at the centres of their target intervals t[s] .. t[s + window] (the
+  middle sample, or the mean of the two middle ones), linear between centres, held before the first
+  and after the last.
+  """
   t = np.asarray(t, np.float64) - t[0]
   vel = np.asarray(vel, np.float64)
   starts = np.arange(len(vel)) * stride

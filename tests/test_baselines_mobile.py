@@ -1,5 +1,6 @@
-"""MobileNetV4-Conv-Small and RepViT-M0.6 (1D translations): parameter counts, shapes, training,
-and RepViT's structural re-parameterisation.
+"""MobileNetV4-Conv-Small and RepViT-M0.6 (1D translations): parameter counts, shapes, training.
+
+Also RepViT's structural re-parameterisation.
 
 Parameter counts of the 2D originals, for comparison (BASELINES.md): MobileNetV4-Conv-Small 3.8M
 (its paper; 3,774,024 by the layer list), RepViT-M0.6 none published (2,487,292 by its official

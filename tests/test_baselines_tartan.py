@@ -19,9 +19,12 @@ SMALL = dict(base_plane=8, code_planes=8, lstm_size=16, fc_dim=16, dropout=0.0, 
 
 
 def released_layer_count(lstm_size=128, lstm_layers=2, samples=40, heads=4, trunk_fc=True):
-  """Parameters of the released Foundation_Model counted from its layer list (not from our code):
-  conv 6->64 k7 + BN, ResBlocks [2, 2, 2, 2] 64..512, 1x1 conv 512->128 + BN, nn.LSTM, the trunk's
-  two FcBlocks 128->256->256->3, per head velocity_scale (1, 3) and FcBlocks to 2, 3 and 1."""
+  """Parameters of the released Foundation_Model counted from its layer list (not from our code).
+
+  The layers: conv 6->64 k7 + BN, ResBlocks [2, 2, 2, 2] 64..512, 1x1 conv 512->128 + BN, nn.LSTM,
+  the trunk's two FcBlocks 128->256->256->3, per head velocity_scale (1, 3) and FcBlocks to 2, 3
+  and 1.
+  """
 
   def conv(i, o, k):
     return i * o * k
@@ -128,9 +131,11 @@ def test_initialisation_follows_the_source():
 
 
 def released_foundation_model(torch):
-  """The released Foundation_Model (LSTM, split_z, pred_velocity) rebuilt in PyTorch with its
-  state-dict keys: forward (B, S, 6, 40) decimated sub-windows -> {head: (mean (B, S, 3),
-  log sigma (B, S, 3))}. BN statistics and affine terms and velocity_scale are randomised."""
+  """The released Foundation_Model (LSTM, split_z, pred_velocity), rebuilt in PyTorch.
+
+  With its state-dict keys: forward (B, S, 6, 40) decimated sub-windows -> {head: (mean (B, S, 3),
+  log sigma (B, S, 3))}. BN statistics and affine terms and velocity_scale are randomised.
+  """
   nn = torch.nn
 
   class ResBlock(nn.Module):

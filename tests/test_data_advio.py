@@ -1,5 +1,8 @@
-"""Real ADVIO (skipped where the shared data is absent): each convention of the reader confirmed on
-the walks themselves, the exclusions, the split lists and the refusals (docs/advio.md)."""
+"""Real ADVIO, skipped where the shared data is absent (docs/advio.md).
+
+Each convention of the reader confirmed on the walks themselves, the exclusions, the split lists and
+the refusals.
+"""
 
 import json
 import shutil
@@ -31,8 +34,11 @@ STEP = 20
 
 
 def _rates(record) -> tuple[np.ndarray, np.ndarray]:
-  """(M, 3) rad/s each: the angular rate of the record's orientation in the body frame over
-  `STEP` samples (the right increment R_k^-1 R_k+STEP), and the gyro's mean over the same span."""
+  """(M, 3) rad/s each: the angular rate of the record's orientation, and the gyro's mean.
+
+  The rate is in the body frame over `STEP` samples (the right increment R_k^-1 R_k+STEP), the
+  gyro's mean over the same span.
+  """
   r = rotations(record.orientation)
   ark = (r[:-STEP].inv() * r[STEP:]).as_rotvec() * (RATE_HZ / STEP)
   total = np.cumsum(np.concatenate([np.zeros((1, 3)), record.gyro]), axis=0)
@@ -46,8 +52,11 @@ def test_discover_finds_the_sixteen_walks(measured):
 
 @pytest.mark.parametrize("name", WALKS)
 def test_clock_offset_aligns_arkit_with_the_gyro(measured, name):
-  """After the offset (arkit.csv's first stamp, 0.29-0.33 s) ARKit's angular rate and the gyro's
-  line up: the cross-correlation peaks within +-0.02 s (the offset itself is 60 samples)."""
+  """After the offset (arkit.csv's first stamp) ARKit's angular rate and the gyro's line up.
+
+  The offset is 0.29-0.33 s; the cross-correlation peaks within +-0.02 s (the offset itself is 60
+  samples).
+  """
   record, _ = measured[name]
   assert 0.25 < record.meta["convention_checks"]["clock_offset_s"] < 0.35
   ark, gyro = _rates(record)
@@ -60,8 +69,11 @@ def test_clock_offset_aligns_arkit_with_the_gyro(measured, name):
 
 @pytest.mark.parametrize("name", WALKS)
 def test_arkit_orientation_increments_match_the_gyro(measured, name):
-  """With camera = M device, ARKit's 0.1 s increments are the gyro's (median error below 0.02
-  rad/s); without M (the increments taken in the camera frame) they are not."""
+  """With camera = M device, ARKit's 0.1 s increments are the gyro's; without M they are not.
+
+  With M the median error is below 0.02 rad/s; without it the increments are taken in the camera
+  frame.
+  """
   record, _ = measured[name]
   ark, gyro = _rates(record)
   assert np.median(np.linalg.norm(ark - gyro, axis=1)) < 0.02
@@ -70,8 +82,10 @@ def test_arkit_orientation_increments_match_the_gyro(measured, name):
 
 
 def _unmirrored_truth(advio_root, record) -> np.ndarray:
-  """(N, 2) m: pose.csv's positions on the record's clock turned z-up by the proper rotation
-  alone, without the reader's mirror."""
+  """(N, 2) m: pose.csv's positions on the record's clock, turned z-up without the reader's mirror.
+
+  They are turned by the proper rotation alone.
+  """
   _, pose = read_csv(advio_root / record.name / "ground-truth" / "pose.csv", header=False)
   t = pose[:, 0] - record.meta["convention_checks"]["clock_offset_s"]
   p = np.stack([np.interp(record.t, t, pose[:, j]) for j in (1, 2, 3)], axis=1)
@@ -80,8 +94,10 @@ def _unmirrored_truth(advio_root, record) -> np.ndarray:
 
 @pytest.mark.parametrize("name", WALKS)
 def test_ground_truth_is_mirrored(advio_root, measured, name):
-  """Fitting ARKit's track onto the raw ground truth over the walk, a reflection beats any
-  rotation (by 2-3x); after the reader's mirror a rotation fits to under 5 % of the path."""
+  """Fitting ARKit's track onto the raw ground truth over the walk, a reflection beats any rotation.
+
+  It wins by 2-3x; after the reader's mirror a rotation fits to under 5 % of the path.
+  """
   record, _ = measured[name]
   ark = record.frame_position[:, :2]
   raw = _unmirrored_truth(advio_root, record)
@@ -104,9 +120,12 @@ def test_world_specific_force_averages_gravity(measured):
 
 @pytest.mark.parametrize("name", WALKS)
 def test_rotated_specific_force_matches_the_reference_at_path_scale(measured, name):
-  """At path scale (below 0.2 Hz) the rotated specific force minus gravity, turned into the
-  reference frame by the heading yaw, follows the ground truth's acceleration after the mirror
-  (correlation 0.28-0.81 on the 14 usable walks), and a reflection of it does not (-0.57-0.20)."""
+  """At path scale the rotated specific force follows the mirrored ground truth's acceleration.
+
+  Path scale is below 0.2 Hz; the force is taken minus gravity and turned into the reference frame
+  by the heading yaw. It follows with correlation 0.28-0.81 on the 14 usable walks, and a reflection
+  of it does not (-0.57-0.20).
+  """
   record, checks = measured[name]
   force = rotations(record.orientation).apply(record.acc)
   force -= force.mean(axis=0)
@@ -119,8 +138,10 @@ def test_rotated_specific_force_matches_the_reference_at_path_scale(measured, na
 
 
 def test_prepare_lays_out_the_tracks(measured):
-  """Reference: the mirrored ground truth; frame (targets): ARKit's track; start yaw within
-  20 degrees of the 60 s heading fit (10 m of walking is a short span)."""
+  """Reference: the mirrored ground truth; frame (targets): ARKit's track.
+
+  Start yaw within 20 degrees of the 60 s heading fit (10 m of walking is a short span).
+  """
   for name in WALKS:
     record, checks = measured[name]
     seq = prepare(record)

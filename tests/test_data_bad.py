@@ -136,9 +136,11 @@ def test_unknown_format_and_cli_prints_without_traceback(tmp_path, capsys):
 
 
 def _oxiod(root, n=300, edit_imu=None, edit_vi=None):
-  """An OxIOD sequence handheld/data1/1 of n rows: a phone at rest (gravity -1 G on z, CoreMotion's
-  sign) while its Vicon marker moves slowly; edit_imu / edit_vi change the (n, 16) / (n, 9)
-  arrays before they are written. Returns (imu path, vi path)."""
+  """An OxIOD sequence handheld/data1/1 of n rows: a phone at rest, its Vicon marker moving slowly.
+
+  The phone's gravity is -1 G on z (CoreMotion's sign); edit_imu / edit_vi change the (n, 16) /
+  (n, 9) arrays before they are written. Returns (imu path, vi path).
+  """
   syn = root / "handheld" / "data1" / "syn"
   syn.mkdir(parents=True)
   imu = np.zeros((n, 16))

@@ -1,6 +1,8 @@
-"""The plain CSV format of a user's own recordings (`readers.plain_csv`, docs/recording_format.md):
-write -> read round trips, resampling of a slower file, every bad input, and `fdio data check` on
-files with and without ground truth."""
+"""The plain CSV format of a user's own recordings (`readers.plain_csv`, docs/recording_format.md).
+
+Write -> read round trips, resampling of a slower file, every bad input, and `fdio data check` on
+files with and without ground truth.
+"""
 
 import dataclasses
 import json

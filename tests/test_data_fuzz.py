@@ -323,8 +323,10 @@ def _violations(record, seq) -> list[str]:
 
 
 def _run_case(sources, work, case: int) -> tuple[str, str, str | None]:
-  """Corrupt, read and prepare case `case`; returns (what was done, "refused" or "accepted", the
-  failure or None)."""
+  """Corrupt, read and prepare case `case`.
+
+  Returns (what was done, "refused" or "accepted", the failure or None).
+  """
   rng = np.random.default_rng([SEED, case])
   fmt = sorted(SOURCES)[case % len(SOURCES)]
   name, rel = SOURCES[fmt]

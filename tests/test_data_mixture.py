@@ -1,5 +1,7 @@
-"""Mixtures of datasets in the training pipeline: quotas, passes, the one-source case against the
-single-index formula, process shards, exact restore; `data.sources` in the config."""
+"""Mixtures of datasets in the training pipeline, and `data.sources` in the config.
+
+Quotas, passes, the one-source case against the single-index formula, process shards, exact restore.
+"""
 
 import grain
 import numpy as np
@@ -19,8 +21,10 @@ PLAIN = dict(max_shift=0, rotate=False)
 
 
 def _seqs(lengths, tag0=0.0):
-  """Sequences whose feature channel 0 holds (sequence tag) * 1e4 + sample index: a window's first
-  feature tells its sequence and start exactly."""
+  """Sequences whose feature channel 0 holds (sequence tag) * 1e4 + sample index.
+
+  A window's first feature tells its sequence and start exactly.
+  """
   out = []
   for i, n in enumerate(lengths):
     t = np.arange(n) / 200.0
@@ -55,8 +59,10 @@ def test_quotas_round_by_largest_remainder_and_refuse_an_empty_share():
 
 
 def test_one_source_is_the_single_index_formula():
-  """A one-source mixture yields, step after step, the rows order[epoch * L + j * G + i] of the
-  single shuffled index: the pipeline as it was before mixtures."""
+  """A one-source mixture yields the rows order[epoch * L + j * G + i] of the single shuffled index.
+
+  It does so step after step: the pipeline as it was before mixtures.
+  """
   seqs = _seqs((700, 1100))
   index = window_index([window_starts(len(s.t)) for s in seqs])
   batch, seed = 16, 4

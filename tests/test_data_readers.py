@@ -110,8 +110,10 @@ def write_tlio(root, name, t, k):
 
 
 def write_csv(root, name, t, k):
-  """docs/recording_format.md's columns, in an order of their own, ground truth in the
-  orientation's frame."""
+  """docs/recording_format.md's columns, in an order of their own.
+
+  The ground truth is in the orientation's frame.
+  """
   header = (
     [f"ori_{a}" for a in "wxyz"]
     + ["time_s"]

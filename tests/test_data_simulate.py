@@ -45,8 +45,10 @@ def test_log_near_is_continuous_where_the_angle_crosses_pi():
 
 
 def _blend_extremes(walk, start):
-  """(largest |gyro| rad/s, largest rotation rad between 200 Hz samples) over the 2 s blend into
-  the md mode that starts at `start`."""
+  """(largest |gyro| rad/s, largest rotation rad between 200 Hz samples) over the 2 s blend.
+
+  The blend is the one into the md mode that starts at `start`.
+  """
   k = kinematics(walk.md, start + np.arange(400) / 200.0)
   r = Rotation.from_quat(k["orientation"], scalar_first=True)
   return np.linalg.norm(k["gyro"], axis=1).max(), (r[:-1].inv() * r[1:]).magnitude().max()

@@ -1,5 +1,8 @@
-"""The drift path end to end on OxIOD's layout: a simulated walk whose attitude turns against the
-Vicon frame at a known, time-varying rate; and the orientation sources of the other readers."""
+"""The drift path end to end on OxIOD's layout, and the orientation sources of the other readers.
+
+On OxIOD's layout, a simulated walk whose attitude turns against the Vicon frame at a known,
+time-varying rate.
+"""
 
 import numpy as np
 import pytest

@@ -1,5 +1,8 @@
-"""The per-sequence files of a report (`write_sequence_files`): TUM trajectories that evo reads to
-our own numbers, the per-window CSV, the sigmas of models with an uncertainty head, the plots."""
+"""The per-sequence files of a report (`write_sequence_files`).
+
+TUM trajectories that evo reads to our own numbers, the per-window CSV, the sigmas of models with an
+uncertainty head, the plots.
+"""
 
 import dataclasses
 import os
@@ -34,10 +37,12 @@ SIGMA_COLUMNS = ["sigma_x_mps", "sigma_y_mps"]
 
 @pytest.fixture(scope="module")
 def report(tmp_path_factory):
-  """An evaluation of estimates close to the truth: every window's true velocity with a gain, a
-  bias and noise. (A random tiny network's track is nearly a straight line, whose mirror image
-  fits the walk about as well: evo mirrored it for 3 of 6 walks of `TinyModel` seeds 0-2, scoring
-  0.08-0.2 % below our rigid ATE; see `evo_rmse`.)"""
+  """An evaluation of estimates close to the truth.
+
+  Every window's true velocity with a gain, a bias and noise. (A random tiny network's track is
+  nearly a straight line, whose mirror image fits the walk about as well: evo mirrored it for 3 of 6
+  walks of `TinyModel` seeds 0-2, scoring 0.08-0.2 % below our rigid ATE; see `evo_rmse`.)
+  """
   seqs = synthetic_sequences()
   rng = np.random.default_rng(3)
   predictions = []
@@ -61,8 +66,10 @@ def _read_csv(path: pathlib.Path) -> tuple[list[str], np.ndarray]:
 
 
 def evo_rmse(ref_path, est_path, *, align: bool) -> tuple[float, np.ndarray | None]:
-  """evo's APE RMSE (translation, m: the norm convention) of a TUM pair, after evo's SE(3) Umeyama
-  fit (align, no scale) or none; with the fit's 3 x 3 rotation.
+  """evo's APE RMSE of a TUM pair, and the fit's 3 x 3 rotation.
+
+  The RMSE is of the translation, in m (the norm convention), after evo's SE(3) Umeyama fit
+  (align, no scale) or none.
 
   evo fits in 3-D. For planar tracks (z = 0) a rotation by pi about an in-plane axis keeps the
   plane and mirrors it, so evo's fit is the best of the rotations about z (our "rigid" fit) and

@@ -49,8 +49,11 @@ def _rotate(xy, angle):
 
 
 def synthetic_sequences():
-  """Two short walks of different lengths with random features: a reference track, and the same
-  walk in a features' frame that starts START_YAW away from it and drifts at DRIFT_RATE."""
+  """Two short walks of different lengths with random features.
+
+  Each has a reference track, and the same walk in a features' frame that starts START_YAW away from
+  it and drifts at DRIFT_RATE.
+  """
   rng = np.random.default_rng(0)
   seqs = []
   for name, n in (("walk/a", 2500), ("walk/b", 1700)):

@@ -45,8 +45,11 @@ def segment_batch(seed: int = 0, num_windows=NUM_WINDOWS, garbage: bool = True):
 
 
 def reference_losses(pred, target, t, num_windows, *, method):
-  """The three losses by a float64 loop over segments: each cropped to its real windows and
-  valid samples, integrated by the one-sequence kernel, masked and reduced in NumPy."""
+  """The three losses by a float64 loop over segments.
+
+  Each segment is cropped to its real windows and valid samples, integrated by the one-sequence
+  kernel, masked and reduced in NumPy.
+  """
   ate, rte, drift = [], [], []
   with jax.enable_x64(True):
     integrate = jax.jit(

@@ -1,5 +1,8 @@
-"""`fdio export`: the eval-mode forward serialised with jax.export, run in a fresh process by JAX
-alone (the module docstring's snippet) and by `load_exported`, against the workdir's own model."""
+"""`fdio export`: the eval-mode forward serialised with jax.export.
+
+It is run in a fresh process by JAX alone (the module docstring's snippet) and by `load_exported`,
+against the workdir's own model.
+"""
 
 import hashlib
 import json

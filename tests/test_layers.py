@@ -1,6 +1,9 @@
-"""The package's layer order holds (fdio_jax/__init__.py): each layer imports only those below it,
-and every import outside `cli/` sits at the top of its module (lazy imports only for optional
-dependencies). Read from the source with `ast`, so a new module is checked without listing it."""
+"""The package's layer order holds (fdio_jax/__init__.py).
+
+Each layer imports only those below it, and every import outside `cli/` sits at the top of its
+module (lazy imports only for optional dependencies). Read from the source with `ast`, so a new
+module is checked without listing it.
+"""
 
 import ast
 import pathlib

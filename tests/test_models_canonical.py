@@ -1,5 +1,8 @@
-"""EqNIO's canonical frame: the group action and the frame's maths against float64 NumPy, the
-equivariance of every wrapped model, its objective, and its place in configs and the step."""
+"""EqNIO's canonical frame.
+
+The group action and the frame's maths against float64 NumPy, the equivariance of every wrapped
+model, its objective, and its place in configs and the step.
+"""
 
 import jax
 import jax.numpy as jnp

@@ -1,5 +1,7 @@
-"""FDIO and its ablations: shapes, finiteness, jit = eager, no retracing, train/eval modes, and the
-FDE block's band routing checked against its definition."""
+"""FDIO and its ablations: shapes, finiteness, jit = eager, no retracing, train/eval modes.
+
+Also the FDE block's band routing, checked against its definition.
+"""
 
 import jax
 import jax.numpy as jnp

@@ -1,5 +1,6 @@
-"""Every registered model at its full, published size: initialised and run forward (jitted) on two
-windows, the output finite and of its shape.
+"""Every registered model at its full, published size: initialised and run forward (jitted).
+
+The run is on two windows; the output is finite and of its shape.
 
 The fast tier checks the full-size networks' parameter counts and output shapes without running
 them (`baselines_helpers.abstract_model`); the narrow variants there check the values.

@@ -1,7 +1,9 @@
-"""Every model of the zoo learns across batches: trained briefly on the quickstart's data with the
-project's own train and eval steps, its validation MSE (eval mode: BatchNorm's running statistics,
-no dropout) never blows up (no epoch above twice the best before it) and ends at least 10 % under
-the untrained model's and under the constant predictor's.
+"""Every model of the zoo learns across batches.
+
+Trained briefly on the quickstart's data with the project's own train and eval steps, its validation
+MSE (eval mode: BatchNorm's running statistics, no dropout) never blows up (no epoch above twice the
+best before it) and ends at least 10 % under the untrained model's and under the constant
+predictor's.
 
 Why not "lower every epoch": healthy models at lr 1e-3 wobble once they near their floor here (up to
 +45 % between the last two of 3 short epochs, measured on fdio_conv_only), and RoNIN ResNet's

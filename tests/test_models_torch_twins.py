@@ -1,5 +1,7 @@
-"""FDIO and its ablations against their PyTorch twins (`tests/torch_twins.py`), eval mode,
-shared weights, random BatchNorm statistics."""
+"""FDIO and its ablations against their PyTorch twins (`tests/torch_twins.py`).
+
+In eval mode, with shared weights and random BatchNorm statistics.
+"""
 
 import jax
 import jax.numpy as jnp

@@ -1,5 +1,8 @@
-"""What an installed package carries: every subpackage, the presets (found by name from anywhere),
-py.typed, and a `fdio train --help` that lists every config field."""
+"""What an installed package carries.
+
+Every subpackage, the presets (found by name from anywhere), py.typed, and a `fdio train --help`
+that lists every config field.
+"""
 
 import dataclasses
 import importlib

@@ -1,5 +1,8 @@
-"""`fdio predict` and the streamer on the suite's trained tiny workdir: the offline track is the
-evaluation's reconstruction, the streamed track is the offline one, with or without ground truth."""
+"""`fdio predict` and the streamer on the suite's trained tiny workdir.
+
+The offline track is the evaluation's reconstruction, the streamed track is the offline one, with or
+without ground truth.
+"""
 
 import dataclasses
 import json

@@ -1,5 +1,8 @@
-"""The cross-dataset table from run folders: rows by model and training data over seeds, each
-dataset's column from the evaluation of that dataset's split, older one-dataset reports too."""
+"""The cross-dataset table from run folders.
+
+Rows by model and training data over seeds, each dataset's column from the evaluation of that
+dataset's split, older one-dataset reports too.
+"""
 
 import json
 
@@ -11,8 +14,11 @@ from fdio_jax.studies.cross_dataset import cross_dataset_table, load_cross_runs
 
 
 def _run(folder, *, model, seed, data, evaluations):
-  """A run folder: config.json of `data` (a format, or a list of source names = formats) and
-  eval/<label>/results.json for each (label, format or None, split list, role, ate, zero, speed)."""
+  """A run folder: config.json of `data`, and eval/<label>/results.json for each evaluation.
+
+  `data` is a format, or a list of source names = formats; each evaluation is (label, format or
+  None, split list, role, ate, zero, speed).
+  """
   if isinstance(data, str):
     data_section = {"format": data, "sources": []}
   else:

@@ -1,5 +1,7 @@
-"""Configs: every preset loads, overrides reach every field (the model's own fields too), mistakes
-are one-line errors when the config is built, and older config.json files still read."""
+"""Configs: every preset loads, overrides reach every field (the model's own fields too).
+
+Mistakes are one-line errors when the config is built, and older config.json files still read.
+"""
 
 import dataclasses
 import json

@@ -1,5 +1,7 @@
-"""How a process joins its group: given explicitly, detected from a cluster launcher by JAX, or
-alone; a partial or broken description is a one-line error, never a silent single process.
+"""How a process joins its group.
+
+Given explicitly, detected from a cluster launcher by JAX, or alone; a partial or broken description
+is a one-line error, never a silent single process.
 
 Auto-detection only runs in a process that has not used JAX yet (as the `fdio` command is), so
 those cases run in fresh subprocesses.

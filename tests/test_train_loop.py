@@ -1,5 +1,8 @@
-"""The training job end to end: resume after SIGKILL (and its run.json record), fallback from a
-corrupt checkpoint, the NaN stop, the min-lr stop, and two processes agreeing with one."""
+"""The training job end to end.
+
+Resume after SIGKILL (and its run.json record), fallback from a corrupt checkpoint, the NaN stop,
+the min-lr stop, and two processes agreeing with one.
+"""
 
 import json
 import os
@@ -29,8 +32,11 @@ def data_root(tiny_workdir):
 
 @pytest.fixture(scope="module")
 def uninterrupted(tmp_path_factory, tiny_workdir):
-  """A copy of the suite's tiny run (`fdio train` of tests/tiny_preset.py, never interrupted):
-  the reference the resumed runs must end at, bit for bit. A copy, as the rerun test adds to it."""
+  """A copy of the suite's tiny run: the reference the resumed runs must end at, bit for bit.
+
+  The run is `fdio train` of tests/tiny_preset.py, never interrupted. A copy, as the rerun test adds
+  to it.
+  """
   import shutil
 
   workdir = tmp_path_factory.mktemp("uninterrupted") / "run"
@@ -297,8 +303,11 @@ def test_a_history_without_a_readable_checkpoint_is_refused(tmp_path, tiny_workd
 
 
 def test_restart_moves_the_old_run_aside_and_trains_afresh(tmp_path, tiny_workdir):
-  """`fdio train --restart` on a workdir that refuses to resume: the old run, whole and unchanged,
-  goes into previous/<time>/, and the new run starts from step 0 beside it."""
+  """`fdio train --restart` on a workdir that refuses to resume.
+
+  The old run, whole and unchanged, goes into previous/<time>/, and the new run starts from step 0
+  beside it.
+  """
   import shutil
 
   workdir = tmp_path / "damaged"

@@ -1,5 +1,8 @@
-"""A run of two datasets end to end: per-dataset validation, the selection number, the final
-evaluation of each, and `fdio evaluate` picking a dataset of the run."""
+"""A run of two datasets end to end.
+
+Per-dataset validation, the selection number, the final evaluation of each, and `fdio evaluate`
+picking a dataset of the run.
+"""
 
 import json
 
@@ -15,8 +18,11 @@ from fdio_jax.train.loop import selection_mse, train_and_evaluate
 
 
 def _two_sources(root):
-  """One simulated root read as two datasets: "walks" validates on the val split, "others" on
-  the test split (so that their validation numbers differ)."""
+  """One simulated root read as two datasets.
+
+  "walks" validates on the val split, "others" on the test split (so that their validation numbers
+  differ).
+  """
   sources = (
     f"({{'name': 'walks', 'format': 'synthetic', 'root': '{root}'}}, "
     f"{{'name': 'others', 'format': 'synthetic', 'root': '{root}', 'val_split': 'test', "

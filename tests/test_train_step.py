@@ -1,5 +1,7 @@
-"""The jitted data-parallel step: 1 vs 4 devices, the NaN guard, the plateau schedule (PyTorch's
-ReduceLROnPlateau rule)."""
+"""The jitted data-parallel step: 1 vs 4 devices, the NaN guard, the plateau schedule.
+
+The plateau schedule is PyTorch's ReduceLROnPlateau rule.
+"""
 
 import math
 
@@ -92,8 +94,11 @@ def test_dropout_randomness_is_a_function_of_the_step(sequences):
 
 
 def pytorch_plateau_lrs(losses, lr, factor, patience, threshold, cooldown, min_lr):
-  """PyTorch's ReduceLROnPlateau.step (mode "min", threshold_mode "rel") written out: the lr after
-  each epoch's step. (Its eps, which skips a cut of at most 1e-8 in lr, never acts at these lrs.)"""
+  """PyTorch's ReduceLROnPlateau.step (mode "min", threshold_mode "rel") written out.
+
+  The lr after each epoch's step. (Its eps, which skips a cut of at most 1e-8 in lr, never acts at
+  these lrs.)
+  """
   best, num_bad_epochs, cooldown_counter, lrs = math.inf, 0, 0, []
   for current in losses:
     if current < best * (1 - threshold):

@@ -1,6 +1,8 @@
-"""TensorBoard event files and curves.png of a training run (fdio_jax/train/summaries.py), read back
-with TensorBoard's own loaders; one tiny run is interrupted at its last epoch end and resumed, so
-that the resumed invocation logs again steps the first one had logged."""
+"""TensorBoard event files and curves.png of a training run (fdio_jax/train/summaries.py).
+
+Read back with TensorBoard's own loaders; one tiny run is interrupted at its last epoch end and
+resumed, so that the resumed invocation logs again steps the first one had logged.
+"""
 
 import json
 
@@ -26,9 +28,12 @@ class Interrupted(Exception):
 
 @pytest.fixture(scope="module")
 def resumed(tmp_path_factory):
-  """The tiny preset (3 epochs of 4 steps, a row per step, checkpoints every 2 steps) interrupted
-  at the end of epoch 2, after steps 9-12 were logged and step 10 saved, then resumed from step
-  10. Returns (config, workdir, [(invocation, epoch, curves.png bytes after that epoch's end)])."""
+  """The tiny preset interrupted at the end of epoch 2, then resumed from step 10.
+
+  The preset: 3 epochs of 4 steps, a row per step, checkpoints every 2 steps; interrupted after
+  steps 9-12 were logged and step 10 saved. Returns (config, workdir, [(invocation, epoch,
+  curves.png bytes after that epoch's end)]).
+  """
   base = tmp_path_factory.mktemp("summaries")
   config, workdir = tiny_config(base / "data"), base / "run"
   real_end_epoch, curves, invocation = loop._end_epoch, [], [0]

@@ -1,5 +1,8 @@
-"""Training through the integrator: the segment step's objective against a float64 reference, its
-agreement with the window step, 1 vs 4 devices, the config's checks, and `train.init_from`."""
+"""Training through the integrator.
+
+The segment step's objective against a float64 reference, its agreement with the window step, 1 vs 4
+devices, the config's checks, and `train.init_from`.
+"""
 
 import dataclasses
 import functools
@@ -65,8 +68,10 @@ def _compiled(num_devices: int, trajectory: bool):
 
 
 def steps_for(num_devices: int, trajectory: bool = True):
-  """The steps (compiled once per test module) with `LOSS`'s trajectory terms or the velocity
-  objective alone, and a fresh initial (state, rng) on the mesh."""
+  """The steps (compiled once per test module), and a fresh initial (state, rng) on the mesh.
+
+  The steps use `LOSS`'s trajectory terms or the velocity objective alone.
+  """
   fns, state = _compiled(num_devices, trajectory)
   return fns, fns.replicate((state, jax.random.key(0)))
 

@@ -1,5 +1,7 @@
-"""The committed weights folders (weights/): intact, small, loadable without a workdir, and scoring
-on the real OxIOD validation split exactly what their model cards say."""
+"""The committed weights folders (weights/): intact, small, loadable without a workdir.
+
+They also score, on the real OxIOD validation split, exactly what their model cards say.
+"""
 
 import hashlib
 import json

@@ -1,7 +1,8 @@
-"""A preset small enough for tests: 3 synthetic 30 s walks, a two-stage width-8 FDIO, 3 epochs of 4
-steps. Two stages (the paper has four) hold every part of the model, a stage transition included,
-and compile much faster: the training tests are about the loop, not the architecture
-(test_models_fdio.py is).
+"""A preset small enough for tests.
+
+3 synthetic 30 s walks, a two-stage width-8 FDIO, 3 epochs of 4 steps. Two stages (the paper has
+four) hold every part of the model, a stage transition included, and compile much faster: the
+training tests are about the loop, not the architecture (test_models_fdio.py is).
 
 The data root is given on the command line: --config.data.root=DIR.
 """

@@ -117,9 +117,12 @@ def ronin_resnet1d(seed: int = 0) -> nn.Module:
 
 
 def randomize_batch_norms(module: nn.Module) -> None:
-  """Gives every BatchNorm1d of `module`, in place, running statistics and affine terms drawn from
-  torch's global generator (mean U(-0.5, 0.5), var U(0.5, 2), weight U(0.5, 1.5), bias
-  U(-0.2, 0.2)) instead of the identity, so that a weight-import check sees any mix-up of them."""
+  """Gives every BatchNorm1d of `module`, in place, random running statistics and affine terms.
+
+  They are drawn from torch's global generator (mean U(-0.5, 0.5), var U(0.5, 2), weight
+  U(0.5, 1.5), bias U(-0.2, 0.2)) instead of the identity, so that a weight-import check sees any
+  mix-up of them.
+  """
   with torch.no_grad():
     for m in module.modules():
       if isinstance(m, nn.BatchNorm1d):
@@ -307,8 +310,10 @@ class _Copier:
     self.put(conv.bias, f"{path}.bias")
 
   def norm(self, norm: nn.Module, path: str) -> None:
-    """BatchNorm scale / bias / mean / var -> weight / bias / running_mean / running_var;
-    LayerNorm scale / bias -> weight / bias."""
+    """BatchNorm scale / bias / mean / var -> weight / bias / running_mean / running_var.
+
+    LayerNorm scale / bias -> weight / bias.
+    """
     self.put(norm.weight, f"{path}.scale")
     self.put(norm.bias, f"{path}.bias")
     if isinstance(norm, nn.BatchNorm1d):
@@ -363,8 +368,10 @@ def copy_mixer_params(source: mamba.MambaVisionMixer, twin: MambaVisionMixer) ->
 
 
 class _ConvCL(nn.Conv1d):
-  """Conv1d on channels-last (b, t, c_in) -> (b, t', c_out), symmetric (k - 1) // 2 zero padding
-  (our `layers.Conv1d`). A dense pointwise stride-1 conv runs as a matmul, with no transposes."""
+  """Conv1d on channels-last (b, t, c_in) -> (b, t', c_out), symmetric (k - 1) // 2 zero padding.
+
+  It is our `layers.Conv1d`. A dense pointwise stride-1 conv runs as a matmul, with no transposes.
+  """
 
   def __init__(self, cin: int, cout: int, kernel_size: int, *, stride: int = 1, bias: bool = True):
     super().__init__(cin, cout, kernel_size, stride, (kernel_size - 1) // 2, bias=bias)
@@ -376,8 +383,10 @@ class _ConvCL(nn.Conv1d):
 
 
 class _BatchNormCL(nn.BatchNorm1d):
-  """BatchNorm1d over (b, t) per channel of a channels-last (b, t, c) tensor, as a (b*t, c) batch
-  (the same statistics, running averages and unbiased running variance as on (b, c, t))."""
+  """BatchNorm1d over (b, t) per channel of a channels-last (b, t, c) tensor, as a (b*t, c) batch.
+
+  The same statistics, running averages and unbiased running variance as on (b, c, t).
+  """
 
   def forward(self, x: torch.Tensor) -> torch.Tensor:
     return super().forward(x.reshape(-1, x.shape[-1])).view(x.shape)
