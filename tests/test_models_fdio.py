@@ -1,4 +1,4 @@
-"""FDIO and its ablations: shapes, finiteness, jit = eager, no retracing, train/eval modes.
+"""FDIO and its ablations: shapes, finiteness, no retracing, train/eval modes.
 
 Also the FDE block's band routing, checked against its definition.
 """
@@ -45,21 +45,20 @@ def test_full_width_model_has_the_papers_widths_and_output_shape(name):
 
 
 def test_ablations_drop_the_other_branch():
-  n_full, n_conv, n_mamba = (count_params(build_model(n, **SMALL)) for n in FDIO_NAMES)
+  n_full, n_conv, n_mamba = (count_params(abstract_model(n, **SMALL)) for n in FDIO_NAMES)
   assert n_conv < n_full and n_mamba < n_full
-  assert build_model("fdio_conv_only", **SMALL).stages[0].layers[0].fde.mixer is None
-  assert build_model("fdio_mamba_only", **SMALL).stages[0].layers[0].fde.msc is None
+  assert abstract_model("fdio_conv_only", **SMALL).stages[0].layers[0].fde.mixer is None
+  assert abstract_model("fdio_mamba_only", **SMALL).stages[0].layers[0].fde.msc is None
 
 
 @pytest.mark.parametrize("name", FDIO_NAMES)
-def test_forward_backward_finite_and_jit_matches_eager(name):
+def test_forward_and_backward_are_finite(name):
+  # The values are the PyTorch twins' (test_models_torch_twins.py); here, that both passes run.
   model = build_model(name, **SMALL)
   model.eval()
   x = windows()
-  eager = model(x)
-  graphdef, state = nnx.split(model)
-  jitted = jax.jit(lambda s, x: nnx.merge(graphdef, s)(x))(state, x)
-  np.testing.assert_allclose(jitted, eager, atol=1e-5, rtol=1e-5)
+  y = apply(model, x)
+  assert y.shape == (3, 2) and np.all(np.isfinite(y)) and float(jnp.abs(y).max()) > 0
 
   model.train()
   target = jnp.ones((3, 2))
@@ -159,15 +158,20 @@ def test_fde_routes_the_high_band_to_msc_and_the_low_band_to_the_mixer():
   config = FDIOConfig()
   fde = FDE(16, config, rngs=nnx.Rngs(0))
   x = jnp.asarray(np.random.default_rng(0).normal(size=(2, 50, 16)), jnp.float32)
-  low, high = ops.laplacian_split(x, kernel_size=config.lp_kernel, stride=config.lp_stride)
-  kernel, bias = fde.fusion.conv.kernel[...], fde.fusion.conv.bias[...]
+  kernel = fde.fusion.conv.kernel[...]
   assert kernel.shape == (1, 32, 16)  # the pointwise fusion conv: one matmul over channels
-  mean, var = jnp.mean(low, -1, keepdims=True), jnp.var(low, -1, keepdims=True)
-  low_normed = (low - mean) / jnp.sqrt(var + 1e-5)  # the fresh LayerNorm: scale 1, bias 0
-  fused = jnp.concatenate([fde.msc(high), fde.mixer(low_normed)], axis=-1)
-  expected = fused @ kernel[0] + bias[None, None]
+
+  @nnx.jit  # both sides compiled (one program) instead of op by op
+  def block_and_definition(fde, x):
+    low, high = ops.laplacian_split(x, kernel_size=config.lp_kernel, stride=config.lp_stride)
+    mean, var = jnp.mean(low, -1, keepdims=True), jnp.var(low, -1, keepdims=True)
+    low_normed = (low - mean) / jnp.sqrt(var + 1e-5)  # the fresh LayerNorm: scale 1, bias 0
+    fused = jnp.concatenate([fde.msc(high), fde.mixer(low_normed)], axis=-1)
+    return fde(x), fused @ fde.fusion.conv.kernel[0] + fde.fusion.conv.bias[None, None]
+
+  got, expected = block_and_definition(fde, x)
   assert float(jnp.abs(expected).max()) > 0.1
-  np.testing.assert_allclose(fde(x), expected, rtol=1e-5, atol=1e-6)
+  np.testing.assert_allclose(got, expected, rtol=1e-5, atol=1e-6)
 
 
 @pytest.mark.parametrize("frame", ["heading_agnostic", "canonical"])
@@ -176,10 +180,10 @@ def test_a_silenced_branch_no_longer_reaches_the_output(branch, part, frame):
   model = build_model("fdio", frame=frame, frame_width=8, **SMALL)
   model.eval()
   x = windows()
-  full = np.asarray(model(x))
+  full = np.asarray(apply(model, x))
   quiet = silence_branch(model, branch)
-  silenced = np.asarray(quiet(x))
-  np.testing.assert_array_equal(model(x), full)  # the original is untouched
+  silenced = np.asarray(apply(quiet, x))
+  np.testing.assert_array_equal(apply(model, x), full)  # the original is untouched
   assert np.abs(silenced - full).max() > 1e-4
   # Whatever the silenced branch computes inside no longer matters: scrambling its first layer
   # (the MSC depthwise bank, the mixer's in_proj) leaves the output as it was.
@@ -187,7 +191,7 @@ def test_a_silenced_branch_no_longer_reaches_the_output(branch, part, frame):
     for block in stage.layers:
       first = block.fde.msc.convs[0] if part == "msc" else block.fde.mixer.in_proj
       first.kernel[...] = first.kernel[...] * 3.0 + 1.0
-  np.testing.assert_allclose(quiet(x), silenced, rtol=1e-6, atol=1e-7)
+  np.testing.assert_allclose(apply(quiet, x), silenced, rtol=1e-6, atol=1e-7)
 
 
 def test_silencing_a_branch_an_ablation_lacks_is_a_config_error():

@@ -66,6 +66,11 @@ def register(subparsers) -> None:
     help="RTE interval in s (default: the config's eval.rte_seconds, 60 s as RoNIN)",
   )
   parser.add_argument(
+    "--no-figures",
+    action="store_true",
+    help="write the report's tables, tracks and per-window files without its figures",
+  )
+  parser.add_argument(
     "--silence-branch",
     default=None,
     choices=choices_of(Branch),
@@ -95,6 +100,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     placement=args.placement,
     method=args.method,
     rte_seconds=config.eval.rte_seconds if args.rte_seconds is None else args.rte_seconds,
+    figures=not args.no_figures,
   )
   if args.step is not None and args.out is None:
     args.out = folder / "eval" / f"step-{args.step}"

@@ -26,6 +26,9 @@ class EvalConfig:
     rte_seconds: the RTE interval, s (RoNIN's: 60 s; TLIO reports 1 s).
     test_subsets: parts of the test split reported apart, as the peers do (RoNIN:
       ``("test_seen", "test_unseen")``, subjects in the training split or in none); role "test".
+    figures: draw the report's figures (`fdio_jax.eval.write_report`: three per sequence and
+      three summaries, about half a second each on a CPU); False writes the same tables, tracks
+      and per-window files without them, for splits of many sequences or quick runs.
   """
 
   placement: Placement = DEFAULT_PLACEMENT
@@ -33,6 +36,7 @@ class EvalConfig:
   batch_size: int = 1024
   rte_seconds: float = 60.0
   test_subsets: tuple[str, ...] = ()
+  figures: bool = True
 
   def check(self) -> None:
     require(self.batch_size >= 1, "eval.batch_size", "must be >= 1")

@@ -376,7 +376,9 @@ def _windows_table(results: Mapping, name: str) -> tuple[np.ndarray, list[str], 
   return np.column_stack(list(columns.values())), list(columns), formats
 
 
-def write_sequence_files(results: Mapping, outdir: str | os.PathLike) -> None:
+def write_sequence_files(
+  results: Mapping, outdir: str | os.PathLike, *, figures: bool = True
+) -> None:
   """Writes OUTDIR/sequences/<file_stem(name)>/ for each sequence of an `evaluate_sequences` result.
 
   The files are described in docs/evaluation.md. Times are s from the sequence's first sample;
@@ -392,6 +394,7 @@ def write_sequence_files(results: Mapping, outdir: str | os.PathLike) -> None:
     velocity.png: predicted and true vx, vy against time (`plot_velocity`).
     position_error.png: |estimate - truth| (m) against time under every alignment the sequence
       has ("frame" against the frame track, the others against the reference).
+    The two figures are left out with figures False.
   """
   root = pathlib.Path(outdir) / SEQUENCES_DIR
   trajectories = results["trajectories"]
@@ -412,6 +415,8 @@ def write_sequence_files(results: Mapping, outdir: str | os.PathLike) -> None:
     np.savetxt(
       folder / WINDOWS_CSV, table, fmt=formats, delimiter=",", header=",".join(header), comments=""
     )
+    if not figures:
+      continue
     sigmas = results["sigmas"]
     plot_velocity(
       folder / "velocity.png",
@@ -439,14 +444,20 @@ def _to_json(metrics: Mapping) -> str:
 _TRACKS = ("t", "reference", "frame", *(f"est_{a}" for a in ALIGNMENTS))
 
 
-def write_report(results: Mapping, outdir: str | os.PathLike, *, title: str = "Evaluation") -> None:
+def write_report(
+  results: Mapping,
+  outdir: str | os.PathLike,
+  *,
+  title: str = "Evaluation",
+  figures: bool = True,
+) -> None:
   """Writes an `evaluate_sequences` result into outdir.
 
   Files: results.json (the metrics part), results.md (tables), trajectories.npz (per sequence:
   t, the reference and frame tracks and the estimate under each alignment, for `compare`),
   traj_<sequence>.png (reference track with the start- and rigid-aligned estimates),
   ate_cdf.png, rte_cdf.png, pde_box.png ("start" alignment), and a folder per sequence under
-  sequences/ (`write_sequence_files`).
+  sequences/ (`write_sequence_files`). With figures False, the same without the .png files.
   """
   outdir = pathlib.Path(outdir)
   outdir.mkdir(parents=True, exist_ok=True)
@@ -457,6 +468,8 @@ def write_report(results: Mapping, outdir: str | os.PathLike, *, title: str = "E
   for i, row in enumerate(metrics["sequences"]):
     tr = trajectories[row["name"]]
     arrays.update({f"{k}_{i}": tr[k] for k in _TRACKS if tr[k] is not None})
+    if not figures:
+      continue
     plot_trajectory(
       outdir / f"traj_{file_stem(row['name'])}.png",
       row["name"],
@@ -473,8 +486,9 @@ def write_report(results: Mapping, outdir: str | os.PathLike, *, title: str = "E
       },
     )
   np.savez_compressed(outdir / TRAJECTORIES_NPZ, **arrays)
-  _summary_figures(outdir, {title: metrics})
-  write_sequence_files(results, outdir)
+  if figures:
+    _summary_figures(outdir, {title: metrics})
+  write_sequence_files(results, outdir, figures=figures)
 
 
 def load_report(outdir: str | os.PathLike) -> tuple[dict, dict | None]:

@@ -99,5 +99,6 @@ def evaluate_model_on_split(
     results,
     outdir,
     title=f"{pathlib.Path(workdir).name}: {config.model.name} on {dataset.format} {label} ({role})",
+    figures=config.eval.figures,
   )
   return results, outdir
