@@ -9,14 +9,15 @@ short: building a small FDIO eagerly compiles its many initializer computations,
 tiny model is trained by many tests and processes. It never outlives the run, so no test reads
 what another commit compiled.
 
-In the fast tier XLA's expensive optimisation passes are switched off
-(``JAX_DISABLE_MOST_OPTIMIZATIONS``, inherited by the subprocesses too): its programs are small
-and run a few times each, so compiling them is most of its time, and the switch shortens every
-compilation while what a program computes stays within the tests' tolerances. The slow tier
-(``-m slow``) keeps XLA's defaults, as the benchmarks and every command a user runs do: it trains
-models end to end, and whether a model learns in a few hundred steps is what users' compilations
-must show (the two settings round differently, and a short training run can follow the rounding
-down another path).
+XLA's expensive optimisation passes are switched off (``JAX_DISABLE_MOST_OPTIMIZATIONS``,
+inherited by the subprocesses too): the tests' programs are small and run a few times each, so
+compiling them is most of the suite's time, and the switch shortens every compilation while what
+a program computes stays within the tests' tolerances. Tests marked ``xla_defaults`` compile with
+XLA's defaults, as the benchmarks and every command a user runs do: those that train a model and
+ask whether it learned in a few hundred steps, or score published weights against their card
+(the two settings round differently, and a short training run can follow the rounding down
+another path). Runs compared with each other (resumed against uninterrupted, two processes
+against one) compile alike, whichever the setting.
 """
 
 import atexit
@@ -46,12 +47,19 @@ jax.config.update("jax_numpy_rank_promotion", "raise")
 REPO_ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 
-def pytest_configure(config):
-  markexpr = config.option.markexpr or ""
-  if "slow" in markexpr and "not slow" not in markexpr:
-    # The slow tier: XLA's defaults (module docstring), here and in the subprocesses.
-    os.environ["JAX_DISABLE_MOST_OPTIMIZATIONS"] = "0"
-    jax.config.update("jax_disable_most_optimizations", False)
+@pytest.fixture(autouse=True)
+def _xla_defaults_where_marked(request, monkeypatch):
+  """XLA's default optimisation passes for a test marked ``xla_defaults`` (module docstring)."""
+  if request.node.get_closest_marker("xla_defaults") is None:
+    yield
+    return
+  monkeypatch.setenv("JAX_DISABLE_MOST_OPTIMIZATIONS", "0")  # and its subprocesses
+  previous = jax.config.jax_disable_most_optimizations
+  jax.config.update("jax_disable_most_optimizations", False)
+  try:
+    yield
+  finally:
+    jax.config.update("jax_disable_most_optimizations", previous)
 
 
 def shared_data_root() -> pathlib.Path | None:

@@ -118,6 +118,21 @@ def test_a_sequence_without_a_frame_track_gets_no_frame_files(tmp_path):
   }
 
 
+def test_a_report_without_figures_holds_every_other_file_unchanged(tmp_path):
+  seqs = synthetic_sequences()
+  true = [window_targets(s, window_starts(len(s.t))) for s in seqs]
+  results = evaluate_predictions(seqs, true, mean_velocity=MEAN_VELOCITY)
+  write_report(results, tmp_path / "with")
+  write_report(results, tmp_path / "without", figures=False)
+  files = lambda root: {p.relative_to(root) for p in root.rglob("*") if p.is_file()}
+  with_figures, without = files(tmp_path / "with"), files(tmp_path / "without")
+  assert without == {p for p in with_figures if p.suffix != ".png"}
+  assert len(with_figures - without) == 3 * len(seqs) + 3  # per sequence and the summaries
+  for name in without:
+    if name.suffix != ".npz":  # npz archives carry their write times
+      assert (tmp_path / "with" / name).read_bytes() == (tmp_path / "without" / name).read_bytes()
+
+
 def test_evo_reads_the_tum_pair_to_our_ate(report):
   seqs, results, outdir = report
   for seq, row in zip(seqs, results["metrics"]["sequences"]):

@@ -24,8 +24,9 @@ from fdio_jax.models import MODEL_NAMES, build_model
 from fdio_jax.train.state import init_state
 from fdio_jax.train.step import build_steps, make_mesh
 
-# End to end: 13 models trained for 120 steps each (the slow tier, pyproject.toml's markers).
-pytestmark = pytest.mark.slow
+# End to end: 13 models trained for 120 steps each (the slow tier, pyproject.toml's markers),
+# compiled as users' runs are: whether a model learns in 120 steps is what those must show.
+pytestmark = [pytest.mark.slow, pytest.mark.xla_defaults]
 
 FDIO_SMALL = {"widths": (16, 32, 64, 128)}  # the quickstart's widths
 # Narrow variants (full width is tested elsewhere); the same schedule for every model.

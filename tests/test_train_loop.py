@@ -272,7 +272,12 @@ def test_two_processes_agree_with_one(tmp_path, data_root):
 def test_evaluate_with_a_silenced_branch_writes_its_own_report(uninterrupted, capsys):
   from fdio_jax.cli import main as fdio_main
 
-  assert fdio_main(["evaluate", "--workdir", str(uninterrupted), "--silence-branch", "mamba"]) == 0
+  assert (
+    fdio_main(
+      ["evaluate", "--workdir", str(uninterrupted), "--silence-branch", "mamba", "--no-figures"]
+    )
+    == 0
+  )
   assert "without the mamba branch the window velocities change by" in capsys.readouterr().out
   quiet = json.loads((uninterrupted / "eval" / "val-without-mamba" / "results.json").read_text())
   full = json.loads((uninterrupted / "eval" / "val" / "results.json").read_text())

@@ -27,6 +27,9 @@ from fdio_jax.models.base import eval_forward
 from fdio_jax.train.checkpoint import restore_best, restore_step
 from fdio_jax.train.workdir import evaluate_workdir
 
+# The evaluations whose figures no test reads leave them out (they take most of a report's time).
+NO_FIGURES = "--no-figures"
+
 
 @pytest.fixture(scope="module")
 def workdir(tmp_path_factory, tiny_workdir):
@@ -155,7 +158,16 @@ def test_weights_export_reloads_and_scores_as_the_workdir(workdir, tmp_path, cap
   for flag, folder in (("--workdir", workdir), ("--weights", out)):
     assert (
       fdio_main(
-        ["evaluate", flag, str(folder), "--split", "val", "--out", str(tmp_path / flag.strip("-"))]
+        [
+          "evaluate",
+          flag,
+          str(folder),
+          "--split",
+          "val",
+          "--out",
+          str(tmp_path / flag.strip("-")),
+          NO_FIGURES,
+        ]
       )
       == 0
     )
@@ -298,13 +310,13 @@ def test_evaluate_any_kept_step(tmp_path, workdir, capsys):
   best = _kept_steps(workdir, "best")[-1]
   other = next(s for s in reversed(_kept_steps(workdir, "checkpoints")) if s != best)
   for step in (best, other):
-    assert fdio_main(["evaluate", "--workdir", str(workdir), "--step", str(step)]) == 0
-  rte = ["--rte-seconds", "5", "--out", str(tmp_path / "rte")]
+    assert fdio_main(["evaluate", "--workdir", str(workdir), "--step", str(step), NO_FIGURES]) == 0
+  rte = ["--rte-seconds", "5", "--out", str(tmp_path / "rte"), NO_FIGURES]
   assert fdio_main(["evaluate", "--workdir", str(workdir), "--step", str(best), *rte]) == 0
   assert load_report(tmp_path / "rte" / "val")[0]["rte_delta_samples"] == 1000  # 5 s at 200 Hz
   reports = {s: load_report(workdir / "eval" / f"step-{s}" / "val")[0] for s in (best, other)}
   # The best step scores as the best checkpoint does; another step is another model.
-  assert fdio_main(["evaluate", "--workdir", str(workdir), "--out", str(tmp_path)]) == 0
+  assert fdio_main(["evaluate", "--workdir", str(workdir), "--out", str(tmp_path), NO_FIGURES]) == 0
   assert reports[best]["mean"] == load_report(tmp_path / "val")[0]["mean"]
   assert reports[other]["mean"]["start"] != reports[best]["mean"]["start"]
   model, _ = restore_step(workdir, other)
@@ -333,7 +345,7 @@ def test_evaluate_a_torch_checkpoint_equals_the_same_weights_in_python(tmp_path,
   data_root = read_config(workdir / "config.json").data.root
   args = ["--data", data_root, "--format", "synthetic", "--split", "val"]
   source = ["--torch-checkpoint", f"ronin_resnet18:{checkpoint}"]
-  assert fdio_main(["evaluate", *source, *args, "--out", str(tmp_path / "cli")]) == 0
+  assert fdio_main(["evaluate", *source, *args, "--out", str(tmp_path / "cli"), NO_FIGURES]) == 0
   cli, _ = load_report(tmp_path / "cli" / "val")
   config = default_config()
   config.model = model_config("ronin_resnet18")

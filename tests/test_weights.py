@@ -48,6 +48,7 @@ def test_weights_folder_is_intact_and_loads(folder):
 
 
 @pytest.mark.slow
+@pytest.mark.xla_defaults  # the card's scores came from a user's compilation
 def test_ronin_weights_score_what_their_card_says(oxiod_root, tmp_path, capsys):
   folder = WEIGHTS / "ronin_resnet18-oxiod-s0"
   code = fdio_main(
@@ -61,6 +62,7 @@ def test_ronin_weights_score_what_their_card_says(oxiod_root, tmp_path, capsys):
       "val",
       "--out",
       str(tmp_path),
+      "--no-figures",
     ]
   )
   assert code == 0, capsys.readouterr().err
