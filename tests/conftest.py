@@ -54,7 +54,7 @@ def _xla_defaults_where_marked(request, monkeypatch):
     yield
     return
   monkeypatch.setenv("JAX_DISABLE_MOST_OPTIMIZATIONS", "0")  # and its subprocesses
-  previous = jax.config.jax_disable_most_optimizations
+  previous = jax.config.read("jax_disable_most_optimizations")
   jax.config.update("jax_disable_most_optimizations", False)
   try:
     yield
