@@ -129,16 +129,10 @@ def test_orthonormal_frame_is_gram_schmidt():
 
 
 # FDIO (fully convolutional), TLIO (sigma head), RNIN-VIO (sub-windows and an LSTM): the frame
-# makes the equivariance structural, whatever runs inside; these three span the zoo's shapes
-# (FDIO in the fast tier, the other two in the slow one).
-@pytest.mark.parametrize(
-  "name",
-  [
-    "fdio",
-    pytest.param("rnin", marks=pytest.mark.slow),
-    pytest.param("tlio_resnet", marks=pytest.mark.slow),
-  ],
-)
+# makes the equivariance structural, whatever runs inside; these three span the zoo's shapes. In
+# the slow tier, as each trains first; the frame's own equivariance is tested in float64 above.
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["fdio", "rnin", "tlio_resnet"])
 def test_models_are_equivariant_in_the_canonical_frame_after_training(name):
   # A few Adam steps first: at initialisation the frame network's output vectors can be short,
   # and a frame from short vectors turns with float rounding; trained ones are well conditioned.

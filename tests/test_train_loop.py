@@ -208,6 +208,7 @@ def test_nan_batch_stops_cleanly_and_keeps_the_last_good_checkpoint(
   assert all(np.all(np.isfinite(leaf)) for leaf in jax.tree.leaves(tree["params"]))
 
 
+@pytest.mark.slow  # a run of its own to the end of its schedule
 def test_training_stops_when_the_lr_reaches_min_lr(tmp_path, data_root):
   # rtol=1 makes every epoch a non-improvement for the plateau rule (it asks for val < 0). As in
   # PyTorch's ReduceLROnPlateau, the cut comes on the (patience + 1)-th bad epoch, the second one

@@ -46,7 +46,8 @@ def run_steps(devices, data, optim=OPTIM, **model_options):
   return state, np.array(losses), fns
 
 
-@pytest.mark.parametrize("norm", ["batch", "layer"])
+# LayerNorm's run, whose parameters agree too, in the slow tier: each run compiles two steps.
+@pytest.mark.parametrize("norm", ["batch", pytest.param("layer", marks=pytest.mark.slow)])
 def test_one_device_and_four_devices_take_the_same_steps(sequences, norm):
   assert jax.device_count() >= 4, "tests/conftest.py provides 4 fake CPU devices"
   data = batches(sequences, 10)

@@ -232,6 +232,7 @@ def test_init_from_takes_the_source_model_weights(tiny_workdir, tmp_path):
     _initial_weights(state, missing)
 
 
+@pytest.mark.slow  # end to end; the segment step's terms are tested above
 def test_a_trajectory_fine_tune_runs_end_to_end(tiny_workdir, tmp_path):
   """`fdio train` on segments with every trajectory term, started from a trained workdir."""
   config = tiny_config(
