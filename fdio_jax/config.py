@@ -233,10 +233,10 @@ def model_to_restore(config: ExperimentConfig) -> nnx.Module:
   """The model of `config` with its RNG streams set and no initialised weights, for a restore.
 
   Its parameters and BatchNorm statistics are `jax.ShapeDtypeStruct` leaves of the shapes and
-  dtypes `build_experiment_model` gives them (`nnx.eval_shape`: no initialiser runs, which at the
-  paper's widths takes tens of seconds eagerly on a CPU); its RNG streams are the ones that
-  function seeds, key for key (a jitted build that returns only them, so XLA drops the
-  initialisers as unused). A restore (`nnx.update`) then fills the other leaves.
+  dtypes `build_experiment_model` gives them (`nnx.eval_shape`: no initialiser runs, each of
+  which would compile and run op by op); its RNG streams are the ones that function seeds, key
+  for key (a jitted build that returns only them, so XLA drops the initialisers as unused). A
+  restore (`nnx.update`) then fills the other leaves.
   """
   build = lambda: build_experiment_model(config)
   model = nnx.eval_shape(build)

@@ -27,7 +27,7 @@ from fdio_jax.models.base import eval_forward
 from fdio_jax.train.checkpoint import restore_best, restore_step
 from fdio_jax.train.workdir import evaluate_workdir
 
-# The evaluations whose figures no test reads leave them out (they take most of a report's time).
+# The evaluations whose figures no test reads leave them out (the slowest part of a report).
 NO_FIGURES = "--no-figures"
 
 

@@ -3,7 +3,7 @@
 3 synthetic 30 s walks, a two-stage width-8 FDIO, 3 epochs of 4 steps. Two stages (the paper has
 four) hold every part of the model, a stage transition included, and compile much faster: the
 training tests are about the loop, not the architecture (test_models_fdio.py is).
-Its evaluations draw no figures (``eval.figures``), which would take most of a run's time.
+Its evaluations draw no figures (``eval.figures``), the slowest part of its reports.
 
 The data root is given on the command line: --config.data.root=DIR.
 """

@@ -27,8 +27,8 @@ class EvalConfig:
     test_subsets: parts of the test split reported apart, as the peers do (RoNIN:
       ``("test_seen", "test_unseen")``, subjects in the training split or in none); role "test".
     figures: draw the report's figures (`fdio_jax.eval.write_report`: three per sequence and
-      three summaries, about half a second each on a CPU); False writes the same tables, tracks
-      and per-window files without them, for splits of many sequences or quick runs.
+      three summaries, the slowest part of a report); False writes the same tables, tracks and
+      per-window files without them, for splits of many sequences or quick runs.
   """
 
   placement: Placement = DEFAULT_PLACEMENT
