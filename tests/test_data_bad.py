@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 
 from fdio_jax.cli import main
-from fdio_jax.data import load_sequences
+from fdio_jax.data import load_sequences, sequence_names
 from fdio_jax.data.check import summarise
+from fdio_jax.data.readers import reader
 from fdio_jax.errors import DataError
 
 
@@ -17,8 +18,9 @@ def _ronin(root, n=400, name="a000_1", **overrides):
   folder.mkdir(parents=True)
   arrays = {
     "synced/time": np.arange(n) / 200.0,
-    "synced/gyro_uncalib": np.zeros((n, 3)),
-    "synced/acce": np.tile([0, 0, 9.81], (n, 1)),
+    # A phone at rest: gravity and each sensor's own noise (a sensor without noise is dead).
+    "synced/gyro_uncalib": np.random.default_rng(0).normal(0, 0.01, (n, 3)),
+    "synced/acce": np.tile([0, 0, 9.81], (n, 1)) + np.random.default_rng(1).normal(0, 0.05, (n, 3)),
     "synced/game_rv": np.tile([1.0, 0, 0, 0], (n, 1)),
     "pose/tango_pos": np.zeros((n, 3)),
     "pose/tango_ori": np.tile([1.0, 0, 0, 0], (n, 1)),
@@ -41,6 +43,12 @@ def _ronin(root, n=400, name="a000_1", **overrides):
   return folder
 
 
+def _read(root, fmt):
+  """The readers' records of every sequence under root, before the recording checks."""
+  mod = reader(fmt)
+  return [mod.read(root, name, fmt=fmt) for name in sequence_names(root, fmt)]
+
+
 def _raises(root, fmt, *fragments):
   with pytest.raises(DataError) as e:
     load_sequences(root, fmt)
@@ -51,7 +59,7 @@ def _raises(root, fmt, *fragments):
 
 def test_good_ronin_reads(tmp_path):
   _ronin(tmp_path)
-  (rec,) = load_sequences(tmp_path, "ronin")
+  (rec,) = _read(tmp_path, "ronin")
   assert rec.meta["gaps_interpolated"] == 0
 
 
@@ -84,7 +92,7 @@ def test_small_gap_interpolated_and_counted(tmp_path):
   t = np.arange(400) / 200.0
   t[200:] += 0.05
   _ronin(tmp_path, **{"synced/time": t})
-  (rec,) = load_sequences(tmp_path, "ronin")
+  (rec,) = _read(tmp_path, "ronin")
   assert rec.meta["gaps_interpolated"] == 1 and len(rec.t) == 410
 
 
@@ -167,7 +175,7 @@ def _set_rows(rows, cols, value):
 
 def test_good_oxiod_reads(tmp_path):
   _oxiod(tmp_path)
-  (rec,) = load_sequences(tmp_path, "oxiod")
+  (rec,) = _read(tmp_path, "oxiod")
   assert rec.meta["gt_dropouts_interpolated"] == 0
 
 
@@ -315,7 +323,7 @@ def test_info_json_beyond_the_parser(tmp_path, text):
 
 def test_calibration_of_another_shape(tmp_path):
   _info(_ronin(tmp_path), imu_acce_bias=[[0], [0], [0]])
-  (rec,) = load_sequences(tmp_path, "ronin")  # 3 values in any nesting are the 3 biases
+  (rec,) = _read(tmp_path, "ronin")  # 3 values in any nesting are the 3 biases
   _info(tmp_path / "a000_1", imu_acce_bias=[0, 0])
   _raises(tmp_path, "ronin", "info.json: imu_acce_bias: expected 3 values, got 2")
 
@@ -335,9 +343,9 @@ def test_check_reports_every_bad_sequence_and_carries_on(tmp_path, capsys):
 
 
 def test_check_strict_counts_warnings_as_bad(tmp_path, capsys):
-  t = np.arange(400) / 200.0
-  t[200:] += 0.05  # a gap, interpolated with a warning
-  _ronin(tmp_path, **{"synced/time": t})
+  t = np.arange(2000) / 200.0
+  t[1000:] += 0.05  # a gap, interpolated with a warning (0.5 % of the recording)
+  _ronin(tmp_path, n=2000, **{"synced/time": t})
   assert main(["data", "check", str(tmp_path), "--format", "ronin"]) == 0
   assert "1 gaps interpolated" in capsys.readouterr().out
   assert main(["data", "check", str(tmp_path), "--format", "ronin", "--strict"]) == 1
@@ -369,7 +377,7 @@ def test_gyro_beyond_any_phone(tmp_path):
 
 def test_acc_just_inside_the_limit_reads(tmp_path):
   _ronin(tmp_path, **{"synced/acce": np.tile([150.0, 150.0, 150.0], (400, 1))})
-  load_sequences(tmp_path, "ronin")  # 260 m/s^2: three axes just inside +-16 g
+  _read(tmp_path, "ronin")  # 260 m/s^2: three axes just inside +-16 g
 
 
 @pytest.mark.parametrize("value", [1e30, 1e6])
@@ -398,7 +406,7 @@ def test_attitude_angles_beyond_pi(tmp_path):
 @pytest.mark.parametrize("rows", [1, 30])
 def test_short_vicon_dropout_interpolated_and_counted(tmp_path, rows):
   _oxiod(tmp_path, edit_vi=_set_rows(slice(100, 100 + rows), slice(2, 5), 0.0))
-  (rec,) = load_sequences(tmp_path, "oxiod")
+  (rec,) = _read(tmp_path, "oxiod")
   assert rec.meta["gt_dropouts_interpolated"] == 1
   # The track is the straight line it was: the dropout interpolated over, no spike.
   speed = np.linalg.norm(np.diff(rec.gt_position, axis=0), axis=1) * 200.0
@@ -409,7 +417,7 @@ def test_short_vicon_dropout_interpolated_and_counted(tmp_path, rows):
 
 def test_dropout_at_the_start_holds_the_first_position(tmp_path):
   _oxiod(tmp_path, edit_vi=_set_rows(slice(0, 5), slice(2, 5), 0.0))
-  (rec,) = load_sequences(tmp_path, "oxiod")
+  (rec,) = _read(tmp_path, "oxiod")
   assert rec.meta["gt_dropouts_interpolated"] == 1
   np.testing.assert_allclose(rec.gt_position[:10], np.tile([1.025, -1.99, 1.2], (10, 1)))
 
@@ -423,7 +431,7 @@ def test_track_starting_at_the_origin_is_no_dropout(tmp_path):
   pos = np.zeros((400, 3))
   pos[50:, 0] = np.arange(350) * 0.005  # stands at the origin for 0.25 s, then walks at 1 m/s
   _ronin(tmp_path, **{"pose/tango_pos": pos})
-  (rec,) = load_sequences(tmp_path, "ronin")
+  (rec,) = _read(tmp_path, "ronin")
   assert rec.meta["gt_dropouts_interpolated"] == 0
   np.testing.assert_array_equal(rec.gt_position, pos)
 
@@ -447,7 +455,7 @@ def _write_npz(path):
 
 def test_good_tlio_reads(tmp_path):
   _tlio(tmp_path)
-  (rec,) = load_sequences(tmp_path, "tlio")
+  (rec,) = _read(tmp_path, "tlio")
   assert rec.num_samples == 400
 
 

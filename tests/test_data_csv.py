@@ -232,26 +232,6 @@ def test_byte_order_mark_is_ignored(tmp_path):
   assert plain_csv.read(tmp_path, "rec").num_samples == 400
 
 
-@pytest.mark.parametrize(
-  "mistake, warning",
-  [
-    ("acc sign", "mean world specific force z = -9.81"),
-    ("quaternion x, y, z, w", "mean horizontal specific force"),
-    ("quaternion world -> device", "mean horizontal specific force"),
-  ],
-)
-def test_check_warns_of_convention_mistakes(record, tmp_path, mistake, warning):
-  q = record.orientation
-  wrong = {
-    "acc sign": {"acc": -record.acc},
-    "quaternion x, y, z, w": {"orientation": q[:, [1, 2, 3, 0]]},
-    "quaternion world -> device": {"orientation": q * [1, -1, -1, -1]},
-  }[mistake]
-  plain_csv.write(tmp_path / "rec.csv", dataclasses.replace(record, **wrong), truth=False)
-  (summary,) = summarise(tmp_path, "csv").sequences
-  assert any(w.startswith(warning) for w in summary["warnings"]), summary["warnings"]
-
-
 def test_check_without_truth(record, tmp_path, capsys):
   plain_csv.write(tmp_path / "mine" / "walk.csv", record, truth=False)
   (summary,) = summarise(tmp_path, "csv").sequences

@@ -23,6 +23,16 @@ _EXIT_CODES = (
 )
 
 
+def add_accept_warnings(parser: argparse.ArgumentParser) -> None:
+  """The ``--accept-warnings`` flag of every command that reads recordings."""
+  parser.add_argument(
+    "--accept-warnings",
+    action="store_true",
+    help="read recordings that fail a recording check (gravity, sensors, time, ground truth: "
+    "docs/data_limits.md) with a warning instead of refusing them",
+  )
+
+
 def register(subparsers) -> None:
   parser = subparsers.add_parser("data", help="inspect datasets")
   sub = parser.add_subparsers(dest="data_command", required=True)
@@ -51,6 +61,7 @@ def register(subparsers) -> None:
     help="a split name (train/val/test) or a list file; default: every sequence",
   )
   check.add_argument("--json", action="store_true", help="print JSON instead of a table")
+  add_accept_warnings(check)
   check.add_argument(
     "--strict",
     action="store_true",
@@ -68,6 +79,7 @@ def _check(args: argparse.Namespace) -> int:
     args.root,
     args.fmt,
     args.split,
+    accept_warnings=args.accept_warnings,
     extra=lambda records: [{"floor": f} for f in sequence_floors(records)],
   )
   if args.json:

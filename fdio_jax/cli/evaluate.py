@@ -25,6 +25,7 @@ from fdio_jax.choices import (
   Placement,
   choices_of,
 )
+from fdio_jax.cli.data import add_accept_warnings
 from fdio_jax.cli.model_source import add_model_source, load_model_source
 from fdio_jax.errors import FdioError
 
@@ -78,6 +79,7 @@ def register(subparsers) -> None:
     "is left (report in eval/<split>-without-<branch>, with the relative change "
     "of the window velocities)",
   )
+  add_accept_warnings(parser)
   parser.set_defaults(func=_evaluate)
 
 
@@ -102,6 +104,8 @@ def _evaluate(args: argparse.Namespace) -> int:
     rte_seconds=config.eval.rte_seconds if args.rte_seconds is None else args.rte_seconds,
     figures=not args.no_figures,
   )
+  if args.accept_warnings:
+    config.data = dataclasses.replace(config.data, accept_warnings=True)
   if args.step is not None and args.out is None:
     args.out = folder / "eval" / f"step-{args.step}"
   results, outdir = evaluate_model_on_split(

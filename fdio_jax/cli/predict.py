@@ -15,6 +15,7 @@ import argparse
 import pathlib
 
 from fdio_jax.choices import DEFAULT_METHOD, Method, choices_of
+from fdio_jax.cli.data import add_accept_warnings
 from fdio_jax.cli.model_source import add_model_source, load_model_source
 from fdio_jax.errors import FdioError
 
@@ -48,14 +49,14 @@ def register(subparsers) -> None:
     help="integration between window centres",
   )
   parser.add_argument("--batch-size", type=int, default=1024, help="windows per forward pass")
+  add_accept_warnings(parser)
   parser.set_defaults(func=_predict)
 
 
 def _predict(args: argparse.Namespace) -> int:
 
   from fdio_jax.data import load_sequences
-  from fdio_jax.data.readers import reader
-  from fdio_jax.data.sources import dataset_of, resolve_split
+  from fdio_jax.data.sources import dataset_of, read_sequence, resolve_split
   from fdio_jax.inference import predict_to_folder
   from fdio_jax.models.base import eval_forward
 
@@ -65,10 +66,10 @@ def _predict(args: argparse.Namespace) -> int:
   dataset = dataset_of(config, root=args.data, fmt=args.fmt)
   root, fmt = pathlib.Path(dataset.root), dataset.format
   if args.sequence is not None:
-    records = [reader(fmt).read(root, args.sequence, fmt=fmt)]
+    records = [read_sequence(root, fmt, args.sequence, accept_warnings=args.accept_warnings)]
   else:
     split = resolve_split(dataset, args.split) if args.split else None
-    records = load_sequences(root, fmt, split)
+    records = load_sequences(root, fmt, split, accept_warnings=args.accept_warnings)
   tracks = predict_to_folder(
     eval_forward(model),
     records,

@@ -1,8 +1,10 @@
 """`fdio data check`: read every sequence of a dataset, summarise it, collect every failure.
 
 A sequence's failure is a `DataError` from its reader, from `SequenceRecord`'s physical limits
-(docs/data_limits.md) or from `windows.prepare`; the readers turn every problem of a file into one,
-so one bad file never stops the check of the others. A sequence that reads but breaks its
+(docs/data_limits.md), from the recording checks (`recording_checks`: gravity, sensors, time,
+ground truth; with accept_warnings their findings are warnings instead) or from
+`windows.prepare`; the readers turn every problem of a file into one, so one bad file never stops
+the check of the others. A sequence that reads but breaks its
 dataset's conventions (`ExcludedSequence`) is listed apart, as excluded, and is no failure.
 """
 
@@ -16,14 +18,12 @@ from collections.abc import Callable
 import numpy as np
 
 from fdio_jax.data import sequence_names, world_frame
-from fdio_jax.data.readers import reader
 from fdio_jax.data.record import SequenceRecord, rotations
+from fdio_jax.data.sources import read_sequence
 from fdio_jax.data.windows import PreparedSequence, prepare
 from fdio_jax.errors import DataError, ExcludedSequence
 
-# Warnings flag what reads fine but looks wrong for pedestrian data.
-_GRAVITY_RANGE = (9.6, 10.0)
-_MAX_MEAN_HORIZONTAL_FORCE = 0.5
+# Warnings flag what reads fine but looks unusual for pedestrian data.
 _SPEED_RANGE = (0.2, 2.5)
 
 
@@ -50,6 +50,7 @@ def summarise(
   fmt: str,
   split: str | os.PathLike | None = None,
   *,
+  accept_warnings: bool = False,
   extra: Callable[[list[SequenceRecord]], list[dict]] | None = None,
 ) -> Report:
   """Read and prepare every sequence; a bad one is reported, never stops the others.
@@ -60,20 +61,22 @@ def summarise(
   frame, z up), alignment_residual (deg, OxIOD) or None, start_yaw_deg (the
   orientation-to-reference yaw of the first 2 s; ADVIO: of the first 10 m), convention_checks (the
   values a reader's convention checks measured on the sequence, ADVIO's clock offset, rotated
-  specific force, ARKit-IMU agreement and heading yaw; None for the other readers), warnings (list
-  of str). A sequence without ground truth (a user's recording, `readers.plain_csv`) is still
-  summarised from its IMU and device orientation, the specific-force warnings included; its
-  path_length_m, median_speed_mps and start_yaw_deg are None and its warnings say "no ground
-  truth".
+  specific force, ARKit-IMU agreement and heading yaw; None for the other readers),
+  recording_checks (every value `recording_checks.measure` compared with its limits), warnings
+  (list of str: the failed recording checks accepted, and what is unusual but not refused). A
+  sequence without ground truth (a user's recording, `readers.plain_csv`) is still summarised
+  from its IMU and device orientation, the IMU's recording checks included; its path_length_m,
+  median_speed_mps and start_yaw_deg are None and its warnings say "no ground truth".
 
   Args:
     root, fmt, split: the dataset (`fdio_jax.data.load_sequences`).
+    accept_warnings: a sequence failing a recording check is summarised with the findings among
+      its warnings, instead of being reported bad.
     extra: called with the good records, a few at a time, returning one dict per record whose
       items join its summary (the CLI adds the evaluation's floor this way: the data package does
       not import the evaluation).
   """
   root = pathlib.Path(root)
-  mod = reader(fmt)
   names = sequence_names(root, fmt, split)
   summaries, errors, excluded, pending = [], [], [], []
 
@@ -85,7 +88,7 @@ def summarise(
 
   for name in names:
     try:
-      record = mod.read(root, name, fmt=fmt)
+      record = read_sequence(root, fmt, name, accept_warnings=accept_warnings)
       seq = None if record.gt_position is None else prepare(record)
     except ExcludedSequence as e:
       excluded.append({"name": e.name, "reason": e.reason})
@@ -109,11 +112,7 @@ def _summary(name: str, record: SequenceRecord, seq: PreparedSequence | None) ->
   else:
     features = seq.features
   force = features[:, 3:].astype(np.float64).mean(axis=0)
-  warnings = []
-  if not _GRAVITY_RANGE[0] <= force[2] <= _GRAVITY_RANGE[1]:
-    warnings.append(f"mean world specific force z = {force[2]:.2f} m/s^2 outside {_GRAVITY_RANGE}")
-  if np.hypot(force[0], force[1]) > _MAX_MEAN_HORIZONTAL_FORCE:
-    warnings.append(f"mean horizontal specific force {np.hypot(force[0], force[1]):.2f} m/s^2")
+  warnings = list(record.meta.get("recording_warnings", ()))
   path_length = med = yaw0 = None
   if seq is None:
     warnings.append("no ground truth")
@@ -143,6 +142,7 @@ def _summary(name: str, record: SequenceRecord, seq: PreparedSequence | None) ->
     "alignment_residual": None if seq is None else seq.alignment_residual,
     "start_yaw_deg": yaw0,
     "convention_checks": record.meta.get("convention_checks"),
+    "recording_checks": record.meta.get("recording_checks"),
     "warnings": warnings,
   }
 

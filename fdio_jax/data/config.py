@@ -77,6 +77,9 @@ class DataConfig:
       the trajectory losses (`LossConfig`) integrate; ``train.batch_size`` then counts segments.
     segment_stride: samples between a segment's windows and between segment starts (200 = 1 s).
     worker_count: grain worker processes for the training pipeline (0: in-process).
+    accept_warnings: read recordings that fail a recording check
+      (`fdio_jax.data.recording_checks`: gravity, sensors, time, ground truth) with a warning
+      instead of refusing them; for an expert who knows why their recording breaks one.
   """
 
   format: str = "synthetic"
@@ -93,6 +96,7 @@ class DataConfig:
   segment_windows: int = 0
   segment_stride: int = 200  # 1 s at 200 Hz
   worker_count: int = 0
+  accept_warnings: bool = False
   synthetic_walks: int = 10
   synthetic_minutes: float = 2.0
   synthetic_seed: int = 0

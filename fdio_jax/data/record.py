@@ -269,7 +269,7 @@ def check_limits(src: str, gt_src: str, fields: dict[str, np.ndarray]) -> None:
 
 
 def _dropouts(path: str | os.PathLike, field: str, t: np.ndarray, p: np.ndarray):
-  """The rows of a ground-truth position that are not dropouts, and the number of dropouts.
+  """The rows of a ground-truth position that are not dropouts, their number and longest (s).
 
   p (M, 3) m at times t (M,) s; dropouts per `DROPOUT_STEP`; the rows as a (M,) bool mask. A
   dropout longer than `MAX_GAP_S` raises `DataError`.
@@ -277,7 +277,7 @@ def _dropouts(path: str | os.PathLike, field: str, t: np.ndarray, p: np.ndarray)
   at_origin = (p == 0).all(axis=1)
   keep = np.ones(len(p), bool)
   edges = np.diff(np.concatenate([[0], at_origin.astype(np.int8), [0]]))
-  count = 0
+  count, longest = 0, 0.0
   for start, end in zip(np.nonzero(edges == 1)[0], np.nonzero(edges == -1)[0]):
     before, after = max(start - 1, 0), min(end, len(p) - 1)
     if max(np.linalg.norm(p[before]), np.linalg.norm(p[after])) <= DROPOUT_STEP:
@@ -293,7 +293,8 @@ def _dropouts(path: str | os.PathLike, field: str, t: np.ndarray, p: np.ndarray)
       )
     keep[start:end] = False
     count += 1
-  return keep, count
+    longest = max(longest, float(duration))
+  return keep, count, longest
 
 
 def resample(
@@ -345,7 +346,13 @@ def resample(
       time_field,
       f"gap of {dt[i]:.3f} s after row {i} (t={t[i]!r}); gaps over {max_gap} s are refused",
     )
-  info = {"source_rate_hz": 1.0 / step, "gaps_interpolated": int((dt > 1.5 * step).sum())}
+  gaps = dt[dt > 1.5 * step]
+  info = {
+    "source_rate_hz": 1.0 / step,
+    "gaps_interpolated": len(gaps),
+    "max_gap_s": float(gaps.max()) if len(gaps) else 0.0,
+    "gap_fraction": float(gaps.sum() / (t[-1] - t[0])),
+  }
   # Round the sample count so a 200 Hz source maps onto itself without losing its last sample.
   if grid is None:
     n = int(np.floor((t[-1] - t[0]) * rate + 1e-6)) + 1
@@ -365,7 +372,7 @@ def resample(
     check_finite(path, name, v)
     keep = np.ones(len(t), bool)
     if name == position:
-      keep, info["gt_dropouts_interpolated"] = _dropouts(path, name, t, v)
+      keep, info["gt_dropouts_interpolated"], info["gt_dropout_max_s"] = _dropouts(path, name, t, v)
     out[name] = np.stack([np.interp(t_new, t[keep], v[keep, j]) for j in range(v.shape[1])], axis=1)
   for name, q in quaternions.items():
     q = check_quaternions(path, name, np.asarray(q, np.float64))

@@ -14,7 +14,7 @@ import os
 import pathlib
 import sys
 
-from fdio_jax.data import simulate
+from fdio_jax.data import recording_checks, simulate
 from fdio_jax.data.config import DataSource
 from fdio_jax.data.readers import reader, split_names
 from fdio_jax.data.record import SequenceRecord
@@ -41,10 +41,33 @@ def sequence_names(
   return names
 
 
+def read_sequence(
+  root: str | os.PathLike, fmt: str, name: str, *, accept_warnings: bool = False
+) -> SequenceRecord:
+  """Read one sequence with its reader and run the recording checks on it.
+
+  The checks (`fdio_jax.data.recording_checks.verify`) refuse a recording that breaks a
+  convention (gravity, sensors, time, ground truth); with accept_warnings it is read, each
+  failed check printed on stderr and kept in ``meta["recording_warnings"]``.
+
+  Raises:
+    DataError: from the reader (`ExcludedSequence` among them), or `RecordingRefused`.
+  """
+  record = reader(fmt).read(pathlib.Path(root), name, fmt=fmt)
+  record = recording_checks.verify(record, accept_warnings=accept_warnings)
+  for warning in record.meta["recording_warnings"]:
+    print(f"warning: {record.meta.get('path', name)}: {warning} (accepted)", file=sys.stderr)
+  return record
+
+
 def load_sequences(
-  root: str | os.PathLike, fmt: str, split: str | os.PathLike | None = None
+  root: str | os.PathLike,
+  fmt: str,
+  split: str | os.PathLike | None = None,
+  *,
+  accept_warnings: bool = False,
 ) -> list[SequenceRecord]:
-  """Read the sequences of a dataset, resampled to 200 Hz.
+  """Read the sequences of a dataset, resampled to 200 Hz, each through `read_sequence`.
 
   Args:
     root: the dataset's root folder.
@@ -52,6 +75,8 @@ def load_sequences(
       `fdio_jax.data.simulate.ensure_synthetic`'s defaults if it does not exist.
     split: ``"train"``, ``"val"`` or ``"test"`` (the packaged lists, or for ``synthetic`` the
       lists written into root), a path to a list file, or None for every sequence under root.
+    accept_warnings: read recordings that fail a recording check, with a warning
+      (`read_sequence`).
 
   Returns:
     One `SequenceRecord` per listed sequence, in list order, less the sequences that break their
@@ -59,15 +84,14 @@ def load_sequences(
     skipped with one line on stderr naming it and the reason.
 
   Raises:
-    DataError: unknown format, missing root or file, any bad input in a sequence (the first), or
-      a split of which every sequence is excluded.
+    DataError: unknown format, missing root or file, any bad input in a sequence (the first, a
+      failed recording check among them), or a split of which every sequence is excluded.
   """
-  mod = reader(fmt)
   root = pathlib.Path(root)
   records, excluded = [], []
   for name in sequence_names(root, fmt, split):
     try:
-      records.append(mod.read(root, name, fmt=fmt))
+      records.append(read_sequence(root, fmt, name, accept_warnings=accept_warnings))
     except ExcludedSequence as e:
       print(f"excluded {e.name}: {e.reason}", file=sys.stderr)
       excluded.append(e.name)
@@ -134,7 +158,12 @@ def load_split(config, split: str, *, dataset: DataSource | None = None) -> list
   dataset = dataset_of(config) if dataset is None else dataset
   return [
     prepare(r, orientation=config.data.orientation)
-    for r in load_sequences(dataset.root, dataset.format, resolve_split(dataset, split))
+    for r in load_sequences(
+      dataset.root,
+      dataset.format,
+      resolve_split(dataset, split),
+      accept_warnings=config.data.accept_warnings,
+    )
   ]
 
 

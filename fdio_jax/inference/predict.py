@@ -52,6 +52,8 @@ class PredictedTrack:
     reference: (N, 2) float64 m, the ground-truth path in the dataset's own frame, or None.
     start_aligned: (W, 2) float64 m, `position` rotated by the start yaw and moved to the true
       start (the evaluation's "start" alignment), or None without ground truth.
+    warnings: the recording checks the recording failed and the user accepted
+      (`fdio_jax.data.recording_checks.verify`, ``--accept-warnings``); empty where it kept them.
   """
 
   name: str
@@ -62,6 +64,7 @@ class PredictedTrack:
   orientation_source: str
   reference: np.ndarray | None = None
   start_aligned: np.ndarray | None = None
+  warnings: tuple[str, ...] = ()
 
   @property
   def path_length_m(self) -> float:
@@ -77,6 +80,7 @@ class PredictedTrack:
       "end_xy_m": [float(v) for v in self.position[-1]],
       "orientation": self.orientation_source,
       "has_ground_truth": self.reference is not None,
+      "warnings": list(self.warnings),
     }
 
 
@@ -147,6 +151,7 @@ def predict_record(
     orientation_source=orientation,
     reference=None if prepared is None else prepared.reference_position,
     start_aligned=aligned,
+    warnings=tuple(record.meta.get("recording_warnings", ())),
   )
 
 

@@ -110,7 +110,8 @@ def read(root: pathlib.Path, name: str, *, fmt: str = FORMAT) -> SequenceRecord:
     position="vicon_translation",
   )
   out.update(vicon)
-  info["gt_dropouts_interpolated"] = vicon_info["gt_dropouts_interpolated"]
+  for key in ("gt_dropouts_interpolated", "gt_dropout_max_s"):
+    info[key] = vicon_info[key]
   return SequenceRecord(
     name=name,
     t=t_new,
