@@ -411,7 +411,8 @@ def test_short_vicon_dropout_interpolated_and_counted(tmp_path, rows):
   # The track is the straight line it was: the dropout interpolated over, no spike.
   speed = np.linalg.norm(np.diff(rec.gt_position, axis=0), axis=1) * 200.0
   np.testing.assert_allclose(speed, np.hypot(0.5, 0.2), rtol=1e-6)
-  (summary,) = summarise(tmp_path, "oxiod").sequences
+  # The fixture's IMU is a phone at rest without noise, which the recording checks refuse.
+  (summary,) = summarise(tmp_path, "oxiod", accept_warnings=True).sequences
   assert "1 ground-truth dropouts to (0, 0, 0) interpolated" in summary["warnings"]
 
 

@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 from test_data_readers import write_oxiod, write_ridi, write_rnin, write_tlio
 
-from fdio_jax.data import prepare
+from fdio_jax.data import prepare, recording_checks
 from fdio_jax.data.check import summarise
 from fdio_jax.data.readers import plain_csv, reader
 from fdio_jax.data.record import (
@@ -337,7 +337,8 @@ def _run_case(sources, work, case: int) -> tuple[str, str, str | None]:
     shutil.copyfile(sources / fmt / src, dst)
   what = f"{fmt}: " + _corrupt(rng, fmt, files)
   try:
-    record = reader(fmt).read(root, name, fmt=fmt)
+    # The recording checks' refusals (a gap-riddled file, a scaled track) are named refusals.
+    record = recording_checks.verify(reader(fmt).read(root, name, fmt=fmt))
     seq = None if record.gt_position is None else prepare(record)
     # What `fdio data check` does with it must not fail either (its summary's statistics).
     report = summarise(root, fmt)

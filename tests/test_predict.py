@@ -119,7 +119,8 @@ def test_a_refused_push_leaves_the_stream_as_it_was(trained):
     with pytest.raises(DataError, match=problem):
       streamer.push(*bad)
   second = streamer.push(*rest)
-  assert len(first) and len(second)
+  # The first 3 s are held back until the recording checks have seen 5 s (STREAM_CHECK_S).
+  assert not len(first) and len(second)
   for key in ("t", "position", "velocity"):
     np.testing.assert_array_equal(
       np.concatenate([getattr(first, key), getattr(second, key)]), getattr(reference, key)

@@ -18,6 +18,8 @@ from fdio_jax.data import recording_checks
 from fdio_jax.data.readers import plain_csv, reader
 from fdio_jax.data.sources import load_split, sequence_names
 from fdio_jax.errors import ExcludedSequence
+from fdio_jax.inference import Streamer
+from fdio_jax.train.checkpoint import restore_best
 
 # variant -> (check, a fragment of its finding's message)
 EXPECTED = {
@@ -30,8 +32,8 @@ EXPECTED = {
   "time in deciseconds": ("time", "the time stamps give 20 Hz"),
   "imu at 10 Hz": ("time", "acc carries new samples at about 10 Hz"),
   "imu at 2.5 Hz": ("time", "acc carries new samples at about 2 Hz"),
-  "gyro zero": ("sensors", "gyro_x holds one value for 60.0 s (all zero)"),
-  "acc frozen": ("sensors", "acc_x holds one value for 60.0 s"),
+  "gyro zero": ("sensors", "(all zero)"),
+  "acc frozen": ("sensors", "acc_x holds one value for"),
   "gaps of 0.4 s": ("time", "the longest 0.45 s"),
   "truth mirrored": ("ground_truth", "a mirror image fits the IMU"),
   "truth turned 90 deg": ("ground_truth", "the track is turned"),
@@ -172,3 +174,61 @@ def test_every_shared_walk_keeps_every_convention(oxiod_root, advio_root):
       except ExcludedSequence:
         continue
       assert recording_checks.findings(record) == [], (fmt, name)
+
+
+def _raw_rows(recordings: pathlib.Path, variant: str | None):
+  """The CSV file's own rows (t, gyro, acc, orientation), as a logger would push them."""
+  stem = "base" if variant is None else _stem(variant)
+  path = recordings / stem / f"{stem}.csv"
+  header = path.read_text().split("\n", 1)[0].split(",")
+  rows = np.loadtxt(path, delimiter=",", skiprows=1)
+  col = {name: rows[:, header.index(name)] for name in header}
+  return (
+    col["time_s"],
+    np.stack([col[f"gyro_{a}"] for a in "xyz"], 1),
+    np.stack([col[f"acc_{a}"] for a in "xyz"], 1),
+    np.stack([col[f"ori_{a}"] for a in "wxyz"], 1),
+  )
+
+
+def _push_seconds(streamer, rows, seconds):
+  """Push rows one second (of their own clock) at a time, up to `seconds`; the emitted windows."""
+  t = rows[0]
+  emitted = []
+  for start in np.arange(t[0], t[0] + seconds, 1.0):
+    sel = (t >= start) & (t < start + 1.0)
+    emitted.append(len(streamer.push(*(r[sel] for r in rows))))
+  return emitted
+
+
+@pytest.fixture(scope="module")
+def tiny_model(tiny_workdir):
+  return restore_best(tiny_workdir)
+
+
+@pytest.mark.parametrize("variant", [v for v in IMU_ROWS if v != "time in deciseconds"])
+def test_the_streamer_refuses_the_imu_mistakes_before_any_position(recordings, tiny_model, variant):
+  streamer = Streamer.from_model(*tiny_model)
+  rows = _raw_rows(recordings, variant)
+  with pytest.raises(recording_checks.RecordingRefused) as e:
+    emitted = _push_seconds(streamer, rows, 10.0)
+  assert EXPECTED[variant][1] in str(e.value) and str(e.value).startswith("stream: ")
+  accepting = Streamer.from_model(*tiny_model, accept_warnings=True)
+  emitted = _push_seconds(accepting, rows, 10.0)
+  assert sum(emitted) > 0 and any(EXPECTED[variant][1] in w for w in accepting.warnings)
+
+
+def test_the_streamer_refuses_time_stamps_in_deciseconds(recordings, tiny_model):
+  rows = _raw_rows(recordings, "time in deciseconds")
+  streamer = Streamer.from_model(*tiny_model)
+  with pytest.raises(recording_checks.RecordingRefused, match="the time stamps give 20 Hz"):
+    _push_seconds(streamer, rows, 10.0)
+
+
+def test_the_streamer_holds_its_first_seconds_then_returns_them(recordings, tiny_model):
+  streamer = Streamer.from_model(*tiny_model)
+  emitted = _push_seconds(streamer, _raw_rows(recordings, None), 8.0)
+  # Window k closes with sample 10 k + 200 (stride 10, window 200): the 100 windows that the
+  # first 6 s close come out together, once those seconds pass the checks; then 20 a second.
+  assert emitted == [0] * 5 + [100, 20, 20]
+  assert streamer.warnings == []

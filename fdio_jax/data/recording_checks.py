@@ -32,6 +32,7 @@ import numpy as np
 from scipy.integrate import cumulative_trapezoid
 
 from fdio_jax.data.record import GRAVITY, RATE_HZ, STRIDE, WINDOW, SequenceRecord, rotations
+from fdio_jax.data.windows import prepare
 from fdio_jax.errors import DataError
 
 # The lowest IMU rate a 200-sample, 1 s window is built from honestly: a walking phone's specific
@@ -45,6 +46,9 @@ MAX_RATE_HZ = 1000.0
 # difference lies on the straight line through its neighbours: the mark of linear (or hold)
 # interpolation, which a sensor's own noise never leaves on many samples running.
 INTERPOLATED_TOLERANCE = 0.01
+# The span of a stream's first samples the IMU checks run over before it returns positions
+# (`fdio_jax.inference.streaming.Streamer`): every 5 s span of the shared walks passes them.
+STREAM_CHECK_S = 5.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -146,8 +150,11 @@ def _felt_track(world_force: np.ndarray, t: np.ndarray) -> np.ndarray:
 
 
 # The ground-truth check needs the IMU to have felt a walk: an RMS velocity change over 1 s of at
-# least this (m/s). A phone lying still feels noise only, against which no track can be judged.
+# least this (m/s), over at least MIN_TRACK_S. A phone lying still feels noise only, and a few
+# seconds hold too few steps, for a track to be judged against (2.5 s simulated walks measure a
+# scale of 3.0-3.5, 12 s ones 1.03-1.12).
 MIN_FELT_MOTION = 0.05
+MIN_TRACK_S = 10.0
 
 
 def track_agreement(xy: np.ndarray, world_force: np.ndarray, t: np.ndarray) -> dict | None:
@@ -164,14 +171,15 @@ def track_agreement(xy: np.ndarray, world_force: np.ndarray, t: np.ndarray) -> d
       z up. t: (N,) s at 200 Hz.
 
   Returns:
-    {"scale", "turn_deg", "mirror_gain"} or None where the IMU felt less than `MIN_FELT_MOTION`:
+    {"scale", "turn_deg", "mirror_gain"} or None for a recording shorter than `MIN_TRACK_S` or
+    where the IMU felt less than `MIN_FELT_MOTION`:
     mirror_gain is the best rotation's residual over the best reflection's (above 1 where a
     mirror fits better).
   """
+  if t[-1] - t[0] < MIN_TRACK_S:
+    return None
   felt = _velocity_changes(_felt_track(world_force, t))
   track = _velocity_changes(xy)
-  if len(felt) < 10:
-    return None
   felt_rms = float(np.sqrt((felt**2).sum(axis=1).mean()))
   if felt_rms < MIN_FELT_MOTION:
     return None
@@ -203,8 +211,6 @@ def measure(record: SequenceRecord) -> dict:
   ground truth exists ``gt_dropout_max_s`` and ``track`` (`track_agreement` of the training
   targets' track, `windows.prepare`'s ``position`` with the device orientation).
   """
-  from fdio_jax.data.windows import prepare
-
   world_force = mean_world_force(record.acc, record.orientation)
   stuck = {}
   for sensor in ("acc", "gyro"):
@@ -236,10 +242,11 @@ def measure(record: SequenceRecord) -> dict:
 # OxIOD sequences, 14 ADVIO walks and the simulator's, against the mistakes of
 # tests/recording_variants.py.
 # |mean world specific force - 9.81 up|: real walks 9.77-9.88 m/s^2 vertical, at most 0.38
-# horizontal; g units read 1.0, a flipped sign -9.8, swapped columns 0.3, a quaternion in the wrong
-# order or direction 1.0-7.8 vertical or 0.9-4.3 horizontal.
+# horizontal over a whole walk and 1.55 over any 5 s (`STREAM_CHECK_S`; OxIOD's multi-user walks);
+# g units read 1.0, a flipped sign -9.8, swapped columns 0.3, a quaternion in the wrong order or
+# direction 1.0-7.8 vertical.
 MAX_VERTICAL_ERROR = 0.5
-MAX_HORIZONTAL_FORCE = 1.0
+MAX_HORIZONTAL_FORCE = 2.0
 # One exact value held by a channel: real walks at most 0.035 s.
 MAX_STUCK_S = 1.0
 # The orientation's turn rate against the gyro's (`_rotation_speed_ratio`): real walks 0.70-1.00;

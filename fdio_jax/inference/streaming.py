@@ -16,6 +16,12 @@ one (tests/test_predict.py checks it):
    ("trapezoid"; "euler" takes v_{k-1} alone). RoNIN's placement is not offered: its step is
    the mean over the whole sequence, which a stream does not know.
 
+Before it returns any position, the stream runs the recording checks on the IMU
+(`fdio_jax.data.recording_checks`: gravity, sensors, time) over its first `STREAM_CHECK_S`
+seconds, as every command does on a whole recording: windows completed before then are held and
+returned by the push that passes them, and a failed check refuses that push (`RecordingRefused`)
+unless the streamer was made with accept_warnings (then `warnings` lists the failed checks).
+
 Units and frames as everywhere: t s, gyro rad/s and acc m/s^2 (gravity included, Android's sign)
 in the device frame, orientation (w, x, y, z) device -> z-up world; outputs in m and m/s in that
 world frame, the position (0, 0) at the first sample.
@@ -29,17 +35,21 @@ import numpy as np
 from scipy.spatial.transform import Slerp
 
 from fdio_jax.choices import DEFAULT_METHOD, Method
+from fdio_jax.data import recording_checks
 from fdio_jax.data.record import (
   MAX_GAP_S,
   RATE_HZ,
   STRIDE,
   WINDOW,
+  SequenceRecord,
   check_finite,
   check_limits,
   check_quaternions,
   check_times,
+  resample,
   rotations,
 )
+from fdio_jax.data.recording_checks import STREAM_CHECK_S
 from fdio_jax.data.windows import window_centres
 from fdio_jax.errors import ConfigError, DataError
 from fdio_jax.eval.evaluate import Forward
@@ -79,6 +89,12 @@ class Streamer:
     rate_hz: the grid the model expects (200 Hz).
     method: "trapezoid" or "euler", as `fdio_jax.eval.integrate_velocities`.
     max_gap_s: a larger step between source samples is refused, as the readers refuse it.
+    accept_warnings: go on where the first seconds fail a recording check, the failures kept in
+      `warnings`, instead of refusing them.
+
+  Attributes:
+    warnings: the recording checks the stream's first seconds failed and accept_warnings let
+      through (messages); empty otherwise.
   """
 
   def __init__(
@@ -90,6 +106,7 @@ class Streamer:
     rate_hz: float = RATE_HZ,
     method: Method = DEFAULT_METHOD,
     max_gap_s: float = MAX_GAP_S,
+    accept_warnings: bool = False,
   ):
     if method not in ("trapezoid", "euler"):
       raise ConfigError(f"method={method!r}: expected 'trapezoid' or 'euler'")
@@ -103,9 +120,20 @@ class Streamer:
     self._rel_t = np.zeros((0,), np.float64)  # grid times - t0, s, aligned with _features
     self._next_window = 0
     self._previous: tuple[float, np.ndarray, np.ndarray] | None = None  # (c, v, p) of the last
+    self._accept_warnings = accept_warnings
+    # The source samples of the first STREAM_CHECK_S s, until the checks have passed (then None),
+    # and the windows completed meanwhile, held back.
+    self._opening: list[np.ndarray] | None = [
+      np.zeros((0,)),
+      *(np.zeros((0, k)) for k in (3, 3, 4)),
+    ]
+    self._held: list[tuple[float, np.ndarray, np.ndarray]] = []
+    self.warnings: list[str] = []
 
   @classmethod
-  def from_model(cls, model, config, *, method: Method = DEFAULT_METHOD) -> Streamer:
+  def from_model(
+    cls, model, config, *, method: Method = DEFAULT_METHOD, accept_warnings: bool = False
+  ) -> Streamer:
     """A streamer for a trained model and its experiment config (`fdio_jax.config`).
 
     E.g. from `fdio_jax.inference.load_weights`; its batch-1 forward is compiled here, not on the
@@ -119,7 +147,7 @@ class Streamer:
     forward = eval_forward(model)
     window = config.model.window
     forward(np.zeros((1, window, config.model.in_channels), np.float32))
-    return cls(forward, window=window, method=method)
+    return cls(forward, window=window, method=method, accept_warnings=accept_warnings)
 
   def push(
     self, t: np.ndarray, gyro: np.ndarray, acc: np.ndarray, orientation: np.ndarray
@@ -134,7 +162,8 @@ class Streamer:
     Raises:
       DataError: wrong shapes, non-finite values, values beyond the readers' physical limits
         (`fdio_jax.data.record.check_limits`), times not increasing, quaternions far from unit
-        norm, or a gap over `max_gap_s`; the stream is left as it was before the call.
+        norm, or a gap over `max_gap_s`; `RecordingRefused` where the first `STREAM_CHECK_S` s
+        fail a recording check; the stream is left as it was before the call.
     """
     t = np.atleast_1d(np.asarray(t, np.float64))
     arrays = {"gyro": (gyro, 3), "acc": (acc, 3), "orientation": (orientation, 4)}
@@ -158,13 +187,48 @@ class Streamer:
     if len(t) > 1 and np.diff(t).max() > self._max_gap:
       i = int(np.argmax(np.diff(t)))
       raise DataError(_SOURCE, "t", f"gap of {t[i + 1] - t[i]:.3f} s at t={t[i]!r}")
+    new = (
+      (t, gyro, acc, orientation)
+      if self._last is None
+      else (t[1:], gyro[1:], acc[1:], orientation[1:])
+    )
+    opening = self._check_opening(new)
     self._last = (t[-1], gyro[-1], acc[-1], orientation[-1])
     if self._t0 is None:
       self._t0 = float(t[0])
-    if len(t) < 2:
+    if len(t) >= 2:
+      self._resample(t, gyro, acc, orientation)
+      self._held += self._complete_windows()
+    self._opening = opening
+    if opening is not None:
       return self._emit([])
-    self._resample(t, gyro, acc, orientation)
-    return self._emit(self._complete_windows())
+    done, self._held = self._held, []
+    return self._emit(done)
+
+  def _check_opening(self, new) -> list[np.ndarray] | None:
+    """The opening samples with new ones, or None once they span `STREAM_CHECK_S` and pass.
+
+    Raises `RecordingRefused` (changing nothing) where they fail and warnings are not accepted.
+    """
+    if self._opening is None:
+      return None
+    opening = [np.concatenate([old, part]) for old, part in zip(self._opening, new)]
+    t, gyro, acc, orientation = opening
+    if t[-1] - t[0] < STREAM_CHECK_S:
+      return opening
+    grid_t, out, info = resample(_SOURCE, t, {"gyro": gyro, "acc": acc}, {"q": orientation})
+    record = SequenceRecord(
+      name=_SOURCE,
+      t=grid_t,
+      gyro=out["gyro"],
+      acc=out["acc"],
+      orientation=out["q"],
+      meta={"path": _SOURCE, **info},
+    )
+    self.warnings = recording_checks.verify(record, accept_warnings=self._accept_warnings).meta[
+      "recording_warnings"
+    ]
+    return None
 
   def _resample(self, t, gyro, acc, orientation) -> None:
     """Appends the grid samples up to the newest source time (`record.resample`'s arithmetic)."""
