@@ -166,14 +166,14 @@ def test_fdio_evaluate_refuses_by_name(recordings, tiny_workdir, tmp_path, capsy
   assert EXPECTED[variant][1] in err and "Traceback" not in err, err
 
 
-def test_every_shared_walk_keeps_every_convention(oxiod_root, advio_root):
-  for fmt, root in (("oxiod", oxiod_root), ("advio", advio_root)):
-    for name in sequence_names(root, fmt):
-      try:
-        record = reader(fmt).read(root, name, fmt=fmt)
-      except ExcludedSequence:
-        continue
-      assert recording_checks.findings(record) == [], (fmt, name)
+def test_every_shared_advio_walk_keeps_every_convention(advio_root):
+  """The 12 OxIOD sequences: tests/test_data_oxiod.py reads them all through `fdio data check`."""
+  for name in sequence_names(advio_root, "advio"):
+    try:
+      record = reader("advio").read(advio_root, name, fmt="advio")
+    except ExcludedSequence:
+      continue
+    assert recording_checks.findings(record) == [], name
 
 
 def _raw_rows(recordings: pathlib.Path, variant: str | None):
@@ -211,11 +211,16 @@ def test_the_streamer_refuses_the_imu_mistakes_before_any_position(recordings, t
   streamer = Streamer.from_model(*tiny_model)
   rows = _raw_rows(recordings, variant)
   with pytest.raises(recording_checks.RecordingRefused) as e:
-    emitted = _push_seconds(streamer, rows, 10.0)
+    _push_seconds(streamer, rows, 10.0)
   assert EXPECTED[variant][1] in str(e.value) and str(e.value).startswith("stream: ")
-  accepting = Streamer.from_model(*tiny_model, accept_warnings=True)
-  emitted = _push_seconds(accepting, rows, 10.0)
-  assert sum(emitted) > 0 and any(EXPECTED[variant][1] in w for w in accepting.warnings)
+
+
+def test_the_streamer_goes_on_with_accepted_warnings(recordings, tiny_model):
+  variant = "acc in iOS's sign"
+  streamer = Streamer.from_model(*tiny_model, accept_warnings=True)
+  emitted = _push_seconds(streamer, _raw_rows(recordings, variant), 7.0)
+  assert emitted == [0] * 5 + [100, 20]
+  assert any(EXPECTED[variant][1] in w for w in streamer.warnings)
 
 
 def test_the_streamer_refuses_time_stamps_in_deciseconds(recordings, tiny_model):
