@@ -46,6 +46,7 @@ def test_preset_loads_and_documents_its_command(name):
     ("paper_oxiod", "oxiod"),
     ("trajloss_oxiod", "oxiod"),
     ("trajloss_synthetic", "synthetic"),
+    ("speed_oxiod", "oxiod"),
   ],
 )
 def test_reproduction_preset_loads_and_documents_its_command(name, fmt):
@@ -53,6 +54,13 @@ def test_reproduction_preset_loads_and_documents_its_command(name, fmt):
   assert load_config(path).data.format == fmt
   source = path.read_text()
   assert f"fdio train --config configs/{name}.py" in source and "Hardware:" in source
+
+
+def test_the_speed_arm_is_the_oxiod_protocol_with_its_two_augmentations():
+  speed, repro = (load_config(CONFIGS / f"{name}.py") for name in ("speed_oxiod", "repro_oxiod"))
+  assert (speed.data.speed_warp, speed.data.acc_gain) == ((0.8, 1.6), (0.5, 1.5))
+  assert dataclasses.replace(speed.data, speed_warp=(1.0, 1.0), acc_gain=(1.0, 1.0)) == repro.data
+  assert (speed.model, speed.optim, speed.train) == (repro.model, repro.optim, repro.train)
 
 
 def test_the_cpu_protocol_is_the_same_on_both_datasets():

@@ -71,6 +71,11 @@ class DataConfig:
       formats whose ground truth belongs to another body (RoNIN, RIDI, IMUNet).
     max_shift, rotate: RoNIN's augmentation (random shift of up to +-max_shift samples, random yaw).
     bias_noise, gravity_tilt_noise: TLIO's augmentation (m/s^2 acc bias range, tilt in rad); off.
+    speed_warp: (lo, hi), each training window the walk played k ~ U(lo, hi) times faster (gyro
+      x k, the specific force less gravity x k^2, the target x k): speeds beyond the training
+      walks' own (`fdio_jax.data.pipeline.train_dataset`); single windows only; (1, 1) = off.
+    acc_gain: (lo, hi), the specific force less gravity scaled by U(lo, hi) per training row,
+      the target kept: a phone held more or less steadily at the same speed; (1, 1) = off.
     segment_windows: 0, training batches of independent windows (the peers' sampling); K >= 2,
       batches of segments of K consecutive windows of one sequence, `segment_stride` samples apart
       (`fdio_jax.data.pipeline.train_dataset`: one shift, yaw, tilt and bias per segment), what
@@ -93,6 +98,8 @@ class DataConfig:
   rotate: bool = True
   bias_noise: float = 0.0
   gravity_tilt_noise: float = 0.0
+  speed_warp: tuple[float, ...] = (1.0, 1.0)
+  acc_gain: tuple[float, ...] = (1.0, 1.0)
   segment_windows: int = 0
   segment_stride: int = 200  # 1 s at 200 Hz
   worker_count: int = 0
@@ -131,6 +138,20 @@ class DataConfig:
       self.bias_noise >= 0 and self.gravity_tilt_noise >= 0,
       "data.bias_noise",
       "augmentation ranges must be >= 0",
+    )
+    for key, bounds, top in (
+      ("speed_warp", self.speed_warp, 3.0),
+      ("acc_gain", self.acc_gain, 5.0),
+    ):
+      require(
+        len(bounds) == 2 and 0 < bounds[0] <= bounds[1] <= top,
+        f"data.{key}",
+        f"expected (lo, hi) with 0 < lo <= hi <= {top}, got {bounds}",
+      )
+    require(
+      tuple(self.speed_warp) == (1.0, 1.0) or self.segment_windows == 0,
+      "data.speed_warp",
+      "applies to single windows; a segment's windows would each be played at another speed",
     )
     require(
       self.segment_windows == 0 or self.segment_windows >= 2,

@@ -46,7 +46,7 @@ import grain
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from fdio_jax.data.record import RATE_HZ
+from fdio_jax.data.record import GRAVITY, RATE_HZ
 from fdio_jax.data.windows import (
   STRIDE,
   WINDOW,
@@ -59,6 +59,8 @@ from fdio_jax.data.world_frame import rotate_z
 
 # TLIO's augmentation ranges in the ratio gyro : acc bias = 0.05 rad/s : 0.2 m/s^2.
 _GYRO_PER_ACC_BIAS = 0.25
+# Gravity in the features' z-up frame (m/s^2): what the speed and gain augmentations keep.
+_GRAVITY_UP = np.array([0.0, 0.0, GRAVITY])
 
 
 def segment_samples(segment_windows: int, segment_stride: int, window: int = WINDOW) -> int:
@@ -132,6 +134,8 @@ class _TrainBatch:
     rotate,
     bias_noise,
     gravity_tilt_noise,
+    speed_warp,
+    acc_gain,
     process_index,
     process_count,
     seed,
@@ -151,10 +155,46 @@ class _TrainBatch:
     self.rotate = rotate
     self.bias_noise = bias_noise
     self.gravity_tilt_noise = gravity_tilt_noise
+    if tuple(speed_warp) != (1.0, 1.0) and not squeeze:
+      raise ValueError("speed_warp applies to single windows, not to segments")
+    self.speed_warp = tuple(speed_warp)
+    self.acc_gain = tuple(acc_gain)
     self.process_index = process_index
     self.process_count = process_count
     self.seed = seed
     self.squeeze = squeeze
+
+  def _warped(self, seq, start, speed):
+    """(B, 1, window, 6) features and (B, 1, 2) targets of windows walked `speed` times faster.
+
+    Window i covers window * speed[i] source samples from start[i] (moved earlier where that
+    runs past its sequence's end), resampled linearly onto `window` samples: the same walk
+    played speed times faster, so the gyro reads speed x, the motion's share of the specific
+    force speed^2 x (gravity kept) and the target, the mean velocity over the window, speed x.
+    """
+    w = self.window
+    length = self.arrays.length[seq]
+    speed = np.minimum(speed, (length - 2) / w)
+    span = w * speed
+    start = np.clip(start, 0, length - 2 - np.ceil(span).astype(np.int64))
+    pos = start[:, None] + np.arange(w)[None] * speed[:, None]  # fractional samples
+    lo = np.floor(pos).astype(np.int64)
+    frac = (pos - lo)[..., None]
+    rows = self.arrays.offset[seq][:, None] + lo
+    f = self.arrays.features[rows] * (1.0 - frac) + self.arrays.features[rows + 1] * frac
+    f[..., :3] *= speed[:, None, None]
+    f[..., 3:] = _GRAVITY_UP + speed[:, None, None] ** 2 * (f[..., 3:] - _GRAVITY_UP)
+    first = self.arrays.offset[seq] + start
+    end = first + span
+    end_lo = np.floor(end).astype(np.int64)
+    end_frac = (end - end_lo)[:, None]
+    p_end = (
+      self.arrays.position[end_lo] * (1.0 - end_frac) + self.arrays.position[end_lo + 1] * end_frac
+    )
+    t = self.arrays.t
+    t_end = t[end_lo] * (1.0 - end_frac[:, 0]) + t[end_lo + 1] * end_frac[:, 0]
+    v = speed[:, None] * (p_end - self.arrays.position[first]) / (t_end - t[first])[:, None]
+    return f.astype(np.float32)[:, None], v.astype(np.float32)[:, None]
 
   def __call__(self, step: int, _) -> dict[str, np.ndarray]:
     b, k, w = self.batch_size, self.segment_windows, self.window
@@ -172,11 +212,21 @@ class _TrainBatch:
       # s + window must index a sample).
       shift = draw(lambda size: rng.integers(-self.max_shift, self.max_shift + 1, size=size))
       start = np.clip(start + shift, 0, self.arrays.length[seq] - 1 - self.span)
-    # One gather of the B * K windows, segment after segment.
-    starts = (start[:, None] + self.window_offsets).reshape(-1)
-    seqs = np.repeat(seq, k)
-    features = self.arrays.window_features(seqs, starts, w).reshape(b, k, w, 6)
-    targets = self.arrays.targets(seqs, starts, w).reshape(b, k, 2)
+    if self.speed_warp != (1.0, 1.0):
+      speed = draw(lambda size: rng.uniform(*self.speed_warp, size=size))
+      features, targets = self._warped(seq, start, speed)
+    else:
+      # One gather of the B * K windows, segment after segment.
+      starts = (start[:, None] + self.window_offsets).reshape(-1)
+      seqs = np.repeat(seq, k)
+      features = self.arrays.window_features(seqs, starts, w).reshape(b, k, w, 6)
+      targets = self.arrays.targets(seqs, starts, w).reshape(b, k, 2)
+    if self.acc_gain != (1.0, 1.0):
+      # The phone's shaking at a given speed differs with how it is held: the motion's share of
+      # the specific force scaled by one gain per row, gravity and the target kept.
+      gain = draw(lambda size: rng.uniform(*self.acc_gain, size=size))
+      acc = features[..., 3:]
+      features[..., 3:] = _GRAVITY_UP + gain[:, None, None, None] * (acc - _GRAVITY_UP)
     if self.rotate:
       # RoNIN's yaw augmentation: one angle per segment applied to gyro xy, acc xy and the targets.
       angle = draw(lambda size: rng.uniform(0.0, 2.0 * np.pi, size=size))
@@ -310,6 +360,8 @@ def train_dataset(
   rotate: bool = True,
   bias_noise: float = 0.0,
   gravity_tilt_noise: float = 0.0,
+  speed_warp: tuple[float, float] = (1.0, 1.0),
+  acc_gain: tuple[float, float] = (1.0, 1.0),
   source_of: Sequence[int] | None = None,
   weights: Sequence[float] | None = None,
   process_index: int = 0,
@@ -343,6 +395,11 @@ def train_dataset(
       U(+-bias_noise / 4) rad/s; 0 = off.
     gravity_tilt_noise: TLIO-style tilt of the row about a random horizontal axis by
       U(0, gravity_tilt_noise) rad; 0 = off.
+    speed_warp: (lo, hi): each window the walk played k ~ U(lo, hi) times faster
+      (`_TrainBatch._warped`: gyro x k, the specific force's motion x k^2, the target x k);
+      single windows only; (1, 1) = off.
+    acc_gain: (lo, hi): the specific force's motion (less gravity, (0, 0, 9.81) m/s^2 in the
+      z-up frame) scaled by g ~ U(lo, hi) per row, the target kept; (1, 1) = off.
     source_of, weights: a mixture of datasets (the module docstring): the source (0, 1, ...) of
       each sequence, (S,) ints, and one sampling weight > 0 per source; None: one source.
     process_index, process_count: this JAX process and how many there are (disjoint shards).
@@ -407,6 +464,8 @@ def train_dataset(
     rotate=rotate,
     bias_noise=bias_noise,
     gravity_tilt_noise=gravity_tilt_noise,
+    speed_warp=speed_warp,
+    acc_gain=acc_gain,
     process_index=process_index,
     process_count=process_count,
     seed=seed,

@@ -338,6 +338,8 @@ def _set_up(
     rotate=dc.rotate,
     bias_noise=dc.bias_noise,
     gravity_tilt_noise=dc.gravity_tilt_noise,
+    speed_warp=dc.speed_warp,
+    acc_gain=dc.acc_gain,
     source_of=source_of,
     weights=[d.weight for d in datasets],
     process_index=jax.process_index(),
