@@ -8,7 +8,9 @@ Commands:  trajectory arm:
              fdio train --config configs/trajloss_oxiod.py --workdir runs/trajloss/oxiod/fdio-vel \
                  --config.loss.ate=0 --config.loss.rte=0
            RoNIN ResNet: add --config.model.name=ronin_resnet18 \
-                 --config.train.init_from=weights/ronin_resnet18-oxiod-s0
+                 --config.train.init_from=runs/repro/oxiod/ronin_resnet18-s0 (the reproduction
+                 run of configs/repro_oxiod.py: its weights folder gave way in weights/ to the
+                 mixture-trained one)
            from scratch: add --config.train.init_from=None --config.optim.lr=1e-3 \
                  --config.train.epochs=10 (the schedule of configs/repro_oxiod.py)
 Start:     weights/fdio-oxiod-s0 (configs/repro_oxiod.py, seed 0: best validation epoch 6 of 10,

@@ -50,7 +50,7 @@ def test_weights_folder_is_intact_and_loads(folder):
 @pytest.mark.slow
 @pytest.mark.xla_defaults  # the card's scores came from a user's compilation
 def test_ronin_weights_score_what_their_card_says(oxiod_root, tmp_path, capsys):
-  folder = WEIGHTS / "ronin_resnet18-oxiod-s0"
+  folder = WEIGHTS / "ronin_resnet18-mix-s1"
   code = fdio_main(
     [
       "evaluate",
@@ -58,6 +58,8 @@ def test_ronin_weights_score_what_their_card_says(oxiod_root, tmp_path, capsys):
       str(folder),
       "--data",
       str(oxiod_root),
+      "--format",
+      "oxiod",
       "--split",
       "val",
       "--out",
@@ -66,11 +68,11 @@ def test_ronin_weights_score_what_their_card_says(oxiod_root, tmp_path, capsys):
     ]
   )
   assert code == 0, capsys.readouterr().err
-  mean = json.loads((tmp_path / "val" / "results.json").read_text())["mean"]
+  mean = json.loads((tmp_path / "oxiod-val" / "results.json").read_text())["mean"]
   row = next(
     line
     for line in (folder / "MODEL_CARD.md").read_text().splitlines()
-    if line.startswith("| val (selection)")
+    if line.startswith("| oxiod-val (selection)")
   )
   cells = [float(c) for c in row.strip("|").split("|")[3:6]]
   scored = [mean[k]["ate_ronin_m"] for k in ("start", "rigid", "frame")]

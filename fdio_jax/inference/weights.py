@@ -32,6 +32,7 @@ from flax import nnx, serialization
 
 from fdio_jax.choices import StorageDtype
 from fdio_jax.config import ExperimentConfig, model_to_restore, read_config, save_config
+from fdio_jax.data.readers import DATASET_FACTS
 from fdio_jax.errors import FdioError
 from fdio_jax.eval.mean_train_velocity import MEAN_VELOCITY_JSON, load_mean_velocity
 from fdio_jax.metrics_log import METRICS_JSONL, read_metrics
@@ -276,6 +277,30 @@ def model_card(config: ExperimentConfig, manifest: dict, run: dict, reports: dic
     + ")"
     for d in datasets
   ]
+  facts = {d.name: DATASET_FACTS.get(d.format) for d in datasets}
+  known = {name: f for name, f in facts.items() if f is not None}
+  augment = [
+    f"random shift up to {data.max_shift} samples",
+    f"random yaw {'on' if data.rotate else 'off'}",
+  ]
+  if tuple(data.speed_warp) != (1.0, 1.0):
+    augment.append(
+      f"the walk played {data.speed_warp[0]:g}-{data.speed_warp[1]:g} times faster (speed_warp)"
+    )
+  if tuple(data.acc_gain) != (1.0, 1.0):
+    augment.append(
+      f"the specific force less gravity scaled by {data.acc_gain[0]:g}-{data.acc_gain[1]:g} "
+      "(acc_gain)"
+    )
+  if data.bias_noise or data.gravity_tilt_noise:
+    augment.append(f"bias noise {data.bias_noise:g}, gravity tilt {data.gravity_tilt_noise:g} rad")
+  heading = (
+    "rotated once by the start heading ("
+    + "; ".join(f"`{name}`: {f['start_heading']}" for name, f in known.items())
+    + ")"
+    if known
+    else "rotated once by the start heading (docs/evaluation.md)"
+  )
   lines = [
     f"# {manifest['model']} on {' + '.join(d.name for d in datasets)} "
     f"({manifest['source_workdir']})",
@@ -290,8 +315,7 @@ def model_card(config: ExperimentConfig, manifest: dict, run: dict, reports: dic
     f"- Input: {config.model.window}-sample windows (200 Hz) every {data.stride} samples, gyro "
     f"(rad/s) and accelerometer (m/s^2) rotated by the `{data.orientation}` orientation into a "
     "gravity-aligned frame; output: the window's mean horizontal velocity (m/s) in that frame.",
-    f"- Augmentation: random shift up to {data.max_shift} samples, random yaw "
-    f"{'on' if data.rotate else 'off'}.",
+    f"- Augmentation: {', '.join(augment)}.",
     f"- Optimiser: Adam at {optim.lr:g}, reduce-on-plateau factor {optim.plateau_factor:g} "
     f"(patience {optim.plateau_patience}) on validation MSE, at most {train.epochs} epochs, "
     f"batch {train.batch_size}, seed {train.seed}.",
@@ -309,7 +333,7 @@ def model_card(config: ExperimentConfig, manifest: dict, run: dict, reports: dic
     "",
     "ATE and RTE in m (RoNIN convention: RMS over x and y; RTE over 1 minute), PDE in % of the "
     "true path length. "
-    "`start`: started at the true start, rotated once by the first 2 s heading, never corrected "
+    f"`start`: started at the true start, {heading}, never corrected "
     "(what a user gets); `rigid`: one rotation and translation fitted over the whole sequence "
     "(the FDIO paper's global alignment); `frame`: against the ground truth in the orientation "
     "estimate's own frame (network error alone).",
@@ -347,8 +371,18 @@ def model_card(config: ExperimentConfig, manifest: dict, run: dict, reports: dic
       if data.orientation == "device"
       else "the ground-truth orientation, which a user does not have."
     ),
+    "- Placements and orientation seen in training: "
+    + (
+      "; ".join(
+        f"`{name}`: {f['placements']}, rotated by {f['device_orientation']}"
+        for name, f in known.items()
+      )
+      if known
+      else "those of the training data (docs/data.md)"
+    )
+    + ". Other placements (a pocket, a bag, a phone at the ear) are untested.",
     "- The network assumes 200 Hz input and the window and frame above; other rates must be "
-    "resampled, other placements of the phone than in the training data are untested.",
+    "resampled.",
     "",
     "## Use",
     "",

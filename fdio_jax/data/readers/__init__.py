@@ -72,6 +72,26 @@ NO_REFERENCE_ORIENTATION = {
 }
 
 
+# What a model trained on a format has seen, for its model card (`fdio_jax.inference.weights`):
+# the phone's placements, its own ("device") orientation source, and how the evaluation's `start`
+# heading is found (`windows.prepare`). Formats not listed: docs/data.md.
+DATASET_FACTS = {
+  "oxiod": {
+    "placements": "an iPhone held in the hand (OxIOD's handheld and multi-user walks) and on a "
+    "pushed trolley, in one Vicon room",
+    "device_orientation": "CoreMotion's attitude (its yaw drifts against Vicon)",
+    "start_heading": "the IMU's Vicon orientation against the attitude over the first 2 s",
+  },
+  "advio": {
+    "placements": "an iPhone on a rig held in front of the walker, in a mall, a metro station, "
+    "offices and outdoors",
+    "device_orientation": "ARKit's visual-inertial orientation, levelled and turned onto ARKit's "
+    "track (docs/advio.md)",
+    "start_heading": "ARKit's track against the ground truth over the first 10 m walked",
+  },
+}
+
+
 def reader(fmt: str):
   """The reader module of a format name; unknown names raise `DataError`."""
   if fmt not in READERS:
