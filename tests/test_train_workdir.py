@@ -181,7 +181,8 @@ def test_weights_export_reloads_and_scores_as_the_workdir(workdir, tmp_path, cap
   assert "--weights needs --out" in capsys.readouterr().err
   (out / "weights.msgpack").write_bytes(blob[: len(blob) // 2])
   assert fdio_main(["evaluate", "--weights", str(out), "--out", str(tmp_path / "r2")]) == 2
-  assert "weights.msgpack: cannot be read" in capsys.readouterr().err
+  # A truncated file: refused by its hash before anything is read from it.
+  assert "weights.msgpack: SHA-256" in capsys.readouterr().err
 
 
 def test_float16_weights_round_the_large_arrays_and_load_as_the_network_float32(

@@ -1,16 +1,20 @@
-"""The committed weights folders (weights/): intact, small, loadable without a workdir.
+"""The weights folders: the committed ones intact, small, loadable without a workdir.
 
-They also score, on the real OxIOD validation split, exactly what their model cards say.
+They also score, on the real OxIOD validation split, exactly what their model cards say. Any
+folder is verified when it is read: a damaged or edited one is refused by name.
 """
 
 import hashlib
 import json
 import pathlib
+import shutil
 
 import numpy as np
 import pytest
+from flax import serialization
 
 from fdio_jax.cli import main as fdio_main
+from fdio_jax.errors import FdioError
 from fdio_jax.inference import load_weights
 from fdio_jax.models.base import eval_forward
 
@@ -81,3 +85,95 @@ def test_ronin_weights_score_what_their_card_says(oxiod_root, tmp_path, capsys):
     np.testing.assert_allclose(scored, cells, rtol=0.01)
   else:
     assert cells == [round(s, 3) for s in scored]
+
+
+@pytest.fixture(scope="module")
+def exported(tiny_workdir, tmp_path_factory):
+  """The tiny run's weights folder (float32)."""
+  out = tmp_path_factory.mktemp("weights") / "tiny"
+  assert fdio_main(["export-weights", "--workdir", str(tiny_workdir), "--out", str(out)]) == 0
+  return out
+
+
+def _copy(folder, tmp_path):
+  shutil.copytree(folder, tmp_path / "w")
+  return tmp_path / "w"
+
+
+def _rewrite(folder, state):
+  """Write `state` as the folder's weights and record its hash: a consistent, edited folder."""
+  blob = serialization.msgpack_serialize(state)
+  (folder / "weights.msgpack").write_bytes(blob)
+  manifest = json.loads((folder / "weights.json").read_text())
+  manifest.update(sha256=hashlib.sha256(blob).hexdigest(), bytes=len(blob))
+  (folder / "weights.json").write_text(json.dumps(manifest))
+
+
+def test_one_flipped_bit_is_refused_by_name(exported, tmp_path, capsys):
+  folder = _copy(exported, tmp_path)
+  blob = bytearray((folder / "weights.msgpack").read_bytes())
+  blob[len(blob) // 2] ^= 0x01
+  (folder / "weights.msgpack").write_bytes(bytes(blob))
+  with pytest.raises(FdioError, match="weights.msgpack: SHA-256 .* damaged or was changed"):
+    load_weights(folder)
+  argv = ["evaluate", "--weights", str(folder), "--out", str(tmp_path / "report")]
+  assert fdio_main(argv) == 2
+  err = capsys.readouterr().err
+  assert "weights.msgpack: SHA-256" in err and "Traceback" not in err and len(err.splitlines()) == 1
+  assert not (tmp_path / "report").exists()
+
+
+@pytest.mark.parametrize(
+  "edit, message",
+  [
+    (lambda m: {**m, "model": "ronin_resnet18"}, "model 'ronin_resnet18', but .* builds"),
+    (lambda m: {**m, "params": m["params"] + 1}, "parameters, but the"),
+    (lambda m: {**m, "sha256": 7}, "sha256: expected a str"),
+    (lambda m: {**m, "dtype": "int8"}, "dtype: expected 'float32' or 'float16'"),
+    (lambda m: [m], "holds a list"),
+    (lambda m: "{not json", "not JSON"),
+    (None, "no weights.json"),
+  ],
+)
+def test_a_manifest_that_does_not_describe_the_weights_is_refused(
+  exported, tmp_path, edit, message
+):
+  folder = _copy(exported, tmp_path)
+  path = folder / "weights.json"
+  if edit is None:
+    path.unlink()
+  else:
+    edited = edit(json.loads(path.read_text()))
+    path.write_text(edited if isinstance(edited, str) else json.dumps(edited))
+  with pytest.raises(FdioError, match=message):
+    load_weights(folder)
+
+
+def _a_float_leaf(tree):
+  for key, value in tree.items():
+    if isinstance(value, dict):
+      found = _a_float_leaf(value)
+      if found is not None:
+        return found
+    elif np.asarray(value).dtype == np.float32 and np.asarray(value).size >= 4:
+      return tree, key
+  return None
+
+
+@pytest.mark.parametrize(
+  "tamper, message",
+  [
+    (lambda a: np.where(np.arange(a.size).reshape(a.shape) == 3, np.nan, a), "1 non-finite values"),
+    (lambda a: a.astype(np.float16), "stored as float16, its float32 storage holds float32"),
+  ],
+)
+def test_arrays_are_checked_beyond_their_hash(exported, tmp_path, tamper, message):
+  folder = _copy(exported, tmp_path)
+  state = serialization.msgpack_restore((folder / "weights.msgpack").read_bytes())
+  parent, key = _a_float_leaf(state)
+  parent[key] = tamper(np.asarray(parent[key])).astype(
+    np.float16 if "float16" in message else np.float32
+  )
+  _rewrite(folder, state)
+  with pytest.raises(FdioError, match=message):
+    load_weights(folder)

@@ -64,9 +64,14 @@ def weights_state(model: nnx.Module) -> nnx.State:
 def load_weights(folder: str | os.PathLike) -> tuple[nnx.Module, ExperimentConfig]:
   """The model of a weights folder, in eval mode, with the config it was trained under.
 
+  Nothing is computed from an unverified file: weights.msgpack must have the SHA-256 and size
+  that weights.json records, weights.json must name the model config.json builds and its
+  parameter count, and every array must have the shape of that network, the dtype its storage
+  records (`FLOAT16_MIN_SIZE`) and finite values.
+
   Raises:
-    FdioError: a file of the folder is missing, or weights.msgpack does not match the network
-      its config.json builds (names the folder, the file and the first mismatch).
+    FdioError: a file of the folder is missing or unreadable, or one of the checks above fails
+      (names the file and the first mismatch).
 
   Examples:
     The published FDIO (from the repository's root): its name and window, and one velocity
@@ -88,21 +93,44 @@ def load_weights(folder: str | os.PathLike) -> tuple[nnx.Module, ExperimentConfi
     if not (folder / name).is_file():
       raise FdioError(f"{folder}: no {name}; is this a weights folder (`fdio export-weights`)?")
   config = read_config(folder / "config.json")
+  manifest = read_manifest(folder)
+  path = folder / WEIGHTS_FILE
+  blob = path.read_bytes()
+  digest = hashlib.sha256(blob).hexdigest()
+  if (digest, len(blob)) != (manifest["sha256"], manifest["bytes"]):
+    raise FdioError(
+      f"{path}: SHA-256 {digest[:16]}... of {len(blob)} bytes, not the "
+      f"{manifest['sha256'][:16]}... of {manifest['bytes']} bytes that {folder / MANIFEST_FILE} "
+      "records: the file is damaged or was changed; export the weights again"
+    )
+  if manifest["model"] != config.model.name:
+    raise FdioError(
+      f"{folder / MANIFEST_FILE}: model {manifest['model']!r}, but {folder / 'config.json'} "
+      f"builds {config.model.name!r}"
+    )
   model = model_to_restore(config)
   model.eval()
+  if count_params(model) != manifest["params"]:
+    raise FdioError(
+      f"{folder / MANIFEST_FILE}: {manifest['params']:,} parameters, but the "
+      f"{config.model.name} network of {folder / 'config.json'} has {count_params(model):,}"
+    )
   template = weights_state(model)
   try:
-    saved = serialization.msgpack_restore((folder / WEIGHTS_FILE).read_bytes())
+    saved = serialization.msgpack_restore(blob)
   except Exception as e:  # msgpack raises several unrelated types for a damaged file
-    raise FdioError(f"{folder / WEIGHTS_FILE}: cannot be read as msgpack ({e})") from e
+    raise FdioError(f"{path}: cannot be read as msgpack ({e})") from e
+  if not isinstance(saved, dict):
+    raise FdioError(f"{path}: holds a {type(saved).__name__}, not a model state")
   expected = _flat_shapes(nnx.to_pure_dict(template))
   found = _flat_shapes(saved)
   if expected != found:
     diff = sorted(set(expected.items()) ^ set(found.items()))
     raise FdioError(
-      f"{folder / WEIGHTS_FILE}: does not fit the {config.model.name} network of "
+      f"{path}: does not fit the {config.model.name} network of "
       f"{folder / 'config.json'} (first mismatch: {diff[0][0]})"
     )
+  _check_arrays(path, saved, _flat_dtypes(nnx.to_pure_dict(template)), manifest["dtype"])
   # A float16 folder (`export_weights(..., dtype="float16")`) comes back in the network's dtypes.
   nnx.replace_by_pure_dict(template, _as_dtypes(saved, _flat_dtypes(nnx.to_pure_dict(template))))
   nnx.update(model, template)
@@ -190,7 +218,7 @@ def convert_weights(
   if out.resolve() == folder.resolve():
     raise FdioError(f"{folder}: write the converted weights to another folder (--out)")
   model, _ = load_weights(folder)  # checks the folder against the network its config builds
-  manifest = json.loads((folder / MANIFEST_FILE).read_text())
+  manifest = read_manifest(folder)
   state = _stored(nnx.to_pure_dict(weights_state(model)), dtype, folder)
   blob = serialization.msgpack_serialize(state)
   out.mkdir(parents=True, exist_ok=True)
@@ -403,6 +431,55 @@ def model_card(config: ExperimentConfig, manifest: dict, run: dict, reports: dic
   return "\n".join(lines) + "\n"
 
 
+def read_manifest(folder: pathlib.Path) -> dict:
+  """A weights folder's weights.json, its fields checked: model, params, sha256, bytes, dtype.
+
+  Raises:
+    FdioError: the file is missing, not JSON, or a field is missing or of the wrong kind.
+  """
+  path = pathlib.Path(folder) / MANIFEST_FILE
+  if not path.is_file():
+    raise FdioError(
+      f"{folder}: no {MANIFEST_FILE}; is this a weights folder (`fdio export-weights`)?"
+    )
+  try:
+    manifest = json.loads(path.read_text())
+  except (ValueError, UnicodeDecodeError) as e:
+    raise FdioError(f"{path}: not JSON ({e})") from e
+  fields = {"model": str, "params": int, "sha256": str, "bytes": int}
+  if not isinstance(manifest, dict):
+    raise FdioError(f"{path}: holds a {type(manifest).__name__}, not the manifest's object")
+  for key, kind in fields.items():
+    if not isinstance(manifest.get(key), kind) or isinstance(manifest.get(key), bool):
+      raise FdioError(f"{path}: {key}: expected a {kind.__name__}, got {manifest.get(key)!r}")
+  manifest.setdefault("dtype", "float32")
+  if manifest["dtype"] not in ("float32", "float16"):
+    raise FdioError(f"{path}: dtype: expected 'float32' or 'float16', got {manifest['dtype']!r}")
+  return manifest
+
+
+def _check_arrays(path: pathlib.Path, saved: dict, network: dict[str, np.dtype], storage: str):
+  """Refuse a stored array of another dtype than its storage's, or with a non-finite value."""
+  for name, leaf in _flat_leaves(saved).items():
+    leaf = np.asarray(leaf)
+    want = network[name]
+    if want.kind == "f" and storage == "float16" and leaf.size >= FLOAT16_MIN_SIZE:
+      want = np.dtype("float16")
+    if leaf.dtype != want:
+      raise FdioError(f"{path}: {name}: stored as {leaf.dtype}, its {storage} storage holds {want}")
+    if leaf.dtype.kind == "f" and not np.isfinite(leaf).all():
+      raise FdioError(f"{path}: {name}: {int((~np.isfinite(leaf)).sum())} non-finite values")
+
+
+def _flat_leaves(tree: dict, prefix: str = "") -> dict:
+  """{"/a/b": leaf} of every leaf of a nested dict (a state's pure dict, or its msgpack)."""
+  out = {}
+  for key, value in tree.items():
+    path = f"{prefix}/{key}"
+    out.update(_flat_leaves(value, path) if isinstance(value, dict) else {path: value})
+  return out
+
+
 def _read_json(path: pathlib.Path) -> dict | None:
   return json.loads(path.read_text()) if path.is_file() else None
 
@@ -416,15 +493,9 @@ def _reports(workdir: pathlib.Path) -> dict[str, dict]:
   return reports
 
 
-def _flat_dtypes(tree: dict, prefix: str = "") -> dict[str, np.dtype]:
-  """{"/a/b": dtype} of every leaf of a nested dict (the paths of `_flat_shapes`)."""
-  out = {}
-  for key, value in tree.items():
-    path = f"{prefix}/{key}"
-    out.update(
-      _flat_dtypes(value, path) if isinstance(value, dict) else {path: np.dtype(value.dtype)}
-    )
-  return out
+def _flat_dtypes(tree: dict) -> dict[str, np.dtype]:
+  """{"/a/b": dtype} of every leaf of a nested dict (`_flat_leaves`)."""
+  return {path: np.dtype(leaf.dtype) for path, leaf in _flat_leaves(tree).items()}
 
 
 def _as_dtypes(tree: dict, dtypes: dict[str, np.dtype], prefix: str = "") -> dict:
@@ -437,13 +508,6 @@ def _as_dtypes(tree: dict, dtypes: dict[str, np.dtype], prefix: str = "") -> dic
   }
 
 
-def _flat_shapes(tree: dict, prefix: str = "") -> dict[str, tuple]:
-  out = {}
-  for key, value in tree.items():
-    path = f"{prefix}/{key}"
-    out.update(
-      _flat_shapes(value, path)
-      if isinstance(value, dict)
-      else {path: tuple(getattr(value, "shape", ()))}
-    )
-  return out
+def _flat_shapes(tree: dict) -> dict[str, tuple]:
+  """{"/a/b": shape} of every leaf of a nested dict (`_flat_leaves`)."""
+  return {path: tuple(getattr(leaf, "shape", ())) for path, leaf in _flat_leaves(tree).items()}
