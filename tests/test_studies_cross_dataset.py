@@ -111,3 +111,17 @@ def test_a_dataset_not_evaluated_is_a_dash_and_an_empty_folder_an_error(tmp_path
   (tmp_path / "empty").mkdir()
   with pytest.raises(FdioError, match="no run folder"):
     load_cross_runs([tmp_path / "empty"])
+
+
+def test_an_augmented_run_gets_a_row_of_its_own(tmp_path):
+  evaluations = [("val", None, "val", "selection", 2.0, 2.12, 0.05)]
+  _run(tmp_path / "r" / "plain-s0", model="m", seed=0, data="oxiod", evaluations=evaluations)
+  augmented = tmp_path / "r" / "speed-s0"
+  _run(augmented, model="m", seed=0, data="oxiod", evaluations=evaluations)
+  config = json.loads((augmented / "config.json").read_text())
+  config["data"].update(speed_warp=[0.8, 1.6], acc_gain=[1.0, 1.0], bias_noise=0.0)
+  (augmented / "config.json").write_text(json.dumps(config))
+  runs = load_cross_runs([tmp_path / "r"])
+  assert sorted(r["data"] for r in runs) == ["oxiod", "oxiod, speed_warp 0.8-1.6"]
+  table = cross_dataset_table(runs)
+  assert "| m | oxiod | 0 |" in table and "| m | oxiod, speed_warp 0.8-1.6 | 0 |" in table

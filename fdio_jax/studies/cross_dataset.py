@@ -11,6 +11,7 @@ read. A cell gives, over the seeds of its row, the mean ATE (RoNIN convention, m
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import pathlib
@@ -18,6 +19,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
+from fdio_jax.data.config import DataConfig
 from fdio_jax.errors import FdioError
 
 # (format, split list, header) of each column: the split a dataset is scored on. OxIOD's test list
@@ -29,10 +31,25 @@ COLUMNS = (
 )
 
 
+# Augmentations that make a run's training data another row than the plain runs' on the same data.
+_AUGMENTATIONS = ("speed_warp", "acc_gain", "bias_noise", "gravity_tilt_noise")
+
+
 def _training_data(config: Mapping) -> str:
-  """ "oxiod", "advio", "oxiod + advio": the names of a run's datasets (config.json as a dict)."""
-  sources = config["data"].get("sources") or [{"name": config["data"]["format"]}]
-  return " + ".join(s["name"] for s in sources)
+  """What a run trained on (config.json as a dict): its datasets' names and added augmentations.
+
+  "oxiod", "oxiod + advio", "oxiod, speed_warp 0.8-1.6, acc_gain 0.5-1.5".
+  """
+  data = config["data"]
+  sources = data.get("sources") or [{"name": data["format"]}]
+  defaults = json.loads(json.dumps(dataclasses.asdict(DataConfig())))
+  added = [
+    f"{key} "
+    + ("-".join(f"{v:g}" for v in data[key]) if isinstance(data[key], list) else f"{data[key]:g}")
+    for key in _AUGMENTATIONS
+    if key in data and json.loads(json.dumps(data[key])) != defaults[key]
+  ]
+  return ", ".join([" + ".join(s["name"] for s in sources), *added])
 
 
 def _scores(run: pathlib.Path, config: Mapping) -> dict[tuple[str, str], dict]:
