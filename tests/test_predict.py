@@ -153,3 +153,30 @@ def test_predict_cli_names_a_bad_source_in_one_line(tiny_workdir, tmp_path, caps
   code = fdio_main(["predict", "--workdir", str(tiny_workdir), "--sequence", "nope", "--out", out])
   err = capsys.readouterr().err
   assert code == 2 and "nope" in err and "Traceback" not in err
+
+
+def test_predict_keeps_the_recordings_and_gives_every_track_a_file_of_its_own(
+  tiny_workdir, tmp_path, capsys
+):
+  from fdio_jax.data import ensure_synthetic
+  from fdio_jax.data.readers import plain_csv, reader
+
+  syn = reader("synthetic")
+  root = ensure_synthetic(tmp_path / "syn", sequences=3, minutes=0.2, seed=0)
+  record = syn.read(root, syn.discover(root)[0], fmt="synthetic")
+  walks = tmp_path / "walks"
+  for name in ("a b", "a_b", "sub/walk", "sub_walk", "ü"):
+    plain_csv.write(walks / f"{name}.csv", record, truth=False)
+  before = {p: p.read_bytes() for p in walks.rglob("*.csv")}
+  argv = ["predict", "--workdir", str(tiny_workdir), "--data", str(walks), "--format", "csv"]
+  for out in (walks, walks / "tracks", tmp_path):
+    assert fdio_main([*argv, "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "the data folder" in err and "Traceback" not in err
+  assert {p: p.read_bytes() for p in walks.rglob("*.csv")} == before
+  out = tmp_path / "tracks"
+  assert fdio_main([*argv, "--out", str(out)]) == 0
+  summary = json.loads((out / "summary.json").read_text())["sequences"]
+  files = [s["file"] for s in summary]
+  assert len(set(files)) == 5 and all((out / f).is_file() for f in files)
+  assert not any(f.startswith(".") for f in files)

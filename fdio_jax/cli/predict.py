@@ -65,6 +65,12 @@ def _predict(args: argparse.Namespace) -> int:
   model, config, _ = load_model_source(args)
   dataset = dataset_of(config, root=args.data, fmt=args.fmt)
   root, fmt = pathlib.Path(dataset.root), dataset.format
+  out, data = pathlib.Path(args.out).resolve(), root.resolve()
+  if out == data or data in out.parents or out in data.parents:
+    raise FdioError(
+      f"--out {args.out}: is, holds or lies inside the data folder {root}: the tracks would "
+      "overwrite the recordings or be read as recordings next time; choose another folder"
+    )
   if args.sequence is not None:
     records = [read_sequence(root, fmt, args.sequence, accept_warnings=args.accept_warnings)]
   else:

@@ -10,11 +10,13 @@ needed.
 
 from __future__ import annotations
 
+import collections
+import hashlib
 import json
 import os
 import pathlib
 import re
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import NamedTuple
 
 import numpy as np
@@ -24,7 +26,7 @@ from fdio_jax.eval.align import ALIGNMENTS
 
 RESULTS_JSON = "results.json"
 TRAJECTORIES_NPZ = "trajectories.npz"
-# Per-sequence files go to REPORT/SEQUENCES_DIR/<file_stem(name)>/ (`write_sequence_files`).
+# Per-sequence files go to REPORT/SEQUENCES_DIR/<stem>/ (`write_sequence_files`, `file_stems`).
 SEQUENCES_DIR = "sequences"
 WINDOWS_CSV = "windows.csv"
 
@@ -100,6 +102,23 @@ def _fmt(value, key: str, decimals: int) -> str:
 def file_stem(name: str) -> str:
   """A sequence name as a file-name stem: runs of other characters than [A-Za-z0-9._-] -> "_"."""
   return re.sub(r"[^A-Za-z0-9._-]+", "_", name).strip("_")
+
+
+def file_stems(names: Sequence[str]) -> dict[str, str]:
+  """{name: a file-name stem of its own} for the sequences written into one folder.
+
+  `file_stem`, with the first 8 hex digits of the name's SHA-1 added where two names share a stem
+  ("a b" and "a_b", "sub/walk" and "sub_walk") or where nothing of the name is left ("ü"), so that
+  no output overwrites another's; a hidden stem (".x") is not made.
+  """
+  stems = {name: file_stem(name).lstrip(".") for name in names}
+  counts = collections.Counter(stems.values())
+  return {
+    name: stem
+    if stem and counts[stem] == 1
+    else f"{stem or 'sequence'}-{hashlib.sha1(name.encode()).hexdigest()[:8]}"
+    for name, stem in stems.items()
+  }
 
 
 def _reconstruction(metrics: Mapping) -> str:
@@ -379,7 +398,7 @@ def _windows_table(results: Mapping, name: str) -> tuple[np.ndarray, list[str], 
 def write_sequence_files(
   results: Mapping, outdir: str | os.PathLike, *, figures: bool = True
 ) -> None:
-  """Writes OUTDIR/sequences/<file_stem(name)>/ for each sequence of an `evaluate_sequences` result.
+  """Writes OUTDIR/sequences/<stem>/ (`file_stems`) per sequence of an `evaluate_sequences` result.
 
   The files are described in docs/evaluation.md. Times are s from the sequence's first sample;
   positions m, in the reference track's frame except the frame files (the features' frame).
@@ -398,10 +417,11 @@ def write_sequence_files(
   """
   root = pathlib.Path(outdir) / SEQUENCES_DIR
   trajectories = results["trajectories"]
+  stems = file_stems([row["name"] for row in results["metrics"]["sequences"]])
   for row in results["metrics"]["sequences"]:
     name = row["name"]
     tr = trajectories[name]
-    folder = root / file_stem(name)
+    folder = root / stems[name]
     folder.mkdir(parents=True, exist_ok=True)
     tracks = {
       "reference": tr["reference"],
@@ -465,13 +485,14 @@ def write_report(
   (outdir / RESULTS_JSON).write_text(_to_json(metrics))
   (outdir / "results.md").write_text(markdown_table(metrics, title))
   arrays = {"names": np.array([r["name"] for r in metrics["sequences"]])}
+  stems = file_stems([r["name"] for r in metrics["sequences"]])
   for i, row in enumerate(metrics["sequences"]):
     tr = trajectories[row["name"]]
     arrays.update({f"{k}_{i}": tr[k] for k in _TRACKS if tr[k] is not None})
     if not figures:
       continue
     plot_trajectory(
-      outdir / f"traj_{file_stem(row['name'])}.png",
+      outdir / f"traj_{stems[row['name']]}.png",
       row["name"],
       tr["reference"],
       {
@@ -594,11 +615,12 @@ def compare_runs(
   table = "\n".join(lines) + "\n"
   (outdir / "compare.md").write_text(table)
   _summary_figures(outdir, {label: m for label, (m, _) in runs.items()})
+  stems = file_stems(list(common))
   for name in common:
     if all(tr is not None and name in tr for _, tr in runs.values()):
       first_tr = next(iter(runs.values()))[1][name]
       plot_trajectory(
-        outdir / f"traj_{file_stem(name)}.png",
+        outdir / f"traj_{stems[name]}.png",
         name,
         first_tr["reference"],
         {label: (tr[name]["est_start"], "(start)") for label, (_, tr) in runs.items()},

@@ -31,8 +31,9 @@ from fdio_jax.data import STRIDE, WINDOW, SequenceRecord, prepare, window_centre
 from fdio_jax.data.record import rotations
 from fdio_jax.data.world_frame import rotate_z, world_features
 from fdio_jax.errors import DataError
-from fdio_jax.eval import file_stem, plot_trajectory, predict_windows, window_centre_positions
+from fdio_jax.eval import plot_trajectory, predict_windows, window_centre_positions
 from fdio_jax.eval.evaluate import Forward
+from fdio_jax.eval.report import file_stems
 
 TRACK_COLUMNS = ("time_s", "x_m", "y_m", "vx_mps", "vy_mps")
 SUMMARY_FILE = "summary.json"
@@ -183,15 +184,16 @@ def predict_to_folder(
   """`predict_record` on each record (`options` are its keywords), the tracks written into `out`.
 
   Writes into `out`, per sequence, ``<stem>.csv`` (`write_track_csv`) and ``<stem>.png``
-  (`plot_track`), the stem being `fdio_jax.eval.file_stem` of its name, and `SUMMARY_FILE` (every
-  track's `summary`).
+  (`plot_track`), the stem being its name's own (`fdio_jax.eval.report.file_stems`: two names
+  never share one), and `SUMMARY_FILE` (every track's `summary`, with its file's stem).
   """
   out = pathlib.Path(out)
   out.mkdir(parents=True, exist_ok=True)
   tracks = []
+  stems = file_stems([record.name for record in records])
   for record in records:
     track = predict_record(forward, record, **options)
-    stem = file_stem(track.name)
+    stem = stems[record.name]
     write_track_csv(out / f"{stem}.csv", track)
     plot_track(out / f"{stem}.png", track)
     tracks.append(track)
@@ -202,7 +204,7 @@ def predict_to_folder(
       "source; (0, 0) at the recording's first sample",
       "vx_mps, vy_mps": "the window's predicted mean velocity, m/s, same frame",
     },
-    "sequences": [t.summary() for t in tracks],
+    "sequences": [{**t.summary(), "file": f"{stems[t.name]}.csv"} for t in tracks],
   }
   (out / SUMMARY_FILE).write_text(json.dumps(summary, indent=1) + "\n")
   return tracks
