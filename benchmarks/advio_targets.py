@@ -28,7 +28,7 @@ from fdio_jax.data.record import rotations
 
 def _agreement(track_xy: np.ndarray, felt_changes: np.ndarray) -> tuple[float, float]:
   """(correlation, RMS m/s) of a track's 1 s velocity changes against the IMU's."""
-  changes = advio.velocity_changes(track_xy)
+  changes = world_frame.velocity_changes(track_xy)
   corr = float(np.corrcoef(changes.ravel(), felt_changes.ravel())[0, 1])
   rms = float(np.sqrt(np.mean(np.sum((changes - felt_changes) ** 2, axis=1))))
   return corr, rms
@@ -46,7 +46,7 @@ def main() -> None:
   for name in advio.discover(root):
     record, checks = advio.measure(root, name)
     force = rotations(record.orientation).apply(record.acc)
-    felt = advio.velocity_changes(advio.felt_track(force, record.t))
+    felt = world_frame.velocity_changes(world_frame.felt_track(force, record.t))
     truth = record.gt_position[:, :2]
     gt60 = _agreement(world_frame.rotate_z(truth, -checks.heading_yaw), felt)
     arkit = _agreement(record.frame_position[:, :2], felt)

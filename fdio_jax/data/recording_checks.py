@@ -29,9 +29,9 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-from scipy.integrate import cumulative_trapezoid
 
-from fdio_jax.data.record import GRAVITY, RATE_HZ, STRIDE, WINDOW, SequenceRecord, rotations
+from fdio_jax.data import world_frame
+from fdio_jax.data.record import GRAVITY, RATE_HZ, SequenceRecord, rotations
 from fdio_jax.data.windows import prepare
 from fdio_jax.errors import DataError
 
@@ -137,18 +137,6 @@ def _rotation_speed_ratio(record: SequenceRecord) -> float | None:
   return float(np.median(turned) / np.median(window))
 
 
-def _velocity_changes(xy: np.ndarray) -> np.ndarray:
-  """(W, 2) m/s: v(s + window) - v(s) of a track's 1 s window-mean velocities, every stride."""
-  s = np.arange(0, len(xy) - 2 * WINDOW, STRIDE)
-  return (xy[s + 2 * WINDOW] - 2 * xy[s + WINDOW] + xy[s]) * (RATE_HZ / WINDOW)
-
-
-def _felt_track(world_force: np.ndarray, t: np.ndarray) -> np.ndarray:
-  """(N, 2) m: the horizontal specific force less its mean, integrated twice from rest."""
-  a = world_force[:, :2] - world_force[:, :2].mean(axis=0)
-  return cumulative_trapezoid(cumulative_trapezoid(a, t, axis=0, initial=0), t, axis=0, initial=0)
-
-
 # The ground-truth check needs the IMU to have felt a walk: an RMS velocity change over 1 s of at
 # least this (m/s), over at least MIN_TRACK_S. A phone lying still feels noise only, and a few
 # seconds hold too few steps, for a track to be judged against (2.5 s simulated walks measure a
@@ -178,8 +166,8 @@ def track_agreement(xy: np.ndarray, world_force: np.ndarray, t: np.ndarray) -> d
   """
   if t[-1] - t[0] < MIN_TRACK_S:
     return None
-  felt = _velocity_changes(_felt_track(world_force, t))
-  track = _velocity_changes(xy)
+  felt = world_frame.velocity_changes(world_frame.felt_track(world_force, t))
+  track = world_frame.velocity_changes(xy)
   felt_rms = float(np.sqrt((felt**2).sum(axis=1).mean()))
   if felt_rms < MIN_FELT_MOTION:
     return None

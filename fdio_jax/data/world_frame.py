@@ -12,11 +12,12 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+from scipy.integrate import cumulative_trapezoid
 from scipy.ndimage import gaussian_filter1d
 from scipy.signal import savgol_filter
 from scipy.spatial.transform import Rotation
 
-from fdio_jax.data.record import GRAVITY, SequenceRecord, rotations
+from fdio_jax.data.record import GRAVITY, RATE_HZ, STRIDE, WINDOW, SequenceRecord, rotations
 
 # Width (s) of the Gaussian that smooths the Vicon -> attitude yaw: long against gait and turns
 # (so the attitude's high-frequency errors and Vicon glitches average out), short against the
@@ -250,3 +251,24 @@ def align_vicon(
     yaw_drift_deg=float(np.degrees(yaw.max() - yaw.min())),
     outlier_fraction=float(1.0 - inlier.mean()),
   )
+
+
+def velocity_changes(xy: np.ndarray, window: int = WINDOW, stride: int = STRIDE) -> np.ndarray:
+  """(W, 2) m/s: the change between two consecutive 1 s training targets of a track, every stride.
+
+  v(s + window) - v(s) for the window-mean velocities v of a track xy (N, 2) m at 200 Hz, every
+  stride samples.
+  """
+  s = np.arange(0, len(xy) - 2 * window, stride)
+  return (xy[s + 2 * window] - 2 * xy[s + window] + xy[s]) * (RATE_HZ / window)
+
+
+def felt_track(world_force: np.ndarray, t: np.ndarray) -> np.ndarray:
+  """(N, 2) m: the track the IMU felt, its horizontal specific force integrated twice from rest.
+
+  The horizontal specific force (N, 3) m/s^2 in a z-up frame at times t (N,) s, less its mean
+  (gravity's share and biases), integrated twice from rest; the track's `velocity_changes` are
+  free of the unknown integration constants.
+  """
+  a = world_force[:, :2] - world_force[:, :2].mean(axis=0)
+  return cumulative_trapezoid(cumulative_trapezoid(a, t, axis=0, initial=0), t, axis=0, initial=0)

@@ -37,7 +37,6 @@ import dataclasses
 import pathlib
 
 import numpy as np
-from scipy.integrate import cumulative_trapezoid
 from scipy.signal import butter, savgol_filter, sosfiltfilt
 from scipy.spatial.transform import Rotation
 
@@ -45,8 +44,6 @@ from fdio_jax.data import world_frame
 from fdio_jax.data.readers._io import read_csv, require_file
 from fdio_jax.data.record import (
   RATE_HZ,
-  STRIDE,
-  WINDOW,
   SequenceRecord,
   as_wxyz,
   check_finite,
@@ -183,38 +180,19 @@ def second_derivative(p: np.ndarray, rate: float) -> np.ndarray:
   return savgol_filter(p, int(0.5 * rate) | 1, 3, deriv=2, delta=1.0 / rate, axis=0)
 
 
-def velocity_changes(xy: np.ndarray, window: int = WINDOW, stride: int = STRIDE) -> np.ndarray:
-  """(W, 2) m/s: the change between two consecutive 1 s training targets of a track, every stride.
-
-  v(s + window) - v(s) for the window-mean velocities v of a track xy (N, 2) m at 200 Hz, every
-  stride samples.
-  """
-  s = np.arange(0, len(xy) - 2 * window, stride)
-  return (xy[s + 2 * window] - 2 * xy[s + window] + xy[s]) * (RATE_HZ / window)
-
-
-def felt_track(world_force: np.ndarray, t: np.ndarray) -> np.ndarray:
-  """(N, 2) m: the track the IMU felt, its horizontal specific force integrated twice from rest.
-
-  The horizontal specific force (N, 3) m/s^2 in a z-up frame at times t (N,) s, less its mean
-  (gravity's share and biases), integrated twice from rest; the track's `velocity_changes` are
-  free of the unknown integration constants.
-  """
-  a = world_force[:, :2] - world_force[:, :2].mean(axis=0)
-  return cumulative_trapezoid(cumulative_trapezoid(a, t, axis=0, initial=0), t, axis=0, initial=0)
-
-
 def imu_agreement(track_xy: np.ndarray, world_force: np.ndarray, t: np.ndarray) -> float:
   """How well a track's 1 s window-velocity changes agree with what the IMU felt.
 
-  The correlation (x and y pooled) of its `velocity_changes` with those of `felt_track`.
+  The correlation (x and y pooled) of its `world_frame.velocity_changes` with those of
+  `world_frame.felt_track`.
 
   Args:
     track_xy: (N, 2) m in the features' frame. world_force: (N, 3) m/s^2, the specific force
       rotated into that frame (z up). t: (N,) s at 200 Hz.
   """
-  felt = velocity_changes(felt_track(world_force, t))
-  return float(np.corrcoef(velocity_changes(track_xy).ravel(), felt.ravel())[0, 1])
+  felt = world_frame.velocity_changes(world_frame.felt_track(world_force, t))
+  changes = world_frame.velocity_changes(track_xy)
+  return float(np.corrcoef(changes.ravel(), felt.ravel())[0, 1])
 
 
 def measure(root: pathlib.Path, name: str, *, fmt: str = FORMAT) -> tuple[SequenceRecord, Checks]:
