@@ -13,8 +13,10 @@ Commands:  trajectory arm:
                  mixture-trained one)
            from scratch: add --config.train.init_from=None --config.optim.lr=1e-3 \
                  --config.train.epochs=10 (the schedule of configs/repro_oxiod.py)
-Start:     weights/fdio-oxiod-s0 (configs/repro_oxiod.py, seed 0: best validation epoch 6 of 10,
-           found at lr 1e-4), so the fine-tune continues at that lr.
+Start:     runs/repro/oxiod/fdio-s0, the reproduction run of configs/repro_oxiod.py (seed 0: best
+           validation epoch 6 of 10, found at lr 1e-4), so the fine-tune continues at that lr;
+           train it first. The committed runs started from its weights folder, which gave way
+           in weights/ to the mixture-trained FDIO (the same state: results/oxiod/README.md).
 Segments:  60 windows 1 s apart (61 s of samples), 8 per step (480 windows), one random yaw and
            start shift (+-100 samples) per segment; 191 steps per epoch on the 10 training
            sequences, 2 epochs.
@@ -44,7 +46,7 @@ from fdio_jax.config import load_config
 def get_config():
   # Data, orientation and plateau rule of the reproduction's CPU protocol, kept in one place.
   config = load_config(pathlib.Path(__file__).with_name("repro_oxiod.py"))
-  config.train.init_from = "weights/fdio-oxiod-s0"
+  config.train.init_from = "runs/repro/oxiod/fdio-s0"
   config.optim.lr = 1e-4
   config.train.epochs = 2
   config.train.batch_size = 8

@@ -87,9 +87,8 @@ def test_trajectory_presets_fine_tune_the_reproduction_run_on_its_data(data):
   # Its control arm is the same run without the trajectory terms, on the same segments.
   control = apply_overrides(preset, ["--config.loss.ate=0", "--config.loss.rte=0"])
   assert not control.loss.trajectory_weights and control.data.segment_windows == 60
-  if data == "oxiod":  # the committed weights it starts from are that model
-    source = read_config(CONFIGS.parent / preset.train.init_from / "config.json")
-    assert source.model == preset.model
+  # It starts from the reproduction run of that preset, seed 0.
+  assert preset.train.init_from == f"runs/repro/{data}/fdio-s0"
 
 
 def test_overrides_parse_literals_and_reach_every_section():

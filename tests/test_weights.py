@@ -53,8 +53,8 @@ def test_weights_folder_is_intact_and_loads(folder):
 
 @pytest.mark.slow
 @pytest.mark.xla_defaults  # the card's scores came from a user's compilation
-def test_ronin_weights_score_what_their_card_says(oxiod_root, tmp_path, capsys):
-  folder = WEIGHTS / "ronin_resnet18-mix-s1"
+@pytest.mark.parametrize("folder", FOLDERS, ids=lambda p: p.name)
+def test_the_weights_score_what_their_card_says(folder, oxiod_root, tmp_path, capsys):
   code = fdio_main(
     [
       "evaluate",

@@ -80,7 +80,7 @@ def load_weights(folder: str | os.PathLike) -> tuple[nnx.Module, ExperimentConfi
     >>> import numpy as np
     >>> from fdio_jax.inference import load_weights
     >>> from fdio_jax.models.base import eval_forward
-    >>> model, config = load_weights("weights/fdio-oxiod-s0")
+    >>> model, config = load_weights("weights/fdio-mix-s1")
     >>> config.model.name, config.model.window
     ('fdio', 200)
     >>> still = np.zeros((1, 200, 6), np.float32)
