@@ -26,6 +26,7 @@ import importlib.util
 import json
 import os
 import pathlib
+import traceback
 import typing
 from typing import Any
 
@@ -33,7 +34,7 @@ import jax
 from flax import nnx
 
 from fdio_jax.choices import TrajectoryStatistics
-from fdio_jax.config_fields import check_fields, coerce, require
+from fdio_jax.config_fields import ConfigSection, check_fields, coerce, require
 from fdio_jax.data.config import DataConfig, DataSource
 from fdio_jax.data.pipeline import segment_samples
 from fdio_jax.data.record import RATE_HZ
@@ -65,7 +66,7 @@ __all__ = [
 
 
 @dataclasses.dataclass
-class LossConfig:
+class LossConfig(ConfigSection):
   """The training objective: weights of its terms, summed.
 
   ``velocity`` weighs the model's own objective on its windows (`VelocityModel.loss`: the MSE for
@@ -114,7 +115,7 @@ class LossConfig:
 
 
 @dataclasses.dataclass
-class OptimConfig:
+class OptimConfig(ConfigSection):
   """The paper's schedule: Adam at `lr`, decayed on plateaus of the validation MSE until `min_lr`.
 
   The lr decays by PyTorch's ReduceLROnPlateau rule (mode "min", relative threshold, as RoNIN and
@@ -150,7 +151,7 @@ class OptimConfig:
 
 
 @dataclasses.dataclass
-class TrainConfig:
+class TrainConfig(ConfigSection):
   """Loop settings.
 
   `batch_size` is global (split over processes and devices): windows, or segments where
@@ -184,7 +185,7 @@ class TrainConfig:
 
 
 @dataclasses.dataclass
-class DistributedConfig:
+class DistributedConfig(ConfigSection):
   """`jax.distributed.initialize` settings (`fdio_jax.train.distributed.initialize`).
 
   Rules in docs/multihost.md: None fields come from FDIO_COORDINATOR_ADDRESS / FDIO_NUM_PROCESSES /
@@ -195,6 +196,8 @@ class DistributedConfig:
   coordinator_address: str | None = None
   num_processes: int | None = None
   process_id: int | None = None
+  # Seconds a process waits for the group to form before it stops with a named error.
+  join_timeout_s: int = 300
 
   def check(self) -> None:
     require(
@@ -202,10 +205,29 @@ class DistributedConfig:
       "distributed.num_processes",
       "must be >= 1 or None",
     )
+    require(
+      self.process_id is None or self.process_id >= 0,
+      "distributed.process_id",
+      "must be >= 0 or None",
+    )
+    require(self.join_timeout_s >= 1, "distributed.join_timeout_s", "must be >= 1")
+    if self.coordinator_address is not None:
+      check_address("distributed.coordinator_address", self.coordinator_address)
+
+
+def check_address(key: str, address: str) -> None:
+  """A coordinator address is HOST:PORT (``[v6 address]:PORT`` for IPv6), the port 1-65535.
+
+  Raises:
+    ConfigError: naming `key` (the field or environment variable) and the address.
+  """
+  host, sep, port = address.rpartition(":")
+  if not (sep and host.strip("[]") and port.isdigit() and 1 <= int(port) <= 65535):
+    raise ConfigError(f"{key}: {address!r} is not HOST:PORT (e.g. 10.0.0.1:1234, port 1-65535)")
 
 
 @dataclasses.dataclass
-class ExperimentConfig:
+class ExperimentConfig(ConfigSection):
   """Every section of an experiment; ``model`` is the chosen model's own config dataclass."""
 
   data: DataConfig = dataclasses.field(default_factory=DataConfig)
@@ -337,17 +359,44 @@ def load_config(path_or_name: str | os.PathLike) -> ExperimentConfig:
       )
     with importlib.resources.as_file(preset) as preset_path:
       return load_config(preset_path)
+  if path.suffix != ".py":
+    raise ConfigError(f"--config {path}: a preset is a Python file (.py) defining get_config()")
   spec = importlib.util.spec_from_file_location(f"fdio_preset_{path.stem}", path)
   module = importlib.util.module_from_spec(spec)
-  spec.loader.exec_module(module)
-  if not hasattr(module, "get_config"):
+  try:
+    spec.loader.exec_module(module)
+    get_config = getattr(module, "get_config", None)
+    config = None if get_config is None else get_config()
+  except Exception as e:  # the preset's own code: its mistake, reported where it is
+    raise ConfigError(f"--config {path}: {_preset_failure(path, e)}") from e
+  if get_config is None:
     raise ConfigError(f"--config {path}: defines no get_config()")
-  config = module.get_config()
   if not isinstance(config, ExperimentConfig):
     raise ConfigError(
       f"--config {path}: get_config() returned {type(config).__name__}, not an ExperimentConfig"
     )
   return check_config(config)
+
+
+def _preset_failure(path: pathlib.Path, error: Exception) -> str:
+  """What went wrong in a preset file, with its line: a syntax error, an exception, a typo.
+
+  A field the schema lacks (``config.train.epoch = 4``) is refused by its section
+  (`fdio_jax.config_fields.ConfigSection`), naming the nearest field.
+  """
+  if isinstance(error, SyntaxError):  # IndentationError too; raised before any line ran
+    line = f"line {error.lineno}: " if error.lineno else ""
+    return f"{line}{type(error).__name__}: {error.msg}"
+  here = path.resolve()
+  frames = [
+    f for f in traceback.extract_tb(error.__traceback__) if pathlib.Path(f.filename) == here
+  ]
+  where = f"line {frames[-1].lineno}: " if frames else ""
+  if isinstance(error, ConfigError):
+    return f"{where}{error}"
+  if isinstance(error, TypeError) and not frames:  # get_config's own signature
+    return f"get_config() must take no arguments ({error})"
+  return f"{where}{type(error).__name__}: {error}"
 
 
 def describe_fields(config: ExperimentConfig | None = None) -> str:
@@ -457,5 +506,6 @@ def read_config(path: str | os.PathLike) -> ExperimentConfig:
   try:
     return from_dict(json.loads(path.read_text()))
   # ValueError: unparsable JSON, and bytes that are not UTF-8 (UnicodeDecodeError).
-  except (OSError, ValueError, AttributeError) as e:
+  # AttributeError, TypeError: a file or a section that is not an object (a list, a number).
+  except (OSError, ValueError, AttributeError, TypeError) as e:
     raise ConfigError(f"{path}: cannot read the resolved config ({e})") from e

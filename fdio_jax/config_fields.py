@@ -12,6 +12,7 @@ a bug in the config class and raises TypeError.
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import types
 import typing
 from typing import Any, Literal
@@ -117,3 +118,19 @@ def require(condition: bool, key: str, message: str) -> None:
 
 def _describe(hint: Any) -> str:
   return " or ".join(getattr(h, "__name__", repr(h)) for h in typing.get_args(hint))
+
+
+class ConfigSection:
+  """Base of the config sections: a field the schema lacks cannot be set.
+
+  So a typo in a preset (``config.train.epoch = 4`` for ``epochs``) is an error naming the nearest
+  field, instead of an attribute nobody reads.
+  """
+
+  def __setattr__(self, name: str, value: Any) -> None:
+    names = [f.name for f in dataclasses.fields(self)]
+    if name not in names:
+      near = difflib.get_close_matches(name, names, n=1)
+      hint = f"; did you mean {near[0]!r}?" if near else f" (fields: {', '.join(names)})"
+      raise ConfigError(f"{type(self).__name__} has no field {name!r}{hint}")
+    object.__setattr__(self, name, value)

@@ -117,3 +117,62 @@ def test_ensure_synthetic_generates_once(tmp_path):
   assert _digest(root) == before
   with pytest.raises(DataError, match="synthetic.json"):
     ensure_synthetic(root, sequences=4, minutes=0.05, seed=1)
+
+
+@pytest.mark.parametrize(
+  ("args", "message"),
+  [
+    (["--sequences", "100000000"], "sequences: 100000000 walks: need 3 (one per split) to 999"),
+    (["--sequences", "2"], "sequences: 2 walks: need 3"),
+    (["--minutes", "nan"], "minutes: nan min per walk: need 2 s"),
+    (["--minutes", "inf"], "minutes: inf min per walk"),
+    (["--minutes", "1e9"], "minutes: 1000000000.0 min per walk"),
+    (["--seed", "-1"], "seed: -1: must be >= 0"),
+    (
+      ["--sequences", "999", "--minutes", "600"],
+      "size: 999 walks of 600.0 min take about 2997.0 GB",
+    ),
+  ],
+  ids=["sequences-huge", "sequences-few", "nan", "inf", "minutes-huge", "seed", "disk"],
+)
+def test_simulate_refuses_a_request_out_of_range_before_writing(tmp_path, capsys, args, message):
+  out = tmp_path / "walks"
+  assert main(["simulate", "--out", str(out), *args]) == 2
+  err = capsys.readouterr().err
+  assert f"{out}: {message}" in err and "Traceback" not in err
+  assert not out.exists()
+
+
+def test_simulate_refuses_a_request_larger_than_the_free_disk(tmp_path, capsys, monkeypatch):
+  import collections
+
+  from fdio_jax.data import simulate as simulate_module
+
+  usage = collections.namedtuple("usage", "total used free")
+  monkeypatch.setattr(simulate_module.shutil, "disk_usage", lambda path: usage(0, 0, 10**9))
+  out = tmp_path / "walks"
+  assert main(["simulate", "--out", str(out), "--sequences", "100", "--minutes", "10"]) == 2
+  err = capsys.readouterr().err
+  assert f"{out}: size: 100 walks of 10.0 min take about 5.0 GB, and {tmp_path} has 1.0 GB" in err
+  assert not out.exists()
+
+
+def test_simulate_refuses_an_out_that_is_or_lies_under_a_file(tmp_path, capsys):
+  blocker = tmp_path / "notes.txt"
+  blocker.write_text("the user's")
+  for out in (blocker, blocker / "walks"):
+    assert main(["simulate", "--out", str(out)]) == 2
+  err = capsys.readouterr().err
+  assert "folder: exists and is not an empty folder" in err
+  assert f"folder: cannot be made: {blocker} is a file" in err
+  assert blocker.read_text() == "the user's"
+
+
+def test_a_long_simulation_reports_each_walk(tmp_path, capsys, monkeypatch):
+  from fdio_jax.cli import simulate as simulate_cli
+
+  monkeypatch.setattr(simulate_cli, "PROGRESS_AFTER_WALK_MINUTES", 0.1)
+  args = ["--sequences", "3", "--minutes", "0.05"]
+  assert main(["simulate", "--out", str(tmp_path / "walks"), *args]) == 0
+  lines = capsys.readouterr().out.splitlines()
+  assert lines[:3] == [f"walk {i} of 3 written" for i in (1, 2, 3)]

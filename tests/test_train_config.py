@@ -232,7 +232,52 @@ def test_missing_preset_is_a_clear_error(tmp_path):
 
 
 @pytest.mark.parametrize(
-  "content", [b"\xff\xfe not utf-8", b"{not json", b"[1, 2]"], ids=["not-utf8", "not-json", "list"]
+  ("source", "message"),
+  [
+    ("config.train.epoch = 4", "line 5: TrainConfig has no field 'epoch'; did you mean 'epochs'?"),
+    ("config.trian = None", "line 5: ExperimentConfig has no field 'trian'; did you mean 'train'?"),
+    ("config.data.zzz = 1", "line 5: DataConfig has no field 'zzz' (fields: format, root, "),
+    ("config.train.seed = 1 +", "line 5: SyntaxError: invalid syntax"),
+    ("  config.train.seed = 1", "line 5: IndentationError: unexpected indent"),
+    ("import no_such_module", "line 5: ModuleNotFoundError: No module named 'no_such_module'"),
+    ("raise RuntimeError('half written')", "line 5: RuntimeError: half written"),
+    ("x = 1\0", "SyntaxError: source code string cannot contain null bytes"),
+  ],
+  ids=[
+    "field-typo",
+    "section-typo",
+    "unknown-field",
+    "syntax",
+    "indent",
+    "import",
+    "raises",
+    "nul",
+  ],
+)
+def test_a_preset_that_fails_is_named_with_its_line(tmp_path, source, message):
+  path = tmp_path / "bad.py"
+  path.write_text(
+    "from fdio_jax.config import default_config\n\ndef get_config():\n"
+    f"  config = default_config()\n  {source}\n  return config\n"
+  )
+  with pytest.raises(ConfigError) as raised:
+    load_config(path)
+  assert str(raised.value).startswith(f"--config {path}: ") and message in str(raised.value)
+
+
+def test_a_preset_get_config_with_arguments_or_not_python_is_refused(tmp_path):
+  (tmp_path / "args.py").write_text("def get_config(x):\n  return x\n")
+  with pytest.raises(ConfigError, match=r"get_config\(\) must take no arguments"):
+    load_config(tmp_path / "args.py")
+  (tmp_path / "config.json").write_text("{}")
+  with pytest.raises(ConfigError, match=r"a preset is a Python file \(\.py\)"):
+    load_config(tmp_path / "config.json")
+
+
+@pytest.mark.parametrize(
+  "content",
+  [b"\xff\xfe not utf-8", b"{not json", b"[1, 2]", b'{"train": 3}'],
+  ids=["not-utf8", "not-json", "list", "section-a-number"],
 )
 def test_an_unreadable_resolved_config_is_a_named_error(tmp_path, content):
   path = tmp_path / "config.json"

@@ -14,6 +14,7 @@ import sys
 
 import jax
 import pytest
+from train_helpers import train_command
 
 from fdio_jax.config import DistributedConfig
 from fdio_jax.errors import ConfigError
@@ -83,3 +84,33 @@ def test_two_slurm_tasks_join_one_group_through_jax_detection():
   reports = [_report(p) for p in procs]
   assert [code for code, _ in reports] == [0, 0], reports
   assert sorted(out.split()[-3:] for _, out in reports) == [["2", "0", "2"], ["2", "1", "2"]]
+
+
+@pytest.mark.parametrize(
+  "address", ["not an address", "localhost", "localhost:0", "localhost:http", ":1234", "[]:80"]
+)
+def test_a_coordinator_address_that_does_not_parse_is_refused_by_the_config(address):
+  with pytest.raises(ConfigError, match=r"distributed.coordinator_address: .* is not HOST:PORT"):
+    DistributedConfig(address, num_processes=2, process_id=0).check()
+
+
+def test_a_coordinator_nobody_joins_ends_with_a_named_error_in_its_timeout(tmp_path):
+  with socket.socket() as s:
+    s.bind(("localhost", 0))
+    port = s.getsockname()[1]
+  command = train_command(
+    tmp_path / "run",
+    tmp_path / "data",
+    f"--config.distributed.coordinator_address=localhost:{port}",
+    "--config.distributed.num_processes=2",
+    "--config.distributed.process_id=0",
+    "--config.distributed.join_timeout_s=2",
+  )
+  done = subprocess.run(command, capture_output=True, text=True, timeout=120)
+  assert done.returncode == 2, done.stderr
+  assert f"joining the process group at localhost:{port} as process 0 of 2" in done.stdout
+  assert done.stderr.strip() == (
+    f"fdio train: error: process 0 waited 2 s at localhost:{port} for the group of 2, and "
+    "process 1 did not join: start the same command with --config.distributed.process_id=1 on "
+    "the other hosts"
+  )

@@ -22,6 +22,7 @@ from fdio_jax.cli import main as fdio_main
 from fdio_jax.config import read_config
 from fdio_jax.errors import FdioError
 from fdio_jax.train.loop import NonFiniteLoss, train_and_evaluate
+from fdio_jax.train.workdir import LOCK_FILE
 
 
 @pytest.fixture(scope="module")
@@ -319,7 +320,12 @@ def test_restart_moves_the_old_run_aside_and_trains_afresh(tmp_path, tiny_workdi
   workdir = tmp_path / "damaged"
   shutil.copytree(tiny_workdir, workdir)
   shutil.rmtree(workdir / "checkpoints")
-  before = {p.relative_to(workdir): p.read_bytes() for p in workdir.rglob("*") if p.is_file()}
+  # Everything but the lock file, which stays in the workdir (fdio_jax.train.workdir.LOCK_FILE).
+  before = {
+    p.relative_to(workdir): p.read_bytes()
+    for p in workdir.rglob("*")
+    if p.is_file() and p.name != LOCK_FILE
+  }
   data_root = read_config(workdir / "config.json").data.root
   command = train_command(workdir, data_root, "--config.train.epochs=1")[3:]  # after "-m fdio_jax"
   assert fdio_main([*command, "--config.train.max_steps_per_epoch=1", "--restart"]) == 0

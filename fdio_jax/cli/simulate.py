@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+PROGRESS_AFTER_WALK_MINUTES = 60.0
+
 
 def register(subparsers) -> None:
   parser = subparsers.add_parser(
@@ -19,7 +21,18 @@ def register(subparsers) -> None:
 def _simulate(args: argparse.Namespace) -> int:
   from fdio_jax.data.simulate import simulate
 
-  out = simulate(args.out, sequences=args.sequences, minutes=args.minutes, seed=args.seed)
+  def progress(done: int) -> None:
+    print(f"walk {done} of {args.sequences} written", flush=True)
+
+  # Progress for work over about a minute (1 s of CPU per walk-minute, measured).
+  long = args.sequences * args.minutes > PROGRESS_AFTER_WALK_MINUTES
+  out = simulate(
+    args.out,
+    sequences=args.sequences,
+    minutes=args.minutes,
+    seed=args.seed,
+    on_walk=progress if long else None,
+  )
   print(
     f"wrote {2 * args.sequences} sequences ({args.sequences} walks x FD/MD) and "
     f"train/val/test.txt to {out}"

@@ -10,7 +10,7 @@ from __future__ import annotations
 import dataclasses
 
 from fdio_jax.choices import OrientationSource, Selection
-from fdio_jax.config_fields import require
+from fdio_jax.config_fields import ConfigSection, require
 from fdio_jax.data.readers import FORMATS
 from fdio_jax.data.record import STRIDE
 
@@ -45,7 +45,7 @@ class DataSource:
 
 
 @dataclasses.dataclass
-class DataConfig:
+class DataConfig(ConfigSection):
   """Which sequences, and how they become windows (see `fdio_jax.data`).
 
   Attributes:

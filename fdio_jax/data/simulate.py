@@ -18,10 +18,12 @@ and ``synthetic.json`` records the arguments. Same arguments, same bytes.
 from __future__ import annotations
 
 import json
+import math
 import os
 import pathlib
 import shutil
 import tempfile
+from collections.abc import Callable
 
 import h5py
 import numpy as np
@@ -304,29 +306,69 @@ def _write_sequence(
   (folder / "info.json").write_text(json.dumps(info, indent=1, sort_keys=True) + "\n")
 
 
+# Bounds of one simulation: the walks' three-digit names, a day's walk, and the disk (measured:
+# about 4.6 MB of HDF5 per walk-minute, both devices, and about 1 s of CPU per walk-minute).
+MAX_SEQUENCES = 999
+MAX_MINUTES = 600.0
+BYTES_PER_WALK_MINUTE = 5_000_000
+
+
 def simulate(
-  out: str | os.PathLike, *, sequences: int = 10, minutes: float = 2.0, seed: int = 0
+  out: str | os.PathLike,
+  *,
+  sequences: int = 10,
+  minutes: float = 2.0,
+  seed: int = 0,
+  on_walk: Callable[[int], None] | None = None,
 ) -> pathlib.Path:
   """Write `sequences` walks of `minutes` each, two devices per walk, into the folder out.
 
   Args:
     out: a folder that does not exist yet or is empty.
-    sequences: number of walks (each gives ``walkNNN_fd`` and ``walkNNN_md``); at least 3 so that
-      every split holds a walk.
-    minutes: duration of each walk.
-    seed: everything random derives from it: the same arguments give the same bytes.
+    sequences: number of walks (each gives ``walkNNN_fd`` and ``walkNNN_md``); 3 (so that every
+      split holds a walk) to `MAX_SEQUENCES`.
+    minutes: duration of each walk, at most `MAX_MINUTES`.
+    seed: everything random derives from it: the same arguments give the same bytes; >= 0.
+    on_walk: called with the number of walks written after each one (progress).
 
   Returns:
     The folder.
+
+  Raises:
+    DataError: an argument out of its range, a folder that is not empty, or a simulation larger
+      than the free disk space (estimated before anything is written).
   """
   out = pathlib.Path(out)
-  if sequences < 3:
-    raise DataError(out, "sequences", f"{sequences} walks cannot fill train/val/test (need >= 3)")
-  if minutes * 60.0 < 2.0:
-    raise DataError(out, "minutes", f"{minutes} min is shorter than one 1 s window plus margin")
-  if out.exists() and any(out.iterdir()):
-    raise DataError(out, "folder", "exists and is not empty")
-  out.mkdir(parents=True, exist_ok=True)
+  if not 3 <= sequences <= MAX_SEQUENCES:
+    raise DataError(
+      out, "sequences", f"{sequences} walks: need 3 (one per split) to {MAX_SEQUENCES}"
+    )
+  if not (math.isfinite(minutes) and 2.0 <= minutes * 60.0 and minutes <= MAX_MINUTES):
+    raise DataError(
+      out,
+      "minutes",
+      f"{minutes} min per walk: need 2 s (one 1 s window plus margin) to {MAX_MINUTES:.0f} min",
+    )
+  if seed < 0:
+    raise DataError(out, "seed", f"{seed}: must be >= 0")
+  if out.exists() and (not out.is_dir() or any(out.iterdir())):
+    raise DataError(out, "folder", "exists and is not an empty folder")
+  needed = sequences * minutes * BYTES_PER_WALK_MINUTE
+  existing = next(p for p in (out, *out.parents) if p.exists())
+  if not existing.is_dir():
+    raise DataError(out, "folder", f"cannot be made: {existing} is a file")
+  free = shutil.disk_usage(existing).free
+  if needed > free:
+    raise DataError(
+      out,
+      "size",
+      f"{sequences} walks of {minutes} min take about {needed / 1e9:.1f} GB, and "
+      f"{existing} has {free / 1e9:.1f} GB free",
+    )
+  try:
+    out.mkdir(parents=True, exist_ok=True)
+  except OSError as e:
+    raise DataError(out, "folder", f"cannot be made ({e.strerror or e})") from None
   root_rng = np.random.default_rng(seed)
   walk_seeds = root_rng.integers(0, 2**63, size=sequences)
   t = np.arange(int(round(minutes * 60.0 * RATE_HZ))) / RATE_HZ
@@ -350,6 +392,8 @@ def simulate(
         "mode_schedule": [[round(s, 3), m] for s, m in walk.md_schedule],
       },
     )
+    if on_walk is not None:
+      on_walk(i + 1)
   order = root_rng.permutation(sequences)
   n_val = n_test = max(1, int(round(sequences / 10)))
   parts = {

@@ -9,11 +9,11 @@ from __future__ import annotations
 import dataclasses
 
 from fdio_jax.choices import DEFAULT_METHOD, DEFAULT_PLACEMENT, Method, Placement
-from fdio_jax.config_fields import require
+from fdio_jax.config_fields import ConfigSection, require
 
 
 @dataclasses.dataclass
-class EvalConfig:
+class EvalConfig(ConfigSection):
   """The evaluation of the best checkpoint at the end of training (`fdio_jax.eval`).
 
   On the validation split (marked "selection": it picked the checkpoint), on the test split and on

@@ -296,6 +296,33 @@ def _restore_best_tree(manager: ocp.CheckpointManager, target: dict) -> dict:
   return restored["state"]
 
 
+def recorded_config(workdir: str | os.PathLike) -> dict | None:
+  """The config (``ExperimentConfig.to_dict``) that the newest checkpoint of a workdir recorded.
+
+  Each checkpoint's metadata holds the config it was trained under, so that a workdir whose
+  config.json is lost still says what experiment its checkpoints belong to.
+
+  Returns:
+    None when WORKDIR/checkpoints holds no step; {} when the newest readable step records no
+    config (saved before checkpoints recorded theirs, or no step's metadata is readable).
+  """
+  folder = pathlib.Path(workdir) / "checkpoints"
+  steps = sorted(
+    (int(p.name) for p in folder.iterdir() if p.name.isdigit()) if folder.is_dir() else (),
+    reverse=True,
+  )
+  if not steps:
+    return None
+  for step in steps:
+    try:
+      meta = ocp.JsonCheckpointHandler().restore(folder / str(step) / "meta")
+    except Exception:  # a damaged step: the previous one may be intact, as when resuming
+      continue
+    config = meta.get("config") if isinstance(meta, dict) else None
+    return config if isinstance(config, dict) else {}
+  return {}
+
+
 def restore_best(workdir: str | os.PathLike):
   """The best-validation model of a training workdir, in eval mode, with its resolved config.
 

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import os
+import sys
+import threading
 
 import jax
 
-from fdio_jax.config import DistributedConfig
+from fdio_jax.config import DistributedConfig, check_address
 from fdio_jax.errors import ConfigError
 
 # What `jax.distributed.initialize()` raises before it starts anything (jax/_src/distributed.py):
@@ -58,8 +60,53 @@ def initialize(config: DistributedConfig) -> None:
     )
   if not 0 <= pid < num:
     raise ConfigError(f"process id {pid} is outside [0, {num})")
+  check_address("the coordinator address", address)
   _cpu_collectives()
-  jax.distributed.initialize(coordinator_address=address, num_processes=num, process_id=pid)
+  _join(address, num, pid, config.join_timeout_s)
+
+
+def _join(address: str, num: int, pid: int, timeout_s: int) -> None:
+  """`jax.distributed.initialize` with a bound: a group that does not form is a named error.
+
+  JAX's own timeout aborts the process from C++ with a stack trace, so a watchdog thread ends the
+  process first, with a message naming the address and who is missing, and exit status 2 (a
+  user's error, as `fdio` gives them).
+  """
+  others, ids = ("process 1", "1") if num == 2 else (f"processes 1-{num - 1}", f"1 to {num - 1}")
+  if pid == 0:
+    missing = (
+      f"process 0 waited {timeout_s} s at {address} for the group of {num}, and {others} did "
+      f"not join: start the same command with --config.distributed.process_id={ids} on the "
+      "other hosts"
+    )
+  else:
+    missing = (
+      f"process {pid} could not join the coordinator at {address} (process 0) within "
+      f"{timeout_s} s: is process 0 running, and its address reachable from here?"
+    )
+
+  def give_up() -> None:
+    print(f"fdio train: error: {missing}", file=sys.stderr, flush=True)
+    os._exit(2)
+
+  print(
+    f"joining the process group at {address} as process {pid} of {num} (waiting at most "
+    f"{timeout_s} s: distributed.join_timeout_s)",
+    flush=True,
+  )
+  watchdog = threading.Timer(timeout_s, give_up)
+  watchdog.daemon = True
+  watchdog.start()
+  try:
+    # JAX's own bound, later than the watchdog's, only for a watchdog that could not run.
+    jax.distributed.initialize(
+      coordinator_address=address,
+      num_processes=num,
+      process_id=pid,
+      initialization_timeout=timeout_s + 60,
+    )
+  finally:
+    watchdog.cancel()
 
 
 def _cpu_collectives() -> None:

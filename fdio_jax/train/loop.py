@@ -41,7 +41,7 @@ from fdio_jax.train import distributed, summaries
 from fdio_jax.train.checkpoint import Checkpoints, load_trained
 from fdio_jax.train.state import TrainState, effective_lr, init_state
 from fdio_jax.train.step import StepFns, build_steps, make_mesh
-from fdio_jax.train.workdir import check_workdir_config, move_run_aside
+from fdio_jax.train.workdir import check_workdir_config, move_run_aside, training_lock
 
 log = logging.getLogger(__name__)
 
@@ -279,9 +279,8 @@ def _set_up(
   The latest checkpoint is restored if the workdir has one (after moving the old run aside if
   `restart`).
   Calls `on_workdir_ready` on every process once the config is accepted, before anything else is
-  written.
+  written. The process group is joined and the workdir locked (`train_and_evaluate`).
   """
-  distributed.initialize(config.distributed)
   is_main = jax.process_index() == 0
   if restart:
     if is_main and (aside := move_run_aside(workdir)) is not None:
@@ -362,7 +361,9 @@ def _set_up(
   )
   rng = jax.random.key(tc.seed)
   ckpt = Checkpoints(workdir, keep=tc.keep_checkpoints)
-  meta = {"epoch": 0, "best_val_mse": math.inf, "best_epoch": -1, "stopped": None}
+  # Every checkpoint records its config: a workdir that lost config.json still names its run's.
+  recorded = {"config": config.to_dict()}
+  meta = {"epoch": 0, "best_val_mse": math.inf, "best_epoch": -1, "stopped": None, **recorded}
   restored = ckpt.restore_latest(state, rng, data_iter)
   if restored is None:
     try:
@@ -374,6 +375,7 @@ def _set_up(
       state = _initial_weights(state, config)
   else:
     state, rng, meta = restored
+    meta.update(recorded)
     if is_main:
       print(f"resuming {workdir} from step {int(state.step)} (epoch {meta['epoch']})", flush=True)
   state, rng = fns.replicate((state, rng))
@@ -492,6 +494,10 @@ def train_and_evaluate(
 ) -> dict:
   """Trains `config` in `workdir` (resuming whatever is there), then evaluates the best state.
 
+  One run per workdir: it joins its process group (`fdio_jax.train.distributed.initialize`), then
+  its process 0 locks the workdir for the whole run (`fdio_jax.train.workdir.training_lock`), so a
+  second `fdio train` on it is refused before it writes anything.
+
   restart: first move the run the workdir holds into ``WORKDIR/previous/<UTC time>/``
   (`fdio_jax.train.workdir.move_run_aside`), so that training starts from step 0 (or
   ``train.init_from``) with nothing of the old run in the way; nothing is deleted.
@@ -503,7 +509,20 @@ def train_and_evaluate(
     {"epochs": epochs done, "best_val_mse": ..., "best_epoch": ..., "stopped": reason,
      "eval": mean metrics of the final evaluation (None on processes other than 0)}.
   """
-  run = _set_up(config, pathlib.Path(workdir), restart, on_workdir_ready)
+  workdir = pathlib.Path(workdir)
+  distributed.initialize(config.distributed)
+  with training_lock(workdir, holder=jax.process_index() == 0):
+    return _train_in_locked_workdir(config, workdir, restart, on_workdir_ready)
+
+
+def _train_in_locked_workdir(
+  config: ExperimentConfig,
+  workdir: pathlib.Path,
+  restart: bool,
+  on_workdir_ready: Callable[[], None] | None,
+) -> dict:
+  """`train_and_evaluate`'s work, in a joined process group and a workdir it holds."""
+  run = _set_up(config, workdir, restart, on_workdir_ready)
   is_main = jax.process_index() == 0
   out = _Log(
     run.workdir,

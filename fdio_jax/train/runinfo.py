@@ -26,6 +26,8 @@ from collections.abc import Iterator
 
 import jax
 
+from fdio_jax.errors import FdioError
+
 RUN_FILE = "run.json"
 
 
@@ -111,7 +113,10 @@ class Invocation:
     last_write = _last_training_write(self.path.parent)
     for e in record["invocations"]:
       if e.get("outcome") == RUNNING:
-        start = datetime.datetime.fromisoformat(e["started"])
+        try:
+          start = datetime.datetime.fromisoformat(e["started"])
+        except (KeyError, TypeError, ValueError):  # an entry edited by hand: its start unknown
+          start = last_write or datetime.datetime.now(datetime.UTC)
         end = max(start, last_write or start)
         e.update(finished=end.isoformat(timespec="seconds"), outcome=KILLED)
         e["wall_s"] = round((end - start).total_seconds(), 1)
@@ -120,8 +125,12 @@ class Invocation:
     self._write(record)
 
   def end(self, outcome: str) -> None:
-    """Completes this invocation's entry (appends it when `begin` never ran) (process 0)."""
-    if jax.process_index() != 0:
+    """Completes this invocation's entry (process 0).
+
+    Nothing is written when `begin` never ran: the invocation was refused before it took the
+    workdir (another config, another run training in it), whose record is not its to change.
+    """
+    if jax.process_index() != 0 or self._index is None:
       return
     entry = {
       **self.entry,
@@ -130,15 +139,37 @@ class Invocation:
       "machine": machine(),
       "wall_s": round(time.perf_counter() - self._clock, 1),
     }
-    record = self._read()
-    if self._index is not None and self._index < len(record["invocations"]):
+    try:
+      record = self._read()
+    except FdioError as e:  # damaged while the run trained: say so, and hide nothing of the run's
+      print(f"warning: this run is not recorded: {e}", file=sys.stderr, flush=True)
+      return
+    if self._index < len(record["invocations"]):
       record["invocations"][self._index] = entry
-    else:
+    else:  # run.json was removed or rewritten while the run trained
       record["invocations"].append(entry)
     self._write(record)
 
   def _read(self) -> dict:
-    return json.loads(self.path.read_text()) if self.path.exists() else {"invocations": []}
+    """run.json's record ({"invocations": [...]}); an empty one when the file is absent.
+
+    Raises:
+      FdioError: the file is unreadable or is not such a record (checked before training, in
+        `begin`, so that it never hides the run's own outcome).
+    """
+    if not self.path.exists():
+      return {"invocations": []}
+    try:
+      record = json.loads(self.path.read_text())
+    except (OSError, ValueError) as e:
+      raise FdioError(f"{self.path}: cannot be read as a run record ({e})") from None
+    entries = record.get("invocations") if isinstance(record, dict) else None
+    if not isinstance(entries, list) or not all(isinstance(e, dict) for e in entries):
+      raise FdioError(
+        f"{self.path}: not a run record (an object whose 'invocations' is a list of objects); "
+        "move it aside to train here"
+      )
+    return record
 
   def _write(self, record: dict) -> None:
     record["total_wall_s"] = round(sum(e.get("wall_s", 0.0) for e in record["invocations"]), 1)
