@@ -190,3 +190,45 @@ def test_bad_sources_exit_2_with_one_line(tiny_workdir, tmp_path, capsys):
     err = capsys.readouterr().err
     assert len(err.strip().splitlines()) == 1 and message in err and "Traceback" not in err
   assert not (tmp_path / "out").exists()
+
+
+def _tree(folder) -> dict[str, bytes]:
+  return {str(p.relative_to(folder)): p.read_bytes() for p in folder.rglob("*") if p.is_file()}
+
+
+def test_exports_never_write_into_what_they_read_nor_over_a_folder_unasked(
+  tiny_workdir, tmp_path, capsys
+):
+  weights = tmp_path / "weights"
+  assert fdio_main(["export-weights", "--workdir", str(tiny_workdir), "--out", str(weights)]) == 0
+  kept, workdir_kept = _tree(weights), _tree(tiny_workdir)
+  capsys.readouterr()
+  for command, out, message in [
+    ("export", weights, "is, holds or lies inside the weights folder it reads"),
+    ("export-weights", weights, "is, holds or lies inside the weights folder it reads"),
+    ("export", weights / "forward", "is, holds or lies inside the weights folder it reads"),
+    ("export-weights", tmp_path, "is, holds or lies inside the weights folder it reads"),
+  ]:
+    assert fdio_main([command, "--weights", str(weights), "--out", str(out), "--force"]) == 2
+    assert message in capsys.readouterr().err, (command, out)
+  out = tiny_workdir / "weights"
+  assert fdio_main(["export-weights", "--workdir", str(tiny_workdir), "--out", str(out)]) == 2
+  assert "lies inside the workdir it reads" in capsys.readouterr().err
+  assert _tree(weights) == kept and _tree(tiny_workdir) == workdir_kept
+  # A folder of the user's, a file, a path under a file: refused, each untouched.
+  mine = tmp_path / "mine"
+  mine.mkdir()
+  (mine / "notes.txt").write_text("keep")
+  (tmp_path / "file").write_text("keep")
+  for out, message in [
+    (mine, "already holds notes.txt; choose a new folder, or pass --force"),
+    (tmp_path / "file", "is a file; choose a folder"),
+    (tmp_path / "file" / "forward", f"lies under the file {tmp_path / 'file'}"),
+  ]:
+    for command in ("export", "export-weights"):
+      assert fdio_main([command, "--weights", str(weights), "--out", str(out)]) == 2
+      assert message in capsys.readouterr().err, (command, out)
+  assert (mine / "notes.txt").read_text() == "keep" and (tmp_path / "file").read_text() == "keep"
+  # Asked for, it writes beside the user's file and leaves it.
+  assert fdio_main(["export", "--weights", str(weights), "--out", str(mine), "--force"]) == 0
+  assert (mine / "notes.txt").read_text() == "keep" and (mine / "forward.jax_export").is_file()

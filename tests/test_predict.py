@@ -155,6 +155,30 @@ def test_predict_cli_names_a_bad_source_in_one_line(tiny_workdir, tmp_path, caps
   assert code == 2 and "nope" in err and "Traceback" not in err
 
 
+@pytest.mark.parametrize(
+  ("command", "flags", "message"),
+  [
+    ("predict", ["--batch-size", "100000000"], "100000000 windows: must be 1 to 65536"),
+    ("predict", ["--batch-size", "0"], "0 windows: must be 1 to 65536"),
+    ("evaluate", ["--batch-size", "1.5"], "'1.5' is not a whole number"),
+    ("evaluate", ["--rte-seconds", "inf"], "--rte-seconds must be a finite number of s > 0"),
+    ("evaluate", ["--rte-seconds", "nan"], "--rte-seconds must be a finite number of s > 0"),
+  ],
+)
+def test_request_sizes_out_of_range_are_one_line_errors(
+  tiny_workdir, tmp_path, capsys, command, flags, message
+):
+  out = tmp_path / "o"
+  argv = [command, "--workdir", str(tiny_workdir), "--out", str(out), *flags]
+  try:
+    code = fdio_main(argv)
+  except SystemExit as e:  # argparse's own refusals
+    code = e.code
+  assert code == 2
+  err = capsys.readouterr().err
+  assert message in err and "Traceback" not in err and not out.exists()
+
+
 def test_predict_keeps_the_recordings_and_gives_every_track_a_file_of_its_own(
   tiny_workdir, tmp_path, capsys
 ):

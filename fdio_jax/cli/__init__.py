@@ -47,6 +47,10 @@ def main(argv: list[str] | None = None) -> int:
   except FdioError as e:
     print(f"fdio {args.command}: error: {e}", file=sys.stderr)
     return 2
+  except OSError as e:  # the file system refused (permissions, a full disk, a file in the way)
+    where = f"{e.filename}: " if e.filename else ""
+    print(f"fdio {args.command}: error: {where}{e.strerror or e}", file=sys.stderr)
+    return 2
 
 
 if __name__ == "__main__":

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 
 from fdio_jax.choices import (
   DEFAULT_METHOD,
@@ -26,7 +27,7 @@ from fdio_jax.choices import (
   choices_of,
 )
 from fdio_jax.cli.data import add_accept_warnings
-from fdio_jax.cli.model_source import add_model_source, load_model_source
+from fdio_jax.cli.model_source import add_batch_size, add_model_source, load_model_source
 from fdio_jax.errors import FdioError
 
 
@@ -59,7 +60,7 @@ def register(subparsers) -> None:
     choices=choices_of(Method),
     help="integration between window centres (centre placement)",
   )
-  parser.add_argument("--batch-size", type=int, default=1024, help="windows per forward pass")
+  add_batch_size(parser)
   parser.add_argument(
     "--rte-seconds",
     type=float,
@@ -91,10 +92,10 @@ def _evaluate(args: argparse.Namespace) -> int:
 
   if args.weights and args.out is None:
     raise FdioError("--weights needs --out (the report folder): a weights folder is not written to")
-  if args.batch_size < 1:
-    raise FdioError(f"--batch-size must be positive, got {args.batch_size}")
-  if args.rte_seconds is not None and not args.rte_seconds > 0:
-    raise FdioError(f"--rte-seconds must be positive, got {args.rte_seconds}")
+  if args.rte_seconds is not None and not (
+    math.isfinite(args.rte_seconds) and args.rte_seconds > 0
+  ):
+    raise FdioError(f"--rte-seconds must be a finite number of s > 0, got {args.rte_seconds}")
   model, config, folder = load_model_source(args)
   config.eval = dataclasses.replace(
     config.eval,

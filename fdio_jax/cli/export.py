@@ -21,6 +21,7 @@ import json
 import pathlib
 
 from fdio_jax.choices import StorageDtype, choices_of
+from fdio_jax.cli.output_folder import refuse_existing, refuse_overlap
 from fdio_jax.errors import FdioError
 
 
@@ -35,7 +36,8 @@ def register(subparsers) -> None:
   source.add_argument(
     "--weights", help="a weights folder to write again at --dtype (its workdir may be gone)"
   )
-  parser.add_argument("--out", required=True, help="the weights folder to write")
+  parser.add_argument("--out", required=True, help="the weights folder to write (a new one)")
+  _add_force(parser)
   parser.add_argument(
     "--dtype",
     default="float32",
@@ -50,8 +52,22 @@ def register(subparsers) -> None:
   source = parser.add_mutually_exclusive_group(required=True)
   source.add_argument("--workdir", help="training workdir (its best checkpoint)")
   source.add_argument("--weights", help="a weights folder (`fdio export-weights`)")
-  parser.add_argument("--out", required=True, help="the export folder to write")
+  parser.add_argument("--out", required=True, help="the export folder to write (a new one)")
+  _add_force(parser)
   parser.set_defaults(func=_export_forward)
+
+
+def _add_force(parser: argparse.ArgumentParser) -> None:
+  parser.add_argument(
+    "--force",
+    action="store_true",
+    help="write into an --out that already holds files (replacing those this command writes)",
+  )
+
+
+def _check_out(args: argparse.Namespace, folder: pathlib.Path, what: str) -> None:
+  refuse_overlap(args.out, folder, what)
+  refuse_existing(args.out, force=args.force)
 
 
 def _export_weights(args: argparse.Namespace) -> int:
@@ -61,6 +77,9 @@ def _export_weights(args: argparse.Namespace) -> int:
   folder = pathlib.Path(folder)
   if not folder.is_dir():
     raise FdioError(f"{flag} {folder}: not a directory")
+  _check_out(
+    args, folder, "the workdir it reads" if args.workdir else "the weights folder it reads"
+  )
   if args.workdir:
     from fdio_jax.train.checkpoint import restore_best
 
@@ -86,6 +105,7 @@ def _export_forward(args: argparse.Namespace) -> int:
   if found != kind:
     what = "a weights folder" if found == "weights" else "a training workdir"
     raise FdioError(f"{flag} {folder}: is {what}; use --{found}")
+  _check_out(args, folder, f"the {'weights folder' if kind == 'weights' else 'workdir'} it reads")
   from fdio_jax.train.checkpoint import load_trained
 
   model, config = load_trained(folder)

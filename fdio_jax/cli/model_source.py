@@ -13,6 +13,22 @@ import pathlib
 from fdio_jax.errors import FdioError
 
 
+def add_batch_size(parser: argparse.ArgumentParser) -> None:
+  """Adds ``--batch-size`` (windows per forward pass), range-checked as the eval config is."""
+  from fdio_jax.eval.config import MAX_BATCH_SIZE
+
+  def windows(text: str) -> int:
+    try:
+      value = int(text)
+    except ValueError:
+      raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if not 1 <= value <= MAX_BATCH_SIZE:
+      raise argparse.ArgumentTypeError(f"{value} windows: must be 1 to {MAX_BATCH_SIZE}")
+    return value
+
+  parser.add_argument("--batch-size", type=windows, default=1024, help="windows per forward pass")
+
+
 def add_model_source(parser: argparse.ArgumentParser, *, torch_checkpoint: bool = False) -> None:
   """Adds the required, mutually exclusive ``--workdir`` / ``--weights`` pair, and ``--step``.
 

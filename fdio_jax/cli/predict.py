@@ -16,8 +16,8 @@ import pathlib
 
 from fdio_jax.choices import DEFAULT_METHOD, Method, choices_of
 from fdio_jax.cli.data import add_accept_warnings
-from fdio_jax.cli.model_source import add_model_source, load_model_source
-from fdio_jax.errors import FdioError
+from fdio_jax.cli.model_source import add_batch_size, add_model_source, load_model_source
+from fdio_jax.cli.output_folder import refuse_overlap
 
 
 def register(subparsers) -> None:
@@ -48,7 +48,7 @@ def register(subparsers) -> None:
     choices=choices_of(Method),
     help="integration between window centres",
   )
-  parser.add_argument("--batch-size", type=int, default=1024, help="windows per forward pass")
+  add_batch_size(parser)
   add_accept_warnings(parser)
   parser.set_defaults(func=_predict)
 
@@ -60,17 +60,10 @@ def _predict(args: argparse.Namespace) -> int:
   from fdio_jax.inference import predict_to_folder
   from fdio_jax.models.base import eval_forward
 
-  if args.batch_size < 1:
-    raise FdioError(f"--batch-size must be positive, got {args.batch_size}")
   model, config, _ = load_model_source(args)
   dataset = dataset_of(config, root=args.data, fmt=args.fmt)
   root, fmt = pathlib.Path(dataset.root), dataset.format
-  out, data = pathlib.Path(args.out).resolve(), root.resolve()
-  if out == data or data in out.parents or out in data.parents:
-    raise FdioError(
-      f"--out {args.out}: is, holds or lies inside the data folder {root}: the tracks would "
-      "overwrite the recordings or be read as recordings next time; choose another folder"
-    )
+  refuse_overlap(args.out, root, "the data folder")
   if args.sequence is not None:
     records = [read_sequence(root, fmt, args.sequence, accept_warnings=args.accept_warnings)]
   else:

@@ -7,9 +7,13 @@ The same scoring runs at the end of training and in `fdio evaluate`.
 from __future__ import annotations
 
 import dataclasses
+import math
 
 from fdio_jax.choices import DEFAULT_METHOD, DEFAULT_PLACEMENT, Method, Placement
 from fdio_jax.config_fields import ConfigSection, require
+
+# Windows per forward pass at most: 65,536 windows of 200 x 6 float32 are 315 MB of input alone.
+MAX_BATCH_SIZE = 65_536
 
 
 @dataclasses.dataclass
@@ -39,5 +43,11 @@ class EvalConfig(ConfigSection):
   figures: bool = True
 
   def check(self) -> None:
-    require(self.batch_size >= 1, "eval.batch_size", "must be >= 1")
-    require(self.rte_seconds > 0, "eval.rte_seconds", "must be > 0 s")
+    require(
+      1 <= self.batch_size <= MAX_BATCH_SIZE, "eval.batch_size", f"must be 1 to {MAX_BATCH_SIZE}"
+    )
+    require(
+      math.isfinite(self.rte_seconds) and self.rte_seconds > 0,
+      "eval.rte_seconds",
+      "must be a finite number of s > 0",
+    )
