@@ -266,6 +266,34 @@ def model_to_restore(config: ExperimentConfig) -> nnx.Module:
   return model
 
 
+def trained_under(config: ExperimentConfig) -> dict[str, Any]:
+  """The config fields a trained network's weights hold their meaning under, flat and JSON-ready.
+
+  Every field of the model section (``model.window``, ``model.lp_kernel``, ...: a change builds
+  another network, often with the same shapes) and the orientation source of its input frame
+  (``data.orientation``). Weights folders and checkpoints record it, so that an edited config.json
+  is refused by name (`trained_under_difference`).
+  """
+  fields = {
+    f"model.{k}": v for k, v in json.loads(json.dumps(dataclasses.asdict(config.model))).items()
+  }
+  fields["data.orientation"] = config.data.orientation
+  return fields
+
+
+def trained_under_difference(recorded: dict, config: ExperimentConfig) -> list[str]:
+  """'field: trained A, config.json B' for each recorded field (`trained_under`) that changed.
+
+  Only the recorded fields are compared: a field added to the schema since keeps its default.
+  """
+  now = trained_under(config)
+  return [
+    f"{key}: trained {value!r}, config.json {now.get(key, '(absent)')!r}"
+    for key, value in sorted(recorded.items())
+    if now.get(key, "(absent)") != value
+  ]
+
+
 def check_config(config: ExperimentConfig) -> ExperimentConfig:
   """Type-checks (converting ints to floats and lists to tuples) and range-checks every section.
 

@@ -177,3 +177,32 @@ def test_arrays_are_checked_beyond_their_hash(exported, tmp_path, tamper, messag
   _rewrite(folder, state)
   with pytest.raises(FdioError, match=message):
     load_weights(folder)
+
+
+@pytest.mark.parametrize(
+  "override, message",
+  [
+    ("--config.model.window=100", "model.window: trained 200, config.json 100"),
+    ("--config.model.lp_kernel=3", "model.lp_kernel: trained 5, config.json 3"),
+    ("--config.data.orientation=reference", "data.orientation: trained 'device', config.json"),
+  ],
+)
+def test_an_edited_config_that_keeps_the_shapes_is_refused_by_name(
+  exported, tiny_workdir, tmp_path, override, message
+):
+  from fdio_jax.config import apply_overrides, read_config, save_config
+  from fdio_jax.train.checkpoint import restore_best
+
+  edited = apply_overrides(read_config(exported / "config.json"), [override])
+  folder = _copy(exported, tmp_path)
+  save_config(edited, folder / "config.json")
+  with pytest.raises(FdioError, match=f"config.json: is not the config these weights .*{message}"):
+    load_weights(folder)
+  # A workdir's config.json likewise, against the config its checkpoints recorded.
+  workdir = tmp_path / "run"
+  shutil.copytree(tiny_workdir, workdir)
+  save_config(edited, workdir / "config.json")
+  with pytest.raises(
+    FdioError, match=f"config.json: is not the config its checkpoints .*{message}"
+  ):
+    restore_best(workdir)

@@ -31,7 +31,14 @@ import numpy as np
 from flax import nnx, serialization
 
 from fdio_jax.choices import StorageDtype
-from fdio_jax.config import ExperimentConfig, model_to_restore, read_config, save_config
+from fdio_jax.config import (
+  ExperimentConfig,
+  model_to_restore,
+  read_config,
+  save_config,
+  trained_under,
+  trained_under_difference,
+)
 from fdio_jax.data.readers import DATASET_FACTS
 from fdio_jax.errors import FdioError
 from fdio_jax.eval.mean_train_velocity import MEAN_VELOCITY_JSON, load_mean_velocity
@@ -108,6 +115,12 @@ def load_weights(folder: str | os.PathLike) -> tuple[nnx.Module, ExperimentConfi
       f"{folder / MANIFEST_FILE}: model {manifest['model']!r}, but {folder / 'config.json'} "
       f"builds {config.model.name!r}"
     )
+  if diff := trained_under_difference(manifest.get("trained_under", {}), config):
+    raise FdioError(
+      f"{folder / 'config.json'}: is not the config these weights were trained under "
+      f"({'; '.join(diff)}, {MANIFEST_FILE} records): it would build another network; restore "
+      "the folder's config.json"
+    )
   model = model_to_restore(config)
   model.eval()
   if count_params(model) != manifest["params"]:
@@ -180,6 +193,7 @@ def export_weights(
   manifest = {
     "model": config.model.name,
     "params": count_params(model),
+    "trained_under": trained_under(config),
     **_storage(blob, dtype),
     "source_workdir": workdir.name,
     "source_commit": (run.get("invocations") or [{}])[0].get("commit"),
@@ -217,7 +231,7 @@ def convert_weights(
   folder, out = pathlib.Path(folder), pathlib.Path(out)
   if out.resolve() == folder.resolve():
     raise FdioError(f"{folder}: write the converted weights to another folder (--out)")
-  model, _ = load_weights(folder)  # checks the folder against the network its config builds
+  model, config = load_weights(folder)  # checks the folder against the network its config builds
   manifest = read_manifest(folder)
   state = _stored(nnx.to_pure_dict(weights_state(model)), dtype, folder)
   blob = serialization.msgpack_serialize(state)
@@ -227,6 +241,7 @@ def convert_weights(
     shutil.copyfile(folder / name, out / name)
   converted = {
     **{k: v for k, v in manifest.items() if k != "float16_min_size"},
+    "trained_under": trained_under(config),  # checked against config.json by load_weights
     **_storage(blob, dtype),
     "converted_from": {
       "sha256": manifest["sha256"],
@@ -452,6 +467,9 @@ def read_manifest(folder: pathlib.Path) -> dict:
   for key, kind in fields.items():
     if not isinstance(manifest.get(key), kind) or isinstance(manifest.get(key), bool):
       raise FdioError(f"{path}: {key}: expected a {kind.__name__}, got {manifest.get(key)!r}")
+  # An older folder's manifest records no training config: its config.json is taken as it is.
+  if not isinstance(manifest.setdefault("trained_under", {}), dict):
+    raise FdioError(f"{path}: trained_under: expected an object, got {manifest['trained_under']!r}")
   manifest.setdefault("dtype", "float32")
   if manifest["dtype"] not in ("float32", "float16"):
     raise FdioError(f"{path}: dtype: expected 'float32' or 'float16', got {manifest['dtype']!r}")

@@ -22,7 +22,13 @@ import orbax.checkpoint as ocp
 from flax import nnx
 from jax.experimental import multihost_utils
 
-from fdio_jax.config import model_to_restore, read_config
+from fdio_jax.config import (
+  from_dict,
+  model_to_restore,
+  read_config,
+  trained_under,
+  trained_under_difference,
+)
 from fdio_jax.errors import FdioError
 from fdio_jax.inference.weights import WEIGHTS_FILE, load_weights
 from fdio_jax.train.state import TrainState, init_state
@@ -355,6 +361,12 @@ def restore_step(workdir: str | os.PathLike, step: int | None):
   if not (workdir / "config.json").is_file():
     raise FdioError(f"{workdir}: no config.json; is this a training workdir?")
   config = read_config(workdir / "config.json")
+  recorded = recorded_config(workdir)
+  if recorded and (diff := trained_under_difference(trained_under(from_dict(recorded)), config)):
+    raise FdioError(
+      f"{workdir / 'config.json'}: is not the config its checkpoints were trained under "
+      f"({'; '.join(diff)}): it would build another network; restore the run's config.json"
+    )
   # The restore's target, shapes only: the model's weights and a step-0 train state are never
   # initialised (`model_to_restore`); only the RNG streams, which checkpoints do not hold, are real.
   graphdef, params, rngs, stats = nnx.split(model_to_restore(config), nnx.Param, nnx.RngState, ...)
