@@ -168,14 +168,64 @@ def test_damaged_or_mismatched_exports_are_named_errors(exported, windows, tmp_p
   window = contract["input"]["shape"][1]
   wrong = {**contract, "input": {**contract["input"], "shape": ["batch", window + 1, 6]}}
   contract_path.write_text(json.dumps(wrong))
-  with pytest.raises(FdioError, match=f"maps \\(batch, {window}, 6\\) float32 .* but contract"):
+  with pytest.raises(FdioError, match=f"input.shape: contract .*'batch', {window + 1}, 6"):
     load_exported(folder)
   contract_path.write_text("{")
+  with pytest.raises(FdioError, match="contract.json: cannot be read"):
+    load_exported(folder)
+  contract_path.write_text("[]")
   with pytest.raises(FdioError, match="contract.json: not an export contract"):
     load_exported(folder)
   contract_path.unlink()
   with pytest.raises(FdioError, match="contract.json: missing"):
     load_exported(folder)
+
+
+@pytest.mark.parametrize(
+  "field, value",
+  [
+    ("model", "ronin_resnet18"),
+    ("input.orientation", "reference"),
+    ("input.sample_rate_hz", 100),
+    ("input.window_samples", 400),
+    ("input.dtype", "float16"),
+    ("output.shape", ["batch", 3]),
+    ("platforms", ["cpu"]),
+    ("file", "other.jax_export"),
+    ("bytes", 12),
+    ("calling_convention_version", 1),
+  ],
+)
+def test_every_field_of_the_contract_is_checked_against_the_export(
+  exported, tmp_path, field, value
+):
+  folder = tmp_path / "forward"
+  shutil.copytree(exported, folder)
+  contract = json.loads((folder / "contract.json").read_text())
+  *parents, key = field.split(".")
+  part = contract
+  for name in parents:
+    part = part[name]
+  was, part[key] = part[key], value
+  (folder / "contract.json").write_text(json.dumps(contract))
+  with pytest.raises(FdioError, match="contract.json: does not describe") as refused:
+    load_exported(folder)
+  assert f"{field}: contract {value!r}, export {was!r}" in str(refused.value)
+
+
+@pytest.mark.parametrize(
+  "windows, message",
+  [
+    (None, "windows must be real numbers, got dtype object"),
+    ("abc", "windows must be real numbers, got dtype <U3"),
+    ([[1.0, 2.0], [3.0]], "windows must be an array of numbers"),
+    (np.ones((1, 200, 6), np.complex64), "windows must be real numbers, got dtype complex64"),
+  ],
+  ids=["none", "string", "ragged", "complex"],
+)
+def test_the_loaded_forward_refuses_what_is_not_windows_by_name(exported, windows, message):
+  with pytest.raises(FdioError, match=message):
+    load_exported(exported)(windows)
 
 
 def test_bad_sources_exit_2_with_one_line(tiny_workdir, tmp_path, capsys):

@@ -35,13 +35,14 @@ import os
 import pathlib
 import shutil
 from collections.abc import Callable
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import nnx
 
-from fdio_jax.config import ExperimentConfig, save_config
+from fdio_jax.config import ExperimentConfig, read_config, save_config
 from fdio_jax.data.record import RATE_HZ
 from fdio_jax.errors import FdioError
 from fdio_jax.eval.mean_train_velocity import MEAN_VELOCITY_JSON, load_mean_velocity
@@ -122,7 +123,21 @@ def export_forward(
     # Computed (and cached in the workdir) for a run that predates the file.
     load_mean_velocity(config, source)
   shutil.copyfile(source / MEAN_VELOCITY_JSON, out / MEAN_VELOCITY_JSON)
-  contract = {
+  contract = _contract(config, exported, blob)
+  contract["jax_version"] = jax.__version__
+  contract["source"] = {"kind": kind, "name": source.resolve().name}
+  (out / CONTRACT_FILE).write_text(json.dumps(contract, indent=2) + "\n")
+  return out
+
+
+def _contract(config: ExperimentConfig, exported: jax.export.Exported, blob: bytes) -> dict:
+  """The contract of an export: what `export_forward` writes and `load_exported` checks.
+
+  Everything but the two informational fields (``jax_version``, ``source``), from the config the
+  forward was exported with and the serialised forward itself.
+  """
+  window, channels = config.model.window, config.model.in_channels
+  return {
     "model": config.model.name,
     "input": {
       "shape": ["batch", window, channels],
@@ -146,12 +161,19 @@ def export_forward(
     "bytes": len(blob),
     "sha256": hashlib.sha256(blob).hexdigest(),
     "platforms": list(exported.platforms),
-    "jax_version": jax.__version__,
     "calling_convention_version": exported.calling_convention_version,
-    "source": {"kind": kind, "name": source.resolve().name},
   }
-  (out / CONTRACT_FILE).write_text(json.dumps(contract, indent=2) + "\n")
-  return out
+
+
+def _differences(found: Any, expected: Any, key: str = "") -> list[str]:
+  """'key: contract A, export B' for each leaf where a contract differs from the expected one."""
+  if isinstance(expected, dict) and isinstance(found, dict):
+    return [
+      d
+      for k in expected
+      for d in _differences(found.get(k, "(absent)"), expected[k], f"{key}.{k}" if key else k)
+    ]
+  return [] if found == expected else [f"{key}: contract {found!r}, export {expected!r}"]
 
 
 def load_exported(folder: str | os.PathLike) -> Callable[[jax.Array], jax.Array]:
@@ -172,18 +194,17 @@ def load_exported(folder: str | os.PathLike) -> Callable[[jax.Array], jax.Array]
   """
   folder = pathlib.Path(folder)
   contract_path, export_path = folder / CONTRACT_FILE, folder / EXPORT_FILE
-  for path in (contract_path, export_path):
+  for path in (contract_path, export_path, folder / "config.json"):
     if not path.is_file():
       raise FdioError(f"{path}: missing; is {folder} an export folder (`fdio export`)?")
   try:
     contract = json.loads(contract_path.read_text())
-    expected_in = tuple(contract["input"]["shape"][1:])
-    expected_out = tuple(contract["output"]["shape"][1:])
-    sha256 = contract["sha256"]
-  except (ValueError, KeyError, TypeError) as e:
-    raise FdioError(f"{contract_path}: not an export contract ({type(e).__name__}: {e})") from e
-  blob = export_path.read_bytes()
-  if hashlib.sha256(blob).hexdigest() != sha256:
+    blob = export_path.read_bytes()
+  except (OSError, ValueError) as e:
+    raise FdioError(f"{getattr(e, 'filename', None) or contract_path}: cannot be read ({e})") from e
+  if not isinstance(contract, dict) or not isinstance(contract.get("sha256"), str):
+    raise FdioError(f"{contract_path}: not an export contract (no sha256 of {EXPORT_FILE})")
+  if hashlib.sha256(blob).hexdigest() != contract["sha256"]:
     raise FdioError(
       f"{export_path}: SHA-256 differs from {CONTRACT_FILE}'s (damaged or replaced file)"
     )
@@ -191,13 +212,24 @@ def load_exported(folder: str | os.PathLike) -> Callable[[jax.Array], jax.Array]
     exported = jax.export.deserialize(bytearray(blob))
   except Exception as e:  # flatbuffers and jax raise several unrelated types for a bad file
     raise FdioError(f"{export_path}: cannot be deserialised ({type(e).__name__}: {e})") from e
+  config = read_config(folder / "config.json")
   (x_aval,), (y_aval,) = exported.in_avals, exported.out_avals
-  found_in, found_out = tuple(x_aval.shape[1:]), tuple(y_aval.shape[1:])
-  if (found_in, found_out) != (expected_in, expected_out) or x_aval.dtype != np.float32:
+  holds = ((*x_aval.shape[1:], str(x_aval.dtype)), (*y_aval.shape[1:], str(y_aval.dtype)))
+  built = (
+    (config.model.window, config.model.in_channels, "float32"),
+    (config.model.out_dim, "float32"),
+  )
+  if holds != built:
     raise FdioError(
-      f"{export_path}: maps (batch, {', '.join(map(str, found_in))}) {x_aval.dtype} to "
-      f"(batch, {', '.join(map(str, found_out))}), but {CONTRACT_FILE} says (batch, "
-      f"{', '.join(map(str, expected_in))}) float32 to (batch, {', '.join(map(str, expected_out))})"
+      f"{export_path}: maps (batch, {', '.join(map(str, holds[0]))}) to (batch, "
+      f"{', '.join(map(str, holds[1]))}), but {folder / 'config.json'} builds (batch, "
+      f"{', '.join(map(str, built[0]))}) to (batch, {', '.join(map(str, built[1]))})"
+    )
+  # Every field of the contract, against what the export and its config hold.
+  if diff := _differences(contract, _contract(config, exported, blob)):
+    raise FdioError(
+      f"{contract_path}: does not describe {EXPORT_FILE} and config.json ({'; '.join(diff)}); "
+      "export the model again"
     )
   platform = jax.export.default_export_platform()
   if platform not in exported.platforms:
@@ -212,8 +244,16 @@ def load_exported(folder: str | os.PathLike) -> Callable[[jax.Array], jax.Array]
       f"{export_path}: calling convention {version} (JAX {contract.get('jax_version')}); JAX "
       f"{jax.__version__} runs {low} to {high}"
     )
+  expected_in = (config.model.window, config.model.in_channels)
 
   def forward(windows) -> jax.Array:
+    if not isinstance(windows, jax.Array):  # a device array stays where it is
+      try:
+        windows = np.asarray(windows)
+      except (TypeError, ValueError) as e:  # ragged nested lists
+        raise FdioError(f"{export_path}: windows must be an array of numbers ({e})") from None
+    if windows.dtype.kind not in "fiu":
+      raise FdioError(f"{export_path}: windows must be real numbers, got dtype {windows.dtype}")
     windows = jnp.asarray(windows, jnp.float32)
     shape = tuple(windows.shape)
     if len(shape) != 1 + len(expected_in) or shape[1:] != expected_in or shape[0] < 1:
