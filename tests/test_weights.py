@@ -7,6 +7,7 @@ folder is verified when it is read: a damaged or edited one is refused by name.
 import hashlib
 import json
 import pathlib
+import re
 import shutil
 
 import numpy as np
@@ -206,3 +207,46 @@ def test_an_edited_config_that_keeps_the_shapes_is_refused_by_name(
     FdioError, match=f"config.json: is not the config its checkpoints .*{message}"
   ):
     restore_best(workdir)
+
+
+@pytest.mark.parametrize(
+  "content, message",
+  [
+    ("{not json", "cannot be read as the mean training velocity"),
+    ('{"mean_velocity": [0.1, 0.2]}', "mean_velocity_mps: expected two finite velocities"),
+    ('{"mean_velocity_mps": [0.1, 0.2, 0.3]}', r"got \[0.1, 0.2, 0.3\]"),
+    ('{"mean_velocity_mps": "fast"}', "got 'fast'"),
+    ('{"mean_velocity_mps": [NaN, 0.2]}', r"got \[nan, 0.2\]"),
+    (None, "no mean_train_velocity.json; is this a weights folder"),
+  ],
+  ids=["garbage", "wrong-key", "three-values", "string", "nan", "missing"],
+)
+def test_a_mean_velocity_file_that_is_not_two_finite_velocities_is_refused(
+  exported, tmp_path, capsys, content, message
+):
+  folder = _copy(exported, tmp_path)
+  path = folder / "mean_train_velocity.json"
+  if content is None:
+    path.unlink()
+  else:
+    path.write_text(content)
+  argv = ["evaluate", "--weights", str(folder), "--out", str(tmp_path / "report")]
+  assert fdio_main(argv) == 2
+  err = capsys.readouterr().err
+  assert re.search(message, err) and "Traceback" not in err and len(err.splitlines()) == 1
+  assert not (tmp_path / "report").exists()
+
+
+def test_a_model_whose_velocities_are_not_finite_scores_nothing(tiny_workdir):
+  from fdio_jax.data.sources import load_split
+  from fdio_jax.eval import evaluate_sequences
+  from fdio_jax.train.checkpoint import restore_best
+
+  _, config = restore_best(tiny_workdir)
+  sequences = load_split(config, "val")
+
+  def broken(x):
+    return np.where(np.arange(len(x))[:, None] == 2, np.nan, np.zeros((len(x), 2), np.float32))
+
+  with pytest.raises(FdioError, match=r"the model's velocity is not finite on 1 of \d+ windows"):
+    evaluate_sequences(broken, sequences, mean_velocity=np.zeros(2), window=config.model.window)

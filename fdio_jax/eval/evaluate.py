@@ -27,6 +27,7 @@ from fdio_jax.data import (
 )
 from fdio_jax.data.record import RATE_HZ
 from fdio_jax.data.world_frame import rotate_z
+from fdio_jax.errors import FdioError
 from fdio_jax.eval.align import ALIGNMENTS
 from fdio_jax.eval.batch import evaluate_batch, length_buckets, pad_batch
 from fdio_jax.eval.config import EvalConfig
@@ -493,6 +494,12 @@ def evaluate_sequences(
   else:
     preds = predict_windows(forward, features, starts, batch_size=batch_size, window=window)
     sigmas = None
+  for s, pred in zip(sequences, preds):
+    if bad := int((~np.isfinite(pred)).any(axis=-1).sum()):
+      raise FdioError(
+        f"{s.name}: the model's velocity is not finite on {bad} of {len(pred)} windows (its "
+        "weights or its input hold NaN or inf); nothing was scored"
+      )
   return evaluate_predictions(
     sequences,
     preds,

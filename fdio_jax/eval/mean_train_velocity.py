@@ -15,6 +15,7 @@ import numpy as np
 from fdio_jax.data.record import STRIDE, WINDOW
 from fdio_jax.data.sources import load_split
 from fdio_jax.data.windows import window_starts, window_targets
+from fdio_jax.errors import FdioError
 
 MEAN_VELOCITY_JSON = "mean_train_velocity.json"
 
@@ -46,11 +47,37 @@ def load_mean_velocity(config, workdir: str | os.PathLike) -> np.ndarray:
   predates the file.
   """
   path = pathlib.Path(workdir) / MEAN_VELOCITY_JSON
-  if path.is_file():
-    return np.asarray(json.loads(path.read_text())["mean_velocity_mps"], np.float64)
+  if path.exists():
+    return read_mean_velocity(path)
   train = [
     s for dataset in config.data.datasets() for s in load_split(config, "train", dataset=dataset)
   ]
   velocity = mean_window_velocity(train, window=config.model.window, stride=config.data.stride)
   save_mean_velocity(workdir, velocity)
   return velocity
+
+
+def read_mean_velocity(path: str | os.PathLike) -> np.ndarray:
+  """The (2,) float64 m/s of a mean-velocity file (``{"mean_velocity_mps": [vx, vy]}``), checked.
+
+  Raises:
+    FdioError: the file is missing, unreadable, not that object, or its values are not two finite
+      numbers (a NaN would otherwise reach the report's JSON).
+  """
+  path = pathlib.Path(path)
+  try:
+    raw = json.loads(path.read_text())
+  except (OSError, ValueError) as e:
+    raise FdioError(f"{path}: cannot be read as the mean training velocity ({e})") from None
+  values = raw.get("mean_velocity_mps") if isinstance(raw, dict) else None
+  if not (
+    isinstance(values, list)
+    and len(values) == 2
+    and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values)
+    and all(np.isfinite(values))
+  ):
+    raise FdioError(
+      f"{path}: mean_velocity_mps: expected two finite velocities in m/s, got "
+      f"{values if values is not None else raw!r}"
+    )
+  return np.asarray(values, np.float64)

@@ -41,7 +41,11 @@ from fdio_jax.config import (
 )
 from fdio_jax.data.readers import DATASET_FACTS
 from fdio_jax.errors import FdioError
-from fdio_jax.eval.mean_train_velocity import MEAN_VELOCITY_JSON, load_mean_velocity
+from fdio_jax.eval.mean_train_velocity import (
+  MEAN_VELOCITY_JSON,
+  load_mean_velocity,
+  read_mean_velocity,
+)
 from fdio_jax.metrics_log import METRICS_JSONL, read_metrics
 from fdio_jax.models.summary import count_params
 
@@ -96,10 +100,11 @@ def load_weights(folder: str | os.PathLike) -> tuple[nnx.Module, ExperimentConfi
     (1, 2)
   """
   folder = pathlib.Path(folder)
-  for name in ("config.json", WEIGHTS_FILE):
+  for name in ("config.json", WEIGHTS_FILE, MEAN_VELOCITY_JSON):
     if not (folder / name).is_file():
       raise FdioError(f"{folder}: no {name}; is this a weights folder (`fdio export-weights`)?")
   config = read_config(folder / "config.json")
+  read_mean_velocity(folder / MEAN_VELOCITY_JSON)  # the evaluations' mean-velocity predictor
   manifest = read_manifest(folder)
   path = folder / WEIGHTS_FILE
   blob = path.read_bytes()
