@@ -115,9 +115,19 @@ def test_a_refused_push_leaves_the_stream_as_it_was(trained):
     ((rest[0], rest[1] * np.nan, *rest[2:]), "stream: gyro: .* non-finite"),
     ((rest[0], rest[1], rest[2] * 0.0, rest[3]), "stream: acc: all zero"),
     ((rest[0], rest[1] * 1000.0, *rest[2:]), "stream: gyro: .* no phone"),
+    ((rest[0], rest[1], rest[2] * (1 + 1j), rest[3]), "stream: acc: expected real numbers, got"),
+    (
+      (rest[0], rest[1].astype(str), *rest[2:]),
+      "stream: gyro: expected real numbers, got dtype <U",
+    ),
+    ((rest[0][:, None], *rest[1:]), r"stream: t: expected shape \(M,\): .* got \(300, 1\)"),
+    ((rest[0][0], rest[1][0], rest[2][0], rest[3][0]), r"stream: t: expected shape \(M,\)"),
+    ((rest[0], [[0.0, 0.0, 0.0], [1.0]], *rest[2:]), "stream: gyro: not an array of numbers"),
   ):
     with pytest.raises(DataError, match=problem):
       streamer.push(*bad)
+  # An empty push (nothing arrived) changes nothing either.
+  assert not len(streamer.push(np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 4))))
   second = streamer.push(*rest)
   # The first 3 s are held back until the recording checks have seen 5 s (STREAM_CHECK_S).
   assert not len(first) and len(second)

@@ -79,6 +79,17 @@ class Emitted:
     return len(self.t)
 
 
+def _real_array(name: str, value) -> np.ndarray:
+  """`value` as a float64 array; DataError for ragged lists, strings, complex or object values."""
+  try:
+    array = np.asarray(value)
+  except (TypeError, ValueError) as e:  # ragged nested lists
+    raise DataError(_SOURCE, name, f"not an array of numbers ({e})") from None
+  if array.dtype.kind not in "fiu":
+    raise DataError(_SOURCE, name, f"expected real numbers, got dtype {array.dtype}")
+  return array.astype(np.float64)
+
+
 class Streamer:
   """A stateful online predictor over one recording (module docstring); feed it with `push`.
 
@@ -165,15 +176,20 @@ class Streamer:
         norm, or a gap over `max_gap_s`; `RecordingRefused` where the first `STREAM_CHECK_S` s
         fail a recording check; the stream is left as it was before the call.
     """
-    t = np.atleast_1d(np.asarray(t, np.float64))
+    t = _real_array("t", t)
+    if t.ndim != 1:
+      raise DataError(_SOURCE, "t", f"expected shape (M,): one time per sample, got {t.shape}")
     arrays = {"gyro": (gyro, 3), "acc": (acc, 3), "orientation": (orientation, 4)}
     values = []
     for name, (value, width) in arrays.items():
-      value = np.atleast_2d(np.asarray(value, np.float64))
-      if np.shape(value) != (len(t), width):
-        raise DataError(_SOURCE, name, f"expected shape ({len(t)}, {width}), got {np.shape(value)}")
+      value = _real_array(name, value)
+      if value.shape != (len(t), width):
+        raise DataError(_SOURCE, name, f"expected shape ({len(t)}, {width}), got {value.shape}")
       check_finite(_SOURCE, name, value)
       values.append(value)
+    if not len(t):  # nothing arrived: nothing changes
+      return self._emit([])
+    check_finite(_SOURCE, "t", t)
     gyro, acc, orientation = values
     # The readers' plausibility limits (a dead sensor's exact zeros, beyond any phone's range).
     check_limits(_SOURCE, _SOURCE, {"t": t, "gyro": gyro, "acc": acc})
