@@ -175,6 +175,8 @@ class TrainConfig(ConfigSection):
   init_from: str | None = None
 
   def check(self) -> None:
+    # The seed feeds grain's and NumPy's generators, which take 0 to 2**32 - 1.
+    require(0 <= self.seed < 2**32, "train.seed", "must be 0 to 2**32 - 1")
     for name in ("batch_size", "epochs", "log_every", "checkpoint_every", "keep_checkpoints"):
       require(getattr(self, name) >= 1, f"train.{name}", "must be >= 1")
     require(
@@ -312,6 +314,15 @@ def check_config(config: ExperimentConfig) -> ExperimentConfig:
       section = getattr(config, field.name)
       check_fields(section, field.name)
       section.check()
+  # What every dataset's windows and targets are (fdio_jax.data.windows).
+  require(
+    config.model.in_channels == 6,
+    "model.in_channels",
+    "must be 6: the data's windows hold gyro xyz (rad/s) and specific force xyz (m/s^2)",
+  )
+  require(
+    config.model.out_dim == 2, "model.out_dim", "must be 2: the targets are horizontal velocities"
+  )
   _check_segments(config)
   return config
 

@@ -158,7 +158,7 @@ def test_model_fields_are_typed_and_a_new_name_keeps_the_changed_ones():
     ("--config.train.log_every=0", "'train.log_every': must be >= 1"),
     ("--config.train.checkpoint_every=0", "'train.checkpoint_every': must be >= 1"),
     ("--config.train.epochs=-1", "'train.epochs': must be >= 1"),
-    ("--config.eval.batch_size=0", "'eval.batch_size': must be >= 1"),
+    ("--config.eval.batch_size=0", "'eval.batch_size': must be 1 to 65536"),
     ("--config.optim.lr=-1", "'optim.lr': must be > 0"),
     ("--config.model.window=0", "'model.window': must be >= 1"),
     ("--config.data.stride=0", "'data.stride': must be >= 1"),
@@ -320,3 +320,21 @@ def test_a_dataset_read_from_another_root_stays_the_run_own():
   other = dataset_of(config, fmt="advio", root="b")
   assert split_role(config, other, "val") == "other" and split_role(config, other, "test") == "test"
   assert report_label(config, other, "test") == "advio-test"
+
+
+@pytest.mark.parametrize(
+  "override, message",
+  [
+    ("--config.train.seed=-1", "'train.seed': must be 0 to 2\\*\\*32 - 1"),
+    ("--config.train.seed=18446744073709551616", "'train.seed': must be 0 to 2\\*\\*32 - 1"),
+    ("--config.model.in_channels=7", "'model.in_channels': must be 6: the data's windows hold"),
+    ("--config.model.out_dim=3", "'model.out_dim': must be 2: the targets are horizontal"),
+    ("--config.distributed.join_timeout_s=0", "'distributed.join_timeout_s': must be >= 1"),
+    ("--config.distributed.process_id=-1", "'distributed.process_id': must be >= 0"),
+    ("--config.eval.batch_size=100000000", "'eval.batch_size': must be 1 to 65536"),
+    ("--config.eval.rte_seconds=1e999", "'eval.rte_seconds': must be a finite number of s > 0"),
+  ],
+)
+def test_values_that_would_fail_later_are_refused_when_the_config_is_built(override, message):
+  with pytest.raises(ConfigError, match=message):
+    apply_overrides(default_config(), [override])
