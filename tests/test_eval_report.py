@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+import re
 
 import jax.numpy as jnp
 import numpy as np
@@ -261,6 +262,28 @@ def test_compare_cli_reports_missing_evaluations(tmp_path, capsys):
   (tmp_path / "empty").mkdir()
   assert fdio_main(["compare", str(tmp_path / "empty")]) == 2
   assert "run `fdio evaluate" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+  "content, message",
+  [
+    ("{garbage", "cannot be read as an evaluation report"),
+    ("[1, 2]", "not an evaluation report \\(no 'mean' metrics under 'start'\\)"),
+    ('{"mean": {"rigid": {}}}', "not an evaluation report \\(no 'mean' metrics under 'start'\\)"),
+  ],
+  ids=["garbage", "list", "no-start"],
+)
+def test_compare_refuses_a_results_json_that_is_not_a_report(
+  evaluated, tmp_path, capsys, content, message
+):
+  write_report(evaluated[2], tmp_path / "run_a" / "eval" / "val", title="run_a")
+  damaged = tmp_path / "run_b" / "eval" / "val"
+  damaged.mkdir(parents=True)
+  (damaged / "results.json").write_text(content)
+  argv = ["compare", str(tmp_path / "run_a"), str(tmp_path / "run_b"), "--out", str(tmp_path / "c")]
+  assert fdio_main(argv) == 2
+  err = capsys.readouterr().err
+  assert re.search(f"{damaged / 'results.json'}: {message}", err) and "Traceback" not in err
 
 
 def test_compare_runs_table_matches_loaded_reports(evaluated, tmp_path):

@@ -22,6 +22,7 @@ from typing import NamedTuple
 import numpy as np
 from matplotlib.figure import Figure
 
+from fdio_jax.errors import FdioError
 from fdio_jax.eval.align import ALIGNMENTS
 
 RESULTS_JSON = "results.json"
@@ -512,10 +513,30 @@ def write_report(
   write_sequence_files(results, outdir, figures=figures)
 
 
+def read_results(path: str | os.PathLike) -> dict:
+  """A report's results.json (`write_report`), checked before anything reads it.
+
+  An object whose ``mean`` holds the model's metrics, at least under the ``start`` alignment (the
+  headline every table reads).
+
+  Raises:
+    FdioError: the file is unreadable, not JSON, or not such a report.
+  """
+  path = pathlib.Path(path)
+  try:
+    metrics = json.loads(path.read_text())
+  except (OSError, ValueError) as e:
+    raise FdioError(f"{path}: cannot be read as an evaluation report ({e})") from None
+  mean = metrics.get("mean") if isinstance(metrics, dict) else None
+  if not isinstance(mean, dict) or not isinstance(mean.get("start"), dict):
+    raise FdioError(f"{path}: not an evaluation report (no 'mean' metrics under 'start')")
+  return metrics
+
+
 def load_report(outdir: str | os.PathLike) -> tuple[dict, dict | None]:
   """(metrics, trajectories or None) as `write_report` saved them in outdir."""
   outdir = pathlib.Path(outdir)
-  metrics = json.loads((outdir / RESULTS_JSON).read_text())
+  metrics = read_results(outdir / RESULTS_JSON)
   npz_path = outdir / TRAJECTORIES_NPZ
   if not npz_path.exists():
     return metrics, None

@@ -21,6 +21,7 @@ import numpy as np
 
 from fdio_jax.data.config import DataConfig
 from fdio_jax.errors import FdioError
+from fdio_jax.eval.report import read_results
 
 # (format, split list, header) of each column: the split a dataset is scored on. OxIOD's test list
 # is not in the shared copy, so its validation split stands in (the selection split of the runs
@@ -57,7 +58,7 @@ def _scores(run: pathlib.Path, config: Mapping) -> dict[tuple[str, str], dict]:
   own_format = None if config["data"].get("sources") else config["data"]["format"]
   out = {}
   for path in sorted(run.glob("eval/*/results.json")):
-    metrics = json.loads(path.read_text())
+    metrics = read_results(path)
     fmt = metrics.get("format", own_format)
     if fmt is not None and "silenced_branch" not in metrics:
       out[(fmt, pathlib.PurePath(metrics.get("split_list", metrics["split"])).stem)] = metrics

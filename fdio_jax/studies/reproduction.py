@@ -20,7 +20,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from fdio_jax.errors import FdioError
-from fdio_jax.eval.report import metric_columns, save_figure
+from fdio_jax.eval.report import metric_columns, read_results, save_figure
 from fdio_jax.metrics_log import METRICS_JSONL, read_metrics
 from fdio_jax.models import model_config
 
@@ -117,7 +117,7 @@ def load_runs(results_dir: str | os.PathLike, split: str = "val") -> list[dict]:
         "dataset": config["data"]["format"],
         "command": first.get("command"),
         "commit": first.get("commit"),
-        "metrics": json.loads(results.read_text()),
+        "metrics": read_results(results),
         "val_mse": [(row["epoch"], row["val_mse"]) for row in epochs],
         "grad_norms": _epoch_medians(train, "grad_norm"),
         "trajectory_terms": _epoch_medians(train, "traj_"),
