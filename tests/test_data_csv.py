@@ -6,7 +6,9 @@ files with and without ground truth.
 
 import dataclasses
 import json
+import os
 import pathlib
+import re
 
 import numpy as np
 import pytest
@@ -216,6 +218,49 @@ def test_bad_file(tmp_path, text, fragments):
     plain_csv.read(tmp_path, "rec")
   assert str(e.value).startswith(f"{path}: ")
   assert all(f in str(e.value) for f in fragments), str(e.value)
+
+
+@pytest.mark.parametrize(
+  ("make", "problem"),
+  [
+    (lambda p: p.mkdir(), "file: is a folder, not a file"),
+    (lambda p: os.mkfifo(p), "file: not a regular file (a FIFO, socket or device)"),
+    (lambda p: p.symlink_to(p.name), "file: a loop of symbolic links"),
+    (lambda p: p.symlink_to("gone.csv"), "file: a symbolic link to gone.csv, which is missing"),
+  ],
+  ids=["folder", "fifo", "link-loop", "broken-link"],
+)
+def test_what_is_not_a_readable_file_is_named_for_what_it_is(tmp_path, make, problem):
+  make(tmp_path / "rec.csv")
+  assert plain_csv.discover(tmp_path) == ["rec"]
+  with pytest.raises(DataError, match=f"^{tmp_path / 'rec.csv'}: {re.escape(problem)}$"):
+    plain_csv.read(tmp_path, "rec")
+
+
+def test_a_file_named_only_csv_and_cr_line_endings_read(tmp_path):
+  (tmp_path / "sub").mkdir()
+  _write(tmp_path / "sub" / ".csv", _rest())
+  text = (tmp_path / "sub" / ".csv").read_text()
+  (tmp_path / "sub" / ".csv").write_text(text.replace("\n", "\r"))  # classic Mac line endings
+  assert plain_csv.discover(tmp_path) == ["sub/"]
+  assert plain_csv.read(tmp_path, "sub/").num_samples == 400
+
+
+def test_a_folder_that_cannot_be_listed_is_named_not_skipped(tmp_path, monkeypatch):
+  from fdio_jax.data.readers import _io
+
+  (tmp_path / "a").mkdir()
+  _write(tmp_path / "a" / "rec.csv", _rest())
+  walk = os.walk
+
+  def walk_refused_in_b(root, onerror=None, **kwargs):
+    yield from walk(root, onerror=onerror, **kwargs)
+    onerror(PermissionError(13, "Permission denied", str(tmp_path / "b")))
+
+  monkeypatch.setattr(_io.os, "walk", walk_refused_in_b)
+  message = f"{tmp_path / 'b'}: folder: cannot be read (Permission denied): the recordings"
+  with pytest.raises(DataError, match=re.escape(message)):
+    plain_csv.discover(tmp_path)
 
 
 def test_unparsable_row_names_its_line(tmp_path):

@@ -87,11 +87,13 @@ def check_times(path: str | os.PathLike, field: str, t: np.ndarray) -> None:
   dt = np.diff(t)
   if (dt == 0).any():
     i = int(np.nonzero(dt == 0)[0][0]) + 1
-    raise DataError(path, field, f"duplicated timestamp at row {i} (t={t[i]!r})")
+    raise DataError(path, field, f"duplicated timestamp at row {i} (t={float(t[i])!r})")
   if (dt < 0).any():
     i = int(np.nonzero(dt < 0)[0][0]) + 1
     raise DataError(
-      path, field, f"timestamps not increasing at row {i} ({t[i - 1]!r} then {t[i]!r})"
+      path,
+      field,
+      f"timestamps not increasing at row {i} ({float(t[i - 1])!r} then {float(t[i])!r})",
     )
 
 
@@ -344,7 +346,7 @@ def resample(
     raise DataError(
       path,
       time_field,
-      f"gap of {dt[i]:.3f} s after row {i} (t={t[i]!r}); gaps over {max_gap} s are refused",
+      f"gap of {dt[i]:.3f} s after row {i} (t={float(t[i])!r}); gaps over {max_gap} s are refused",
     )
   gaps = dt[dt > 1.5 * step]
   info = {

@@ -202,7 +202,7 @@ class Streamer:
     check_times(_SOURCE, "t", t)
     if len(t) > 1 and np.diff(t).max() > self._max_gap:
       i = int(np.argmax(np.diff(t)))
-      raise DataError(_SOURCE, "t", f"gap of {t[i + 1] - t[i]:.3f} s at t={t[i]!r}")
+      raise DataError(_SOURCE, "t", f"gap of {t[i + 1] - t[i]:.3f} s at t={float(t[i])!r}")
     new = (
       (t, gyro, acc, orientation)
       if self._last is None

@@ -7,8 +7,12 @@ text, binary garbage, or of the wrong kind or shape is refused with one message,
 
 from __future__ import annotations
 
+import errno
+import fnmatch
 import json
+import os
 import pathlib
+import stat
 
 import h5py
 import numpy as np
@@ -19,9 +23,56 @@ from fdio_jax.errors import DataError
 NUMERIC_KINDS = "biuf"
 
 
+def find_files(root: pathlib.Path, pattern: str) -> list[pathlib.Path]:
+  """Every entry under `root` whose trailing path components match `pattern`, sorted.
+
+  `pattern` is one or more ``/``-separated shell patterns matched against the last components of
+  each file's path (``"*.csv"``, ``"syn/imu*.csv"``), at any depth, as `pathlib.Path.rglob`
+  finds them. Unlike rglob, a folder that cannot be read is an error, not a silent skip.
+
+  Raises:
+    DataError: naming the first folder under `root` that cannot be listed.
+  """
+
+  def refuse(error: OSError) -> None:
+    raise DataError(
+      error.filename,
+      "folder",
+      f"cannot be read ({error.strerror or error}): the recordings in it would be left out",
+    )
+
+  want = pattern.split("/")
+  found = []
+  # Links to folders are not followed (as rglob); a folder whose name matches is listed too, so
+  # that `require_file` names it instead of it going missing.
+  for folder, folders, files in os.walk(root, onerror=refuse):
+    for name in (*files, *folders):
+      path = pathlib.Path(folder, name)
+      parts = path.relative_to(root).parts
+      tail = parts[-len(want) :]
+      if len(parts) >= len(want) and all(map(fnmatch.fnmatchcase, tail, want)):
+        found.append(path)
+  return sorted(found)
+
+
 def require_file(path: pathlib.Path) -> pathlib.Path:
-  if not path.is_file():
-    raise DataError(path, "file", "missing")
+  """`path` if it is a regular file (or a link to one); else `DataError` saying what it is."""
+  try:
+    mode = path.stat().st_mode
+  except OSError as e:
+    if e.errno == errno.ELOOP:
+      problem = "a loop of symbolic links"
+    elif path.is_symlink():
+      problem = f"a symbolic link to {os.readlink(path)}, which is missing"
+    elif isinstance(e, FileNotFoundError):
+      problem = "missing"
+    else:
+      problem = f"cannot be read ({e.strerror or e})"
+    raise DataError(path, "file", problem) from None
+  if stat.S_ISDIR(mode):
+    raise DataError(path, "file", "is a folder, not a file")
+  if not stat.S_ISREG(mode):
+    raise DataError(path, "file", "not a regular file (a FIFO, socket or device)")
   return path
 
 
@@ -112,12 +163,14 @@ def h5_dataset(path: pathlib.Path, f: h5py.File, key: str, width: int | None) ->
 def read_csv(path: pathlib.Path, *, header: bool) -> tuple[list[str] | None, np.ndarray]:
   """A numeric CSV as (column names or None, (rows, columns) float64).
 
-  Lines end in LF or CRLF; a UTF-8 byte-order mark is ignored. Raises `DataError` for a file that
-  cannot be read or is not UTF-8, a header whose width is not the rows', no data rows, or the first
-  unparsable row (1-based line number in the file).
+  Lines end in LF, CRLF or CR alone; a UTF-8 byte-order mark is ignored. Raises `DataError` for
+  a file that cannot be read or is not UTF-8, a header whose width is not the rows', no data rows,
+  or the first unparsable row (1-based line number in the file).
   """
   # Spreadsheet programs start a UTF-8 CSV with a byte-order mark, which would glue to a name.
   text = read_text(path).removeprefix("\ufeff")
+  if "\n" not in text:  # classic Mac line endings: CR alone
+    text = text.replace("\r", "\n")
   # Split on LF only: str.splitlines also splits at form feeds and other control characters that
   # binary garbage holds, which would shift the line numbers of the errors.
   lines = [line.removesuffix("\r") for line in text.split("\n")]

@@ -21,7 +21,7 @@ import pathlib
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from fdio_jax.data.readers._io import read_csv, require_file
+from fdio_jax.data.readers._io import find_files, read_csv, require_file
 from fdio_jax.data.record import GRAVITY, SequenceRecord, as_wxyz, check_quaternions, resample
 from fdio_jax.errors import DataError
 
@@ -44,7 +44,7 @@ def discover(root: pathlib.Path) -> list[str]:
   """Names ``<group>/<dataN>/<K>`` of every syn/imuK.csv under root."""
   base = _base(root)
   names = []
-  for p in base.rglob("syn/imu*.csv"):
+  for p in find_files(base, "syn/imu*.csv"):
     k = p.stem[3:]
     if k.isdigit():
       names.append(f"{p.parent.parent.relative_to(base).as_posix()}/{k}")

@@ -26,7 +26,7 @@ import pathlib
 
 import numpy as np
 
-from fdio_jax.data.readers._io import csv_columns, read_csv
+from fdio_jax.data.readers._io import csv_columns, find_files, read_csv
 from fdio_jax.data.record import SequenceRecord, resample
 from fdio_jax.errors import DataError
 
@@ -45,7 +45,10 @@ GT_Z_ABSENT = "absent from the file; set to 0"
 
 def discover(root: pathlib.Path) -> list[str]:
   """Names (paths relative to root without ``.csv``, posix) of every ``*.csv`` file under root."""
-  return sorted(p.relative_to(root).with_suffix("").as_posix() for p in root.rglob(f"*{SUFFIX}"))
+  # removesuffix, not with_suffix: a file named ".csv" has no suffix to pathlib (a dotfile).
+  return sorted(
+    p.relative_to(root).as_posix().removesuffix(SUFFIX) for p in find_files(root, f"*{SUFFIX}")
+  )
 
 
 def path_of(root: pathlib.Path, name: str) -> pathlib.Path:

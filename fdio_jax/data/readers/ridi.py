@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import pathlib
 
-from fdio_jax.data.readers._io import csv_columns, read_csv
+from fdio_jax.data.readers._io import csv_columns, find_files, read_csv
 from fdio_jax.data.record import SequenceRecord, as_wxyz, check_quaternions, resample, rotations
 
 FORMAT = "ridi"
@@ -24,7 +24,7 @@ def _cols(prefix: str, axes: str) -> list[str]:
 
 def discover(root: pathlib.Path) -> list[str]:
   """Names (folders relative to root) of every folder holding processed/data.csv."""
-  return sorted(p.parent.parent.relative_to(root).as_posix() for p in root.rglob(DATA_FILE))
+  return sorted(p.parent.parent.relative_to(root).as_posix() for p in find_files(root, DATA_FILE))
 
 
 def read(root: pathlib.Path, name: str, *, fmt: str = FORMAT) -> SequenceRecord:

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import pathlib
 
-from fdio_jax.data.readers._io import csv_columns, read_csv
+from fdio_jax.data.readers._io import csv_columns, find_files, read_csv
 from fdio_jax.data.record import SequenceRecord, check_quaternions, resample
 from fdio_jax.errors import DataError
 
@@ -21,7 +21,7 @@ DATA_FILE = "SenseINS.csv"
 
 def discover(root: pathlib.Path) -> list[str]:
   """Names (folders relative to root) of every folder holding SenseINS.csv."""
-  return sorted(p.parent.relative_to(root).as_posix() for p in root.rglob(DATA_FILE))
+  return sorted(p.parent.relative_to(root).as_posix() for p in find_files(root, DATA_FILE))
 
 
 def read(root: pathlib.Path, name: str, *, fmt: str = FORMAT) -> SequenceRecord:

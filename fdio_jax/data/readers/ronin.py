@@ -14,7 +14,7 @@ import pathlib
 import h5py
 import numpy as np
 
-from fdio_jax.data.readers._io import h5_dataset, json_field, read_json, require_file
+from fdio_jax.data.readers._io import find_files, h5_dataset, json_field, read_json, require_file
 from fdio_jax.data.record import SequenceRecord, as_wxyz, check_quaternions, resample, rotations
 from fdio_jax.errors import DataError
 
@@ -23,7 +23,7 @@ FORMAT = "ronin"
 
 def discover(root: pathlib.Path) -> list[str]:
   """Names (folder paths relative to root) of every folder under root holding a data.hdf5."""
-  return sorted(p.parent.relative_to(root).as_posix() for p in root.rglob("data.hdf5"))
+  return sorted(p.parent.relative_to(root).as_posix() for p in find_files(root, "data.hdf5"))
 
 
 def read(root: pathlib.Path, name: str, *, fmt: str = FORMAT) -> SequenceRecord:

@@ -13,7 +13,7 @@ import pathlib
 
 import numpy as np
 
-from fdio_jax.data.readers._io import NUMERIC_KINDS, json_field, read_json, require_file
+from fdio_jax.data.readers._io import NUMERIC_KINDS, find_files, json_field, read_json, require_file
 from fdio_jax.data.record import SequenceRecord, check_quaternions, resample
 from fdio_jax.errors import DataError
 
@@ -25,7 +25,7 @@ NUM_COLUMNS = 17
 
 def discover(root: pathlib.Path) -> list[str]:
   """Names (folders relative to root) of every folder holding imu0_resampled.npy."""
-  return sorted(p.parent.relative_to(root).as_posix() for p in root.rglob(DATA_FILE))
+  return sorted(p.parent.relative_to(root).as_posix() for p in find_files(root, DATA_FILE))
 
 
 def read(root: pathlib.Path, name: str, *, fmt: str = FORMAT) -> SequenceRecord:
