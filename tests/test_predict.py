@@ -6,6 +6,7 @@ without ground truth.
 
 import dataclasses
 import json
+import os
 
 import numpy as np
 import pytest
@@ -201,6 +202,9 @@ def test_predict_keeps_the_recordings_and_gives_every_track_a_file_of_its_own(
   walks = tmp_path / "walks"
   for name in ("a b", "a_b", "sub/walk", "sub_walk", "ü"):
     plain_csv.write(walks / f"{name}.csv", record, truth=False)
+  # A name whose bytes are not UTF-8 (Latin-1's ÿ): shown as U+FFFD in figures and summary.json.
+  plain_csv.write(walks / "w.csv", record, truth=False)
+  os.rename(walks / "w.csv", os.fsencode(walks) + b"/w\xffalk.csv")
   before = {p: p.read_bytes() for p in walks.rglob("*.csv")}
   argv = ["predict", "--workdir", str(tiny_workdir), "--data", str(walks), "--format", "csv"]
   for out in (walks, walks / "tracks", tmp_path):
@@ -212,5 +216,6 @@ def test_predict_keeps_the_recordings_and_gives_every_track_a_file_of_its_own(
   assert fdio_main([*argv, "--out", str(out)]) == 0
   summary = json.loads((out / "summary.json").read_text())["sequences"]
   files = [s["file"] for s in summary]
-  assert len(set(files)) == 5 and all((out / f).is_file() for f in files)
+  assert len(set(files)) == 6 and all((out / f).is_file() for f in files)
+  assert "w\ufffdalk" in [s["name"] for s in summary] and (out / "w_alk.png").is_file()
   assert not any(f.startswith(".") for f in files)

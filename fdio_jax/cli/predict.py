@@ -57,6 +57,7 @@ def _predict(args: argparse.Namespace) -> int:
 
   from fdio_jax.data import load_sequences
   from fdio_jax.data.sources import dataset_of, read_sequence, resolve_split
+  from fdio_jax.eval.report import printable
   from fdio_jax.inference import predict_to_folder
   from fdio_jax.models.base import eval_forward
 
@@ -82,7 +83,7 @@ def _predict(args: argparse.Namespace) -> int:
   for track in tracks:
     truth = ", ground truth in the figure" if track.reference is not None else ""
     print(
-      f"{track.name}: {track.duration_s:.1f} s, path {track.path_length_m:.1f} m, "
+      f"{printable(track.name)}: {track.duration_s:.1f} s, path {track.path_length_m:.1f} m, "
       f"ends at ({track.position[-1, 0]:.1f}, {track.position[-1, 1]:.1f}) m{truth}"
     )
   print(f"wrote {len(tracks)} tracks to {args.out} ({config.data.orientation} orientation frame)")

@@ -105,6 +105,15 @@ def file_stem(name: str) -> str:
   return re.sub(r"[^A-Za-z0-9._-]+", "_", name).strip("_")
 
 
+def printable(name: str) -> str:
+  """A sequence name as text a figure or a JSON file can hold.
+
+  A file name's bytes that are not UTF-8 reach Python as surrogate escapes, which fonts and
+  encoders refuse; they are shown as U+FFFD.
+  """
+  return name.encode("utf-8", "surrogateescape").decode("utf-8", "replace")
+
+
 def file_stems(names: Sequence[str]) -> dict[str, str]:
   """{name: a file-name stem of its own} for the sequences written into one folder.
 
@@ -114,10 +123,9 @@ def file_stems(names: Sequence[str]) -> dict[str, str]:
   """
   stems = {name: file_stem(name).lstrip(".") for name in names}
   counts = collections.Counter(stems.values())
+  digest = lambda name: hashlib.sha1(name.encode("utf-8", "surrogateescape")).hexdigest()[:8]
   return {
-    name: stem
-    if stem and counts[stem] == 1
-    else f"{stem or 'sequence'}-{hashlib.sha1(name.encode()).hexdigest()[:8]}"
+    name: stem if stem and counts[stem] == 1 else f"{stem or 'sequence'}-{digest(name)}"
     for name, stem in stems.items()
   }
 
@@ -262,7 +270,7 @@ def plot_trajectory(
     ax.plot(est[:, 0], est[:, 1], lw=1.2, label=f"{label} {suffix}".strip())
   start = gt[0] if gt is not None else next(iter(estimates.values()))[0][0]
   ax.plot(start[0], start[1], "o", color="black", ms=6, label="start")
-  ax.set(xlabel="x (m)", ylabel="y (m)", title=name)
+  ax.set(xlabel="x (m)", ylabel="y (m)", title=printable(name))
   ax.set_aspect("equal", adjustable="datalim")
   ax.grid(alpha=0.3)
   ax.legend(loc="best", fontsize="small")
@@ -357,7 +365,7 @@ def plot_velocity(
       ax.fill_between(t, low, high, alpha=0.3, lw=0, label="predicted +- sigma")
     ax.set(ylabel=f"v{'xy'[k]} (m/s)")
     ax.grid(alpha=0.3)
-  axes[0].set_title(f"{name}: window velocity, features' frame")
+  axes[0].set_title(f"{printable(name)}: window velocity, features' frame")
   axes[0].legend(loc="best", fontsize="small")
   axes[1].set(xlabel="window centre time (s from the first sample)")
   save_figure(fig, path)
@@ -371,7 +379,9 @@ def plot_position_error(
   ax = fig.add_subplot()
   for label, error in errors.items():
     ax.plot(t, error, lw=1.0, label=label)
-  ax.set(xlabel="time (s from the first sample)", ylabel="|estimate - truth| (m)", title=name)
+  ax.set(
+    xlabel="time (s from the first sample)", ylabel="|estimate - truth| (m)", title=printable(name)
+  )
   ax.set_ylim(bottom=0)
   ax.grid(alpha=0.3)
   ax.legend(loc="best", fontsize="small")

@@ -33,7 +33,7 @@ from fdio_jax.data.world_frame import rotate_z, world_features
 from fdio_jax.errors import DataError
 from fdio_jax.eval import plot_trajectory, predict_windows, window_centre_positions
 from fdio_jax.eval.evaluate import Forward
-from fdio_jax.eval.report import file_stems
+from fdio_jax.eval.report import file_stems, printable
 
 TRACK_COLUMNS = ("time_s", "x_m", "y_m", "vx_mps", "vy_mps")
 SUMMARY_FILE = "summary.json"
@@ -74,7 +74,7 @@ class PredictedTrack:
 
   def summary(self) -> dict:
     return {
-      "name": self.name,
+      "name": printable(self.name),  # the file beside it ("file") is the exact reference
       "duration_s": self.duration_s,
       "path_length_m": self.path_length_m,
       "windows": len(self.t),
