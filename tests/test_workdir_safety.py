@@ -176,3 +176,13 @@ def test_a_damaged_run_json_is_refused_by_name_before_training(workdir, capsys, 
   assert f"{workdir / 'run.json'}: " in err and "Traceback" not in err
   assert (workdir / "run.json").read_text() == content
   assert (workdir / "metrics.jsonl").read_bytes() == metrics
+
+
+def test_a_file_system_refusal_is_one_named_line(workdir, tmp_path, capsys):
+  shutil.rmtree(workdir / "eval")
+  (workdir / "eval").write_text("in the way")  # the report's folder is a file
+  assert fdio_main(["evaluate", "--workdir", str(workdir), "--split", "val"]) == 2
+  err = capsys.readouterr().err
+  assert err.count("\n") == 1 and "Traceback" not in err
+  assert err.startswith(f"fdio evaluate: error: {workdir / 'eval'}")
+  assert (workdir / "eval").read_text() == "in the way"
