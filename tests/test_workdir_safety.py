@@ -186,3 +186,22 @@ def test_a_file_system_refusal_is_one_named_line(workdir, tmp_path, capsys):
   assert err.count("\n") == 1 and "Traceback" not in err
   assert err.startswith(f"fdio evaluate: error: {workdir / 'eval'}")
   assert (workdir / "eval").read_text() == "in the way"
+
+
+def test_a_checkpoint_holding_non_finite_weights_is_refused(tiny_workdir, monkeypatch):
+  import jax
+  import numpy as np
+
+  from fdio_jax.train import checkpoint
+
+  restore = checkpoint._restore_best_tree
+
+  def with_a_nan(manager, target):
+    tree = restore(manager, target)
+    leaves, treedef = jax.tree.flatten(tree["params"])
+    leaves[0] = np.full(np.shape(leaves[0]), np.nan, np.float32)
+    return {**tree, "params": jax.tree.unflatten(treedef, leaves)}
+
+  monkeypatch.setattr(checkpoint, "_restore_best_tree", with_a_nan)
+  with pytest.raises(FdioError, match=r"the best/ checkpoint's .* holds \d+ non-finite values"):
+    checkpoint.restore_best(tiny_workdir)

@@ -18,6 +18,7 @@ from typing import Any
 
 import grain
 import jax
+import numpy as np
 import orbax.checkpoint as ocp
 from flax import nnx
 from jax.experimental import multihost_utils
@@ -386,6 +387,17 @@ def restore_step(workdir: str | os.PathLike, step: int | None):
       manager.close()
   else:
     tree = _restore_kept_step(workdir, step, target)
+  # Nothing is computed from a state that holds NaN or inf (a damaged or diverged checkpoint).
+  for path, leaf in jax.tree_util.tree_leaves_with_path(
+    {"params": tree["params"], "stats": tree["stats"]}
+  ):
+    leaf = np.asarray(leaf)
+    if leaf.dtype.kind == "f" and not np.isfinite(leaf).all():
+      where = "best/" if step is None else f"step {step}"
+      raise FdioError(
+        f"{workdir}: the {where} checkpoint's {jax.tree_util.keystr(path)} holds "
+        f"{int((~np.isfinite(leaf)).sum())} non-finite values; evaluate another step (--step)"
+      )
   state, _ = _restored_state(tree, template)
   model = nnx.merge(graphdef, state.params, rngs, state.stats)
   model.eval()
