@@ -254,7 +254,9 @@ def test_a_weights_folder_converted_to_float16_is_the_float16_export(
   capsys.readouterr()
   again = ["export-weights", "--weights", str(full), "--out", str(full), "--dtype", "float16"]
   assert fdio_main(again) == 2
-  assert "write the converted weights to another folder" in capsys.readouterr().err
+  assert "is, holds or lies inside the weights folder it reads" in capsys.readouterr().err
+  with pytest.raises(FdioError, match="write the converted weights to another folder"):
+    weights_module.convert_weights(full, full, dtype="float16")  # the API refuses it too
   assert fdio_main(["export-weights", "--weights", str(tmp_path / "none"), "--out", "x"]) == 2
   assert "--weights" in capsys.readouterr().err
 
