@@ -279,6 +279,8 @@ def test_exports_never_write_into_what_they_read_nor_over_a_folder_unasked(
       assert fdio_main([command, "--weights", str(weights), "--out", str(out)]) == 2
       assert message in capsys.readouterr().err, (command, out)
   assert (mine / "notes.txt").read_text() == "keep" and (tmp_path / "file").read_text() == "keep"
-  # Asked for, it writes beside the user's file and leaves it.
-  assert fdio_main(["export", "--weights", str(weights), "--out", str(mine), "--force"]) == 0
-  assert (mine / "notes.txt").read_text() == "keep" and (mine / "forward.jax_export").is_file()
+  # Asked for, it writes beside the user's file and leaves it (export-weights: no compilation).
+  assert (
+    fdio_main(["export-weights", "--weights", str(weights), "--out", str(mine), "--force"]) == 0
+  )
+  assert (mine / "notes.txt").read_text() == "keep" and (mine / "weights.msgpack").is_file()

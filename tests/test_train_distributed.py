@@ -73,6 +73,7 @@ def test_a_launcher_jax_cannot_read_is_an_error_not_a_single_process():
   assert code != 0 and "cluster auto-detection cannot start this process" in out, out
 
 
+@pytest.mark.slow  # two processes
 def test_two_slurm_tasks_join_one_group_through_jax_detection():
   with socket.socket() as s:
     s.bind(("localhost", 0))
@@ -94,6 +95,7 @@ def test_a_coordinator_address_that_does_not_parse_is_refused_by_the_config(addr
     DistributedConfig(address, num_processes=2, process_id=0).check()
 
 
+@pytest.mark.slow  # a process of its own waiting out the timeout
 def test_a_coordinator_nobody_joins_ends_with_a_named_error_in_its_timeout(tmp_path):
   with socket.socket() as s:
     s.bind(("localhost", 0))

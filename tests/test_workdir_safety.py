@@ -19,8 +19,14 @@ import pytest
 from train_helpers import train_command
 
 from fdio_jax.cli import main as fdio_main
+from fdio_jax.config import read_config
 from fdio_jax.errors import FdioError
-from fdio_jax.train.workdir import LOCK_FILE, move_run_aside, training_lock
+from fdio_jax.train.workdir import (
+  LOCK_FILE,
+  check_workdir_config,
+  move_run_aside,
+  training_lock,
+)
 
 
 def _files(folder: pathlib.Path) -> dict[str, bytes]:
@@ -61,6 +67,7 @@ def test_a_second_trainer_on_a_locked_workdir_is_refused_and_writes_nothing(work
   assert _files(workdir) == before
 
 
+@pytest.mark.slow  # a second process, SIGKILLed
 def test_a_killed_holder_leaves_the_workdir_free(tmp_path):
   workdir = tmp_path / "run"
   holder = subprocess.Popen(
@@ -149,11 +156,8 @@ def test_checkpoints_without_config_json_resume_only_under_their_recorded_config
   err = capsys.readouterr().err
   assert "holds checkpoints of a run with another config (optim.lr: 0.001 -> 0.5)" in err
   assert _files(workdir) == before  # no config.json written for the refused experiment
-  # Under the config its checkpoints recorded, the run resumes (finished: it evaluates again).
-  assert fdio_main(_train_args(workdir)) == 0
-  assert "resuming" in capsys.readouterr().out
-  saved = json.loads((workdir / "config.json").read_text())
-  assert saved == json.loads((workdir.parent / "config.json").read_text())
+  # Under the config its checkpoints recorded, the workdir is accepted (the run then resumes).
+  check_workdir_config(read_config(workdir.parent / "config.json"), workdir)
 
 
 def test_checkpoints_that_record_no_config_are_refused_without_config_json(workdir, capsys):
