@@ -57,6 +57,7 @@ def test_import_rejects_a_mismatched_state_dict():
     import_torch_state_dict("imunet", state)
 
 
+@pytest.mark.slow  # a learning test, as tests/test_models_learn.py's
 def test_small_ronin_trains():
   # Narrow widths: the training loop, not the full model, is what is tested here.
   model = build_model("ronin_resnet18", base_plane=8, trans_planes=8, fc_dim=32, dropout=0.0)

@@ -64,6 +64,7 @@ def test_parameter_count_is_the_released_models_and_output_shapes():
   assert mean.shape == log_std.shape == (1, 2, 3)
 
 
+@pytest.mark.slow  # a learning test, as tests/test_models_learn.py's
 @pytest.mark.parametrize("objective", ["l1", "nll"])  # the default and the one using log sigma
 def test_small_variant_trains(objective):
   x, y = synthetic_batch()

@@ -167,6 +167,7 @@ def test_models_are_equivariant_in_the_canonical_frame_after_training(name):
   np.testing.assert_array_less(error.reshape(k, n), np.broadcast_to(10 * floor + 1e-5, (k, n)))
 
 
+@pytest.mark.slow  # a learning test, as tests/test_models_learn.py's
 def test_training_through_the_frame_lowers_the_loss():
   # TLIO's NLL through the frame; FDIO trains through it in the step test below. At lr 1e-2 the
   # NLL's path is jumpy and differs between CPUs (8 steps fell only 11 % on an AMD EPYC), so a
