@@ -120,7 +120,7 @@ def load_weights(folder: str | os.PathLike) -> tuple[nnx.Module, ExperimentConfi
       f"{folder / MANIFEST_FILE}: model {manifest['model']!r}, but {folder / 'config.json'} "
       f"builds {config.model.name!r}"
     )
-  if diff := trained_under_difference(manifest.get("trained_under", {}), config):
+  if diff := trained_under_difference(manifest["trained_under"], config):
     raise FdioError(
       f"{folder / 'config.json'}: is not the config these weights were trained under "
       f"({'; '.join(diff)}, {MANIFEST_FILE} records): it would build another network; restore "
