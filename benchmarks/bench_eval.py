@@ -149,7 +149,7 @@ def main() -> None:
   for alignment, keys in reference[0].items():
     for key in keys:
       value = np.zeros(len(seqs))
-      for group, (_, metrics, _) in zip(groups, results):
+      for group, (_, _, metrics) in zip(groups, results):
         value[group] = np.asarray(metrics[alignment][key])
       np.testing.assert_allclose(
         value, [r[alignment][key] for r in reference], rtol=2e-3, err_msg=f"{alignment} {key}"

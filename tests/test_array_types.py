@@ -23,6 +23,7 @@ from fdio_jax.eval import (
   trajectory_metrics,
   trajectory_metrics_batch,
 )
+from fdio_jax.eval.align import frame_transform, place, rigid_transform, start_transform
 from fdio_jax.eval.batch import evaluate_batch, pad_batch
 from fdio_jax.eval.integrate import positions_batch, window_tables_batch
 from fdio_jax.eval.metrics import metrics_from_columns, umeyama_2d
@@ -53,6 +54,10 @@ ANNOTATED = [
   align_start,
   align_rigid,
   align_frame,
+  place,
+  start_transform,
+  rigid_transform,
+  frame_transform,
   pad_batch,
   evaluate_batch,
 ]

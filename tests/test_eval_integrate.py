@@ -169,7 +169,7 @@ def test_padded_batch_equals_per_sequence_loop(placement, method):
     placement=placement,
     method=method,
   )
-  est_e, metrics_b, _ = evaluate_batch(
+  est_e, transforms, metrics_b = evaluate_batch(
     jnp.asarray(vel),
     jnp.asarray(t),
     jnp.asarray(n_windows),
@@ -180,7 +180,10 @@ def test_padded_batch_equals_per_sequence_loop(placement, method):
     rte_delta=1000,
   )
   # With no start yaw, the "start" alignment is the integration from the true start.
-  chex.assert_trees_all_close(est_b, est_e["start"], rtol=1e-7, atol=1e-6)
+  chex.assert_trees_all_close(
+    est_b, est_e + transforms["start"].shift[:, None], rtol=1e-7, atol=1e-6
+  )
+  chex.assert_trees_all_close(transforms["start"].angle, jnp.zeros(len(seqs)))
   metrics_b = metrics_b["start"]
 
   @jax.jit

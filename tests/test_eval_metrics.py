@@ -12,6 +12,8 @@ from jaxtyping import TypeCheckError
 
 from fdio_jax.array_types import unchecked
 from fdio_jax.eval import align_rigid, ate, pde, rte, trajectory_metrics, trajectory_metrics_batch
+from fdio_jax.eval.align import frame_transform, place, rigid_transform, start_transform
+from fdio_jax.eval.metrics import placed_metrics
 
 evo_metrics = pytest.importorskip("evo.core.metrics")
 from evo.core.trajectory import PoseTrajectory3D  # noqa: E402
@@ -220,4 +222,54 @@ def test_one_pass_metrics_keep_float32_accuracy_on_a_long_drifting_walk():
       "rte_norm": rte(e, g, delta=12000, convention="norm"),
       "pde": pde(e, g),
     }
+  chex.assert_trees_all_close({k: got[k] for k in expected}, expected, rtol=1e-4, atol=0)
+
+
+@pytest.mark.parametrize("short", [False, True])
+def test_placed_metrics_equal_the_metrics_of_each_placed_track_in_float64(short):
+  # One pass for several placements against two tracks equals placing each copy and scoring it
+  # (RoNIN's short-sequence RTE rule included: rte_delta past the walk's length).
+  est, gt = random_pair(7)
+  _, other = random_pair(8)
+  rte_delta = 1000 if short else 37
+  with jax.enable_x64(True):
+    e, g, o = map(jnp.asarray, (est, gt, other))
+    placements = [
+      (g, start_transform(g, 0.7)),
+      (g, rigid_transform(e, g)),
+      (o, frame_transform(o)),
+      (o, None),
+    ]
+    got = placed_metrics(
+      e[:, 0],
+      e[:, 1],
+      [(t[:, 0], t[:, 1], p) for t, p in placements],
+      len(est),
+      rte_delta=rte_delta,
+    )
+    for scores, (track, placement) in zip(got, placements):
+      placed = e if placement is None else place(e, placement)
+      expected = trajectory_metrics(placed, track, jnp.ones(len(est), bool), rte_delta=rte_delta)
+      chex.assert_trees_all_close(scores, expected, rtol=1e-9, atol=0)
+  # The rigid placement is the best rotation and shift: it beats the start placement's.
+  assert got[1]["ate_norm"] < got[0]["ate_norm"]
+
+
+def test_rigid_fit_and_placed_metrics_keep_float32_accuracy_far_from_the_origin():
+  # The one-pass Umeyama sums are centred on approximate means: 10 km from the origin, float32.
+  est, gt = random_pair(9, 20_000)
+  est, gt = est + 1e4, gt + 1e4
+  e32, g32 = jnp.asarray(est, jnp.float32), jnp.asarray(gt, jnp.float32)
+  fit = rigid_transform(e32, g32)
+  (got,) = placed_metrics(
+    e32[:, 0], e32[:, 1], [(g32[:, 0], g32[:, 1], fit)], len(est), rte_delta=500
+  )
+  with jax.enable_x64(True):
+    e, g = jnp.asarray(est), jnp.asarray(gt)
+    expected_fit = rigid_transform(e, g)
+    expected = {
+      "ate_norm": ate(e, g, convention="norm", align="umeyama"),
+      "rte_norm": rte(place(e, expected_fit), g, delta=500, convention="norm"),
+    }
+  np.testing.assert_allclose(float(fit.angle), float(expected_fit.angle), atol=1e-5)
   chex.assert_trees_all_close({k: got[k] for k in expected}, expected, rtol=1e-4, atol=0)

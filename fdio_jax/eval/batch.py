@@ -33,9 +33,15 @@ from fdio_jax.array_types import (
 )
 from fdio_jax.choices import DEFAULT_METHOD, DEFAULT_PLACEMENT, Method, Placement
 from fdio_jax.data.record import STRIDE, WINDOW
-from fdio_jax.eval.align import align_frame, align_rigid, align_start
+from fdio_jax.eval.align import (
+  ALIGNMENTS,
+  Transform2D,
+  frame_transform,
+  rigid_transform,
+  start_transform,
+)
 from fdio_jax.eval.integrate import positions_batch, window_tables_batch
-from fdio_jax.eval.metrics import metrics_from_columns
+from fdio_jax.eval.metrics import placed_metrics
 
 
 @typed
@@ -81,18 +87,27 @@ def length_buckets(lengths: Sequence[int], count: int) -> list[np.ndarray]:
   return [g for g in np.array_split(order, min(count, len(order))) if len(g)]
 
 
-def _aligned(est, reference, frame, start_yaw, num_samples):
-  """One sequence's estimate under every alignment of `align.ALIGNMENTS`, and the rigid fit's angle.
+def _transforms_and_metrics(est, reference, frame, start_yaw, num_samples, *, rte_delta):
+  """One sequence's placement under every alignment of `align.ALIGNMENTS` and its metrics.
 
-  Each estimate is (N, 2) m; the angle is in rad.
+  Two passes over the samples: the rigid fit's sums, then every alignment's metric sums at once.
   """
   mask = jnp.arange(est.shape[0]) < num_samples
-  rigid, rigid_yaw = align_rigid(est, reference, mask)
-  return {
-    "start": align_start(est, reference, start_yaw),
-    "rigid": rigid,
-    "frame": align_frame(est, frame),
-  }, rigid_yaw
+  transforms = {
+    "start": start_transform(reference, start_yaw),
+    "rigid": rigid_transform(est, reference, mask),
+    "frame": frame_transform(frame),
+  }
+  ref_x, ref_y = reference[:, 0], reference[:, 1]
+  tracks = {"start": (ref_x, ref_y), "rigid": (ref_x, ref_y), "frame": (frame[:, 0], frame[:, 1])}
+  scores = placed_metrics(
+    est[:, 0],
+    est[:, 1],
+    [(*tracks[name], transforms[name]) for name in ALIGNMENTS],
+    num_samples,
+    rte_delta=rte_delta,
+  )
+  return transforms, dict(zip(ALIGNMENTS, scores))
 
 
 @functools.partial(jax.jit, static_argnames=("offset", "stride", "placement", "rte_delta"))
@@ -100,20 +115,14 @@ def _positions_and_metrics(
   tables, t, reference, frame, start_yaw, num_samples, *, offset, stride, placement, rte_delta
 ):
   est = positions_batch(tables, t, offset=offset, stride=stride, placement=placement)
-  reference, frame = reference.astype(est.dtype), frame.astype(est.dtype)
-  aligned, rigid_yaw = jax.vmap(_aligned)(
-    est, reference, frame, start_yaw.astype(est.dtype), num_samples
+  transforms, metrics = jax.vmap(functools.partial(_transforms_and_metrics, rte_delta=rte_delta))(
+    est,
+    reference.astype(est.dtype),
+    frame.astype(est.dtype),
+    start_yaw.astype(est.dtype),
+    num_samples,
   )
-  one = jax.vmap(functools.partial(metrics_from_columns, rte_delta=rte_delta))
-  metrics = {
-    name: one(e[..., 0], e[..., 1], g[..., 0], g[..., 1], num_samples)
-    for name, e, g in (
-      ("start", aligned["start"], reference),
-      ("rigid", aligned["rigid"], reference),
-      ("frame", aligned["frame"], frame),
-    )
-  }
-  return aligned, metrics, rigid_yaw
+  return est, transforms, metrics
 
 
 @typed
@@ -131,12 +140,12 @@ def evaluate_batch(
   placement: Placement = DEFAULT_PLACEMENT,
   method: Method = DEFAULT_METHOD,
   rte_delta: int = 12000,
-) -> tuple[dict[str, BatchTracks], dict[str, dict[str, Float[AnyArray, " batch"]]], BatchYaws]:
-  """Reconstructs every trajectory of a padded batch, aligns it every way and scores it.
+) -> tuple[BatchTracks, dict[str, Transform2D], dict[str, dict[str, Float[AnyArray, " batch"]]]]:
+  """Reconstructs every trajectory of a padded batch, places it every way and scores it.
 
-  Two jitted calls: the per-window tables (`window_tables_batch`), then one fused pass over the
-  samples that writes the positions, applies the alignments (`align`) and takes every metric's
-  sums.
+  Two jitted calls: the per-window tables (`window_tables_batch`), then the samples: the positions
+  written once, the rigid fit's sums, and one pass of every alignment's metric sums (the placed
+  tracks are never written: `align.place` makes one from est and its transform).
 
   Args:
     vel: (B, W, 2) window velocities, m/s, in the features' frame (window k starts at sample
@@ -150,8 +159,8 @@ def evaluate_batch(
     stride, window, placement, method: as `integrate_velocities`. rte_delta: RTE interval, samples.
 
   Returns:
-    (est {alignment: (B, N, 2) m}, {alignment: `trajectory_metrics`' dict of (B,) arrays},
-     rigid_yaw (B,) rad: the "rigid" fit's rotation).
+    (est (B, N, 2) m in the features' frame from the origin, {alignment: `align.Transform2D` of
+     (B,) rad and (B, 2) m}, {alignment: `trajectory_metrics`' dict of (B,) arrays}).
   """
   frame = reference if frame is None else frame
   start_yaw = jnp.zeros(reference.shape[:1]) if start_yaw is None else start_yaw

@@ -28,7 +28,7 @@ from fdio_jax.data import (
 from fdio_jax.data.record import RATE_HZ
 from fdio_jax.data.world_frame import rotate_z
 from fdio_jax.errors import FdioError
-from fdio_jax.eval.align import ALIGNMENTS
+from fdio_jax.eval.align import ALIGNMENTS, Transform2D, place
 from fdio_jax.eval.batch import evaluate_batch, length_buckets, pad_batch
 from fdio_jax.eval.config import EvalConfig
 from fdio_jax.models.losses import mse
@@ -212,7 +212,7 @@ def score_velocities(
     ref, _ = pad_batch([s.reference_position for s in seqs], multiple=_SAMPLE_MULTIPLE)
     frame, _ = pad_batch([s.position for s in seqs], multiple=_SAMPLE_MULTIPLE)
     vel, num_windows = pad_batch([velocities[b] for b in group], multiple=_WINDOW_MULTIPLE)
-    est_g, metrics_g, yaw_g = evaluate_batch(
+    est_g, transforms_g, metrics_g = evaluate_batch(
       jnp.asarray(vel, jnp.float32),
       jnp.asarray(t, jnp.float32),
       jnp.asarray(num_windows),
@@ -226,11 +226,16 @@ def score_velocities(
       method=evaluation.method,
       rte_delta=rte_delta,
     )
-    est_g = {k: np.asarray(v) for k, v in est_g.items()}
-    rigid_yaw[group] = np.asarray(yaw_g)
+    est_g = np.asarray(est_g)
+    transforms_g = {k: Transform2D(*map(np.asarray, v)) for k, v in transforms_g.items()}
+    rigid_yaw[group] = transforms_g["rigid"].angle
     for j, b in enumerate(group):
       num_samples[b] = n_samples[j]
-      est[b] = {k: v[j, : n_samples[j]] for k, v in est_g.items()}
+      # The placed tracks, for the files: the batch returns one track and the transforms.
+      est[b] = {
+        k: np.asarray(place(est_g[j, : n_samples[j]], Transform2D(v.angle[j], v.shift[j])))
+        for k, v in transforms_g.items()
+      }
     for name, values in metrics_g.items():
       for key, value in values.items():
         metrics.setdefault(name, {}).setdefault(key, np.zeros(len(sequences)))[group] = value

@@ -15,6 +15,7 @@ Conventions (docs/evaluation.md); every reported number says which one it uses:
 from __future__ import annotations
 
 import functools
+from collections.abc import Sequence
 
 import jax
 import jax.numpy as jnp
@@ -31,6 +32,7 @@ from fdio_jax.array_types import (
   SampleMask,
   Scalar,
   Track,
+  Yaw,
   typed,
 )
 
@@ -92,24 +94,28 @@ def umeyama_2d(
     (R (2, 2), t (2,) m, c scalar).
   """
   mask = _check_pair(est, gt, mask)
-  w = mask.astype(est.dtype)
-  count = jnp.sum(w)
-  ex, ey, gx, gy = est[:, 0], est[:, 1], gt[:, 0], gt[:, 1]
-  mu_e = jnp.stack([jnp.sum(w * ex), jnp.sum(w * ey)]) / count
-  mu_g = jnp.stack([jnp.sum(w * gx), jnp.sum(w * gy)]) / count
-  # Centred before the products: moment formulas (sum e.g - n mu_e.mu_g) cancel in float32.
-  cx, cy = (ex - mu_e[0]) * w, (ey - mu_e[1]) * w
-  dx, dy = gx - mu_g[0], gy - mu_g[1]
-  dot = jnp.sum(cx * dx + cy * dy)
-  cross = jnp.sum(cx * dy - cy * dx)
+  count = jnp.sum(mask).astype(est.dtype)
+  columns = (est[:, 0], est[:, 1], gt[:, 0], gt[:, 1])
+  # Centred on approximate means before the products (moment formulas about zero cancel in
+  # float32), then corrected to the exact means: one pass over the samples for every sum.
+  shifts = [_approx_mean(x, mask) for x in columns]
+  cx, cy, dx, dy = (x - a for x, a in zip(columns, shifts))
+  sums = _masked_sums(
+    *((x, mask) for x in (cx, cy, dx, dy)),
+    (cx * dx + cy * dy, mask),
+    (cx * dy - cy * dx, mask),
+    (jnp.square(cx) + jnp.square(cy), mask),
+  )
+  mcx, mcy, mdx, mdy = (x / count for x in sums[:4])
+  dot = sums[4] - count * (mcx * mdx + mcy * mdy)
+  cross = sums[5] - count * (mcx * mdy - mcy * mdx)
+  spread = sums[6] - count * (mcx * mcx + mcy * mcy)
+  mu_e = jnp.stack([shifts[0] + mcx, shifts[1] + mcy])
+  mu_g = jnp.stack([shifts[2] + mdx, shifts[3] + mdy])
   angle = jnp.arctan2(cross, dot)
   cos, sin = jnp.cos(angle), jnp.sin(angle)
   rot = jnp.stack([jnp.stack([cos, -sin]), jnp.stack([sin, cos])])
-  scale = (
-    jnp.hypot(dot, cross) / jnp.sum(jnp.square(cx) + jnp.square(cy))
-    if with_scale
-    else jnp.ones((), est.dtype)
-  )
+  scale = jnp.hypot(dot, cross) / spread if with_scale else jnp.ones((), est.dtype)
   return rot, mu_g - scale * rot @ mu_e, scale
 
 
@@ -196,14 +202,15 @@ def pde(est: Track, gt: Track, *, mask: SampleMask | None = None) -> Scalar:
   return jnp.linalg.norm(est[last] - gt[last]) / _path_length(gt, mask)
 
 
-def _approx_mean(x: jax.Array, count: jax.Array) -> jax.Array:
-  """Mean of the first `count` entries of (N,) x from a subsample of about 256 of them.
+def _approx_mean(x: jax.Array, mask: jax.Array) -> jax.Array:
+  """Mean of the masked entries of (N,) x from a subsample of about 256 of them (0 if none).
 
   Only a shift for the moment sums below: any value near the mean keeps them accurate.
   """
   step = max(1, x.shape[0] // 256)
-  keep = jnp.arange(0, x.shape[0], step) < count
-  return jnp.sum(jnp.where(keep, x[::step], 0.0)) / jnp.sum(keep).astype(x.dtype)
+  keep = mask[::step]
+  total = jnp.sum(keep).astype(x.dtype)
+  return jnp.sum(jnp.where(keep, x[::step], 0.0)) / jnp.maximum(total, 1.0)
 
 
 def _masked_sums(*terms: tuple[jax.Array, jax.Array], block: int = 128) -> tuple[jax.Array, ...]:
@@ -253,59 +260,103 @@ def metrics_from_columns(
   *,
   rte_delta: int,
 ) -> dict[str, Scalar]:
-  """`trajectory_metrics` from (N,) x and y columns of est and gt (m), the first `count` real.
+  """`trajectory_metrics` from (N,) x and y columns of est and gt (m), the first `count` real."""
+  return placed_metrics(ex, ey, [(gx, gy, None)], count, rte_delta=rte_delta)[0]
+
+
+def placed_metrics(
+  ex: SampleColumn,
+  ey: SampleColumn,
+  targets: Sequence[tuple[SampleColumn, SampleColumn, tuple[Yaw, Position] | None]],
+  count: Count,
+  *,
+  rte_delta: int,
+) -> list[dict[str, Scalar]]:
+  """`trajectory_metrics` of one estimate under several placements, each against its own track.
+
+  Args:
+    ex, ey: (N,) est columns, m, the first `count` real.
+    targets: (gx, gy, placement) per score: the (N,) columns of the ground truth (m) and the
+      placement (angle rad, shift (2,) m: scored is Rz(angle) est + shift; None: est as it is),
+      as `fdio_jax.eval.align.Transform2D`.
+    count: real samples. rte_delta: RTE interval, samples.
+
+  Returns:
+    One `trajectory_metrics` dict per target.
 
   Everything comes from one pass of sums over the samples (one variadic reduction) instead of one
-  pass or more per metric: the batched evaluation is memory-bound. The per-sample error is never
-  materialised, so XLA fuses it into that pass. The squared error is summed about an approximate
-  mean of the error (`_approx_mean`), so that a large constant offset does not cancel the
-  variation in float32.
+  pass or more per metric and placement: the batched evaluation is memory-bound. Neither the
+  placed estimate nor the per-sample error is materialised, so XLA fuses them into that pass. The
+  squared error is summed about an approximate mean of the error (`_approx_mean`), so that a large
+  constant offset does not cancel the variation in float32.
   """
   if int(rte_delta) < 1:
     raise ValueError(f"rte_delta must be a positive number of samples, got {rte_delta}")
   num = ex.shape[0]
   n = jnp.asarray(count, jnp.int32)
   count = n.astype(ex.dtype)
-  dx, dy = ex - gx, ey - gy
-  dsx, dsy = _approx_mean(dx, n), _approx_mean(dy, n)
-  dcx, dcy = dx - dsx, dy - dsy
   index = jnp.arange(num)
   mask = index < n
+  delta = min(int(rte_delta), num)
 
   def ahead(x: jax.Array, k: int) -> jax.Array:
     """x[i + k], zero past the end (those rows are masked out)."""
     return jnp.concatenate([x[k:], jnp.zeros((min(k, num),), x.dtype)])[:num]
 
-  delta = min(int(rte_delta), num)
-  rel_x, rel_y = ahead(dx, delta) - dx, ahead(dy, delta) - dy
-  step = jnp.sqrt(jnp.square(ahead(gx, 1) - gx) + jnp.square(ahead(gy, 1) - gy))
-  sd_x, sd_y, sdd, rte_sq, length = _masked_sums(
-    (dcx, mask),
-    (dcy, mask),
-    (jnp.square(dcx) + jnp.square(dcy), mask),
-    (jnp.square(rel_x) + jnp.square(rel_y), index + delta < n),
-    (step, index + 1 < n),
-  )
-  # Unaligned error about zero: d = dc + shift.
-  err_sq = sdd + 2 * (dsx * sd_x + dsy * sd_y) + count * (dsx * dsx + dsy * dsy)
+  def placed(x, y, placement):
+    if placement is None:
+      return x, y
+    angle, shift = placement
+    c, s = jnp.cos(angle), jnp.sin(angle)
+    return c * x - s * y + shift[0], s * x + c * y + shift[1]
 
-  # Gathered from est and gt, not from the error: that keeps the error fused into the sums.
-  last = n - 1
-  end_x, end_y = ex[last] - gx[last], ey[last] - gy[last]
+  terms, lengths, slots = [], {}, []
+  for gx, gy, placement in targets:
+    px, py = placed(ex, ey, placement)
+    dx, dy = px - gx, py - gy
+    dsx, dsy = _approx_mean(dx, mask), _approx_mean(dy, mask)
+    dcx, dcy = dx - dsx, dy - dsy
+    rel_x, rel_y = ahead(dx, delta) - dx, ahead(dy, delta) - dy
+    slots.append((len(terms), dsx, dsy))
+    terms += [
+      (dcx, mask),
+      (dcy, mask),
+      (jnp.square(dcx) + jnp.square(dcy), mask),
+      (jnp.square(rel_x) + jnp.square(rel_y), index + delta < n),
+    ]
+    if id(gx) not in lengths:  # one path length per distinct track
+      lengths[id(gx)] = len(terms)
+      step = jnp.sqrt(jnp.square(ahead(gx, 1) - gx) + jnp.square(ahead(gy, 1) - gy))
+      terms.append((step, index + 1 < n))
+  sums = _masked_sums(*terms)
+
   # RoNIN's short-sequence rule (see `rte`): one pair, first to last sample, scaled by delta / n.
   short = n <= rte_delta
-  short_sq = jnp.square(end_x - ex[0] + gx[0]) + jnp.square(end_y - ey[0] + gy[0])
   pairs = jnp.where(short, 1.0, jnp.maximum(n - rte_delta, 1).astype(ex.dtype))
-  rte_sq = jnp.where(short, short_sq, rte_sq)
   rte_scale = jnp.where(short, rte_delta / count, 1.0)
-  return {
-    "ate_ronin": jnp.sqrt(err_sq / (2 * count)),
-    "ate_norm": jnp.sqrt(err_sq / count),
-    "rte_ronin": jnp.sqrt(rte_sq / (2 * pairs)) * rte_scale,
-    "rte_norm": jnp.sqrt(rte_sq / pairs) * rte_scale,
-    "pde": jnp.hypot(end_x, end_y) / length,
-    "length_m": length,
-  }
+  ends = jnp.stack([jnp.zeros_like(n), n - 1])
+  out = []
+  for (gx, gy, placement), (at, dsx, dsy) in zip(targets, slots):
+    sd_x, sd_y, sdd, rte_sq = sums[at : at + 4]
+    length = sums[lengths[id(gx)]]
+    # Unaligned error about zero: d = dc + shift.
+    err_sq = sdd + 2 * (dsx * sd_x + dsy * sd_y) + count * (dsx * dsx + dsy * dsy)
+    # Gathered from est and gt, not from the error: that keeps the error fused into the sums.
+    (first_x, last_x), (first_y, last_y) = placed(ex[ends], ey[ends], placement)
+    end_x, end_y = last_x - gx[n - 1], last_y - gy[n - 1]
+    short_sq = jnp.square(end_x - first_x + gx[0]) + jnp.square(end_y - first_y + gy[0])
+    rte_sq = jnp.where(short, short_sq, rte_sq)
+    out.append(
+      {
+        "ate_ronin": jnp.sqrt(err_sq / (2 * count)),
+        "ate_norm": jnp.sqrt(err_sq / count),
+        "rte_ronin": jnp.sqrt(rte_sq / (2 * pairs)) * rte_scale,
+        "rte_norm": jnp.sqrt(rte_sq / pairs) * rte_scale,
+        "pde": jnp.hypot(end_x, end_y) / length,
+        "length_m": length,
+      }
+    )
+  return out
 
 
 @functools.partial(jax.jit, static_argnames=("rte_delta",))
