@@ -75,7 +75,14 @@ import numpy as np
 import torch
 from flax import nnx
 from matplotlib.figure import Figure
-from timing import compiled_memory, cpu_name, median_time, memory_bandwidth
+from timing import (
+  compiled_memory,
+  cpu_name,
+  median_time,
+  memory_bandwidth,
+  torch_device,
+  torch_synced,
+)
 
 from fdio_jax import ops
 from fdio_jax.models import build_model
@@ -174,8 +181,12 @@ def budgeted_median(run, repeats, budget_s, min_repeats=3):
 
 
 def torch_reference(x, opts_kwargs):
-  """Torch eager y and gradients (numpy), and its forward and forward+backward run closures."""
-  t = {k: torch.from_numpy(v) for k, v in x.items()}
+  """Torch eager y and gradients (numpy), and its forward and forward+backward run closures.
+
+  On `timing.torch_device` (the GPU where JAX runs on one), each closure waiting for its kernels.
+  """
+  device = torch_device()
+  t = {k: torch.from_numpy(v).to(device) for k, v in x.items()}
   leaves = [t[k].clone().requires_grad_(True) for k in ARG_NAMES]
   call = lambda *a: torch_twins.selective_scan(*a, **opts_kwargs)
 
@@ -188,7 +199,8 @@ def torch_reference(x, opts_kwargs):
     return y, torch.autograd.grad(y, leaves, t["g"])
 
   y, grads = fwd_bwd()
-  return y.detach().numpy(), [g.numpy() for g in grads], fwd, fwd_bwd
+  fwd, fwd_bwd = torch_synced(fwd, device), torch_synced(fwd_bwd, device)
+  return y.detach().cpu().numpy(), [g.cpu().numpy() for g in grads], fwd, fwd_bwd
 
 
 def check_equal(label, ours, ref, ref_label):
@@ -529,6 +541,7 @@ def main():
     jax=jax.__version__,
     torch=torch.__version__,
     device=f"{device.platform} ({device.device_kind})",
+    torch_device=torch_device(),
     torch_threads=args.torch_threads,
     omp_wait_policy=os.environ.get("OMP_WAIT_POLICY"),
     load_average_start=load_average(),

@@ -54,7 +54,7 @@ import sys
 import time
 import traceback
 
-from timing import cpu_name
+from timing import cpu_name, torch_device, torch_synced
 
 REPO_ROOT = pathlib.Path(__file__).resolve().parents[1]
 MODELS_WITH_TWINS = ("fdio", "fdio_conv_only", "fdio_mamba_only", "ronin_resnet18")
@@ -223,22 +223,26 @@ class _StreamDriver:
 class _TorchModel:
   """One model's PyTorch twin: an Adam training step in train mode, forwards in inference mode."""
 
-  def __init__(self, twin, channels_first: bool, data: dict, s: Settings):
+  def __init__(self, twin, channels_first: bool, data: dict, s: Settings, device: str):
     import torch
 
     from fdio_jax.config import OptimConfig
 
-    self.s, self.twin = s, twin
+    self.s, self.twin, self.device = s, twin.to(device), device
     layout = (lambda a: a.transpose(0, 2, 1).copy()) if channels_first else (lambda a: a)
     self.x_train, self.x_infer, self.x_one = (
-      torch.from_numpy(layout(data[k])) for k in ("x_train", "x_infer", "x_one")
+      torch.from_numpy(layout(data[k])).to(device) for k in ("x_train", "x_infer", "x_one")
     )
-    self.y_train = torch.from_numpy(data["y_train"])
+    self.y_train = torch.from_numpy(data["y_train"]).to(device)
     self.opt = torch.optim.Adam(twin.parameters(), lr=OptimConfig().lr)
     twin.eval()
     with torch.inference_mode():
-      self.infer_out = twin(self.x_infer).numpy()  # also the warm-up of the batch-1024 forward
-    self.first = dict(latency_s=self._latency(), train_s=_timed(lambda: self._train(1)))
+      # Also the warm-up of the batch-1024 forward.
+      self.infer_out = twin(self.x_infer).cpu().numpy()
+    self.first = dict(latency_s=self._latency(), train_s=self._timed(lambda: self._train(1)))
+
+  def _timed(self, fn) -> float:
+    return _timed(torch_synced(fn, self.device))
 
   def _train(self, steps: int) -> None:
     import torch.nn.functional as F
@@ -255,16 +259,16 @@ class _TorchModel:
 
     self.twin.eval()
     with torch.inference_mode():
-      return _timed(lambda: self.twin(self.x_one))
+      return self._timed(lambda: self.twin(self.x_one))
 
   def round(self) -> dict:
     import torch
 
     s = self.s
-    train = _timed(lambda: self._train(s.train_steps)) / s.train_steps
+    train = self._timed(lambda: self._train(s.train_steps)) / s.train_steps
     self.twin.eval()
     with torch.inference_mode():
-      infer = _timed(lambda: [self.twin(self.x_infer) for _ in range(s.infer_calls)])
+      infer = self._timed(lambda: [self.twin(self.x_infer) for _ in range(s.infer_calls)])
     latency = [self._latency() for _ in range(s.latency_calls)]
     return dict(train_s=train, infer_s=infer / s.infer_calls, latency_s=statistics.median(latency))
 
@@ -295,7 +299,7 @@ def _shared_twin(name: str, model):
 class _Matmul:
   """The n x n float32 matmul that stands for the machine's peak: jitted JAX and torch.mm."""
 
-  def __init__(self, n: int):
+  def __init__(self, n: int, device: str):
     import jax
     import jax.numpy as jnp
     import numpy as np
@@ -307,8 +311,8 @@ class _Matmul:
     mm = jax.jit(jnp.matmul)
     ja, jb = jnp.asarray(a), jnp.asarray(b)
     self.jax = lambda: jax.block_until_ready(mm(ja, jb))
-    ta, tb = torch.from_numpy(a), torch.from_numpy(b)
-    self.torch = lambda: torch.mm(ta, tb)
+    ta, tb = torch.from_numpy(a).to(device), torch.from_numpy(b).to(device)
+    self.torch = torch_synced(lambda: torch.mm(ta, tb), device)
     self.jax(), self.torch()  # compile / warm up
 
   def round(self) -> dict:
@@ -351,7 +355,12 @@ def _worker(label: str, s: Settings, with_torch: bool) -> None:
 
     if s.torch_threads:
       torch.set_num_threads(s.torch_threads)
-    ready.update(torch=torch.__version__, torch_threads=torch.get_num_threads())
+    device = torch_device()
+    # On a GPU both sides take float32 matmuls and convolutions in TF32, JAX's default there.
+    torch.backends.cuda.matmul.allow_tf32 = torch.backends.cudnn.allow_tf32 = True
+    ready.update(
+      torch=torch.__version__, torch_threads=torch.get_num_threads(), torch_device=device
+    )
   for name in s.models:
     model = build_model(name, seed=0)
     twin = None
@@ -360,20 +369,21 @@ def _worker(label: str, s: Settings, with_torch: bool) -> None:
     jax_side[name] = _JaxModel(model, data, s)
     ready["compile"][name] = jax_side[name].first
     if twin is not None:
-      torch_side[name] = _TorchModel(twin, channels_first, data, s)
+      torch_side[name] = _TorchModel(twin, channels_first, data, s, device)
       got, expected = np.asarray(jax_side[name].infer_out), torch_side[name].infer_out
       diff = float(np.max(np.abs(got - expected)))
       ready["check"][name] = dict(
         max_abs_diff=diff, max_abs_output=float(np.max(np.abs(expected))), windows=int(len(got))
       )
-      # Different summation orders only: float32 on outputs of order 1 m/s.
+      # Different summation orders only: float32 on outputs of order 1 m/s (TF32 on a GPU).
+      tol = 1e-4 if device == "cpu" else 2e-2
       np.testing.assert_allclose(
-        got, expected, rtol=1e-4, atol=1e-4, err_msg=f"{name}: JAX and PyTorch twin outputs differ"
+        got, expected, rtol=tol, atol=tol, err_msg=f"{name}: JAX and PyTorch twin outputs differ"
       )
       ready["torch_first"][name] = torch_side[name].first
   matmul = None
   if with_torch:
-    matmul = _Matmul(s.matmul)
+    matmul = _Matmul(s.matmul, device)
     ready["matmul_flop"] = matmul.flop
   _reply(dict(ready=ready))
   for line in sys.stdin:

@@ -90,3 +90,29 @@ def memory_bandwidth(nbytes: int = 256 * 2**20, repeats: int = 10) -> float:
     buf[0] = jax.block_until_ready(step(buf[0]))
 
   return 2 * (nbytes // 4) * 4 / median_time(run, repeats)
+
+
+def torch_device() -> str:
+  """Where a benchmark's PyTorch baseline runs: the GPU when JAX's default backend is one too.
+
+  "cuda" when JAX runs on a GPU and torch sees one, else "cpu": both frameworks are then timed on
+  the same device. Imports jax and torch.
+  """
+  import jax
+  import torch
+
+  return "cuda" if jax.default_backend() == "gpu" and torch.cuda.is_available() else "cpu"
+
+
+def torch_synced(fn: Callable[[], object], device: str) -> Callable[[], object]:
+  """`fn` that returns only once its CUDA kernels are done on "cuda" (they run asynchronously)."""
+  if device == "cpu":
+    return fn
+  import torch
+
+  def synced():
+    out = fn()
+    torch.cuda.synchronize()
+    return out
+
+  return synced

@@ -9,7 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from train_helpers import TINY_MODEL
+from train_helpers import TINY_MODEL, first_devices
 
 from fdio_jax.config import OptimConfig
 from fdio_jax.data import pipeline, prepare
@@ -49,10 +49,10 @@ def run_steps(devices, data, optim=OPTIM, **model_options):
 # LayerNorm's run, whose parameters agree too, in the slow tier: each run compiles two steps.
 @pytest.mark.parametrize("norm", ["batch", pytest.param("layer", marks=pytest.mark.slow)])
 def test_one_device_and_four_devices_take_the_same_steps(sequences, norm):
-  assert jax.device_count() >= 4, "tests/conftest.py provides 4 fake CPU devices"
+  four = first_devices(4)
   data = batches(sequences, 10)
-  state1, losses1, _ = run_steps(jax.devices()[:1], data, norm=norm)
-  state4, losses4, fns4 = run_steps(jax.devices()[:4], data, norm=norm)
+  state1, losses1, _ = run_steps(four[:1], data, norm=norm)
+  state4, losses4, fns4 = run_steps(four, data, norm=norm)
   assert len(fns4.mesh.devices.flat) == 4
   # The steps train, so that agreeing is not two no-ops: Adam moved the parameters (about lr per
   # step) from their initial values.
@@ -78,7 +78,7 @@ def test_one_device_and_four_devices_take_the_same_steps(sequences, norm):
 def test_non_finite_batch_leaves_the_state_untouched(sequences):
   good, bad = batches(sequences, 2)
   bad = dict(bad, features=np.full_like(bad["features"], np.nan))
-  state, _, fns = run_steps(jax.devices()[:1], [good])
+  state, _, fns = run_steps(first_devices(1), [good])
   before = jax.tree.map(np.asarray, (state.params, state.stats, state.step))
   state, metrics = fns.train_step(state, fns.shard_batch(bad), fns.replicate(jax.random.key(0)))
   assert not bool(metrics["finite"])
@@ -89,8 +89,8 @@ def test_non_finite_batch_leaves_the_state_untouched(sequences):
 
 def test_dropout_randomness_is_a_function_of_the_step(sequences):
   data = batches(sequences, 3)
-  _, losses_a, _ = run_steps(jax.devices()[:1], data)
-  _, losses_b, _ = run_steps(jax.devices()[:1], data)
+  _, losses_a, _ = run_steps(first_devices(1), data)
+  _, losses_b, _ = run_steps(first_devices(1), data)
   np.testing.assert_array_equal(losses_a, losses_b)
 
 
@@ -159,7 +159,7 @@ def test_plateau_follows_pytorch_reduce_lr_on_plateau(patience, cooldown, factor
     min_lr=min_lr,
   )
   graphdef, state = init_state(build_model("fdio", **TINY_MODEL), optim)
-  fns = build_steps(graphdef, state, optim, make_mesh(jax.devices()[:1]))
+  fns = build_steps(graphdef, state, optim, make_mesh(first_devices(1)))
   lrs = []
   for val in VAL_LOSSES:
     state = fns.apply_plateau(state, jnp.float32(val))
@@ -176,7 +176,7 @@ def test_the_step_trains_with_the_model_own_loss(sequences):
     "tlio_resnet", base_plane=8, group_sizes=(1, 1, 1, 1), trans_planes=8, fc_dim=16
   )
   graphdef, state = init_state(model, optim)
-  fns = build_steps(graphdef, state, optim, make_mesh(jax.devices()[:2]))
+  fns = build_steps(graphdef, state, optim, make_mesh(first_devices(2)))
   state, rng = fns.replicate((state, jax.random.key(0)))
   for batch in batches(sequences, 3):
     state, metrics = fns.train_step(state, fns.shard_batch(batch), rng)

@@ -45,3 +45,21 @@ def run_train(workdir, data_root, *overrides, env=None, check=True) -> subproces
     check=check,
     timeout=600,
   )
+
+
+def first_devices(count: int) -> list:
+  """The first `count` devices of the default backend, for a mesh.
+
+  On a CPU the suite always has 4 (tests/conftest.py), so too few is a failure there; on an
+  accelerator with fewer (benchmarks/device_check.py runs these tests on one GPU) the test is
+  skipped, naming what it needed.
+  """
+  import jax
+  import pytest
+
+  devices = jax.devices()
+  if len(devices) < count:
+    if jax.default_backend() == "cpu":
+      raise AssertionError(f"tests/conftest.py provides 4 fake CPU devices, found {len(devices)}")
+    pytest.skip(f"needs {count} devices; the {jax.default_backend()} backend has {len(devices)}")
+  return devices[:count]
