@@ -10,6 +10,11 @@ one (tests/test_predict.py checks it):
    `fdio_jax.data.world_frame.world_features`);
 3. window k (samples k * stride .. k * stride + window - 1) runs through the batch-1 forward once
    sample k * stride + window has arrived, the same windows `fdio_jax.data.window_starts` makes;
+   the host keeps each grid sample's interpolated gyro and acc in the device frame and the two
+   source orientations around it with the slerp fraction, and one jitted call slerps, rotates
+   the window into the world frame (`fdio_jax.ops.quaternion`) and runs the network on it, so
+   that no per-push work goes through scipy's rotation objects (their overhead was most of the
+   host's share of a window);
 4. the position at window k's centre (its middle sample) follows from the "centre"
    reconstruction's knot recursion (`fdio_jax.eval.window_centre_positions`), which needs windows
    0..k only: p_0 = v_0 c_0, then p_k = p_{k-1} + (v_{k-1} + v_k) / 2 (c_k - c_{k-1})
@@ -31,8 +36,9 @@ from __future__ import annotations
 
 import dataclasses
 
+import jax
+import jax.numpy as jnp
 import numpy as np
-from scipy.spatial.transform import Slerp
 
 from fdio_jax.choices import DEFAULT_METHOD, Method
 from fdio_jax.data import recording_checks
@@ -47,18 +53,37 @@ from fdio_jax.data.record import (
   check_quaternions,
   check_times,
   resample,
-  rotations,
 )
 from fdio_jax.data.recording_checks import STREAM_CHECK_S
 from fdio_jax.data.windows import window_centres
 from fdio_jax.errors import ConfigError, DataError
 from fdio_jax.eval.evaluate import Forward
 from fdio_jax.models.base import eval_forward
+from fdio_jax.ops import quaternion
 
 _SOURCE = "stream"
+_IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
+_ROW_WIDTH = 15
 # Grid times this close past the newest source sample are taken at it (the offline resampler's
 # rounding of its sample count: `record.resample`).
 _GRID_TOLERANCE = 1e-6
+
+
+def _world_window(rows: jax.Array) -> jax.Array:
+  """(1, window, 15) stream rows -> (1, window, 6) float32 world-frame features.
+
+  Each row: gyro rad/s and acc m/s^2 (device frame), the source orientations (w, x, y, z) before
+  and after the sample and the slerp fraction; the attitude at the sample is their slerp, and the
+  features are gyro and acc rotated by it, as `world_features` does offline.
+  """
+  attitude = quaternion.quat_slerp(rows[..., 6:10], rows[..., 10:14], rows[..., 14])
+  return jnp.concatenate(
+    [
+      quaternion.quat_rotate(attitude, rows[..., 0:3]),
+      quaternion.quat_rotate(attitude, rows[..., 3:6]),
+    ],
+    axis=-1,
+  )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -94,8 +119,9 @@ class Streamer:
   """A stateful online predictor over one recording (module docstring); feed it with `push`.
 
   Args:
-    forward: the model as a function of (1, window, 6) float32 windows -> (1, 2) m/s, called
-      once per window (`from_model` gives the jitted eval-mode forward, compiled once).
+    forward: the model as a JAX-traceable function of (1, window, 6) float32 world-frame windows
+      -> (1, 2) m/s (`from_model` gives the eval-mode forward), traced once into the jitted call
+      that rotates each window into the world frame and runs it.
     window, stride: samples, as the model was trained.
     rate_hz: the grid the model expects (200 Hz).
     method: "trapezoid" or "euler", as `fdio_jax.eval.integrate_velocities`.
@@ -121,14 +147,17 @@ class Streamer:
   ):
     if method not in ("trapezoid", "euler"):
       raise ConfigError(f"method={method!r}: expected 'trapezoid' or 'euler'")
-    self._forward, self._method = forward, method
+    self._window_velocity = jax.jit(lambda rows: forward(_world_window(rows)))
+    self._method = method
     self._window, self._stride, self._rate, self._max_gap = window, stride, rate_hz, max_gap_s
     self._last: tuple[np.ndarray, ...] | None = None  # newest source sample (t, gyro, acc, q)
     self._t0: float | None = None
     self._num_samples = 0  # grid samples made so far
     self._first_row = 0  # grid index of self._features[0]
-    self._features = np.zeros((0, 6), np.float32)
-    self._rel_t = np.zeros((0,), np.float64)  # grid times - t0, s, aligned with _features
+    # Per grid sample: gyro (3) and acc (3) in the device frame, the source orientations before
+    # and after it (4 + 4) and the slerp fraction between them (1): `_world_window`'s rows.
+    self._rows = np.zeros((0, _ROW_WIDTH), np.float32)
+    self._rel_t = np.zeros((0,), np.float64)  # grid times - t0, s, aligned with _rows
     self._next_window = 0
     self._previous: tuple[float, np.ndarray, np.ndarray] | None = None  # (c, v, p) of the last
     self._accept_warnings = accept_warnings
@@ -155,10 +184,17 @@ class Streamer:
         f"this model was trained with data.orientation={config.data.orientation!r}: a stream "
         "has only the device's own orientation estimate"
       )
-    forward = eval_forward(model)
     window = config.model.window
-    forward(np.zeros((1, window, config.model.in_channels), np.float32))
-    return cls(forward, window=window, method=method, accept_warnings=accept_warnings)
+    streamer = cls(
+      eval_forward(model), window=window, method=method, accept_warnings=accept_warnings
+    )
+    streamer.compile()
+    return streamer
+
+  def compile(self) -> None:
+    """Compiles the per-window call now rather than at the first window."""
+    rows = np.tile(np.r_[np.zeros(6), _IDENTITY, _IDENTITY, 0.0], (1, self._window, 1))
+    jax.block_until_ready(self._window_velocity(rows.astype(np.float32)))
 
   def push(
     self, t: np.ndarray, gyro: np.ndarray, acc: np.ndarray, orientation: np.ndarray
@@ -253,11 +289,12 @@ class Streamer:
     if not len(index):
       return
     grid_t = np.minimum(self._t0 + index / self._rate, t[-1])
-    gyro_g = np.stack([np.interp(grid_t, t, gyro[:, j]) for j in range(3)], axis=1)
-    acc_g = np.stack([np.interp(grid_t, t, acc[:, j]) for j in range(3)], axis=1)
-    attitude = Slerp(t, rotations(orientation))(grid_t)
-    features = np.concatenate([attitude.apply(gyro_g), attitude.apply(acc_g)], axis=1)
-    self._features = np.concatenate([self._features, features.astype(np.float32)])
+    vectors = [np.interp(grid_t, t, values[:, j]) for values in (gyro, acc) for j in range(3)]
+    # The source interval around each grid time, as scipy's Slerp finds it.
+    before = np.clip(np.searchsorted(t, grid_t) - 1, 0, len(t) - 2)
+    fraction = (grid_t - t[before]) / (t[before + 1] - t[before])
+    rows = np.column_stack([*vectors, orientation[before], orientation[before + 1], fraction])
+    self._rows = np.concatenate([self._rows, rows.astype(np.float32)])
     self._rel_t = np.concatenate([self._rel_t, grid_t - self._t0])
     self._num_samples = last + 1
 
@@ -267,8 +304,7 @@ class Streamer:
     w, s = self._window, self._stride
     while self._num_samples >= self._next_window * s + w + 1:
       lo = self._next_window * s - self._first_row
-      x = self._features[lo : lo + w][None]
-      v = np.asarray(self._forward(x), np.float64).reshape(2)
+      v = np.asarray(self._window_velocity(self._rows[lo : lo + w][None]), np.float64).reshape(2)
       c = float(window_centres(self._rel_t, [lo], window=w)[0])
       if self._previous is None:
         p = v * c
@@ -282,7 +318,7 @@ class Streamer:
     # Rows before the next window's start are never read again.
     drop = self._next_window * s - self._first_row
     if drop > 0:
-      self._features, self._rel_t = self._features[drop:], self._rel_t[drop:]
+      self._rows, self._rel_t = self._rows[drop:], self._rel_t[drop:]
       self._first_row += drop
     return done
 
