@@ -11,10 +11,11 @@ one (tests/test_predict.py checks it):
 3. window k (samples k * stride .. k * stride + window - 1) runs through the batch-1 forward once
    sample k * stride + window has arrived, the same windows `fdio_jax.data.window_starts` makes;
    the host keeps each grid sample's interpolated gyro and acc in the device frame and the two
-   source orientations around it with the slerp fraction, and one jitted call slerps, rotates
-   the window into the world frame (`fdio_jax.ops.quaternion`) and runs the network on it, so
-   that no per-push work goes through scipy's rotation objects (their overhead was most of the
-   host's share of a window);
+   source orientations around it with the slerp fraction, and a jitted call slerps and rotates
+   the window into the world frame (`fdio_jax.ops.quaternion`) just before the forward, so that
+   no per-push work goes through scipy's rotation objects (their overhead was most of the host's
+   share of a window). It is a call of its own, not traced into the forward's: a traced forward
+   would carry the model's weights into the compiled program as constants;
 4. the position at window k's centre (its middle sample) follows from the "centre"
    reconstruction's knot recursion (`fdio_jax.eval.window_centre_positions`), which needs windows
    0..k only: p_0 = v_0 c_0, then p_k = p_{k-1} + (v_{k-1} + v_k) / 2 (c_k - c_{k-1})
@@ -69,6 +70,7 @@ _ROW_WIDTH = 15
 _GRID_TOLERANCE = 1e-6
 
 
+@jax.jit
 def _world_window(rows: jax.Array) -> jax.Array:
   """(1, window, 15) stream rows -> (1, window, 6) float32 world-frame features.
 
@@ -119,9 +121,8 @@ class Streamer:
   """A stateful online predictor over one recording (module docstring); feed it with `push`.
 
   Args:
-    forward: the model as a JAX-traceable function of (1, window, 6) float32 world-frame windows
-      -> (1, 2) m/s (`from_model` gives the eval-mode forward), traced once into the jitted call
-      that rotates each window into the world frame and runs it.
+    forward: the model as a function of (1, window, 6) float32 world-frame windows -> (1, 2) m/s,
+      called once per window (`from_model` gives the jitted eval-mode forward, compiled once).
     window, stride: samples, as the model was trained.
     rate_hz: the grid the model expects (200 Hz).
     method: "trapezoid" or "euler", as `fdio_jax.eval.integrate_velocities`.
@@ -147,8 +148,7 @@ class Streamer:
   ):
     if method not in ("trapezoid", "euler"):
       raise ConfigError(f"method={method!r}: expected 'trapezoid' or 'euler'")
-    self._window_velocity = jax.jit(lambda rows: forward(_world_window(rows)))
-    self._method = method
+    self._forward, self._method = forward, method
     self._window, self._stride, self._rate, self._max_gap = window, stride, rate_hz, max_gap_s
     self._last: tuple[np.ndarray, ...] | None = None  # newest source sample (t, gyro, acc, q)
     self._t0: float | None = None
@@ -192,9 +192,9 @@ class Streamer:
     return streamer
 
   def compile(self) -> None:
-    """Compiles the per-window call now rather than at the first window."""
+    """Compiles the per-window calls (rotation, forward) now rather than at the first window."""
     rows = np.tile(np.r_[np.zeros(6), _IDENTITY, _IDENTITY, 0.0], (1, self._window, 1))
-    jax.block_until_ready(self._window_velocity(rows.astype(np.float32)))
+    jax.block_until_ready(self._forward(_world_window(rows.astype(np.float32))))
 
   def push(
     self, t: np.ndarray, gyro: np.ndarray, acc: np.ndarray, orientation: np.ndarray
@@ -304,7 +304,8 @@ class Streamer:
     w, s = self._window, self._stride
     while self._num_samples >= self._next_window * s + w + 1:
       lo = self._next_window * s - self._first_row
-      v = np.asarray(self._window_velocity(self._rows[lo : lo + w][None]), np.float64).reshape(2)
+      x = _world_window(self._rows[lo : lo + w][None])
+      v = np.asarray(self._forward(x), np.float64).reshape(2)
       c = float(window_centres(self._rel_t, [lo], window=w)[0])
       if self._previous is None:
         p = v * c
