@@ -45,6 +45,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import os
 import pathlib
 import platform
@@ -185,8 +186,17 @@ class _StreamDriver:
   def __init__(self, streamer, stride: int, s: Settings):
     import numpy as np
 
+    try:
+      from fdio_jax.data.recording_checks import STREAM_CHECK_S
+    except ImportError:  # a --baseline-tree from before the stream's opening checks
+      STREAM_CHECK_S = 0.0
+
     self.streamer, self.stride, self.rng, self.next = streamer, stride, np.random.default_rng(2), 0
-    self._push(s.window + 1)  # window 0 completes with sample `window`
+    # Window k completes with sample k * stride + window; the stream returns windows only once its
+    # first STREAM_CHECK_S seconds have passed the recording checks. Primed past both, each later
+    # push of one stride completes exactly one window.
+    opening = stride * math.ceil(STREAM_CHECK_S * 200.0 / stride)
+    self._push(opening + s.window + 1)
 
   @classmethod
   def of(cls, forward, s: Settings):
