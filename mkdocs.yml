@@ -81,6 +81,7 @@ nav:
       - Predict, stream, export: inference.md
       - FDIO's choices: fdio.md
       - The canonical frame: canonical_frame.md
+      - The filter (TLIO-style EKF): filter.md
   - Studies:
       - results/README.md
       - Reproduction on OxIOD: results/oxiod/README.md
@@ -96,5 +97,6 @@ nav:
       - fdio_jax.eval: api/eval.md
       - fdio_jax.train: api/train.md
       - fdio_jax.inference: api/inference.md
+      - fdio_jax.filter: api/filter.md
       - fdio_jax.array_types: api/array_types.md
       - fdio_jax.errors, choices: api/errors.md

@@ -597,13 +597,12 @@ def run_filter(
     carry = propagate(nominal, cov, transition, gyro_n, acc_n, dt_n, tuning)
     return carry, (nominal, features)
 
-  def block(start, inputs):
-    state = start
+  def block(before, inputs):
     b, time, gyro_b, acc_b, dt_b, real_b = inputs
     slot = b % slots
     live = b * every < num
     valid = (b >= slots) & live
-    velocity, log_sigma = measure(params, state.features, b - slots)
+    velocity, log_sigma = measure(params, before.features, b - slots)
     if jnp.shape(velocity) != (2,) or jnp.shape(log_sigma) != (2,):
       raise ValueError(
         "measure must return (velocity (2,), log_sigma (2,)), got shapes "
@@ -614,7 +613,7 @@ def run_filter(
     velocity = jnp.where(valid, jnp.asarray(velocity, dtype), 0.0)
     log_sigma = jnp.where(valid, jnp.asarray(log_sigma, dtype), 0.0)
     state, innovation, innovation_cov = update(
-      state, velocity, log_sigma, slot, time, tuning, valid
+      before, velocity, log_sigma, slot, time, tuning, valid
     )
     evolving_cov = state.cov[:EVOLVING, :EVOLVING]
     state = clone(state, slot, time)
@@ -632,7 +631,7 @@ def run_filter(
     )
     # A block wholly past the end leaves the state as it was: the final state is the last real
     # sample's, padded or not.
-    state = jax.tree.map(lambda x, y: jnp.where(live, x, y), new, start)
+    state = jax.tree.map(lambda x, y: jnp.where(live, x, y), new, before)
     return state, (estimates, evolving_cov, velocity, log_sigma, innovation, innovation_cov, valid)
 
   inputs = (
