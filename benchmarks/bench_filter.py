@@ -4,7 +4,9 @@ One device of a simulated walk (`fdio_jax.data.simulate`: the chest-fixed one) w
 simulator's IMU noise and biases added, its windows measured by a lookup of the true window
 velocities (no network: the figure is the filter's own cost), TLIO's default tuning. Compilation is
 timed on its own, then the median of repeated runs, for each `update_every` asked for (10: TLIO's
-20 Hz and 20 clones, a 135 x 135 covariance; 20: 10 Hz and 10 clones, 75 x 75).
+20 Hz and 20 clones, a 135 x 135 covariance; 20: 10 Hz and 10 clones, 75 x 75). The final error
+printed (the last position's distance from the truth's) is a check that the run worked, not a
+score: the lookup has no noise, and is in the true frame rather than the features'.
 
   python benchmarks/bench_filter.py [--minutes 10] [--update-every 10 20] [--repeats 3]
 """
