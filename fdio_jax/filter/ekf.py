@@ -432,9 +432,10 @@ def update(
   Measurement (3,): the network's mean horizontal velocity times the window's duration
   T = time - clone_t[slot], and 0 m vertically (the pseudo-measurement). Prediction: the
   displacement d = p - p_clone. The network's frame is the features', whose heading error is that
-  of the filter's orientation, so the horizontal rows depend on the clone's heading error dpsi
-  (the z component of its rotation error): z_xy = Rz(-dpsi) d_xy, whence
-  H = [I at p, -I at p_clone, (d_y, -d_x, 0) at the clone's rotation z]. Measurement covariance
+  of the filter's orientation over the window, so the horizontal rows depend on the window's mean
+  heading error dpsi (the z component of the rotation error, taken as the mean of the clone's and
+  the current one's): z_xy = Rz(-dpsi) d_xy, whence H = [I at p, -I at p_clone,
+  (d_y, -d_x, 0) / 2 at the current and at the clone's rotation z]. Measurement covariance
   diag(s (T sigma_x)^2, s (T sigma_y)^2, vertical_sigma^2), sigma = exp(log_sigma) m/s and
   s = ``meas_cov_scale``. Joseph form, P = (I - K H) P (I - K H)^T + K R K^T (evaluated through
   K H's rank 3, without forming I - K H), then symmetrised; the correction enters the nominal
