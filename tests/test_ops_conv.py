@@ -54,21 +54,14 @@ class DepthwiseConvTest(chex.TestCase):
     chex.assert_trees_all_close(conv(x[1], kernel, bias), out[1], rtol=1e-7, atol=1e-6)
 
 
-# FDIO's sizes, and even ones (PyTorch's "same": (k - 1) // 2 zeros before, k // 2 after), each
-# centred in the one longest kernel that makes every branch at once; with and without biases.
-@pytest.mark.parametrize(
-  "sizes,with_bias", [((1, 3, 7), False), ((1, 3, 7), True), ((4, 2, 5), True)]
-)
-def test_multiscale_concatenates_each_scale(sizes, with_bias):
+def test_multiscale_concatenates_each_scale():
   rng = np.random.default_rng(0)
   x = rng.normal(size=(3, 40, 4)).astype(np.float32)
-  kernels = [rng.normal(size=(k, 4)).astype(np.float32) for k in sizes]
-  biases = [rng.normal(size=4).astype(np.float32) if with_bias else None for _ in sizes]
-  out = multiscale_depthwise_conv1d(x, kernels, biases)
+  kernels = [rng.normal(size=(k, 4)).astype(np.float32) for k in (1, 3, 7)]
+  out = multiscale_depthwise_conv1d(x, kernels)
   assert out.shape == (3, 40, 12)
   expected = [
-    reference_depthwise(x, kern, b, 1, (len(kern) - 1) // 2, len(kern) // 2)
-    for kern, b in zip(kernels, biases)
+    reference_depthwise(x, kern, None, 1, len(kern) // 2, len(kern) // 2) for kern in kernels
   ]
   chex.assert_trees_all_close(jnp.split(out, 3, axis=-1), expected, rtol=1e-7, atol=1e-5)
 

@@ -105,39 +105,9 @@ def multiscale_depthwise_conv1d(
   biases = biases if biases is not None else [None] * len(kernels)
   if len(biases) != len(kernels):
     raise ValueError(f"got {len(kernels)} kernels and {len(biases)} biases")
-  if x.ndim not in (2, 3):
-    raise ValueError(f"x must be (b, t, c) or (t, c), got {x.shape}")
-  channels = x.shape[-1]
-  for k in kernels:
-    if k.ndim != 2 or k.shape[1] != channels:
-      raise ValueError(f"each kernel must be (k, c={channels}), got {k.shape}")
-  # One depthwise conv of the longest kernel with len(kernels) outputs per channel: each shorter
-  # kernel is centred in zeros (the "same" padding of an odd kernel is (k - 1) // 2 either side),
-  # so one padded copy of x and one fused multiply-add loop make every branch, written straight
-  # into the concatenated layout (no per-branch pads, and no concatenation or its split in the
-  # backward pass).
-  longest = max(k.shape[0] for k in kernels)
-  taps = []
-  for k in kernels:
-    before = (longest - 1) // 2 - (k.shape[0] - 1) // 2
-    taps.append(jnp.pad(k.astype(x.dtype), ((before, longest - k.shape[0] - before), (0, 0))))
-  kernel = jnp.stack(taps, axis=1)  # (longest, branches, c)
-  left, right = _resolve_padding("same", longest)
-  pad = [(0, 0)] * x.ndim
-  pad[-2] = (left, right)
-  xp = jnp.pad(x, pad)[..., None, :]  # (..., t + longest - 1, 1, c)
-  time = x.shape[-2]
-  with jax.named_scope("depthwise_conv"):  # for profiles (benchmarks/profile_train_step.py)
-    out = sum(
-      jax.lax.slice_in_dim(xp, j, j + time, axis=-3)
-      * kernel[j].reshape((1,) * (x.ndim - 1) + kernel.shape[1:])
-      for j in range(longest)
-    )
-    bias = jnp.stack(
-      [jnp.zeros((channels,), x.dtype) if b is None else b.astype(x.dtype) for b in biases]
-    )
-    out = out + bias.reshape((1,) * (x.ndim - 1) + bias.shape)
-  return out.reshape(x.shape[:-1] + (len(kernels) * channels,))
+  return jnp.concatenate(
+    [depthwise_conv1d(x, k, b, padding="same") for k, b in zip(kernels, biases)], axis=-1
+  )
 
 
 @typed
