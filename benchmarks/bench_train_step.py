@@ -533,7 +533,7 @@ def _markdown(result: dict) -> str:
     for key, label, flop_factor in measures:
       j, t = m["jax"][key], m["torch"].get(key)
       # Speed ratios (>1: the first is faster): rates divide one way, latencies the other.
-      speed = (lambda a, b: a / b) if key != "latency_ms" else (lambda a, b: b / a)
+      speed = (lambda a, b: a / b) if not key.endswith("_ms") else (lambda a, b: b / a)
 
       def gflops(v, m=m, flop_factor=flop_factor):
         if flop_factor is None:  # one window per call

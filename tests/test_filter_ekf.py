@@ -25,12 +25,9 @@ from fdio_jax.filter import (
   FilterTuning,
   gravity_aligned,
   initial_state,
-  quat_exp,
-  quat_multiply,
-  quat_to_matrix,
-  right_jacobian,
   run_filter,
 )
+from fdio_jax.ops.quaternion import quat_to_matrix
 
 WINDOW, EVERY = 200, 10
 run_jit = jax.jit(run_filter, static_argnums=0)
@@ -120,29 +117,6 @@ def short_case(seconds=3.0, seed=1, dtype=jnp.float32):
   params = (window_velocities(truth), np.log(np.full(2, 0.1)))
   arrays = [jnp.asarray(x, dtype) for x in (gyro, acc, truth["t"], truth["orientation"][0])]
   return arrays, tuple(jnp.asarray(x, dtype) for x in params), params
-
-
-def test_so3_helpers_match_scipy_and_their_definitions():
-  rng = np.random.default_rng(0)
-  phis = np.concatenate([rng.normal(0, 1.0, (5, 3)), rng.normal(0, 0.01, (5, 3)), np.zeros((1, 3))])
-  with jax.enable_x64(True):
-    q = np.asarray(quat_exp(jnp.asarray(phis)))
-    ref = Rotation.from_rotvec(phis)
-    np.testing.assert_allclose(q, ref.as_quat(scalar_first=True), atol=1e-12)
-    np.testing.assert_allclose(
-      np.asarray(quat_to_matrix(jnp.asarray(q))), ref.as_matrix(), atol=1e-12
-    )
-    a, b = Rotation.from_rotvec(phis[0]), Rotation.from_rotvec(phis[1])
-    ab = quat_multiply(jnp.asarray(a.as_quat(scalar_first=True)), b.as_quat(scalar_first=True))
-    np.testing.assert_allclose(np.abs(np.asarray(ab) @ (a * b).as_quat(scalar_first=True)), 1.0)
-    for phi in phis:  # exp(phi + d) = exp(phi) exp(J_r d), to first order in d
-      d = 1e-7 * rng.normal(size=3)
-      left = Rotation.from_rotvec(phi + d)
-      right = Rotation.from_rotvec(phi) * Rotation.from_rotvec(np.asarray(right_jacobian(phi)) @ d)
-      assert (left.inv() * right).magnitude() < 1e-12
-  # At zero rotation the Taylor branch keeps the gradients finite, also in float32.
-  grads = jax.jacobian(lambda p: quat_exp(p) + right_jacobian(p)[0, 0])(jnp.zeros(3))
-  assert np.isfinite(np.asarray(grads)).all()
 
 
 def test_gravity_aligned_levels_the_device_and_initialises_from_the_first_window():

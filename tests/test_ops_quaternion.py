@@ -1,4 +1,4 @@
-"""The jnp quaternion kernels against scipy's Rotation and Slerp in float64."""
+"""The jnp quaternion and SO(3) kernels against scipy's Rotation and Slerp in float64."""
 
 import jax
 import jax.numpy as jnp
@@ -6,7 +6,14 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation, Slerp
 
-from fdio_jax.ops.quaternion import quat_multiply, quat_rotate, quat_slerp
+from fdio_jax.ops.quaternion import (
+  quat_exp,
+  quat_multiply,
+  quat_rotate,
+  quat_slerp,
+  quat_to_matrix,
+  right_jacobian,
+)
 
 
 def random_quaternions(n: int, seed: int) -> np.ndarray:
@@ -65,3 +72,23 @@ def test_slerp_ends_and_equal_neighbours():
   np.testing.assert_allclose(np.asarray(ends), [q0, sign * q1], atol=1e-12)
   np.testing.assert_allclose(np.asarray(still), same, atol=1e-15)
   assert np.isfinite(np.asarray(still)).all()
+
+
+def test_so3_helpers_match_scipy_and_their_definitions():
+  rng = np.random.default_rng(0)
+  phis = np.concatenate([rng.normal(0, 1.0, (5, 3)), rng.normal(0, 0.01, (5, 3)), np.zeros((1, 3))])
+  with jax.enable_x64(True):
+    q = np.asarray(quat_exp(jnp.asarray(phis)))
+    ref = Rotation.from_rotvec(phis)
+    np.testing.assert_allclose(q, ref.as_quat(scalar_first=True), atol=1e-12)
+    np.testing.assert_allclose(
+      np.asarray(quat_to_matrix(jnp.asarray(q))), ref.as_matrix(), atol=1e-12
+    )
+    for phi in phis:  # exp(phi + d) = exp(phi) exp(J_r d), to first order in d
+      d = 1e-7 * rng.normal(size=3)
+      left = Rotation.from_rotvec(phi + d)
+      right = Rotation.from_rotvec(phi) * Rotation.from_rotvec(np.asarray(right_jacobian(phi)) @ d)
+      assert (left.inv() * right).magnitude() < 1e-12
+  # At zero rotation the Taylor branch keeps the gradients finite, also in float32.
+  grads = jax.jacobian(lambda p: quat_exp(p) + right_jacobian(p)[0, 0])(jnp.zeros(3))
+  assert np.isfinite(np.asarray(grads)).all()

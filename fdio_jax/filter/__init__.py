@@ -1,6 +1,7 @@
 """A differentiable stochastic-cloning EKF after TLIO: the network's windows fused with the IMU.
 
-`ekf` holds the filter as pure JAX functions of pytrees (`run_filter` over a whole sequence, and its
+`ekf` holds the filter as pure JAX functions of pytrees (its rotation maths is
+`fdio_jax.ops.quaternion`'s) (`run_filter` over a whole sequence, and its
 steps: `propagate`, `clone`, `update`), `config` its config section (`FilterConfig`, TLIO's
 defaults). The design, its equations and where it differs from TLIO: docs/filter.md.
 """
@@ -16,13 +17,8 @@ from fdio_jax.filter.ekf import (
   Nominal,
   clone,
   gravity_aligned,
-  hat,
   initial_state,
   propagate,
-  quat_exp,
-  quat_multiply,
-  quat_to_matrix,
-  right_jacobian,
   run_filter,
   update,
 )
@@ -38,13 +34,8 @@ __all__ = [
   "Nominal",
   "clone",
   "gravity_aligned",
-  "hat",
   "initial_state",
   "propagate",
-  "quat_exp",
-  "quat_multiply",
-  "quat_to_matrix",
-  "right_jacobian",
   "run_filter",
   "update",
 ]
