@@ -209,35 +209,11 @@ class FDE(nnx.Module):
 
   def __call__(self, x: jax.Array) -> jax.Array:
     if self.branches == "conv_only":
-      return self._fuse(self.msc(x))
+      return self.fusion(self.msc(x))
     if self.branches == "mamba_only":
-      return self._fuse(self.mamba(x))
+      return self.fusion(self.mamba(x))
     low, high = ops.laplacian_split(x, kernel_size=self.lp_kernel, stride=self.lp_stride)
-    return self._fuse(self.msc(high), self.mamba(low))
-
-  def _fuse(self, *parts: jax.Array) -> jax.Array:
-    """The fusion conv of the parts' concatenation along channels, (b, t, c_i)... -> (b, t, c).
-
-    A convolution is linear in its input channels, so it is computed as one conv per part with
-    that part's slice of the kernel, summed: no concatenated copy is written forward, nor is its
-    gradient split backward.
-    """
-    conv = self.fusion.conv
-    kernel, start, terms = conv.kernel[...], 0, []
-    for part in parts:
-      width = part.shape[-1]
-      terms.append(
-        jax.lax.conv_general_dilated(
-          part,
-          kernel[:, start : start + width],
-          window_strides=(1,),
-          padding=conv.padding,
-          dimension_numbers=("NWC", "WIO", "NWC"),
-        )
-      )
-      start += width
-    out = sum(terms[1:], terms[0])
-    return out + conv.bias[...].reshape((1,) * (out.ndim - 1) + (-1,))
+    return self.fusion(jnp.concatenate([self.msc(high), self.mamba(low)], axis=-1))
 
 
 class FDEBlock(nnx.Module):
