@@ -98,8 +98,7 @@ def umeyama_2d(
   columns = (est[:, 0], est[:, 1], gt[:, 0], gt[:, 1])
   # Centred on approximate means before the products (moment formulas about zero cancel in
   # float32), then corrected to the exact means: one pass over the samples for every sum.
-  *sampled, sampled_mask = _subsample(*columns, mask)
-  shifts = [_masked_mean(x, sampled_mask) for x in sampled]
+  shifts = [_approx_mean(x, mask) for x in columns]
   cx, cy, dx, dy = (x - a for x, a in zip(columns, shifts))
   sums = _masked_sums(
     *((x, mask) for x in (cx, cy, dx, dy)),
@@ -203,21 +202,15 @@ def pde(est: Track, gt: Track, *, mask: SampleMask | None = None) -> Scalar:
   return jnp.linalg.norm(est[last] - gt[last]) / _path_length(gt, mask)
 
 
-def _subsample(*columns: jax.Array) -> list[jax.Array]:
-  """Every k-th entry of (N,) columns, about 256 of them: where the sums' shifts are taken.
+def _approx_mean(x: jax.Array, mask: jax.Array) -> jax.Array:
+  """Mean of the masked entries of (N,) x from a subsample of about 256 of them (0 if none).
 
-  A shift (`_masked_mean` of a subsample) only has to lie near the mean for the moment sums below
-  to stay accurate. Taken from the inputs, never from a per-sample intermediate, so that the
-  intermediate stays fused into the one pass of sums instead of being written out for the slice.
+  Only a shift for the moment sums below: any value near the mean keeps them accurate.
   """
-  step = max(1, columns[0].shape[0] // 256)
-  return [c[::step] for c in columns]
-
-
-def _masked_mean(x: jax.Array, mask: jax.Array) -> jax.Array:
-  """Mean of the masked entries of x (0 if none)."""
-  total = jnp.sum(mask).astype(x.dtype)
-  return jnp.sum(jnp.where(mask, x, 0.0)) / jnp.maximum(total, 1.0)
+  step = max(1, x.shape[0] // 256)
+  keep = mask[::step]
+  total = jnp.sum(keep).astype(x.dtype)
+  return jnp.sum(jnp.where(keep, x[::step], 0.0)) / jnp.maximum(total, 1.0)
 
 
 def _masked_sums(*terms: tuple[jax.Array, jax.Array], block: int = 128) -> tuple[jax.Array, ...]:
@@ -294,7 +287,7 @@ def placed_metrics(
   Everything comes from one pass of sums over the samples (one variadic reduction) instead of one
   pass or more per metric and placement: the batched evaluation is memory-bound. Neither the
   placed estimate nor the per-sample error is materialised, so XLA fuses them into that pass. The
-  squared error is summed about an approximate mean of the error (`_subsample`), so that a large
+  squared error is summed about an approximate mean of the error (`_approx_mean`), so that a large
   constant offset does not cancel the variation in float32.
   """
   if int(rte_delta) < 1:
@@ -317,15 +310,11 @@ def placed_metrics(
     c, s = jnp.cos(angle), jnp.sin(angle)
     return c * x - s * y + shift[0], s * x + c * y + shift[1]
 
-  sampled_x, sampled_y, sampled_mask = _subsample(ex, ey, mask)
   terms, lengths, slots = [], {}, []
   for gx, gy, placement in targets:
     px, py = placed(ex, ey, placement)
     dx, dy = px - gx, py - gy
-    sampled_gx, sampled_gy = _subsample(gx, gy)
-    spx, spy = placed(sampled_x, sampled_y, placement)
-    dsx = _masked_mean(spx - sampled_gx, sampled_mask)
-    dsy = _masked_mean(spy - sampled_gy, sampled_mask)
+    dsx, dsy = _approx_mean(dx, mask), _approx_mean(dy, mask)
     dcx, dcy = dx - dsx, dy - dsy
     rel_x, rel_y = ahead(dx, delta) - dx, ahead(dy, delta) - dy
     slots.append((len(terms), dsx, dsy))
