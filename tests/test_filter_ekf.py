@@ -170,6 +170,8 @@ def test_matches_the_numpy_reference_in_float64():
   np.testing.assert_allclose(final, ref["final_cov"], rtol=0, atol=1e-6)
 
 
+# A minute or more of simulated walk per run: the slow tier's long runs.
+@pytest.mark.slow
 def test_simulated_walk_recovers_the_biases_with_a_consistent_nees():
   """Eight runs of one 60 s walk (vmapped), each its own biases, noise and initial attitude error.
 
@@ -278,6 +280,8 @@ def dead_reckoning(gyro, acc, t, q0):
   return out
 
 
+# A minute or more of simulated walk per run: the slow tier's long runs.
+@pytest.mark.slow
 def test_covariance_stays_symmetric_positive_definite_over_a_long_run():
   """Five minutes, TLIO's defaults, float32, the simulator's own (instantaneous) IMU samples."""
   truth = simulated_walk(300.0, False)
