@@ -48,7 +48,14 @@ def test_parameter_counts_and_output_shape(name, overrides, expected):
   assert y.shape == (2, overrides.get("out_dim", 2)) and y.dtype == jnp.float32
 
 
-@pytest.mark.parametrize("name", sorted(SMALL))
+# DeepILS's LSTM compiles for about 20 s: the slow tier trains it.
+_HEAVY_TO_TRAIN = ("deepils",)
+
+
+@pytest.mark.parametrize(
+  "name",
+  [pytest.param(n, marks=pytest.mark.slow) if n in _HEAVY_TO_TRAIN else n for n in sorted(SMALL)],
+)
 def test_forward_backward_and_training(name):
   x, y = synthetic_batch()
   losses = train_losses(small(name), x, y)

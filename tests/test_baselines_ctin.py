@@ -46,6 +46,8 @@ def test_parameter_count_and_output_shape():
   assert y.shape == (2, 2) and y.dtype == jnp.float32
 
 
+# Seconds of compilation or a training run each (the fast tier stays under 10 minutes).
+@pytest.mark.slow
 def test_forward_backward_and_training():
   x, y = synthetic_batch()
   losses = train_losses(small(), x, y)

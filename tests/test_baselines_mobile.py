@@ -70,7 +70,11 @@ def test_32x_downsampling_ends_at_ronin_length(config):
   assert type(config)(window=128).output_length() == 4
 
 
-@pytest.mark.parametrize("name", sorted(SMALL))
+# MobileNetV4-S compiles for about 20 s: the slow tier trains it.
+@pytest.mark.parametrize(
+  "name",
+  [pytest.param(n, marks=pytest.mark.slow) if n == "mobilenetv4_s" else n for n in sorted(SMALL)],
+)
 def test_forward_backward_and_training(name):
   _, losses = trained_small(name)
   assert losses[-1] < losses[0] - 0.1 * abs(losses[0]), losses

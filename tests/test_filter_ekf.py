@@ -311,6 +311,8 @@ def test_covariance_stays_symmetric_positive_definite_over_a_long_run():
   assert np.linalg.norm(error) < 5.0
 
 
+# Seconds of compilation or a training run each (the fast tier stays under 10 minutes).
+@pytest.mark.slow
 def test_gradients_are_finite_and_match_central_differences():
   """d loss / d (the measurement function's params, two noise parameters), float64, 4 clones."""
   with jax.enable_x64(True):
@@ -346,6 +348,8 @@ def test_jit_equals_eager():
   jax.tree.map(close, eager, jitted)
 
 
+# Seconds of compilation or a training run each (the fast tier stays under 10 minutes).
+@pytest.mark.slow
 def test_vmap_over_padded_sequences_equals_them_one_by_one():
   (gyro, acc, t, q0), (table, log_sigma), _ = short_case(3.0)
   tuning = FilterTuning.from_config(FilterConfig())

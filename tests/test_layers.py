@@ -12,7 +12,18 @@ import pytest
 
 PACKAGE = pathlib.Path(__file__).resolve().parents[1] / "fdio_jax"
 # Bottom up; the helper modules below every layer import none of the layers.
-LAYERS = ("ops", "models", "data", "filter", "eval", "config", "inference", "train", "studies", "cli")
+LAYERS = (
+  "ops",
+  "models",
+  "data",
+  "filter",
+  "eval",
+  "config",
+  "inference",
+  "train",
+  "studies",
+  "cli",
+)
 HELPERS = ("errors", "array_types", "choices", "config_fields", "metrics_log")
 # Imported inside functions on purpose: optional dependencies, absent from a plain install.
 OPTIONAL = ("torch", "beartype")

@@ -262,6 +262,8 @@ def test_frame_is_a_config_switch_kept_across_a_model_change():
     model_config("fdio", frame="equivariant")
 
 
+# Seconds of compilation or a training run each (the fast tier stays under 10 minutes).
+@pytest.mark.slow
 def test_the_training_step_logs_the_frame_network_gradient():
   x, y = windows(batch=8)
   model = canonical("fdio")

@@ -89,6 +89,8 @@ def test_run_leaves_checkpoints_metrics_config_and_report(uninterrupted):
   assert np.isfinite(results["mean"]["start"]["ate_ronin_m"]) and results["role"] == "selection"
 
 
+# Seconds of compilation or a training run each (the fast tier stays under 10 minutes).
+@pytest.mark.slow
 def test_rerun_of_a_finished_workdir_resumes_instead_of_restarting(uninterrupted, data_root):
   before = len(metrics_rows(uninterrupted, "train"))
   invocations = len(json.loads((uninterrupted / "run.json").read_text())["invocations"])
@@ -164,6 +166,8 @@ def test_resume_after_sigkill_matches_the_uninterrupted_run(
     np.testing.assert_array_equal(a, b)
 
 
+# Seconds of compilation or a training run each (the fast tier stays under 10 minutes).
+@pytest.mark.slow
 def test_corrupt_latest_checkpoint_falls_back_to_the_previous(tmp_path, uninterrupted, data_root):
   import shutil
 

@@ -116,6 +116,8 @@ def test_segment_objective_is_the_weighted_sum_of_float64_terms(sequences):
   np.testing.assert_allclose(float(metrics["loss"]), expected, rtol=2e-4)
 
 
+# Seconds of compilation or a training run each (the fast tier stays under 10 minutes).
+@pytest.mark.slow
 def test_running_statistics_terms_integrate_the_eval_mode_forward(sequences):
   # The trajectory terms from an eval-mode forward of the step's starting parameters (running
   # statistics); the velocity term, logged, from the training forward (batch statistics). With the
@@ -153,6 +155,8 @@ def test_running_statistics_terms_integrate_the_eval_mode_forward(sequences):
   assert max(float(np.max(np.abs(np.asarray(a) - w))) for a, w in zip(after, before)) > 0
 
 
+# Seconds of compilation or a training run each (the fast tier stays under 10 minutes).
+@pytest.mark.slow
 def test_segments_without_trajectory_weights_train_as_their_windows(sequences):
   batch = segment_batch(sequences)
   b = len(batch["features"])
@@ -171,6 +175,8 @@ def test_segments_without_trajectory_weights_train_as_their_windows(sequences):
     np.testing.assert_allclose(np.asarray(a), np.asarray(w), rtol=1e-6, atol=1e-9)
 
 
+# Seconds of compilation or a training run each (the fast tier stays under 10 minutes).
+@pytest.mark.slow
 def test_one_device_and_four_devices_take_the_same_segment_steps(sequences):
   data = [segment_batch(sequences, step=s) for s in range(2)]
   runs = []

@@ -309,6 +309,8 @@ def _kept_steps(workdir, folder):
   return sorted(int(p.name) for p in (workdir / folder).iterdir() if p.name.isdigit())
 
 
+# Seconds of compilation or a training run each (the fast tier stays under 10 minutes).
+@pytest.mark.slow
 def test_evaluate_any_kept_step(tmp_path, workdir, capsys):
   best = _kept_steps(workdir, "best")[-1]
   other = next(s for s in reversed(_kept_steps(workdir, "checkpoints")) if s != best)
