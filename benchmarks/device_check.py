@@ -36,6 +36,7 @@ import os
 import pathlib
 import platform
 import shutil
+import signal
 import statistics
 import subprocess
 import sys
@@ -105,17 +106,17 @@ def _run(name: str, command: list[str], limit_s: int, log) -> dict:
   log.write(f"\n===== {name}: {' '.join(command)} (limit {limit_s} s)\n")
   log.flush()
   start = time.perf_counter()
+  # A session of its own, so that a step out of time is ended with everything it started (the
+  # benchmarks' worker processes), which would otherwise hold the device during the next step.
+  step = subprocess.Popen(
+    command, cwd=REPO_ROOT, stdout=log, stderr=subprocess.STDOUT, start_new_session=True
+  )
   try:
-    done = subprocess.run(
-      command,
-      cwd=REPO_ROOT,
-      stdout=log,
-      stderr=subprocess.STDOUT,
-      timeout=limit_s,
-      check=False,
-    )
-    outcome = "ok" if done.returncode == 0 else f"exit status {done.returncode}"
+    code = step.wait(timeout=limit_s)
+    outcome = "ok" if code == 0 else f"exit status {code}"
   except subprocess.TimeoutExpired:
+    os.killpg(step.pid, signal.SIGKILL)
+    step.wait()
     outcome = f"timed out after {limit_s} s"
   seconds = time.perf_counter() - start
   log.write(f"===== {name}: {outcome} in {seconds:.1f} s\n")

@@ -153,7 +153,7 @@ class Streamer:
     self._last: tuple[np.ndarray, ...] | None = None  # newest source sample (t, gyro, acc, q)
     self._t0: float | None = None
     self._num_samples = 0  # grid samples made so far
-    self._first_row = 0  # grid index of self._features[0]
+    self._first_row = 0  # grid index of self._rows[0]
     # Per grid sample: gyro (3) and acc (3) in the device frame, the source orientations before
     # and after it (4 + 4) and the slerp fraction between them (1): `_world_window`'s rows.
     self._rows = np.zeros((0, _ROW_WIDTH), np.float32)
