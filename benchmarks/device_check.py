@@ -22,7 +22,7 @@ bench_train_step.json.
 
   python benchmarks/device_check.py --out DIR [--smoke]
 
---smoke runs every step at a size the project's 2-core CPU finishes in about 6 minutes (the same
+--smoke runs every step at a size the project's 2-core CPU finishes in about 5 minutes (the same
 tests, one-round benchmarks of fewer shapes and models, a smaller FDIO for a few steps): a check
 of the script itself, not figures to report.
 """
